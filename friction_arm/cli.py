@@ -1,0 +1,86 @@
+"""The ``friction-arm`` command: one verb per module in :mod:`friction_arm.commands`.
+
+Every verb module defines ``register(subparsers)`` (adding its parser and
+setting ``func``); verbs are imported lazily so that ``simulate`` never loads
+rclpy. Any :class:`CommandError`, model or simulation error ends the command
+with one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .model.params import ArmParams, Gains, ModelError
+from .model import gains as gainlib
+
+VERBS = {
+    "simulate": "simulate",
+    "equilibria": "equilibria",
+    "cycle": "cycle",
+    "reproduce": "reproduce",
+    "experiment": "experiment",
+    "analyze-bag": "analyze_bag",
+    "param": "param",
+    "demo": "demo",
+}
+EXIT_USAGE = 2
+
+
+class CommandError(RuntimeError):
+    """A user-facing failure; its message is printed as one line."""
+
+
+def add_gain_options(parser: argparse.ArgumentParser) -> None:
+    """--gains N1 N2 L1 L2, or --controller-poles RE IM --observer-poles RE IM."""
+    group = parser.add_argument_group("gains (one form)")
+    group.add_argument("--gains", nargs=4, type=float, metavar=("N1", "N2", "L1", "L2"),
+                       help="controller gain N and observer gain L")
+    group.add_argument("--controller-poles", nargs=2, type=float, metavar=("RE", "IM"),
+                       help="controller pole pair RE +- IM i")
+    group.add_argument("--observer-poles", nargs=2, type=float, metavar=("RE", "IM"),
+                       help="observer pole pair RE +- IM i")
+
+
+def gains_from_args(args, params: ArmParams) -> Gains:
+    """The gains selected by add_gain_options, checked for a stable linear loop."""
+    poles = (args.controller_poles, args.observer_poles)
+    if args.gains is not None:
+        if any(p is not None for p in poles):
+            raise CommandError("give either --gains or --controller-poles/--observer-poles, not both")
+        gains = Gains.from_array(args.gains)
+    elif all(p is not None for p in poles):
+        gains = gainlib.gains_from_poles(*poles, params)
+    else:
+        raise CommandError("gains missing: give --gains N1 N2 L1 L2 or both "
+                           "--controller-poles RE IM and --observer-poles RE IM")
+    gainlib.check_stable(gains, params)
+    return gains
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="friction-arm",
+        description="Observer-based control of a rotating arm with friction.")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    for module in VERBS.values():
+        importlib.import_module(f"{__package__}.commands.{module}").register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args) or 0
+    except (CommandError, ModelError) as err:
+        print(f"friction-arm {args.verb}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except RuntimeError as err:  # SimulationError and friends: still one line
+        print(f"friction-arm {args.verb}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The verbs of the friction-arm command, one module each."""

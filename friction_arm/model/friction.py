@@ -1,0 +1,120 @@
+"""The switch friction law (Leine) with its Stribeck curve: the one place it lives.
+
+The same law serves the arm and the compensation: the arm's friction is
+``switch_friction(x2, u)``, the controller's estimate ``switch_friction(xhat2, ubar)``
+(the switch model with ubar in the role of u). All functions are compiled scalar
+kernels that plain Python may call too. ``p`` is ``ArmParams.as_array()``:
+[J, D, Fc, Fs, vs, eta].
+
+The law has five smooth branches, the *modes* of one friction element:
+
+    SLIP_NEG  v < -eta            f = -g(v)
+    STICK     |v| <= eta, |w| <= Fs  f = w
+    SLIP_POS  v > eta             f = g(v)
+    BREAK_NEG |v| <= eta, w < -Fs    f = -Fs
+    BREAK_POS |v| <= eta, w > Fs     f = Fs
+
+Its four switching functions, in this order, are v - eta, v + eta, w - Fs, w + Fs;
+``REQUIRED_SIGN[mode]`` holds the sign each must keep in that mode (0: not watched).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+J, D, FC, FS, VS, ETA = range(6)
+SLIP_NEG, STICK, SLIP_POS, BREAK_NEG, BREAK_POS = range(5)
+N_MODES = 5
+N_GUARDS = 4
+MODE_NAMES = ("slip-", "stick", "slip+", "break-", "break+")
+GUARD_NAMES = ("v=+eta", "v=-eta", "w=+Fs", "w=-Fs")
+
+REQUIRED_SIGN = np.array([
+    [0, -1, 0, 0],      # SLIP_NEG: v + eta < 0
+    [-1, 1, -1, 1],     # STICK
+    [1, 0, 0, 0],       # SLIP_POS: v - eta > 0
+    [-1, 1, 0, -1],     # BREAK_NEG: in the band, w + Fs < 0
+    [-1, 1, 1, 0],      # BREAK_POS: in the band, w - Fs > 0
+], dtype=np.int8)
+
+
+@njit(cache=True)
+def stribeck(v, p):
+    """g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s]."""
+    return p[FC] + (p[FS] - p[FC]) * math.exp(-(v / p[VS]) ** 2)
+
+
+@njit(cache=True)
+def stribeck_slope(v, p):
+    """dg/dv [N m s/rad]."""
+    return -2.0 * v / p[VS] ** 2 * (p[FS] - p[FC]) * math.exp(-(v / p[VS]) ** 2)
+
+
+@njit(cache=True)
+def mode_of(v, w, p):
+    """The branch of the law at velocity v and input torque w (boundaries count as inside the band)."""
+    if v > p[ETA]:
+        return SLIP_POS
+    if v < -p[ETA]:
+        return SLIP_NEG
+    if w > p[FS]:
+        return BREAK_POS
+    if w < -p[FS]:
+        return BREAK_NEG
+    return STICK
+
+
+@njit(cache=True)
+def branch(mode, v, w, p):
+    """Friction torque [N m] of one branch, extended smoothly beyond its region."""
+    if mode == SLIP_POS:
+        return stribeck(v, p)
+    if mode == SLIP_NEG:
+        return -stribeck(v, p)
+    if mode == STICK:
+        return w
+    if mode == BREAK_POS:
+        return p[FS]
+    return -p[FS]
+
+
+@njit(cache=True)
+def branch_slopes(mode, v, p):
+    """(df/dv, df/dw) of one branch."""
+    if mode == SLIP_POS:
+        return stribeck_slope(v, p), 0.0
+    if mode == SLIP_NEG:
+        return -stribeck_slope(v, p), 0.0
+    if mode == STICK:
+        return 0.0, 1.0
+    return 0.0, 0.0
+
+
+@njit(cache=True)
+def switch_friction(v, w, p):
+    """The switch model f(v, w) [N m]: the branch that the state selects."""
+    return branch(mode_of(v, w, p), v, w, p)
+
+
+@njit(cache=True)
+def guard_values(v, w, p, out):
+    """Write the four switching functions at (v, w) into out[0:4]."""
+    out[0] = v - p[ETA]
+    out[1] = v + p[ETA]
+    out[2] = w - p[FS]
+    out[3] = w + p[FS]
+
+
+@njit(cache=True)
+def mode_from_signs(signs):
+    """Branch from the signs of the four switching functions (0 counts as inside)."""
+    if signs[0] > 0:
+        return SLIP_POS
+    if signs[1] < 0:
+        return SLIP_NEG
+    if signs[2] > 0:
+        return BREAK_POS
+    if signs[3] < 0:
+        return BREAK_NEG
+    return STICK

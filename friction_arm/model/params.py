@@ -1,0 +1,110 @@
+"""Arm parameters and controller gains, validated.
+
+Units are SI throughout: J in kg m^2, D in N m s/rad, Fc and Fs in N m,
+vs and eta in rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+
+class ModelError(ValueError):
+    """A parameter or gain set that cannot describe the arm or a stable loop."""
+
+
+def _finite(name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ModelError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ModelError(f"{name} must be finite, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Rotating arm with switch-model friction (defaults: the source study).
+
+    J: inertia [kg m^2]; D: viscous coefficient [N m s/rad]; Fc: Coulomb
+    level [N m]; Fs: static (break-away) level [N m]; vs: Stribeck velocity
+    [rad/s]; eta: half width of the stick band |x2| <= eta [rad/s].
+    """
+
+    J: float = 0.0260
+    D: float = 0.0710
+    Fc: float = 0.4195
+    Fs: float = 0.5005
+    vs: float = 0.15
+    eta: float = 1.0e-5
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _finite(f.name, getattr(self, f.name)))
+        if self.J <= 0:
+            raise ModelError(f"J must be positive, got {self.J}")
+        if self.D < 0:
+            raise ModelError(f"D must be non-negative, got {self.D}")
+        if not (self.Fs >= self.Fc > 0):
+            raise ModelError(f"need Fs >= Fc > 0, got Fs={self.Fs}, Fc={self.Fc}")
+        if self.vs <= 0:
+            raise ModelError(f"vs must be positive, got {self.vs}")
+        if self.eta <= 0:
+            raise ModelError(f"eta must be positive, got {self.eta}")
+
+    @classmethod
+    def from_mapping(cls, mapping) -> "ArmParams":
+        """Build from a dict such as the ``model`` block of a config; unknown keys fail."""
+        if mapping is None:
+            return cls()
+        if not isinstance(mapping, dict):
+            raise ModelError(f"model must be a mapping, got {type(mapping).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ModelError(f"unknown model parameter(s): {', '.join(unknown)}")
+        return cls(**mapping)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def as_array(self) -> np.ndarray:
+        """[J, D, Fc, Fs, vs, eta], the layout the compiled kernels read."""
+        return np.array([self.J, self.D, self.Fc, self.Fs, self.vs, self.eta])
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gain N = [n1, n2] and observer gain L = [l1, l2] (ubar = N xhat)."""
+
+    N: tuple[float, float]
+    L: tuple[float, float]
+
+    def __post_init__(self):
+        for name in ("N", "L"):
+            value = getattr(self, name)
+            try:
+                items = tuple(value)
+            except TypeError:
+                raise ModelError(f"{name} must be a pair of numbers, got {value!r}") from None
+            if len(items) != 2:
+                raise ModelError(f"{name} must have 2 entries, got {len(items)}")
+            object.__setattr__(
+                self, name, tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+            )
+
+    @classmethod
+    def from_array(cls, values) -> "Gains":
+        """From [n1, n2, l1, l2]."""
+        values = list(values)
+        if len(values) != 4:
+            raise ModelError(f"gains need 4 numbers n1 n2 l1 l2, got {len(values)}")
+        return cls(N=values[:2], L=values[2:])
+
+    def as_array(self) -> np.ndarray:
+        """[n1, n2, l1, l2]."""
+        return np.array([*self.N, *self.L])

@@ -1,0 +1,73 @@
+"""The arm on its own: J dx2/dt = u - D x2 - f(x2, u), dx1/dt = x2.
+
+State x = [x1 (rad), x2 (rad/s)], shape (2,). Used with the torque u held
+constant (one controller sample), ``p`` is ``plant_parameters(params, u)``:
+[J, D, Fc, Fs, vs, eta, u]. The mode is the friction branch of
+:mod:`friction_arm.model.friction`.
+"""
+
+import numpy as np
+from numba import njit
+
+from . import friction
+from .friction import D, J
+
+U = 6
+N_STATES = 2
+N_MODES = friction.N_MODES
+N_GUARDS = friction.N_GUARDS
+REQUIRED_SIGN = friction.REQUIRED_SIGN
+
+
+def plant_parameters(params, u: float) -> np.ndarray:
+    """Kernel parameter array for ArmParams ``params`` and held torque u [N m]."""
+    return np.append(params.as_array(), float(u))
+
+
+@njit(cache=True)
+def acceleration(mode, x2, u, p):
+    """dx2/dt [rad/s^2] in friction branch ``mode`` under torque u."""
+    return (u - p[D] * x2 - friction.branch(mode, x2, u, p)) / p[J]
+
+
+@njit(cache=True)
+def acceleration_slopes(mode, x2, p):
+    """(d accel/d x2, d accel/d u) in branch ``mode``."""
+    df_dv, df_dw = friction.branch_slopes(mode, x2, p)
+    return -(p[D] + df_dv) / p[J], (1.0 - df_dw) / p[J]
+
+
+@njit(cache=True)
+def rhs(mode, x, p, out):
+    out[0] = x[1]
+    out[1] = acceleration(mode, x[1], p[U], p)
+
+
+@njit(cache=True)
+def jac(mode, x, p, out):
+    out[:, :] = 0.0
+    out[0, 1] = 1.0
+    out[1, 1] = acceleration_slopes(mode, x[1], p)[0]
+
+
+@njit(cache=True)
+def guards(mode, x, p, out):
+    friction.guard_values(x[1], p[U], p, out)
+
+
+@njit(cache=True)
+def guard_grad(mode, x, p, k, out):
+    out[:] = 0.0
+    if k < 2:
+        out[1] = 1.0
+
+
+@njit(cache=True)
+def classify(x, p, k, sign):
+    """Mode at x; guard k (or none for k < 0) is taken to have the given sign."""
+    g = np.empty(4)
+    friction.guard_values(x[1], p[U], p, g)
+    s = np.sign(g)
+    if k >= 0:
+        s[k] = sign
+    return friction.mode_from_signs(s)

@@ -1,0 +1,387 @@
+"""Event-driven Dormand-Prince 5(4) integration of a piecewise-smooth system.
+
+Each smooth mode is integrated with error control (rtol, atol) and a
+continuous extension; after every accepted step the switching functions
+watched in the current mode are checked, and the first one that left its
+required sign is located on the continuous extension by the Illinois
+method, the state is recomputed at that time by a Runge-Kutta step of
+exactly that length, the new mode is classified, and integration restarts.
+With ``variational`` the fundamental solution Phi (n x n, row-major after
+the n states) is integrated alongside and jumps by the saltation matrix
+
+    S = I + (F+ - F-) n^T / (n^T F-)
+
+at every switch. Systems are selected by number (``LOOP``, ``PLANT``) rather
+than passed as functions, so that numba can cache the compiled kernel.
+
+The tableau is scipy's: :class:`scipy.integrate.RK45` (coefficients only).
+"""
+
+import numpy as np
+from numba import njit
+from scipy.integrate import RK45
+
+from ..model import loop, plant
+
+LOOP, PLANT = 0, 1
+OK, TOO_MANY_EVENTS, STEP_TOO_SMALL, STUCK_AT_SWITCH, NOT_FINITE = range(5)
+STATUS_MESSAGES = (
+    "ok",
+    "too many switching events",
+    "step size fell below the floating-point resolution",
+    "repeated switching at one instant (no consistent mode)",
+    "the state became NaN or infinite",
+)
+
+_A = np.ascontiguousarray(RK45.A, dtype=np.float64)
+_B = np.ascontiguousarray(RK45.B, dtype=np.float64)
+_C = np.ascontiguousarray(RK45.C, dtype=np.float64)
+_E = np.ascontiguousarray(RK45.E, dtype=np.float64)
+_P = np.ascontiguousarray(RK45.P, dtype=np.float64)
+_STAGES = 6
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+_ERR_EXP = -1.0 / (RK45.error_estimator_order + 1)
+_MAX_SAME_INSTANT = 16
+
+
+@njit(cache=True)
+def _rhs(system, mode, x, p, out):
+    if system == LOOP:
+        loop.rhs(mode, x, p, out)
+    else:
+        plant.rhs(mode, x, p, out)
+
+
+@njit(cache=True)
+def _jac(system, mode, x, p, out):
+    if system == LOOP:
+        loop.jac(mode, x, p, out)
+    else:
+        plant.jac(mode, x, p, out)
+
+
+@njit(cache=True)
+def _guards(system, mode, x, p, out):
+    if system == LOOP:
+        loop.guards(mode, x, p, out)
+    else:
+        plant.guards(mode, x, p, out)
+
+
+@njit(cache=True)
+def _guard_grad(system, mode, x, p, k, out):
+    if system == LOOP:
+        loop.guard_grad(mode, x, p, k, out)
+    else:
+        plant.guard_grad(mode, x, p, k, out)
+
+
+@njit(cache=True)
+def _classify(system, x, p, k, sign):
+    if system == LOOP:
+        return loop.classify(x, p, k, sign)
+    return plant.classify(x, p, k, sign)
+
+
+@njit(cache=True)
+def _field(system, mode, y, p, n, variational, out):
+    """Derivative of [x, vec(Phi)] in ``mode``."""
+    _rhs(system, mode, y[:n], p, out[:n])
+    if variational:
+        jm = np.empty((n, n))
+        _jac(system, mode, y[:n], p, jm)
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += jm[i, k] * y[n + k * n + j]
+                out[n + i * n + j] = acc
+
+
+@njit(cache=True)
+def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new):
+    """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages."""
+    m = y.size
+    K[0, :] = f
+    tmp = np.empty(m)
+    for s in range(1, _STAGES):
+        for i in range(m):
+            acc = 0.0
+            for j in range(s):
+                acc += _A[s, j] * K[j, i]
+            tmp[i] = y[i] + h * acc
+        _field(system, mode, tmp, p, n, variational, K[s])
+    for i in range(m):
+        acc = 0.0
+        for j in range(_STAGES):
+            acc += _B[j] * K[j, i]
+        y_new[i] = y[i] + h * acc
+    _field(system, mode, y_new, p, n, variational, K[_STAGES])
+
+
+@njit(cache=True)
+def _error_norm(K, h, y, y_new, rtol, atol):
+    m = y.size
+    total = 0.0
+    for i in range(m):
+        err = 0.0
+        for j in range(_STAGES + 1):
+            err += K[j, i] * _E[j]
+        scale = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+        total += (h * err / scale) ** 2
+    return np.sqrt(total / m)
+
+
+@njit(cache=True)
+def _dense(y, K, h, theta, out):
+    """Continuous extension at t_old + theta h, 0 <= theta <= 1."""
+    m = y.size
+    for i in range(m):
+        acc = 0.0
+        for j in range(_STAGES + 1):
+            q = 0.0
+            power = theta
+            for r in range(4):
+                q += _P[j, r] * power
+                power *= theta
+            acc += K[j, i] * q
+        out[i] = y[i] + h * acc
+
+
+@njit(cache=True)
+def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
+    """Hairer's starting step, as scipy's select_initial_step."""
+    scale = atol + np.abs(y) * rtol
+    d0 = np.sqrt(np.mean((y / scale) ** 2))
+    d1 = np.sqrt(np.mean((f / scale) ** 2))
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, span)
+    y1 = y + h0 * f
+    f1 = np.empty(y.size)
+    _field(system, mode, y1, p, n, variational, f1)
+    d2 = np.sqrt(np.mean(((f1 - f) / scale) ** 2)) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (-_ERR_EXP)
+    return min(100 * h0, h1, span)
+
+
+@njit(cache=True)
+def _guard_at(system, mode, k, y, K, h, theta, p, n, g, x):
+    _dense(y, K, h, theta, x)
+    _guards(system, mode, x[:n], p, g)
+    return g[k]
+
+
+@njit(cache=True)
+def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
+    """Fraction theta in (0, theta_end] of the step where guard k leaves sign ``req``."""
+    a, b = 0.0, theta_end
+    fa = _guard_at(system, mode, k, y, K, h, a, p, n, g, x) * req
+    fb = _guard_at(system, mode, k, y, K, h, b, p, n, g, x) * req
+    if fa <= 0.0:
+        fa = 1e-300
+    side = 0
+    for _ in range(200):
+        if (b - a) * abs(h) <= 1e-15 * max(1.0, abs(h)):
+            break
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        fc = _guard_at(system, mode, k, y, K, h, c, p, n, g, x) * req
+        if fc > 0.0:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        elif fc < 0.0:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            return c
+    return b
+
+
+@njit(cache=True)
+def _grow(arr, size):
+    new = np.empty((max(2 * arr.shape[0], size),) + arr.shape[1:])
+    new[: arr.shape[0]] = arr
+    return new
+
+
+@njit(cache=True)
+def _saltation(system, mode_old, mode_new, k, y, p, n):
+    """Saltation matrix across guard k at state y[:n], shape (n, n)."""
+    f_minus = np.empty(n)
+    f_plus = np.empty(n)
+    grad = np.empty(n)
+    _rhs(system, mode_old, y[:n], p, f_minus)
+    _rhs(system, mode_new, y[:n], p, f_plus)
+    _guard_grad(system, mode_old, y[:n], p, k, grad)
+    s = np.eye(n)
+    denom = np.dot(grad, f_minus)
+    if denom != 0.0:
+        for i in range(n):
+            for j in range(n):
+                s[i, j] += (f_plus[i] - f_minus[i]) * grad[j] / denom
+    return s
+
+
+@njit(cache=True)
+def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational,
+              record, max_events, marker):
+    """Integrate from (t0, x0) in ``mode0`` to t_end.
+
+    Returns (status, t, y, mode, ts, xs, ev_t, ev_k, ev_from, ev_to, mk_t, mk_x,
+    n_steps): y is [x, vec(Phi)] at the final time; ts, xs the accepted step
+    points and event points (when ``record``); ev_* the switching events
+    (time, switching function, mode before, mode after); mk_* the zero
+    crossings of component ``marker`` (none if marker < 0).
+    """
+    n = x0.size
+    m = n + n * n if variational else n
+    y = np.empty(m)
+    y[:n] = x0
+    if variational:
+        y[n:] = np.eye(n).ravel()
+    mode = mode0
+    t = t0
+    K = np.empty((_STAGES + 1, m))
+    f = np.empty(m)
+    y_new = np.empty(m)
+    x = np.empty(m)
+    g = np.empty(required.shape[1])
+    g_end = np.empty(required.shape[1])
+    cap = 1024 if record else 1
+    ts = np.empty(cap)
+    xs = np.empty((cap, n))
+    n_rec = 0
+    ev_t = np.empty(64)
+    ev_i = np.empty((64, 3), dtype=np.int64)
+    n_ev = 0
+    mk_t = np.empty(64)
+    mk_x = np.empty((64, n))
+    n_mk = 0
+    if record:
+        ts[0] = t
+        xs[0] = y[:n]
+        n_rec = 1
+    status = OK
+    n_steps = 0
+    same_instant = 0
+    _field(system, mode, y, p, n, variational, f)
+    h = _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, t_end - t) if t_end > t else 0.0
+    while t < t_end:
+        rejected = False
+        while True:
+            min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+            if h < min_step:
+                status = STEP_TOO_SMALL
+                break
+            t_new = t + h
+            if t_new >= t_end:
+                t_new = t_end
+            h = t_new - t
+            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new)
+            err = _error_norm(K, h, y, y_new, rtol, atol)
+            if not np.isfinite(err):
+                err = 1e10
+            if err < 1.0:
+                factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err ** _ERR_EXP)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_next = h * factor
+                break
+            h *= max(_MIN_FACTOR, _SAFETY * err ** _ERR_EXP)
+            rejected = True
+        if status != OK:
+            break
+        n_steps += 1
+        # the earliest switching function that left its required sign
+        _guards(system, mode, y_new[:n], p, g_end)
+        k_hit = -1
+        theta_hit = 1.0
+        for k in range(g.size):
+            req = required[mode, k]
+            if req != 0 and g_end[k] * req < 0.0:
+                theta = _locate(system, mode, k, req, y, K, h, theta_hit, p, n, g, x)
+                if k_hit < 0 or theta < theta_hit:
+                    k_hit, theta_hit = k, theta
+        # zero crossings of the marker component within the part of the step kept
+        if marker >= 0:
+            if k_hit >= 0:
+                _dense(y, K, h, theta_hit, x)
+                end_value = x[marker]
+            else:
+                end_value = y_new[marker]
+            if (y[marker] > 0.0) != (end_value > 0.0):
+                a, b = 0.0, theta_hit
+                fa = y[marker]
+                for _ in range(100):
+                    c = 0.5 * (a + b)
+                    _dense(y, K, h, c, x)
+                    if (x[marker] > 0.0) == (fa > 0.0):
+                        a = c
+                    else:
+                        b = c
+                    if (b - a) * h <= 1e-15 * max(1.0, abs(t)):
+                        break
+                if n_mk == mk_t.size:
+                    mk_t = _grow(mk_t, n_mk + 1)
+                    mk_x = _grow(mk_x, n_mk + 1)
+                _dense(y, K, h, b, x)
+                mk_t[n_mk] = t + b * h
+                mk_x[n_mk] = x[:n]
+                n_mk += 1
+        if k_hit >= 0:
+            h_event = theta_hit * h
+            if h_event > 0.0:
+                _rk_step(system, mode, t, y, f, h_event, p, n, variational, K, y_new)
+                t_new = t + h_event
+                same_instant = 0
+            else:
+                y_new[:] = y
+                t_new = t
+                same_instant += 1
+            new_mode = _classify(system, y_new[:n], p, k_hit, -required[mode, k_hit])
+            if variational:
+                s = _saltation(system, mode, new_mode, k_hit, y_new, p, n)
+                phi = y_new[n:].copy().reshape((n, n))
+                y_new[n:] = (s @ phi).ravel()
+            if n_ev == ev_t.size:
+                ev_t = _grow(ev_t, n_ev + 1)
+                new_i = np.empty((2 * ev_i.shape[0], 3), dtype=np.int64)
+                new_i[: ev_i.shape[0]] = ev_i
+                ev_i = new_i
+            ev_t[n_ev] = t_new
+            ev_i[n_ev, 0] = k_hit
+            ev_i[n_ev, 1] = mode
+            ev_i[n_ev, 2] = new_mode
+            n_ev += 1
+            if new_mode == mode or same_instant > _MAX_SAME_INSTANT:
+                status = STUCK_AT_SWITCH
+            mode = new_mode
+            h_next = max(min(h_next, h), 1e-3 * h)
+        t = t_new
+        y[:] = y_new
+        if not np.all(np.isfinite(y)):
+            status = NOT_FINITE
+        if record:
+            if n_rec == ts.size:
+                ts = _grow(ts, n_rec + 1)
+                xs = _grow(xs, n_rec + 1)
+            ts[n_rec] = t
+            xs[n_rec] = y[:n]
+            n_rec += 1
+        if status != OK:
+            break
+        if n_ev > max_events:
+            status = TOO_MANY_EVENTS
+            break
+        _field(system, mode, y, p, n, variational, f)
+        h = h_next
+    return (status, t, y, mode, ts[:n_rec], xs[:n_rec], ev_t[:n_ev], ev_i[:n_ev],
+            mk_t[:n_mk], mk_x[:n_mk], n_steps)

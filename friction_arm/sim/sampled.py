@@ -1,0 +1,59 @@
+"""The arm stepped one controller sample at a time, torque held over the sample."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import friction, plant
+from ..model.params import ArmParams, ModelError
+from . import integrator
+from .hybrid import DEFAULT_TOL, SimulationError
+
+
+class PlantStepper:
+    """Exact hybrid integration of the arm between samples.
+
+    ``x`` is [x1 (rad), x2 (rad/s)]; ``step(u, dt)`` advances it by dt seconds
+    under the constant torque u [N m] and returns the new state. The friction
+    branch is carried from sample to sample, so a slip phase that ends
+    exactly on a sample boundary is not mistaken for stick.
+    """
+
+    def __init__(self, params: ArmParams, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (2,) or not np.all(np.isfinite(x0)):
+            raise ModelError(f"plant state must be two finite numbers [x1, x2], got {x0.tolist()}")
+        self.params = params
+        self.tol = tol
+        self.x = x0.copy()
+        self.t = 0.0
+        self._p = plant.plant_parameters(params, 0.0)
+        self._mode = -1
+        self.n_events = 0
+
+    def _start_mode(self) -> int:
+        """Branch at the sample start: slip continues, inside the band the new torque decides."""
+        if self._mode == friction.SLIP_POS:
+            return plant.classify(self.x, self._p, 0, 1.0)
+        if self._mode == friction.SLIP_NEG:
+            return plant.classify(self.x, self._p, 1, -1.0)
+        return plant.classify(self.x, self._p, -1, 0.0)
+
+    def step(self, u: float, dt: float) -> np.ndarray:
+        """Advance by dt [s] under torque u [N m]; returns a copy of [x1, x2]."""
+        if not np.isfinite(u):
+            raise ModelError(f"torque must be finite, got {u}")
+        if not dt > 0:
+            raise ModelError(f"sample time must be positive, got {dt}")
+        self._p[plant.U] = u
+        out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
+                                   self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
+                                   False, False, 10_000, -1)
+        if out[0] != integrator.OK:
+            raise SimulationError(f"plant step at t = {self.t:.6g} s failed: "
+                                  f"{integrator.STATUS_MESSAGES[out[0]]}")
+        self.x = out[2][:2].copy()
+        self._mode = int(out[3])
+        self.n_events += out[6].size
+        self.t += dt
+        return self.x.copy()
