@@ -60,6 +60,16 @@ class Trajectory:
         return self.xi[-1]
 
 
+@dataclass(frozen=True)
+class Flow:
+    """The flow map at one point: state (4,), Jacobian (4, 4) or None, final mode, events."""
+
+    xi: np.ndarray
+    jacobian: np.ndarray | None
+    mode: int
+    events: Events
+
+
 def _check_state(xi0) -> np.ndarray:
     xi0 = np.asarray(xi0, dtype=float)
     if xi0.shape != (4,):
@@ -69,14 +79,14 @@ def _check_state(xi0) -> np.ndarray:
     return xi0
 
 
-def _run(p, xi0, t_end, tol, variational, record, mode=None):
-    if not (np.isfinite(t_end) and t_end >= 0):
-        raise ModelError(f"end time must be a non-negative finite number, got {t_end}")
+def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
+    if not (np.isfinite(t_end) and t_end >= t0):
+        raise ModelError(f"end time must be a finite number >= the start time {t0:g} s, got {t_end}")
     if not (np.isfinite(tol) and 0 < tol < 1e-2):
         raise ModelError(f"tolerance must be in (0, 1e-2), got {tol}")
     if mode is None:
         mode = loop.classify(xi0, p, -1, 0.0)
-    out = integrator.integrate(integrator.LOOP, xi0, mode, 0.0, float(t_end), p,
+    out = integrator.integrate(integrator.LOOP, xi0, mode, float(t0), float(t_end), p,
                                loop.REQUIRED_SIGN, tol, tol, variational, record,
                                MAX_EVENTS, 1)
     status = out[0]
@@ -87,27 +97,53 @@ def _run(p, xi0, t_end, tol, variational, record, mode=None):
 
 
 def simulate(params: ArmParams, gains: Gains, xi0, t_end: float,
-             tol: float = DEFAULT_TOL) -> Trajectory:
-    """Simulate the loop from xi0 = [x1, x2, xhat1, xhat2] over [0, t_end] s.
+             tol: float = DEFAULT_TOL, *, t0: float = 0.0,
+             mode: int | None = None) -> Trajectory:
+    """Simulate the loop from xi0 = [x1, x2, xhat1, xhat2] over [t0, t_end] s.
 
     tol is both the relative and the absolute tolerance of each smooth
     segment; switching events are located to the same tolerance.
+    To continue a run, pass its ``final_state``, its end time as ``t0`` and
+    its ``mode`` (xi0 may lie on a switching surface, where classifying it
+    anew could pick the wrong side); :func:`concatenate` joins the pieces.
     """
     xi0 = _check_state(xi0)
     p = loop.loop_parameters(params, gains)
-    _, _, _, mode, ts, xs, ev_t, ev_i, mk_t, mk_x, n_steps = _run(p, xi0, t_end, tol, False, True)
+    _, _, _, mode, ts, xs, ev_t, ev_i, mk_t, mk_x, n_steps = _run(
+        p, xi0, t_end, tol, integrator.STATE_ONLY, True, mode, t0)
     events = Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2])
     return Trajectory(ts, xs, events, mk_t, mk_x, int(mode), int(n_steps))
 
 
-def flow(params: ArmParams, gains: Gains, xi0, T: float, tol: float = DEFAULT_TOL,
-         mode: int | None = None):
-    """The flow map and its Jacobian: (xi(T), Phi(T) of shape (4, 4), Events).
+def concatenate(parts) -> Trajectory:
+    """One Trajectory from consecutive runs, each starting where the previous one ended."""
+    parts = list(parts)
+    if not parts:
+        raise ValueError("nothing to concatenate")
+    first = parts[0]
+    t = [first.t] + [part.t[1:] for part in parts[1:]]
+    xi = [first.xi] + [part.xi[1:] for part in parts[1:]]
+    events = Events(*(np.concatenate([getattr(part.events, name) for part in parts])
+                      for name in ("t", "surface", "before", "after")))
+    return Trajectory(np.concatenate(t), np.concatenate(xi), events,
+                      np.concatenate([part.extrema_t for part in parts]),
+                      np.concatenate([part.extrema_xi for part in parts]),
+                      parts[-1].mode, sum(part.n_steps for part in parts))
 
-    Phi includes the saltation jumps at every switch, so Phi(T) is the
-    monodromy matrix when xi0 lies on a cycle of period T.
+
+def flow(params: ArmParams, gains: Gains, xi0, T: float, tol: float = DEFAULT_TOL,
+         mode: int | None = None, variational: int = integrator.WITH_JACOBIAN) -> Flow:
+    """The flow map xi0 -> xi(T) and its Jacobian.
+
+    With ``variational=WITH_JACOBIAN`` (the default) the Jacobian includes the
+    saltation jumps at every switch, so it is the monodromy matrix when xi0
+    lies on a cycle of period T; STATE_ONLY skips it (jacobian None).
+    ``mode`` is the starting mode when xi0 lies on a switching surface (else
+    it is classified).
     """
     xi0 = _check_state(xi0)
     p = loop.loop_parameters(params, gains)
-    _, _, y, _, _, _, ev_t, ev_i, _, _, _ = _run(p, xi0, T, tol, True, False, mode)
-    return y[:4].copy(), y[4:].reshape(4, 4).copy(), Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2])
+    _, _, y, mode_end, _, _, ev_t, ev_i, _, _, _ = _run(p, xi0, T, tol, variational, False, mode)
+    jacobian = y[4:].reshape(4, 4).copy() if variational != integrator.STATE_ONLY else None
+    return Flow(y[:4].copy(), jacobian, int(mode_end),
+                Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2]))

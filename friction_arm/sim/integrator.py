@@ -24,6 +24,9 @@ from scipy.integrate import RK45
 from ..model import loop, plant
 
 LOOP, PLANT = 0, 1
+# what is integrated besides the state: nothing, Phi with saltation jumps, or
+# Phi without them (wrong at switches; kept to show why the jumps matter)
+STATE_ONLY, WITH_JACOBIAN, WITHOUT_SALTATION = 0, 1, 2
 OK, TOO_MANY_EVENTS, STEP_TOO_SMALL, STUCK_AT_SWITCH, NOT_FINITE = range(5)
 STATUS_MESSAGES = (
     "ok",
@@ -120,8 +123,8 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new):
 
 
 @njit(cache=True)
-def _error_norm(K, h, y, y_new, rtol, atol):
-    m = y.size
+def _error_norm(K, h, y, y_new, rtol, atol, m):
+    """RMS of the scaled error estimate over the first m components."""
     total = 0.0
     for i in range(m):
         err = 0.0
@@ -151,15 +154,15 @@ def _dense(y, K, h, theta, out):
 @njit(cache=True)
 def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
     """Hairer's starting step, as scipy's select_initial_step."""
-    scale = atol + np.abs(y) * rtol
-    d0 = np.sqrt(np.mean((y / scale) ** 2))
-    d1 = np.sqrt(np.mean((f / scale) ** 2))
+    scale = atol + np.abs(y[:n]) * rtol
+    d0 = np.sqrt(np.mean((y[:n] / scale) ** 2))
+    d1 = np.sqrt(np.mean((f[:n] / scale) ** 2))
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, span)
     y1 = y + h0 * f
     f1 = np.empty(y.size)
     _field(system, mode, y1, p, n, variational, f1)
-    d2 = np.sqrt(np.mean(((f1 - f) / scale) ** 2)) / h0
+    d2 = np.sqrt(np.mean(((f1[:n] - f[:n]) / scale) ** 2)) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
@@ -206,6 +209,42 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
 
 
 @njit(cache=True)
+def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g):
+    """Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
+
+    The continuous extension is only 4th order, so its root can sit on the
+    wrong side of a narrow band; here each trial point is a full step from
+    (t, y), starting from the extension's root theta0; fb < 0 is the signed
+    value at the end of the whole step. On return y_out holds the state at
+    the event and K the stages of that step.
+    """
+    a, b = 0.0, 1.0
+    fa = 1e-300
+    c = theta0
+    side = 0
+    for _ in range(60):
+        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out)
+        _guards(system, mode, y_out[:n], p, g)
+        fc = g[k] * req
+        if abs(fc) <= 1e-3 * atol or (b - a) * abs(h) <= 1e-15 * max(1.0, abs(t)):
+            return c
+        if fc > 0.0:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+    return c
+
+
+@njit(cache=True)
 def _grow(arr, size):
     new = np.empty((max(2 * arr.shape[0], size),) + arr.shape[1:])
     new[: arr.shape[0]] = arr
@@ -234,6 +273,9 @@ def _saltation(system, mode_old, mode_new, k, y, p, n):
 def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational,
               record, max_events, marker):
     """Integrate from (t0, x0) in ``mode0`` to t_end.
+
+    ``variational`` is STATE_ONLY, WITH_JACOBIAN or WITHOUT_SALTATION (an int);
+    the error is controlled on the n states only, Phi follows on the same steps.
 
     Returns (status, t, y, mode, ts, xs, ev_t, ev_k, ev_from, ev_to, mk_t, mk_x,
     n_steps): y is [x, vec(Phi)] at the final time; ts, xs the accepted step
@@ -286,7 +328,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 t_new = t_end
             h = t_new - t
             _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new)
-            err = _error_norm(K, h, y, y_new, rtol, atol)
+            err = _error_norm(K, h, y, y_new, rtol, atol, n)
             if not np.isfinite(err):
                 err = 1e10
             if err < 1.0:
@@ -337,17 +379,18 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 mk_x[n_mk] = x[:n]
                 n_mk += 1
         if k_hit >= 0:
-            h_event = theta_hit * h
-            if h_event > 0.0:
-                _rk_step(system, mode, t, y, f, h_event, p, n, variational, K, y_new)
-                t_new = t + h_event
+            if theta_hit > 0.0:
+                req = required[mode, k_hit]
+                theta_hit = _refine(system, mode, k_hit, req, t, y, f, h, theta_hit,
+                                    g_end[k_hit] * req, p, n, variational, atol, K, y_new, g)
+                t_new = t + theta_hit * h
                 same_instant = 0
             else:
                 y_new[:] = y
                 t_new = t
                 same_instant += 1
             new_mode = _classify(system, y_new[:n], p, k_hit, -required[mode, k_hit])
-            if variational:
+            if variational == WITH_JACOBIAN:
                 s = _saltation(system, mode, new_mode, k_hit, y_new, p, n)
                 phi = y_new[n:].copy().reshape((n, n))
                 y_new[n:] = (s @ phi).ravel()

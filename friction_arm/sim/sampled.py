@@ -48,7 +48,7 @@ class PlantStepper:
         self._p[plant.U] = u
         out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
                                    self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
-                                   False, False, 10_000, -1)
+                                   integrator.STATE_ONLY, False, 10_000, -1)
         if out[0] != integrator.OK:
             raise SimulationError(f"plant step at t = {self.t:.6g} s failed: "
                                   f"{integrator.STATUS_MESSAGES[out[0]]}")

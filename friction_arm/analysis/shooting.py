@@ -1,0 +1,219 @@
+"""Limit cycles by single shooting, with Floquet multipliers.
+
+A cycle is a solution (xi0, T) of phi_T(xi0) = xi0. Newton's method on
+
+    [ M - I     f(phi_T(xi0)) ] [dxi]   [ xi0 - phi_T(xi0) ]
+    [ f(xi0)^T        0       ] [dT ] = [        0         ]
+
+uses M = d phi_T / d xi0 from the variational equations, with the saltation
+jumps at every switch (:func:`friction_arm.sim.hybrid.flow`). The last row is
+the phase condition: each correction is orthogonal to the flow, i.e. xi0 moves
+on the hyperplane through the current point normal to f. At convergence M is
+the monodromy matrix; its eigenvalues are the Floquet multipliers, one of
+which is the trivial 1 (eigenvector f(xi0)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import friction, loop
+from ..model.params import ArmParams, Gains
+from ..sim import integrator
+from ..sim.hybrid import DEFAULT_TOL, Events, SimulationError, flow, simulate
+
+NEWTON_TOL = 1e-7        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
+MAX_ITERATIONS = 40
+MIN_PERIOD_FRACTION = 0.05  # a period shrinking below this share of the guess is divergence
+SYMMETRY_TOL = 1e-6      # on |phi_{T/2}(xi0) + xi0| / max(1, |xi0|)
+STUDY_START = (3.1, 0.0, 3.0, 0.0)
+# starts tried in turn when no guess is given: the study's, then the arm
+# displaced (or pushed) with the observer at rest, which reaches the cycles that
+# coexist with stable equilibria
+SEARCH_STARTS = (STUDY_START, (0.05, 0.0, 0.0, 0.0), (0.3, 0.0, 0.0, 0.0),
+                 (0.0, 0.5, 0.0, 0.0), (0.02, 0.0, 0.0, 0.0))
+GUESS_TOL = 1e-6         # the guess simulation need not be exact: Newton finishes it
+GUESS_TIME = 30.0        # s of simulated time per start
+
+
+class ShootingError(RuntimeError):
+    """No cycle was found; the message says why."""
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A limit cycle of the loop.
+
+    state: (4,) a point on it (in a smooth mode, away from switches);
+    period [s]; amplitude: peak of x1 on the cycle [rad];
+    floquet_multipliers: (4,) complex, the trivial one first;
+    stable: every non-trivial multiplier inside the unit circle;
+    symmetric: xi(t + T/2) = -xi(t); stick_phases: arm stick phases per period;
+    newton_iterations, residual: how the solver converged.
+    """
+
+    state: np.ndarray
+    period: float
+    amplitude: float
+    floquet_multipliers: np.ndarray
+    stable: bool
+    symmetric: bool
+    stick_phases: int
+    newton_iterations: int
+    residual: float
+    events: Events
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (multipliers as [re, im] pairs, the trivial one first)."""
+        return {
+            "amplitude": self.amplitude,
+            "period": self.period,
+            "floquet_multipliers": [[float(m.real), float(m.imag)] for m in self.floquet_multipliers],
+            "stable": self.stable,
+            "symmetric": self.symmetric,
+            "stick_phases": self.stick_phases,
+            "newton_iterations": self.newton_iterations,
+            "residual": self.residual,
+            "state": [float(v) for v in self.state],
+        }
+
+
+def _field(p, mode, xi) -> np.ndarray:
+    out = np.empty(4)
+    loop.rhs(mode, xi, p, out)
+    return out
+
+
+def _scaled(vector, xi) -> float:
+    return float(np.linalg.norm(vector) / max(1.0, np.linalg.norm(xi)))
+
+
+def guess_from_simulation(params: ArmParams, gains: Gains, xi0=STUDY_START,
+                          t_end: float = GUESS_TIME, tol: float = GUESS_TOL):
+    """(xi0, T) on the settled tail of a simulation, or None if it settles at rest.
+
+    The period is the spacing of the last two maxima of x1; the point is taken
+    in the middle of the longest smooth stretch of the last period, so that
+    shooting starts away from every switching surface.
+    """
+    traj = simulate(params, gains, xi0, t_end, tol)
+    x1 = traj.extrema_xi[:, 0] if traj.extrema_t.size else np.empty(0)
+    if x1.size < 4:
+        return None
+    maxima = np.flatnonzero(x1 > np.mean(x1[-4:]))
+    if maxima.size < 2 or np.ptp(x1[-4:]) < 1e3 * params.eta:
+        return None
+    t_a, t_b = traj.extrema_t[maxima[-2]], traj.extrema_t[maxima[-1]]
+    return _smooth_point(traj, t_a, t_b), float(t_b - t_a)
+
+
+def search_guess(params: ArmParams, gains: Gains, starts=SEARCH_STARTS):
+    """The first oscillation that a simulation from one of ``starts`` settles on."""
+    for xi0 in starts:
+        guess = guess_from_simulation(params, gains, xi0)
+        if guess is not None:
+            return guess
+    raise ShootingError(f"every simulation from {len(starts)} starts settles at rest: "
+                        "no cycle to start from (give a guess)")
+
+
+def _smooth_point(traj, t_a: float, t_b: float) -> np.ndarray:
+    """The recorded state nearest the middle of the longest event-free stretch in [t_a, t_b]."""
+    ev = traj.events.t[(traj.events.t > t_a) & (traj.events.t < t_b)]
+    edges = np.concatenate(([t_a], ev, [t_b]))
+    k = int(np.argmax(np.diff(edges)))
+    middle = 0.5 * (edges[k] + edges[k + 1])
+    return traj.xi[int(np.argmin(np.abs(traj.t - middle)))].copy()
+
+
+def _newton(params, gains, xi, T, tol, variational):
+    """Newton iterations on (xi, T); returns (xi, T, flow at the solution, iterations, residual)."""
+    p = loop.loop_parameters(params, gains)
+    residual = np.inf
+    T_guess = T
+    for iteration in range(1, MAX_ITERATIONS + 1):
+        mode = loop.classify(xi, p, -1, 0.0)
+        f0 = _field(p, mode, xi)
+        if _scaled(f0, xi) < 1e3 * tol:
+            raise ShootingError("Newton converged to a point of rest, not a cycle")
+        fl = _jacobian_flow(params, gains, xi, T, tol, mode, variational)
+        r = fl.xi - xi
+        residual = _scaled(r, xi)
+        if residual < NEWTON_TOL:
+            return xi, T, fl, iteration - 1, residual
+        system = np.zeros((5, 5))
+        system[:4, :4] = fl.jacobian - np.eye(4)
+        system[:4, 4] = _field(p, fl.mode, fl.xi)
+        system[4, :4] = f0
+        try:
+            step = np.linalg.solve(system, np.concatenate((-r, [0.0])))
+        except np.linalg.LinAlgError:
+            raise ShootingError("singular shooting matrix (the guess is not near an isolated cycle)") from None
+        xi, T = xi + step[:4], T + step[4]
+        if not (np.all(np.isfinite(xi)) and np.isfinite(T)) or T <= MIN_PERIOD_FRACTION * T_guess:
+            raise ShootingError(f"Newton diverged (period {T:.4g} s from a guess of {T_guess:.4g} s) "
+                                f"after {iteration} iterations")
+    raise ShootingError(f"no convergence in {MAX_ITERATIONS} Newton iterations "
+                        f"(residual {residual:.2e} > {NEWTON_TOL:.0e})")
+
+
+def _jacobian_flow(params, gains, xi, T, tol, mode, variational):
+    """flow() with the variational Jacobian, or ``variational(params, gains, xi, T, tol, mode)``."""
+    try:
+        if variational is None:
+            return flow(params, gains, xi, T, tol, mode)
+        return variational(params, gains, xi, T, tol, mode)
+    except SimulationError as err:
+        raise ShootingError(f"the flow map failed: {err}") from None
+
+
+def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Eigenvalues of the monodromy matrix, the trivial one (eigenvector ~ direction) first."""
+    values, vectors = np.linalg.eig(monodromy)
+    unit = direction / np.linalg.norm(direction)
+    alignment = np.abs(unit @ vectors) / np.linalg.norm(vectors, axis=0)
+    k = int(np.argmax(alignment))
+    rest = np.delete(values, k)
+    return np.concatenate(([values[k]], rest[np.argsort(-np.abs(rest))]))
+
+
+def _peak(params, gains, xi, T, tol) -> tuple[float, Events]:
+    traj = simulate(params, gains, xi, T, tol)
+    candidates = np.concatenate((traj.xi[:, 0], traj.extrema_xi[:, 0]))
+    return float(candidates.max()), traj.events
+
+
+def _stick_phases(events: Events) -> int:
+    arm_after = events.after // loop.N_BRANCHES
+    arm_before = events.before // loop.N_BRANCHES
+    return int(np.sum((arm_after == friction.STICK) & (arm_before != friction.STICK)))
+
+
+def find_cycle(params: ArmParams, gains: Gains, guess=None, tol: float = DEFAULT_TOL,
+               variational=None) -> Cycle:
+    """The limit cycle near ``guess`` = (xi0 (4,), T [s]), else near a simulated one.
+
+    Without a guess, the loop is simulated from SEARCH_STARTS in turn and the
+    first settled oscillation seeds the shooting. ``variational`` replaces the
+    Jacobian of the flow map (a function like :func:`flow`; the benchmark
+    passes finite differences). Raises ShootingError when no cycle is found.
+    """
+    if guess is None:
+        guess = search_guess(params, gains)
+    xi, T = np.asarray(guess[0], dtype=float), float(guess[1])
+    if xi.shape != (4,) or not np.all(np.isfinite(xi)) or not (np.isfinite(T) and T > 0):
+        raise ShootingError("a guess is four finite numbers X1 X2 XH1 XH2 and a positive period")
+    xi, T, fl, iterations, residual = _newton(params, gains, xi, T, tol, variational)
+    p = loop.loop_parameters(params, gains)
+    multipliers = floquet_multipliers(fl.jacobian, _field(p, loop.classify(xi, p, -1, 0.0), xi))
+    half = flow(params, gains, xi, T / 2, tol, variational=integrator.STATE_ONLY)
+    amplitude, events = _peak(params, gains, xi, T, tol)
+    return Cycle(
+        state=xi, period=float(T), amplitude=amplitude,
+        floquet_multipliers=multipliers,
+        stable=bool(np.all(np.abs(multipliers[1:]) < 1.0)),
+        symmetric=_scaled(half.xi + xi, xi) < SYMMETRY_TOL,
+        stick_phases=_stick_phases(events),
+        newton_iterations=iterations, residual=residual, events=events)
