@@ -9,8 +9,12 @@ with one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import json
+import os
 import sys
+import tempfile
 
 from .model.params import ArmParams, Gains, ModelError
 from .model import gains as gainlib
@@ -59,8 +63,39 @@ def gains_from_args(args, params: ArmParams) -> Gains:
     return gains
 
 
+@contextlib.contextmanager
+def atomic_output(path):
+    """Yield a temporary path beside ``path``; it replaces ``path`` only if the block succeeds."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise CommandError(f"cannot write {path}: folder {folder} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(path, data) -> None:
+    """Write ``data`` as indented JSON to ``path``, atomically."""
+    with atomic_output(path) as tmp, open(tmp, "w") as stream:
+        json.dump(data, stream, indent=2, allow_nan=False)
+        stream.write("\n")
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line too (subparsers inherit the class)."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="friction-arm",
         description="Observer-based control of a rotating arm with friction.")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)

@@ -24,7 +24,7 @@ from ..model.params import ArmParams, Gains
 from ..sim import integrator
 from ..sim.hybrid import DEFAULT_TOL, Events, SimulationError, flow, simulate
 
-NEWTON_TOL = 1e-7        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
+NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
 MAX_ITERATIONS = 40
 MIN_PERIOD_FRACTION = 0.05  # a period shrinking below this share of the guess is divergence
 SYMMETRY_TOL = 1e-6      # on |phi_{T/2}(xi0) + xi0| / max(1, |xi0|)
@@ -34,8 +34,10 @@ STUDY_START = (3.1, 0.0, 3.0, 0.0)
 # coexist with stable equilibria
 SEARCH_STARTS = (STUDY_START, (0.05, 0.0, 0.0, 0.0), (0.3, 0.0, 0.0, 0.0),
                  (0.0, 0.5, 0.0, 0.0), (0.02, 0.0, 0.0, 0.0))
-GUESS_TOL = 1e-6         # the guess simulation need not be exact: Newton finishes it
-GUESS_TIME = 30.0        # s of simulated time per start
+GUESS_TOL = 1e-8         # loose enough to be quick, tight against the band eta = 1e-5
+GUESS_TIME = 30.0        # s of simulated time per start, at most
+GUESS_CHUNK = 10.0       # s simulated between looks at the response
+SETTLED_SPREAD = 0.02    # successive maxima this close (share of the swing): settled
 
 
 class ShootingError(RuntimeError):
@@ -63,7 +65,7 @@ class Cycle:
     stick_phases: int
     newton_iterations: int
     residual: float
-    events: Events
+    events: Events         # the switches along one period from ``state``
 
     def as_dict(self) -> dict:
         """JSON-ready summary (multipliers as [re, im] pairs, the trivial one first)."""
@@ -92,21 +94,24 @@ def _scaled(vector, xi) -> float:
 
 def guess_from_simulation(params: ArmParams, gains: Gains, xi0=STUDY_START,
                           t_end: float = GUESS_TIME, tol: float = GUESS_TOL):
-    """(xi0, T) on the settled tail of a simulation, or None if it settles at rest.
+    """(xi0, T) on an oscillation that a simulation settles on, or None if it comes to rest.
 
-    The period is the spacing of the last two maxima of x1; the point is taken
-    in the middle of the longest smooth stretch of the last period, so that
-    shooting starts away from every switching surface.
+    The loop is simulated in stretches of GUESS_CHUNK seconds until three
+    successive maxima of x1 agree to SETTLED_SPREAD; the guess only has to be good
+    enough for Newton, which does the rest.
     """
-    traj = simulate(params, gains, xi0, t_end, tol)
-    x1 = traj.extrema_xi[:, 0] if traj.extrema_t.size else np.empty(0)
-    if x1.size < 4:
-        return None
-    maxima = np.flatnonzero(x1 > np.mean(x1[-4:]))
-    if maxima.size < 2 or np.ptp(x1[-4:]) < 1e3 * params.eta:
-        return None
-    t_a, t_b = traj.extrema_t[maxima[-2]], traj.extrema_t[maxima[-1]]
-    return _smooth_point(traj, t_a, t_b), float(t_b - t_a)
+    t, xi, mode = 0.0, xi0, None
+    while t < t_end:
+        part = simulate(params, gains, xi, min(t + GUESS_CHUNK, t_end), tol, t0=t, mode=mode)
+        x1 = part.extrema_xi[:, 0]
+        if x1.size < 4 or np.ptp(x1[-4:]) < 1e3 * params.eta:
+            return None                      # at rest, or nearly
+        maxima = np.flatnonzero(x1 > np.mean(x1[-4:]))
+        if maxima.size >= 3 and np.ptp(x1[maxima[-3:]]) <= SETTLED_SPREAD * np.ptp(x1[-4:]):
+            t_a, t_b = part.extrema_t[maxima[-2]], part.extrema_t[maxima[-1]]
+            return _smooth_point(part, t_a, t_b), float(t_b - t_a)
+        t, xi, mode = part.t[-1], part.final_state, part.mode
+    return None
 
 
 def search_guess(params: ArmParams, gains: Gains, starts=SEARCH_STARTS):
@@ -179,12 +184,6 @@ def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndar
     return np.concatenate(([values[k]], rest[np.argsort(-np.abs(rest))]))
 
 
-def _peak(params, gains, xi, T, tol) -> tuple[float, Events]:
-    traj = simulate(params, gains, xi, T, tol)
-    candidates = np.concatenate((traj.xi[:, 0], traj.extrema_xi[:, 0]))
-    return float(candidates.max()), traj.events
-
-
 def _stick_phases(events: Events) -> int:
     arm_after = events.after // loop.N_BRANCHES
     arm_before = events.before // loop.N_BRANCHES
@@ -209,11 +208,12 @@ def find_cycle(params: ArmParams, gains: Gains, guess=None, tol: float = DEFAULT
     p = loop.loop_parameters(params, gains)
     multipliers = floquet_multipliers(fl.jacobian, _field(p, loop.classify(xi, p, -1, 0.0), xi))
     half = flow(params, gains, xi, T / 2, tol, variational=integrator.STATE_ONLY)
-    amplitude, events = _peak(params, gains, xi, T, tol)
+    # x1 peaks where x2 crosses zero (inside the band too), or at the start
+    amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf)))
     return Cycle(
         state=xi, period=float(T), amplitude=amplitude,
         floquet_multipliers=multipliers,
         stable=bool(np.all(np.abs(multipliers[1:]) < 1.0)),
         symmetric=_scaled(half.xi + xi, xi) < SYMMETRY_TOL,
-        stick_phases=_stick_phases(events),
-        newton_iterations=iterations, residual=residual, events=events)
+        stick_phases=_stick_phases(fl.events),
+        newton_iterations=iterations, residual=residual, events=fl.events)

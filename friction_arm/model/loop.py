@@ -78,15 +78,15 @@ def rhs(mode, xi, p, out):
 
 @njit(cache=True)
 def jac(mode, xi, p, out):
+    """Jacobian of rhs in ``mode``, written into out (4, 4)."""
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
-    du = np.empty(4)
-    torque_gradient(comp, xi, p, du)
+    df_dv, df_dw = friction.branch_slopes(comp, xi[3], p)
     da_dx2, da_du = plant.acceleration_slopes(arm, xi[1], p)
     out[:, :] = 0.0
     out[0, 1] = 1.0
-    for j in range(4):
-        out[1, j] = da_du * du[j]
-    out[1, 1] += da_dx2
+    out[1, 1] = da_dx2
+    out[1, 2] = da_du * p[N1] * (1.0 + df_dw)            # du/dxhat1
+    out[1, 3] = da_du * (p[N2] * (1.0 + df_dw) + df_dv)  # du/dxhat2
     out[2, 0] = p[L1]
     out[2, 2] = -p[L1]
     out[2, 3] = 1.0

@@ -62,12 +62,14 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class Flow:
-    """The flow map at one point: state (4,), Jacobian (4, 4) or None, final mode, events."""
+    """The flow map at one point: state (4,), Jacobian (4, 4) or None, final mode,
+    the switches on the way, and the states (m, 4) where x2 crossed zero."""
 
     xi: np.ndarray
     jacobian: np.ndarray | None
     mode: int
     events: Events
+    extrema_xi: np.ndarray
 
 
 def _check_state(xi0) -> np.ndarray:
@@ -143,7 +145,7 @@ def flow(params: ArmParams, gains: Gains, xi0, T: float, tol: float = DEFAULT_TO
     """
     xi0 = _check_state(xi0)
     p = loop.loop_parameters(params, gains)
-    _, _, y, mode_end, _, _, ev_t, ev_i, _, _, _ = _run(p, xi0, T, tol, variational, False, mode)
+    _, _, y, mode_end, _, _, ev_t, ev_i, _, mk_x, _ = _run(p, xi0, T, tol, variational, False, mode)
     jacobian = y[4:].reshape(4, 4).copy() if variational != integrator.STATE_ONLY else None
     return Flow(y[:4].copy(), jacobian, int(mode_end),
-                Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2]))
+                Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2]), mk_x)

@@ -87,39 +87,48 @@ def _classify(system, x, p, k, sign):
 
 
 @njit(cache=True)
-def _field(system, mode, y, p, n, variational, out):
-    """Derivative of [x, vec(Phi)] in ``mode``."""
+def _field(system, mode, y, p, n, variational, out, jm):
+    """Derivative of [x, vec(Phi)] in ``mode``; jm is (n, n) scratch space."""
     _rhs(system, mode, y[:n], p, out[:n])
     if variational:
-        jm = np.empty((n, n))
         _jac(system, mode, y[:n], p, jm)
         for i in range(n):
-            for j in range(n):
-                acc = 0.0
-                for k in range(n):
-                    acc += jm[i, k] * y[n + k * n + j]
-                out[n + i * n + j] = acc
+            row = out[n + i * n: n + (i + 1) * n]
+            row[:] = 0.0
+            for k in range(n):
+                a = jm[i, k]
+                if a != 0.0:
+                    for j in range(n):
+                        row[j] += a * y[n + k * n + j]
 
 
 @njit(cache=True)
-def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new):
-    """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages."""
+def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm):
+    """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
+
+    tmp (m,) and jm (n, n) are scratch space.
+    """
     m = y.size
     K[0, :] = f
-    tmp = np.empty(m)
     for s in range(1, _STAGES):
         for i in range(m):
-            acc = 0.0
-            for j in range(s):
-                acc += _A[s, j] * K[j, i]
-            tmp[i] = y[i] + h * acc
-        _field(system, mode, tmp, p, n, variational, K[s])
+            tmp[i] = 0.0
+        for j in range(s):
+            a = _A[s, j]
+            for i in range(m):
+                tmp[i] += a * K[j, i]
+        for i in range(m):
+            tmp[i] = y[i] + h * tmp[i]
+        _field(system, mode, tmp, p, n, variational, K[s], jm)
     for i in range(m):
-        acc = 0.0
-        for j in range(_STAGES):
-            acc += _B[j] * K[j, i]
-        y_new[i] = y[i] + h * acc
-    _field(system, mode, y_new, p, n, variational, K[_STAGES])
+        y_new[i] = 0.0
+    for j in range(_STAGES):
+        b = _B[j]
+        for i in range(m):
+            y_new[i] += b * K[j, i]
+    for i in range(m):
+        y_new[i] = y[i] + h * y_new[i]
+    _field(system, mode, y_new, p, n, variational, K[_STAGES], jm)
 
 
 @njit(cache=True)
@@ -136,10 +145,9 @@ def _error_norm(K, h, y, y_new, rtol, atol, m):
 
 
 @njit(cache=True)
-def _dense(y, K, h, theta, out):
-    """Continuous extension at t_old + theta h, 0 <= theta <= 1."""
-    m = y.size
-    for i in range(m):
+def _dense(y, K, h, theta, out, count):
+    """Continuous extension of the first ``count`` components at t_old + theta h, 0 <= theta <= 1."""
+    for i in range(count):
         acc = 0.0
         for j in range(_STAGES + 1):
             q = 0.0
@@ -152,7 +160,7 @@ def _dense(y, K, h, theta, out):
 
 
 @njit(cache=True)
-def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
+def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span, jm):
     """Hairer's starting step, as scipy's select_initial_step."""
     scale = atol + np.abs(y[:n]) * rtol
     d0 = np.sqrt(np.mean((y[:n] / scale) ** 2))
@@ -161,7 +169,7 @@ def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
     h0 = min(h0, span)
     y1 = y + h0 * f
     f1 = np.empty(y.size)
-    _field(system, mode, y1, p, n, variational, f1)
+    _field(system, mode, y1, p, n, variational, f1, jm)
     d2 = np.sqrt(np.mean(((f1[:n] - f[:n]) / scale) ** 2)) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
@@ -172,7 +180,7 @@ def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
 
 @njit(cache=True)
 def _guard_at(system, mode, k, y, K, h, theta, p, n, g, x):
-    _dense(y, K, h, theta, x)
+    _dense(y, K, h, theta, x, n)
     _guards(system, mode, x[:n], p, g)
     return g[k]
 
@@ -209,25 +217,27 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
 
 
 @njit(cache=True)
-def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g):
+def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g,
+            tmp, jm):
     """Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
 
     The continuous extension is only 4th order, so its root can sit on the
     wrong side of a narrow band; here each trial point is a full step from
-    (t, y), starting from the extension's root theta0; fb < 0 is the signed
-    value at the end of the whole step. On return y_out holds the state at
-    the event and K the stages of that step.
+    (t, y) of the n states alone, starting from the extension's root theta0;
+    fb < 0 is the signed value at the end of the whole step. On return y_out
+    holds the state (and Phi) at the event and K the stages of that step.
     """
     a, b = 0.0, 1.0
     fa = 1e-300
     c = theta0
     side = 0
+    K_x = K[:, :n]
     for _ in range(60):
-        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out)
+        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, STATE_ONLY, K_x, y_out[:n], tmp[:n], jm)
         _guards(system, mode, y_out[:n], p, g)
         fc = g[k] * req
         if abs(fc) <= 1e-3 * atol or (b - a) * abs(h) <= 1e-15 * max(1.0, abs(t)):
-            return c
+            break
         if fc > 0.0:
             a, fa = c, fc
             if side == 1:
@@ -241,6 +251,8 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, ato
         c = (a * fb - b * fa) / (fb - fa)
         if not (a < c < b):
             c = 0.5 * (a + b)
+    if variational != STATE_ONLY:
+        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out, tmp, jm)
     return c
 
 
@@ -295,6 +307,8 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
     f = np.empty(m)
     y_new = np.empty(m)
     x = np.empty(m)
+    tmp = np.empty(m)
+    jm = np.empty((n, n))
     g = np.empty(required.shape[1])
     g_end = np.empty(required.shape[1])
     cap = 1024 if record else 1
@@ -314,8 +328,9 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
     status = OK
     n_steps = 0
     same_instant = 0
-    _field(system, mode, y, p, n, variational, f)
-    h = _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, t_end - t) if t_end > t else 0.0
+    _field(system, mode, y, p, n, variational, f, jm)
+    h = (_initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, t_end - t, jm)
+         if t_end > t else 0.0)
     while t < t_end:
         rejected = False
         while True:
@@ -327,7 +342,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
-            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new)
+            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm)
             err = _error_norm(K, h, y, y_new, rtol, atol, n)
             if not np.isfinite(err):
                 err = 1e10
@@ -355,7 +370,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
         # zero crossings of the marker component within the part of the step kept
         if marker >= 0:
             if k_hit >= 0:
-                _dense(y, K, h, theta_hit, x)
+                _dense(y, K, h, theta_hit, x, n)
                 end_value = x[marker]
             else:
                 end_value = y_new[marker]
@@ -364,7 +379,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 fa = y[marker]
                 for _ in range(100):
                     c = 0.5 * (a + b)
-                    _dense(y, K, h, c, x)
+                    _dense(y, K, h, c, x, n)
                     if (x[marker] > 0.0) == (fa > 0.0):
                         a = c
                     else:
@@ -374,7 +389,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 if n_mk == mk_t.size:
                     mk_t = _grow(mk_t, n_mk + 1)
                     mk_x = _grow(mk_x, n_mk + 1)
-                _dense(y, K, h, b, x)
+                _dense(y, K, h, b, x, n)
                 mk_t[n_mk] = t + b * h
                 mk_x[n_mk] = x[:n]
                 n_mk += 1
@@ -382,7 +397,8 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             if theta_hit > 0.0:
                 req = required[mode, k_hit]
                 theta_hit = _refine(system, mode, k_hit, req, t, y, f, h, theta_hit,
-                                    g_end[k_hit] * req, p, n, variational, atol, K, y_new, g)
+                                    g_end[k_hit] * req, p, n, variational, atol, K, y_new, g,
+                                    tmp, jm)
                 t_new = t + theta_hit * h
                 same_instant = 0
             else:
@@ -424,7 +440,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
         if n_ev > max_events:
             status = TOO_MANY_EVENTS
             break
-        _field(system, mode, y, p, n, variational, f)
+        _field(system, mode, y, p, n, variational, f, jm)
         h = h_next
     return (status, t, y, mode, ts[:n_rec], xs[:n_rec], ev_t[:n_ev], ev_i[:n_ev],
             mk_t[:n_mk], mk_x[:n_mk], n_steps)
