@@ -34,7 +34,8 @@ def finite_difference_flow(params, gains, xi, T, tol, mode):
         plus = flow(params, gains, xi + e, T, tol, variational=integrator.STATE_ONLY).xi
         minus = flow(params, gains, xi - e, T, tol, variational=integrator.STATE_ONLY).xi
         columns.append((plus - minus) / (2 * e[j]))
-    return Flow(base.xi, np.column_stack(columns), base.mode, base.events, base.extrema_xi)
+    return Flow(base.xi, np.column_stack(columns), base.mode, base.events, base.extrema_t,
+                base.extrema_xi)
 
 
 def best_time(fn, repeats=5):

@@ -1,9 +1,10 @@
 """The ``friction-arm`` command: one verb per module in :mod:`friction_arm.commands`.
 
 Every verb module defines ``register(subparsers)`` (adding its parser and
-setting ``func``); verbs are imported lazily so that ``simulate`` never loads
-rclpy. Any :class:`CommandError`, model or simulation error ends the command
-with one line on stderr and exit code 2.
+setting ``func``). Only the module of the verb being run is imported, so that
+``simulate`` never loads rclpy; the others appear in ``--help`` by their
+summary. Any :class:`CommandError`, model or simulation error ends the
+command with one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -19,15 +20,15 @@ import tempfile
 from .model.params import ArmParams, Gains, ModelError
 from .model import gains as gainlib
 
-VERBS = {
-    "simulate": "simulate",
-    "equilibria": "equilibria",
-    "cycle": "cycle",
-    "reproduce": "reproduce",
-    "experiment": "experiment",
-    "analyze-bag": "analyze_bag",
-    "param": "param",
-    "demo": "demo",
+VERBS = {  # verb: (module in friction_arm.commands, summary)
+    "simulate": ("simulate", "simulate the loop exactly, switch by switch"),
+    "equilibria": ("equilibria", "the equilibrium set and the steady-state error bound"),
+    "cycle": ("cycle", "find a limit cycle by shooting and judge its stability"),
+    "reproduce": ("reproduce", "recompute a reference result of the study"),
+    "experiment": ("experiment", "run the ROS 2 nodes on a schedule and record one bag"),
+    "analyze-bag": ("analyze_bag", "measured limit cycles of a bag next to the shooting prediction"),
+    "param": ("param", "get, set or list a running node's parameters"),
+    "demo": ("demo", "the study's main results, printed and plotted"),
 }
 EXIT_USAGE = 2
 
@@ -94,25 +95,27 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    """The parser, with the full sub-parser of ``verb`` and summaries of the rest."""
     parser = _Parser(
         prog="friction-arm",
         description="Observer-based control of a rotating arm with friction.")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
-    for module in VERBS.values():
-        importlib.import_module(f"{__package__}.commands.{module}").register(sub)
+    for name, (module, summary) in VERBS.items():
+        if name == verb:
+            importlib.import_module(f"{__package__}.commands.{module}").register(sub)
+        else:
+            sub.add_parser(name, help=summary)
     return parser
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    verb = next((word for word in argv if word in VERBS), None)
+    args = build_parser(verb).parse_args(argv)
     try:
         return args.func(args) or 0
-    except (CommandError, ModelError) as err:
-        print(f"friction-arm {args.verb}: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    except RuntimeError as err:  # SimulationError and friends: still one line
+    except (ModelError, RuntimeError) as err:   # CommandError, SimulationError, ShootingError
         print(f"friction-arm {args.verb}: error: {err}", file=sys.stderr)
         return EXIT_USAGE
 

@@ -21,7 +21,6 @@ import numpy as np
 
 from ..model import friction, loop
 from ..model.params import ArmParams, Gains
-from ..sim import integrator
 from ..sim.hybrid import DEFAULT_TOL, Events, SimulationError, flow, simulate
 
 NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
@@ -139,7 +138,7 @@ def _newton(params, gains, xi, T, tol, variational):
     residual = np.inf
     T_guess = T
     for iteration in range(1, MAX_ITERATIONS + 1):
-        mode = loop.classify(xi, p, -1, 0.0)
+        mode = loop.mode_at(xi, p)
         f0 = _field(p, mode, xi)
         if _scaled(f0, xi) < 1e3 * tol:
             raise ShootingError("Newton converged to a point of rest, not a cycle")
@@ -184,6 +183,21 @@ def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndar
     return np.concatenate(([values[k]], rest[np.argsort(-np.abs(rest))]))
 
 
+def _is_symmetric(orbit, T: float) -> bool:
+    """Whether xi(t + T/2) = -xi(t) on the cycle, read off its turning points.
+
+    Turning points (x2 = 0) are located to the integration tolerance; on a
+    symmetric cycle each has its negative half a period later.
+    """
+    t, xi = orbit.extrema_t, orbit.extrema_xi
+    for a in range(t.size):
+        for b in range(a + 1, t.size):
+            if (abs(t[b] - t[a] - T / 2) < SYMMETRY_TOL * T
+                    and _scaled(xi[a] + xi[b], xi[a]) < SYMMETRY_TOL):
+                return True
+    return False
+
+
 def _stick_phases(events: Events) -> int:
     arm_after = events.after // loop.N_BRANCHES
     arm_before = events.before // loop.N_BRANCHES
@@ -206,14 +220,13 @@ def find_cycle(params: ArmParams, gains: Gains, guess=None, tol: float = DEFAULT
         raise ShootingError("a guess is four finite numbers X1 X2 XH1 XH2 and a positive period")
     xi, T, fl, iterations, residual = _newton(params, gains, xi, T, tol, variational)
     p = loop.loop_parameters(params, gains)
-    multipliers = floquet_multipliers(fl.jacobian, _field(p, loop.classify(xi, p, -1, 0.0), xi))
-    half = flow(params, gains, xi, T / 2, tol, variational=integrator.STATE_ONLY)
+    multipliers = floquet_multipliers(fl.jacobian, _field(p, loop.mode_at(xi, p), xi))
     # x1 peaks where x2 crosses zero (inside the band too), or at the start
     amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf)))
     return Cycle(
         state=xi, period=float(T), amplitude=amplitude,
         floquet_multipliers=multipliers,
         stable=bool(np.all(np.abs(multipliers[1:]) < 1.0)),
-        symmetric=_scaled(half.xi + xi, xi) < SYMMETRY_TOL,
+        symmetric=_is_symmetric(fl, T),
         stick_phases=_stick_phases(fl.events),
         newton_iterations=iterations, residual=residual, events=fl.events)

@@ -39,13 +39,13 @@ REQUIRED_SIGN = np.array([
 ], dtype=np.int8)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stribeck(v, p):
     """g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s]."""
     return p[FC] + (p[FS] - p[FC]) * math.exp(-(v / p[VS]) ** 2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stribeck_slope(v, p):
     """dg/dv [N m s/rad]."""
     return -2.0 * v / p[VS] ** 2 * (p[FS] - p[FC]) * math.exp(-(v / p[VS]) ** 2)
@@ -65,7 +65,7 @@ def mode_of(v, w, p):
     return STICK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def branch(mode, v, w, p):
     """Friction torque [N m] of one branch, extended smoothly beyond its region."""
     if mode == SLIP_POS:
@@ -79,7 +79,7 @@ def branch(mode, v, w, p):
     return -p[FS]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def branch_slopes(mode, v, p):
     """(df/dv, df/dw) of one branch."""
     if mode == SLIP_POS:
@@ -97,13 +97,32 @@ def switch_friction(v, w, p):
     return branch(mode_of(v, w, p), v, w, p)
 
 
+@njit(cache=True, inline="always")
+def guard_values(v, w, p, out, start=0):
+    """Write the four switching functions at (v, w) into out[start:start + 4]."""
+    out[start] = v - p[ETA]
+    out[start + 1] = v + p[ETA]
+    out[start + 2] = w - p[FS]
+    out[start + 3] = w + p[FS]
+
+
 @njit(cache=True)
-def guard_values(v, w, p, out):
-    """Write the four switching functions at (v, w) into out[0:4]."""
-    out[0] = v - p[ETA]
-    out[1] = v + p[ETA]
-    out[2] = w - p[FS]
-    out[3] = w + p[FS]
+def sides(g, k, sign, keep, near):
+    """Signs of the switching functions g, as classification should read them.
+
+    Function k (none if k < 0) has just been crossed and takes ``sign``; any
+    other within ``near`` of zero stays on the side ``keep`` requires (the
+    REQUIRED_SIGN row of the mode before, 0 where it did not watch), so that
+    two functions crossing at one instant are taken one after the other
+    rather than flipping back and forth.
+    """
+    s = np.sign(g)
+    for j in range(g.size):
+        if keep[j] != 0 and abs(g[j]) <= near:
+            s[j] = keep[j]
+    if k >= 0:
+        s[k] = sign
+    return s
 
 
 @njit(cache=True)

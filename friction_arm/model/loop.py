@@ -26,6 +26,7 @@ N_GUARDS = 2 * _G
 REQUIRED_SIGN = np.array(
     [np.concatenate((friction.REQUIRED_SIGN[m // N_BRANCHES], friction.REQUIRED_SIGN[m % N_BRANCHES]))
      for m in range(N_MODES)], dtype=np.int8)
+NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 
 def loop_parameters(params, gains) -> np.ndarray:
@@ -42,13 +43,13 @@ GUARD_NAMES = ("x2=+eta", "x2=-eta", "u=+Fs", "u=-Fs",
                "xhat2=+eta", "xhat2=-eta", "ubar=+Fs", "ubar=-Fs")
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def nominal_control(xi, p):
     """ubar = N xhat [N m]."""
     return p[N1] * xi[2] + p[N2] * xi[3]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def torque(comp, xi, p):
     """u = ubar + fhat [N m] with the compensation in branch ``comp``."""
     ubar = nominal_control(xi, p)
@@ -65,7 +66,7 @@ def torque_gradient(comp, xi, p, out):
     out[3] = p[N2] * (1.0 + df_dw) + df_dv
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rhs(mode, xi, p, out):
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
     u = torque(comp, xi, p)
@@ -76,7 +77,7 @@ def rhs(mode, xi, p, out):
     out[3] = (nominal_control(xi, p) - p[D] * xi[3]) / p[J] + p[L2] * err
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def jac(mode, xi, p, out):
     """Jacobian of rhs in ``mode``, written into out (4, 4)."""
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
@@ -95,11 +96,11 @@ def jac(mode, xi, p, out):
     out[3, 3] = (p[N2] - p[D]) / p[J]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def guards(mode, xi, p, out):
     comp = mode % N_BRANCHES
-    friction.guard_values(xi[1], torque(comp, xi, p), p, out[:_G])
-    friction.guard_values(xi[3], nominal_control(xi, p), p, out[_G:])
+    friction.guard_values(xi[1], torque(comp, xi, p), p, out, 0)
+    friction.guard_values(xi[3], nominal_control(xi, p), p, out, _G)
 
 
 @njit(cache=True)
@@ -118,20 +119,23 @@ def guard_grad(mode, xi, p, k, out):
 
 
 @njit(cache=True)
-def classify(xi, p, k, sign):
-    """Mode at xi; switching function k (none if k < 0) is taken to have ``sign``.
+def classify(xi, p, k, sign, prev, near):
+    """Mode at xi after switching function k (none if k < 0) was crossed to ``sign``.
 
-    The compensation branch is found first, since u and so the arm's
-    switching functions depend on it.
+    Functions within ``near`` of zero keep the side mode ``prev`` (none if
+    < 0) required; see :func:`friction.sides`. The compensation branch is
+    found first, since u and so the arm's switching functions depend on it.
     """
+    keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     g = np.empty(_G)
     friction.guard_values(xi[3], nominal_control(xi, p), p, g)
-    s = np.sign(g)
-    if k >= _G:
-        s[k - _G] = sign
-    comp = friction.mode_from_signs(s)
+    comp = friction.mode_from_signs(friction.sides(g, k - _G, sign, keep[_G:], near))
     friction.guard_values(xi[1], torque(comp, xi, p), p, g)
-    s = np.sign(g)
-    if 0 <= k < _G:
-        s[k] = sign
-    return N_BRANCHES * friction.mode_from_signs(s) + comp
+    arm = friction.mode_from_signs(friction.sides(g, k if k < _G else -1, sign, keep[:_G], near))
+    return N_BRANCHES * arm + comp
+
+
+@njit(cache=True)
+def mode_at(xi, p):
+    """Mode of a state seen afresh (boundaries count as inside the bands)."""
+    return classify(xi, p, -1, 0.0, -1, 0.0)

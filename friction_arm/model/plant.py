@@ -17,6 +17,7 @@ N_STATES = 2
 N_MODES = friction.N_MODES
 N_GUARDS = friction.N_GUARDS
 REQUIRED_SIGN = friction.REQUIRED_SIGN
+NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 
 def plant_parameters(params, u: float) -> np.ndarray:
@@ -24,33 +25,33 @@ def plant_parameters(params, u: float) -> np.ndarray:
     return np.append(params.as_array(), float(u))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def acceleration(mode, x2, u, p):
     """dx2/dt [rad/s^2] in friction branch ``mode`` under torque u."""
     return (u - p[D] * x2 - friction.branch(mode, x2, u, p)) / p[J]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def acceleration_slopes(mode, x2, p):
     """(d accel/d x2, d accel/d u) in branch ``mode``."""
     df_dv, df_dw = friction.branch_slopes(mode, x2, p)
     return -(p[D] + df_dv) / p[J], (1.0 - df_dw) / p[J]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rhs(mode, x, p, out):
     out[0] = x[1]
     out[1] = acceleration(mode, x[1], p[U], p)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def jac(mode, x, p, out):
     out[:, :] = 0.0
     out[0, 1] = 1.0
     out[1, 1] = acceleration_slopes(mode, x[1], p)[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def guards(mode, x, p, out):
     friction.guard_values(x[1], p[U], p, out)
 
@@ -63,11 +64,19 @@ def guard_grad(mode, x, p, k, out):
 
 
 @njit(cache=True)
-def classify(x, p, k, sign):
-    """Mode at x; guard k (or none for k < 0) is taken to have the given sign."""
-    g = np.empty(4)
+def classify(x, p, k, sign, prev, near):
+    """Mode at x after guard k (none if k < 0) was crossed to ``sign``.
+
+    Guards within ``near`` of zero keep the side mode ``prev`` (none if < 0)
+    required; see :func:`friction.sides`.
+    """
+    g = np.empty(N_GUARDS)
     friction.guard_values(x[1], p[U], p, g)
-    s = np.sign(g)
-    if k >= 0:
-        s[k] = sign
-    return friction.mode_from_signs(s)
+    keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
+    return friction.mode_from_signs(friction.sides(g, k, sign, keep, near))
+
+
+@njit(cache=True)
+def mode_at(x, p):
+    """Mode of a state seen afresh (boundaries count as inside the bands)."""
+    return classify(x, p, -1, 0.0, -1, 0.0)

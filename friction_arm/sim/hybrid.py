@@ -63,12 +63,14 @@ class Trajectory:
 @dataclass(frozen=True)
 class Flow:
     """The flow map at one point: state (4,), Jacobian (4, 4) or None, final mode,
-    the switches on the way, and the states (m, 4) where x2 crossed zero."""
+    the switches on the way, and the times (m,) and states (m, 4) where x2
+    crossed zero."""
 
     xi: np.ndarray
     jacobian: np.ndarray | None
     mode: int
     events: Events
+    extrema_t: np.ndarray
     extrema_xi: np.ndarray
 
 
@@ -87,7 +89,7 @@ def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
     if not (np.isfinite(tol) and 0 < tol < 1e-2):
         raise ModelError(f"tolerance must be in (0, 1e-2), got {tol}")
     if mode is None:
-        mode = loop.classify(xi0, p, -1, 0.0)
+        mode = loop.mode_at(xi0, p)
     out = integrator.integrate(integrator.LOOP, xi0, mode, float(t0), float(t_end), p,
                                loop.REQUIRED_SIGN, tol, tol, variational, record,
                                MAX_EVENTS, 1)
@@ -145,7 +147,7 @@ def flow(params: ArmParams, gains: Gains, xi0, T: float, tol: float = DEFAULT_TO
     """
     xi0 = _check_state(xi0)
     p = loop.loop_parameters(params, gains)
-    _, _, y, mode_end, _, _, ev_t, ev_i, _, mk_x, _ = _run(p, xi0, T, tol, variational, False, mode)
+    _, _, y, mode_end, _, _, ev_t, ev_i, mk_t, mk_x, _ = _run(p, xi0, T, tol, variational, False, mode)
     jacobian = y[4:].reshape(4, 4).copy() if variational != integrator.STATE_ONLY else None
     return Flow(y[:4].copy(), jacobian, int(mode_end),
-                Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2]), mk_x)
+                Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2]), mk_t, mk_x)

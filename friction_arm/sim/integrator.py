@@ -47,7 +47,7 @@ _ERR_EXP = -1.0 / (RK45.error_estimator_order + 1)
 _MAX_SAME_INSTANT = 16
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rhs(system, mode, x, p, out):
     if system == LOOP:
         loop.rhs(mode, x, p, out)
@@ -55,7 +55,7 @@ def _rhs(system, mode, x, p, out):
         plant.rhs(mode, x, p, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jac(system, mode, x, p, out):
     if system == LOOP:
         loop.jac(mode, x, p, out)
@@ -63,7 +63,7 @@ def _jac(system, mode, x, p, out):
         plant.jac(mode, x, p, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _guards(system, mode, x, p, out):
     if system == LOOP:
         loop.guards(mode, x, p, out)
@@ -80,36 +80,43 @@ def _guard_grad(system, mode, x, p, k, out):
 
 
 @njit(cache=True)
-def _classify(system, x, p, k, sign):
+def _classify(system, x, p, k, sign, prev, near):
     if system == LOOP:
-        return loop.classify(x, p, k, sign)
-    return plant.classify(x, p, k, sign)
+        return loop.classify(x, p, k, sign, prev, near)
+    return plant.classify(x, p, k, sign, prev, near)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _field(system, mode, y, p, n, variational, out, jm):
-    """Derivative of [x, vec(Phi)] in ``mode``; jm is (n, n) scratch space."""
-    _rhs(system, mode, y[:n], p, out[:n])
+    """Derivative of [x, vec(Phi)] in ``mode``; jm is (n, n) scratch space.
+
+    The model functions read and write only the first n entries, so no
+    slices (each a reference-counted view) are made on this hot path.
+    """
+    _rhs(system, mode, y, p, out)
     if variational:
-        _jac(system, mode, y[:n], p, jm)
+        _jac(system, mode, y, p, jm)
         for i in range(n):
-            row = out[n + i * n: n + (i + 1) * n]
-            row[:] = 0.0
+            base = n + i * n
+            for j in range(n):
+                out[base + j] = 0.0
             for k in range(n):
                 a = jm[i, k]
                 if a != 0.0:
                     for j in range(n):
-                        row[j] += a * y[n + k * n + j]
+                        out[base + j] += a * y[n + k * n + j]
 
 
-@njit(cache=True)
-def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm):
+# reassociation lets LLVM vectorise the stage sums; NaN and inf keep their IEEE meaning
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm, stage):
     """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
 
-    tmp (m,) and jm (n, n) are scratch space.
+    tmp, stage (m,) and jm (n, n) are scratch space.
     """
     m = y.size
-    K[0, :] = f
+    for i in range(m):
+        K[0, i] = f[i]
     for s in range(1, _STAGES):
         for i in range(m):
             tmp[i] = 0.0
@@ -119,7 +126,9 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm):
                 tmp[i] += a * K[j, i]
         for i in range(m):
             tmp[i] = y[i] + h * tmp[i]
-        _field(system, mode, tmp, p, n, variational, K[s], jm)
+        _field(system, mode, tmp, p, n, variational, stage, jm)
+        for i in range(m):
+            K[s, i] = stage[i]
     for i in range(m):
         y_new[i] = 0.0
     for j in range(_STAGES):
@@ -128,7 +137,9 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm):
             y_new[i] += b * K[j, i]
     for i in range(m):
         y_new[i] = y[i] + h * y_new[i]
-    _field(system, mode, y_new, p, n, variational, K[_STAGES], jm)
+    _field(system, mode, y_new, p, n, variational, stage, jm)
+    for i in range(m):
+        K[_STAGES, i] = stage[i]
 
 
 @njit(cache=True)
@@ -181,7 +192,7 @@ def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span, jm
 @njit(cache=True)
 def _guard_at(system, mode, k, y, K, h, theta, p, n, g, x):
     _dense(y, K, h, theta, x, n)
-    _guards(system, mode, x[:n], p, g)
+    _guards(system, mode, x, p, g)
     return g[k]
 
 
@@ -218,23 +229,24 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
 
 @njit(cache=True)
 def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g,
-            tmp, jm):
+            tmp, jm, stage, K_x):
     """Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
 
     The continuous extension is only 4th order, so its root can sit on the
     wrong side of a narrow band; here each trial point is a full step from
     (t, y) of the n states alone, starting from the extension's root theta0;
     fb < 0 is the signed value at the end of the whole step. On return y_out
-    holds the state (and Phi) at the event and K the stages of that step.
+    holds the state (and Phi) at the event and K the stages of that step;
+    K_x (stages, n) is scratch space.
     """
     a, b = 0.0, 1.0
     fa = 1e-300
     c = theta0
     side = 0
-    K_x = K[:, :n]
     for _ in range(60):
-        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, STATE_ONLY, K_x, y_out[:n], tmp[:n], jm)
-        _guards(system, mode, y_out[:n], p, g)
+        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, STATE_ONLY, K_x, y_out[:n], tmp[:n], jm,
+                 stage[:n])
+        _guards(system, mode, y_out, p, g)
         fc = g[k] * req
         if abs(fc) <= 1e-3 * atol or (b - a) * abs(h) <= 1e-15 * max(1.0, abs(t)):
             break
@@ -252,7 +264,7 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, ato
         if not (a < c < b):
             c = 0.5 * (a + b)
     if variational != STATE_ONLY:
-        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out, tmp, jm)
+        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out, tmp, jm, stage)
     return c
 
 
@@ -304,10 +316,12 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
     mode = mode0
     t = t0
     K = np.empty((_STAGES + 1, m))
+    K_x = np.empty((_STAGES + 1, n))
     f = np.empty(m)
     y_new = np.empty(m)
     x = np.empty(m)
     tmp = np.empty(m)
+    stage = np.empty(m)
     jm = np.empty((n, n))
     g = np.empty(required.shape[1])
     g_end = np.empty(required.shape[1])
@@ -342,7 +356,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
-            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm)
+            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm, stage)
             err = _error_norm(K, h, y, y_new, rtol, atol, n)
             if not np.isfinite(err):
                 err = 1e10
@@ -358,7 +372,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             break
         n_steps += 1
         # the earliest switching function that left its required sign
-        _guards(system, mode, y_new[:n], p, g_end)
+        _guards(system, mode, y_new, p, g_end)
         k_hit = -1
         theta_hit = 1.0
         for k in range(g.size):
@@ -398,14 +412,14 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 req = required[mode, k_hit]
                 theta_hit = _refine(system, mode, k_hit, req, t, y, f, h, theta_hit,
                                     g_end[k_hit] * req, p, n, variational, atol, K, y_new, g,
-                                    tmp, jm)
+                                    tmp, jm, stage, K_x)
                 t_new = t + theta_hit * h
                 same_instant = 0
             else:
                 y_new[:] = y
                 t_new = t
                 same_instant += 1
-            new_mode = _classify(system, y_new[:n], p, k_hit, -required[mode, k_hit])
+            new_mode = _classify(system, y_new[:n], p, k_hit, -required[mode, k_hit], mode, atol)
             if variational == WITH_JACOBIAN:
                 s = _saltation(system, mode, new_mode, k_hit, y_new, p, n)
                 phi = y_new[n:].copy().reshape((n, n))
@@ -426,8 +440,9 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             h_next = max(min(h_next, h), 1e-3 * h)
         t = t_new
         y[:] = y_new
-        if not np.all(np.isfinite(y)):
-            status = NOT_FINITE
+        for i in range(n):
+            if not np.isfinite(y[i]):
+                status = NOT_FINITE
         if record:
             if n_rec == ts.size:
                 ts = _grow(ts, n_rec + 1)
@@ -440,7 +455,11 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
         if n_ev > max_events:
             status = TOO_MANY_EVENTS
             break
-        _field(system, mode, y, p, n, variational, f, jm)
+        if k_hit >= 0:
+            _field(system, mode, y, p, n, variational, f, jm)
+        else:
+            for i in range(m):
+                f[i] = K[_STAGES, i]     # first same as last
         h = h_next
     return (status, t, y, mode, ts[:n_rec], xs[:n_rec], ev_t[:n_ev], ev_i[:n_ev],
             mk_t[:n_mk], mk_x[:n_mk], n_steps)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import friction, plant
+from ..model import plant
 from ..model.params import ArmParams, ModelError
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
@@ -15,8 +15,8 @@ class PlantStepper:
 
     ``x`` is [x1 (rad), x2 (rad/s)]; ``step(u, dt)`` advances it by dt seconds
     under the constant torque u [N m] and returns the new state. The friction
-    branch is carried from sample to sample, so a slip phase that ends
-    exactly on a sample boundary is not mistaken for stick.
+    branch is carried from sample to sample, so a slip phase that meets the
+    band edge exactly at a sample boundary is not mistaken for stick.
     """
 
     def __init__(self, params: ArmParams, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
@@ -32,12 +32,11 @@ class PlantStepper:
         self.n_events = 0
 
     def _start_mode(self) -> int:
-        """Branch at the sample start: slip continues, inside the band the new torque decides."""
-        if self._mode == friction.SLIP_POS:
-            return plant.classify(self.x, self._p, 0, 1.0)
-        if self._mode == friction.SLIP_NEG:
-            return plant.classify(self.x, self._p, 1, -1.0)
-        return plant.classify(self.x, self._p, -1, 0.0)
+        """Branch at the sample start: at a band edge the branch before stays, inside the band
+        the new torque decides."""
+        if self._mode < 0:
+            return plant.mode_at(self.x, self._p)
+        return plant.classify(self.x, self._p, -1, 0.0, self._mode, self.tol)
 
     def step(self, u: float, dt: float) -> np.ndarray:
         """Advance by dt [s] under torque u [N m]; returns a copy of [x1, x2]."""

@@ -1,0 +1,175 @@
+"""Measuring a response: the settled limit cycle, or the steady-state error.
+
+Every measurement accepts either a simulated
+:class:`~friction_arm.sim.hybrid.Trajectory` or plain arrays:
+
+- ``(t, x1)``: time [s] and angle [rad] samples, e.g. encoder positions
+  recorded at 5 kHz (quantised, no velocity). Turning points of x1 are found
+  with a hysteresis of ``tol`` (one encoder count by default), so that
+  quantisation steps and noise smaller than ``tol`` do not count as turns; a
+  turning point on a plateau (a stick phase) is placed at its middle.
+- ``(t, x1, x2)``: with velocity samples, turning points are the sign
+  changes of x2, interpolated linearly.
+- a Trajectory: its exact turning points, the zero crossings of x2 that the
+  integrator located to its tolerance.
+
+Only the settled tail is measured: the last ``tail`` fraction of the record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+ENCODER_RESOLUTION = 3.84e-5    # rad per count of the rig's encoder
+SETTLE_COUNTS = 3               # "constant" means within this many tol
+DEFAULT_TAIL = 0.5              # fraction of the record taken as settled
+DEFAULT_REL_TOL = 1e-3          # maxima this close to the peak (relative to the swing) are "at the peak"
+
+
+@dataclass(frozen=True)
+class TurningPoints:
+    """Turning points of x1, in time order: times [s], values [rad], True for maxima."""
+
+    t: np.ndarray
+    x1: np.ndarray
+    is_max: np.ndarray
+
+
+def _samples(data):
+    """(t, x1, x2 or None) arrays from a Trajectory or a (t, x1[, x2]) sequence."""
+    if hasattr(data, "xi"):
+        return np.asarray(data.t), np.asarray(data.xi[:, 0]), np.asarray(data.xi[:, 1])
+    if len(data) not in (2, 3):
+        raise ValueError(f"expected (t, x1) or (t, x1, x2), got {len(data)} arrays")
+    arrays = [np.asarray(a, dtype=float) for a in data]
+    if any(a.shape != arrays[0].shape or a.ndim != 1 for a in arrays):
+        raise ValueError("t, x1 (and x2) must be 1-d arrays of one length")
+    if arrays[0].size < 2 or np.any(np.diff(arrays[0]) < 0):
+        raise ValueError("t must hold at least two samples in increasing order")
+    return arrays[0], arrays[1], (arrays[2] if len(arrays) == 3 else None)
+
+
+def turning_points_of_samples(t, x1, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
+    """Turning points of sampled x1 with hysteresis ``tol`` [rad].
+
+    A maximum is confirmed once x1 has fallen more than tol below it (and a
+    minimum once x1 has risen more than tol above it); a run of equal
+    extreme samples counts as one turning point at the run's middle.
+    """
+    first = np.flatnonzero(np.concatenate(([True], np.diff(x1) != 0)))   # runs of equal samples
+    last = np.concatenate((first[1:] - 1, [x1.size - 1]))
+    values = x1[first]
+    times, found, kinds = [], [], []
+    direction = 0       # +1 rising (tracking a maximum), -1 falling, 0 not yet known
+    best = 0            # the run holding the running extreme (the start while direction is 0)
+    for i in range(1, values.size):
+        step = values[i] - values[best]
+        if direction == 0:
+            if abs(step) > tol:
+                direction, best = (1 if step > 0 else -1), i
+        elif step * direction > 0:
+            best = i
+        elif -step * direction > tol:
+            times.append(0.5 * (t[first[best]] + t[last[best]]))
+            found.append(values[best])
+            kinds.append(direction > 0)
+            direction, best = -direction, i
+    return TurningPoints(np.array(times), np.array(found), np.array(kinds, dtype=bool))
+
+
+def turning_points_of_velocity(t, x1, x2) -> TurningPoints:
+    """Turning points where sampled x2 changes sign, x1 and t interpolated linearly."""
+    i = np.flatnonzero((x2[:-1] > 0) != (x2[1:] > 0))
+    w = x2[i] / (x2[i] - x2[i + 1])                           # fraction of the sample interval
+    return TurningPoints(t[i] + w * (t[i + 1] - t[i]), x1[i] + w * (x1[i + 1] - x1[i]),
+                         x2[i] > 0)
+
+
+def turning_points_of_trajectory(traj) -> TurningPoints:
+    """The exact turning points of a Trajectory: maxima where x2 crosses zero downwards."""
+    before = np.clip(np.searchsorted(traj.t, traj.extrema_t, side="left") - 1, 0, None)
+    return TurningPoints(np.asarray(traj.extrema_t), np.asarray(traj.extrema_xi[:, 0]),
+                         traj.xi[before, 1] > 0)
+
+
+def _turning_points(data, samples, tol: float) -> TurningPoints:
+    if hasattr(data, "extrema_t"):
+        return turning_points_of_trajectory(data)
+    t, x1, x2 = samples
+    if x2 is not None:
+        return turning_points_of_velocity(t, x1, x2)
+    return turning_points_of_samples(t, x1, tol)
+
+
+def turning_points(data, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
+    """Turning points of x1 by the best method the data allow (see the module docstring)."""
+    return _turning_points(data, _samples(data), tol)
+
+
+def tail_start(t, tail: float = DEFAULT_TAIL) -> float:
+    """Start [s] of the last ``tail`` fraction of the record."""
+    if not 0 < tail <= 1:
+        raise ValueError(f"tail must be a fraction in (0, 1], got {tail}")
+    return float(t[-1] - tail * (t[-1] - t[0]))
+
+
+def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
+                              tol: float = ENCODER_RESOLUTION,
+                              rel_tol: float = DEFAULT_REL_TOL):
+    """{"amplitude", "period"} of a settled oscillation in [t_start, t_end], or None.
+
+    The amplitude is the highest maximum; the period the median spacing of the
+    maxima within max(rel_tol * swing, 2 tol) of it (so a cycle with several
+    maxima per period still gives its true period). It is no cycle when the
+    swing is within SETTLE_COUNTS tol (converged), when fewer than two maxima
+    reach the peak, or when those maxima do not span the window to within
+    1.5 spacings at both ends (a decaying or growing oscillation).
+    """
+    inside = tp.t >= t_start
+    maxima_t, maxima = tp.t[inside & tp.is_max], tp.x1[inside & tp.is_max]
+    minima = tp.x1[inside & ~tp.is_max]
+    if maxima.size < 2 or minima.size < 1:
+        return None
+    peak = float(maxima.max())
+    swing = peak - float(minima.min())
+    if swing <= SETTLE_COUNTS * tol:
+        return None
+    at_peak = maxima_t[maxima >= peak - max(rel_tol * swing, 2.0 * tol)]
+    if at_peak.size < 2:
+        return None
+    spacing = np.diff(at_peak)
+    reach = 1.5 * float(spacing.max())
+    if at_peak[0] - t_start > reach or t_end - at_peak[-1] > reach:
+        return None
+    return {"amplitude": peak, "period": float(np.median(spacing))}
+
+
+def limit_cycle(data, *, tail: float = DEFAULT_TAIL, tol: float = ENCODER_RESOLUTION,
+                rel_tol: float = DEFAULT_REL_TOL):
+    """The settled limit cycle {"amplitude": peak x1 [rad], "period": [s]} or None.
+
+    ``data`` is a Trajectory or (t, x1[, x2]) arrays; ``tail`` the fraction
+    of the record measured; ``tol`` [rad] the resolution of x1 (hysteresis
+    for sampled turning points and the "constant" threshold).
+    """
+    samples = _samples(data)
+    t = samples[0]
+    return cycle_from_turning_points(_turning_points(data, samples, tol), tail_start(t, tail),
+                                     float(t[-1]), tol, rel_tol)
+
+
+def is_settled(t, x1, t_start: float, tol: float = ENCODER_RESOLUTION) -> bool:
+    """Whether x1 stays within SETTLE_COUNTS tol [rad] from t_start [s] on."""
+    tail = x1[t >= t_start]
+    return bool(tail.size > 0 and np.ptp(tail) <= SETTLE_COUNTS * tol)
+
+
+def steady_state_error(data, *, tail: float = DEFAULT_TAIL,
+                       tol: float = ENCODER_RESOLUTION):
+    """|x1| [rad] at the end of the record if x1 has settled over the tail, else None."""
+    t, x1, _ = _samples(data)
+    if not is_settled(t, x1, tail_start(t, tail), tol):
+        return None
+    return float(abs(x1[-1]))

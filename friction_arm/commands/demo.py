@@ -1,0 +1,207 @@
+"""``friction-arm demo``: the project's main results, printed and plotted in one go.
+
+The demo is a list of sections (``SECTIONS``). A section is a function
+``section(ctx) -> Section``: it computes, saves its own figures under
+``ctx.out`` and returns its table rows, the figure paths and, optionally,
+response panels for the combined README figure (``demo.png``). The verb
+prints every section's table, draws the combined figure and writes all rows
+to ``demo.json``. To extend the demo, write a section function and add it
+to ``SECTIONS``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..cli import CommandError, write_json
+from ..model.params import ArmParams, Gains
+from .simulate import check_time_and_tol
+
+ROW1 = Gains(N=(-0.26, -0.06), L=(2.3077, 1.4793))
+LARGE = Gains(N=(-3.016, -0.449), L=(21.2677, 101.8901))
+XI0 = (3.1, 0.0, 3.0, 0.0)
+T_END = 40.0
+
+
+@dataclass(frozen=True)
+class Context:
+    out: Path
+    tol: float
+    params: ArmParams = ArmParams()
+
+
+@dataclass
+class Section:
+    """What a section hands back. rows: dicts with quantity, value, reference (None: none)."""
+
+    title: str
+    rows: list[dict]
+    figures: list[Path] = field(default_factory=list)
+    panels: list[dict] = field(default_factory=list)
+
+
+def _row(quantity: str, value, reference, unit: str = "") -> dict:
+    return {"quantity": quantity, "unit": unit, "value": value, "reference": reference}
+
+
+def limit_cycle_section(ctx: Context) -> Section:
+    """(a) Row 1 gains from x(0) = [3.1, 0], xhat(0) = [3, 0]: the limit cycle."""
+    from ..analysis.response import limit_cycle
+    from ..plots import plot_response
+    from ..sim.hybrid import simulate
+
+    title = "(a) row 1 gains N=[-0.26,-0.06], L=[2.3077,1.4793]"
+    traj = simulate(ctx.params, ROW1, XI0, T_END, ctx.tol)
+    cycle = limit_cycle(traj)
+    figure = plot_response(traj, ctx.out / "a-limit-cycle.png", title=title, params=ctx.params,
+                           gains=ROW1, cycle=cycle)
+    rows = [_row("peak x1", cycle and cycle["amplitude"], 0.2082, "rad"),
+            _row("period", cycle and cycle["period"], 2.2292, "s")]
+    return Section(title, rows, [figure], [{"traj": traj, "title": title, "cycle": cycle}])
+
+
+def large_gains_section(ctx: Context) -> Section:
+    """(b) N=[-3.016,-0.449], L=[21.2677,101.8901]: no cycle, steady error within the bound."""
+    from ..analysis.equilibria import equilibrium_set
+    from ..analysis.response import limit_cycle, steady_state_error
+    from ..plots import plot_equilibria, plot_response
+    from ..sim.hybrid import simulate
+
+    title = "(b) large gains N=[-3.016,-0.449], L=[21.2677,101.8901]"
+    traj = simulate(ctx.params, LARGE, XI0, T_END, ctx.tol)
+    cycle = limit_cycle(traj)
+    error = steady_state_error(traj)
+    eqset = equilibrium_set(ctx.params, LARGE)
+    figures = [plot_response(traj, ctx.out / "b-large-gains.png", title=title, params=ctx.params,
+                             gains=LARGE, cycle=cycle),
+               plot_equilibria(eqset, ctx.params, ctx.out / "b-equilibria.png",
+                               title="equilibrium set for the large gains")]
+    rows = [_row("limit cycle", "none" if cycle is None else "found", "none"),
+            _row("steady-state error", error, 1.57e-6, "rad"),
+            _row("bound (origin segment)", eqset.bound, 2.6e-6, "rad"),
+            _row("error within bound", "yes" if error is not None and error <= eqset.bound
+                 else "no", "yes")]
+    panel = {"traj": traj, "title": title, "cycle": cycle, "bound": eqset.bound,
+             "steady_state_error": error}
+    return Section(title, rows, figures, [panel])
+
+
+def table3_section(ctx: Context) -> Section:
+    """(c) The study's Table 3 by shooting, with Floquet multipliers."""
+    from ..analysis.reference import reproduce_table3
+    from ..analysis.shooting import find_cycle
+    from ..model.gains import gains_from_poles
+    from ..plots import plot_cycle
+
+    title = "(c) Table 3 by shooting (monodromy with saltation matrices)"
+    rows = []
+    for k, row in enumerate(reproduce_table3(ctx.params, tol=ctx.tol), start=1):
+        poles = (f"{row['controller_poles'][0]:g}+-{row['controller_poles'][1]:g}i / "
+                 f"{row['observer_poles'][0]:g}+-{row['observer_poles'][1]:g}i")
+        mu = max(abs(complex(*m)) for m in row["floquet_multipliers"][1:])
+        rows += [_row(f"{k}: peak x1 ({poles})", row["amplitude"], row["reference"]["amplitude"], "rad"),
+                 _row(f"{k}: period", row["period"], row["reference"]["period"], "s"),
+                 _row(f"{k}: stable (max |mu| {mu:.3f})", "yes" if row["stable"] else "no", "yes")]
+    first = gains_from_poles((-2.519, 1.911), (-2.519, 1.198), ctx.params)
+    figure = plot_cycle(ctx.params, first, find_cycle(ctx.params, first, tol=ctx.tol),
+                        ctx.out / "c-cycle-row1.png", title="Table 3, row 1: the cycle by shooting")
+    return Section(title, rows, [figure])
+
+
+def hidden_cycle_section(ctx: Context) -> Section:
+    """(d) The large gains from another start: a stable cycle coexists with the equilibria."""
+    from ..analysis.shooting import find_cycle
+    from ..plots import plot_cycle
+
+    title = "(d) large gains from x(0) = [0.05, 0], xhat(0) = [0, 0]: a coexisting cycle"
+    cycle = find_cycle(ctx.params, LARGE, tol=ctx.tol)
+    mu = max(abs(m) for m in cycle.floquet_multipliers[1:])
+    figure = plot_cycle(ctx.params, LARGE, cycle, ctx.out / "d-hidden-cycle.png",
+                        title="large gains: a stable cycle the study's start does not reach")
+    rows = [_row("peak x1", cycle.amplitude, None, "rad"),
+            _row("period", cycle.period, None, "s"),
+            _row(f"stable (max |mu| {mu:.3f})", "yes" if cycle.stable else "no", None)]
+    return Section(title, rows, [figure])
+
+
+# Sections in print order.
+SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section]
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "demo", help="reproduce the main results: the limit cycle and its removal",
+        description="(a) the limit cycle for the study's first gains against its peak and "
+                    "period; (b) large gains: no cycle, steady-state error within the bound "
+                    "of the equilibrium set. Tables on stdout, figures in --out.")
+    parser.add_argument("--out", default="demo-output", metavar="DIR",
+                        help="folder for figures and demo.json (demo-output/)")
+    parser.add_argument("--tol", type=float, default=1e-9, help="integration tolerance (1e-9)")
+    parser.set_defaults(func=run)
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, float):
+        return f"{value:.5g}"
+    return str(value)
+
+
+def _deviation(value, reference) -> str:
+    if isinstance(value, float) and isinstance(reference, float):
+        return f"{(value - reference) / reference:+.2%}"
+    return ""
+
+
+def format_section(section: Section) -> str:
+    """The section's rows as a small table under its title."""
+    names = [f"{row['quantity']} [{row['unit']}]" if row["unit"] else row["quantity"]
+             for row in section.rows]
+    width = max(26, *(len(name) for name in names))
+    lines = [section.title,
+             f"  {'quantity':<{width}} {'computed':>12} {'reference':>12} {'deviation':>10}"]
+    for name, row in zip(names, section.rows):
+        lines.append(f"  {name:<{width}} {_cell(row['value']):>12} {_cell(row['reference']):>12} "
+                     f"{_deviation(row['value'], row['reference']):>10}")
+    return "\n".join(lines)
+
+
+def _output_folder(out) -> Path:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {out} exists and is not a folder")
+    if not out.absolute().parent.is_dir():
+        raise CommandError(f"cannot create {out}: folder {out.absolute().parent} does not exist")
+    out.mkdir(exist_ok=True)
+    return out
+
+
+def run(args) -> int:
+    from ..plots import plot_side_by_side
+
+    ctx = Context(Path(args.out), args.tol)
+    check_time_and_tol(T_END, args.tol, ctx.params)
+    _output_folder(ctx.out)
+    start = time.perf_counter()
+    sections = []
+    for section_function in SECTIONS:
+        section = section_function(ctx)
+        print(format_section(section))
+        print()
+        sections.append(section)
+    panels = [panel for section in sections for panel in section.panels]
+    figures = [figure for section in sections for figure in section.figures]
+    if panels:
+        figures.insert(0, plot_side_by_side(panels, ctx.out / "demo.png",
+                                            title="observer-based friction compensation: "
+                                                  "limit cycle (a) and its removal by large "
+                                                  "gains (b)"))
+    write_json(ctx.out / "demo.json", {"tol": ctx.tol, "sections": [
+        {"title": s.title, "rows": s.rows, "figures": [str(f) for f in s.figures]}
+        for s in sections]})
+    print(f"wrote {', '.join(str(f) for f in figures)}, {ctx.out / 'demo.json'} "
+          f"in {time.perf_counter() - start:.1f} s")
+    return 0

@@ -1,0 +1,60 @@
+"""``friction-arm equilibria``: the equilibrium set of the loop and the steady-state bound."""
+
+from __future__ import annotations
+
+from ..cli import add_gain_options, gains_from_args, write_json
+from ..model.gains import controller_poles, observer_poles
+from ..model.params import ArmParams
+from .simulate import check_distinct, check_output_path
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "equilibria", help="the equilibrium set and the steady-state error bound",
+        description="Rest states of the loop (x2 = 0, arm stuck): a line parametrised by the "
+                    "estimated velocity xhat2, cut to the segments where |u| <= Fs; the segment "
+                    "around the origin bounds the steady-state error.")
+    add_gain_options(parser)
+    parser.add_argument("--json", metavar="FILE", help="write the segments and the bound as JSON")
+    parser.add_argument("--plot", metavar="FILE.png", help="plot the stick condition and segments")
+    parser.set_defaults(func=run)
+
+
+def describe(eqset) -> str:
+    """The segments as a small table, and the bound."""
+    line = eqset.line
+    lines = [f"rest line: x1 = {line.x1_slope:.6g} xhat2, xhat1 = {line.xhat1_slope:.6g} xhat2 "
+             f"(searched |xhat2| <= {eqset.search_limit:.4g} rad/s)",
+             f"{'segment':<8} {'xhat2 [rad/s]':<28} {'x1 [rad]':<28} stability"]
+    for seg in eqset.segments:
+        lines.append(f"{'origin' if seg.around_origin else 'outer':<8} "
+                     f"[{seg.xhat2_lo:+.5g}, {seg.xhat2_hi:+.5g}]".ljust(37)
+                     + f" [{seg.x1_lo:+.5g}, {seg.x1_hi:+.5g}]".ljust(29)
+                     + f" {seg.stability} (ends: {', '.join(seg.ends)})")
+    lines.append(f"steady-state bound: |x1| <= {eqset.bound:.4g} rad")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from ..analysis.equilibria import equilibrium_set
+
+    params = ArmParams()
+    gains = gains_from_args(args, params)
+    json_path = check_output_path(args.json)
+    plot_path = check_output_path(args.plot, figure=True)
+    check_distinct(json_path, plot_path)
+
+    eqset = equilibrium_set(params, gains)
+    print(describe(eqset))
+    if plot_path is not None:
+        from ..plots import plot_equilibria
+        plot_equilibria(eqset, params, plot_path, title=f"equilibrium set, N = {list(gains.N)}, "
+                                                        f"L = {list(gains.L)}")
+        print(f"wrote {plot_path}")
+    if json_path is not None:
+        write_json(json_path, {"gains": {"N": list(gains.N), "L": list(gains.L)},
+                               "controller_poles": list(controller_poles(gains.N, params)),
+                               "observer_poles": list(observer_poles(gains.L, params)),
+                               **eqset.as_dict()})
+        print(f"wrote {json_path}")
+    return 0

@@ -1,0 +1,255 @@
+"""Figures of the project, drawn with matplotlib's object API (no pyplot state).
+
+Layout of this module: shared helpers first (saving, derived signals, axes
+decorations), then one ``plot_*`` function per figure, each taking the data
+and a target path and returning the path written. Every figure is written
+atomically by :func:`save_figure`. Add new figures below the existing ones.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .analysis import response
+from .analysis.equilibria import stick_condition
+from .cli import atomic_output
+from .model import friction
+from .model.params import ArmParams
+
+FORMATS = ("png", "pdf", "svg")
+CYCLE_STYLE = {"color": "tab:red", "lw": 2.0, "zorder": 3}
+SHADE_STYLE = {"color": "tab:red", "alpha": 0.08, "lw": 0}
+
+
+# ---- helpers -------------------------------------------------------------
+
+def figure_format(path) -> str:
+    """The image format of ``path`` from its suffix; ValueError unless one of FORMATS."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in FORMATS:
+        raise ValueError(f"figure file must end in one of {', '.join('.' + f for f in FORMATS)}, "
+                         f"got {str(path)!r}")
+    return suffix
+
+
+def save_figure(fig: Figure, path) -> Path:
+    """Write ``fig`` to ``path`` atomically (through a temporary file beside it)."""
+    fmt = figure_format(path)
+    FigureCanvasAgg(fig)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=120)
+    return Path(path)
+
+
+def control_torque(xi: np.ndarray, params: ArmParams, gains) -> np.ndarray:
+    """u = ubar + fhat(xhat2, ubar) [N m] at each row of xi (shape (n, 4))."""
+    p = params.as_array()
+    ubar = xi[:, 2] * gains.N[0] + xi[:, 3] * gains.N[1]
+    return np.array([w + friction.switch_friction(v, w, p) for v, w in zip(xi[:, 3], ubar)])
+
+
+def _last_period(traj, cycle) -> np.ndarray:
+    """Boolean mask of the samples in the last period of a settled cycle (all False if none)."""
+    if cycle is None:
+        return np.zeros(traj.t.size, dtype=bool)
+    return traj.t >= traj.t[-1] - cycle["period"]
+
+
+def _shade_period(ax, traj, cycle) -> None:
+    if cycle is not None:
+        ax.axvspan(traj.t[-1] - cycle["period"], traj.t[-1], **SHADE_STYLE)
+
+
+def _zoom_to(ax, x, y, margin: float = 0.35) -> None:
+    """Limit ax to the range of (x, y) plus a margin (fraction of the range) on each side."""
+    for setter, values in ((ax.set_xlim, x), (ax.set_ylim, y)):
+        lo, hi = float(values.min()), float(values.max())
+        pad = margin * (hi - lo) or 1e-9
+        setter(lo - pad, hi + pad)
+
+
+def _cycle_label(cycle) -> str:
+    if cycle is None:
+        return "no limit cycle"
+    return f"limit cycle: peak {cycle['amplitude']:.4f} rad, period {cycle['period']:.4f} s"
+
+
+# ---- figures -------------------------------------------------------------
+
+def plot_response(traj, path, title: str | None = None, params: ArmParams | None = None,
+                  gains=None, cycle: dict | None = None) -> Path:
+    """Time series of x1, xhat1, x2, xhat2 (and u when gains are given) and the phase plane.
+
+    The last period of the settled limit cycle (``cycle``, measured with
+    :func:`friction_arm.analysis.response.limit_cycle` when not given) is
+    highlighted.
+    """
+    if cycle is None:
+        cycle = response.limit_cycle(traj)
+    rows = 3 if gains is not None else 2
+    fig = Figure(figsize=(13, 2.6 * rows + 0.6), layout="constrained")
+    grid = fig.add_gridspec(rows, 2, width_ratios=(1.6, 1))
+    t, xi = traj.t, traj.xi
+    ax = fig.add_subplot(grid[0, 0])
+    ax.plot(t, xi[:, 0], label="x1 (arm)")
+    ax.plot(t, xi[:, 2], "--", label="xhat1 (observer)")
+    ax.set_ylabel("angle [rad]")
+    axes = [ax]
+    ax = fig.add_subplot(grid[1, 0], sharex=axes[0])
+    ax.plot(t, xi[:, 1], label="x2 (arm)")
+    ax.plot(t, xi[:, 3], "--", label="xhat2 (observer)")
+    ax.set_ylabel("velocity [rad/s]")
+    axes.append(ax)
+    if gains is not None:
+        ax = fig.add_subplot(grid[2, 0], sharex=axes[0])
+        ax.plot(t, control_torque(xi, params or ArmParams(), gains), color="tab:green", label="u")
+        ax.set_ylabel("torque u [N m]")
+        axes.append(ax)
+    for ax in axes:
+        _shade_period(ax, traj, cycle)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("time [s]")
+    phase = fig.add_subplot(grid[:, 1])
+    phase.plot(xi[:, 0], xi[:, 1], lw=0.8, color="tab:blue", label="response")
+    last = _last_period(traj, cycle)
+    if last.any():
+        phase.plot(xi[last, 0], xi[last, 1], label="settled cycle", **CYCLE_STYLE)
+    phase.plot(xi[0, 0], xi[0, 1], "o", color="k", label="start")
+    if last.any():
+        _zoom_to(phase, xi[last, 0], xi[last, 1])
+    phase.set_xlabel("x1 [rad]")
+    phase.set_ylabel("x2 [rad/s]")
+    phase.set_title(_cycle_label(cycle) + ("\n(zoomed on the settled cycle)" if last.any() else ""),
+                    fontsize="medium")
+    phase.grid(alpha=0.3)
+    phase.legend(loc="best", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) -> Path:
+    """The stick condition along the rest line and the segments of the equilibrium set.
+
+    Top: u = c(xhat2) on the rest line against +-Fs, segments shaded. Bottom:
+    the segments on the x1 axis (symmetric-log scale, so the tiny origin
+    segment shows next to the outer ones) with the steady-state bound.
+    """
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    top, bottom = fig.subplots(2, 1, height_ratios=(2, 1))
+    limit = eqset.search_limit
+    v = np.concatenate((-np.geomspace(limit, params.eta * 1e-2, 2000),
+                        np.linspace(-params.eta, params.eta, 201),
+                        np.geomspace(params.eta * 1e-2, limit, 2000)))
+    v.sort()
+    c = np.array([stick_condition(x, eqset.line, params) for x in v])
+    top.plot(v, c, color="k", lw=1, label="u on the rest line")
+    for level in (params.Fs, -params.Fs):
+        top.axhline(level, color="tab:gray", ls="--", lw=1)
+    colours = {"stable": "tab:green", "unstable": "tab:orange"}
+    for seg in eqset.segments:
+        top.axvspan(seg.xhat2_lo, seg.xhat2_hi, color=colours[seg.stability], alpha=0.25)
+        bottom.plot([seg.x1_lo, seg.x1_hi], [0, 0], lw=8, solid_capstyle="butt",
+                    color=colours[seg.stability])
+    top.set_xscale("symlog", linthresh=params.eta)
+    top.set_xlabel("xhat2 [rad/s]")
+    top.set_ylabel("u [N m]  (stick: |u| <= Fs)")
+    top.grid(alpha=0.3)
+    top.legend(loc="upper left", fontsize="small")
+    bound = eqset.bound
+    for x in (bound, -bound):
+        bottom.axvline(x, color="tab:green", ls=":", lw=1)
+    bottom.set_xscale("symlog", linthresh=bound)
+    bottom.set_yticks([])
+    bottom.set_xlabel("x1 [rad]")
+    bottom.set_title(f"equilibrium segments (green stable, orange unstable); "
+                     f"steady-state bound |x1| <= {bound:.3g} rad", fontsize="medium")
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_side_by_side(panels, path, title: str | None = None) -> Path:
+    """Responses next to each other: x1 and xhat1 on top, |x1| on a log scale below.
+
+    ``panels`` is a list of dicts with ``traj`` and ``title`` and optionally
+    ``cycle`` (the settled limit cycle) and ``bound`` (a steady-state bound
+    drawn as a line) and ``steady_state_error``.
+    """
+    fig = Figure(figsize=(6.5 * len(panels), 7), layout="constrained")
+    axes = fig.subplots(2, len(panels), squeeze=False, sharex="col")
+    for column, panel in enumerate(panels):
+        traj, cycle = panel["traj"], panel.get("cycle")
+        top, bottom = axes[0, column], axes[1, column]
+        top.plot(traj.t, traj.xi[:, 0], label="x1")
+        top.plot(traj.t, traj.xi[:, 2], "--", label="xhat1")
+        top.set_ylabel("angle [rad]")
+        top.set_title(f"{panel['title']}\n{_cycle_label(cycle)}", fontsize="medium")
+        bottom.semilogy(traj.t, np.maximum(np.abs(traj.xi[:, 0]), 1e-12), label="|x1|")
+        if cycle is not None:
+            bottom.axhline(cycle["amplitude"], color="tab:red", ls="--", lw=1,
+                           label=f"peak {cycle['amplitude']:.4f} rad")
+        if panel.get("bound") is not None:
+            bottom.axhline(panel["bound"], color="tab:green", ls="--", lw=1,
+                           label=f"bound {panel['bound']:.3g} rad")
+        if panel.get("steady_state_error") is not None:
+            bottom.axhline(panel["steady_state_error"], color="tab:purple", ls=":", lw=1,
+                           label=f"steady error {panel['steady_state_error']:.3g} rad")
+        bottom.set_ylim(1e-9, None)
+        bottom.set_xlabel("time [s]")
+        bottom.set_ylabel("|x1| [rad]")
+        for ax in (top, bottom):
+            _shade_period(ax, traj, cycle)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper right", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_cycle(params: ArmParams, gains, cycle, path, title: str | None = None) -> Path:
+    """A limit cycle in the phase plane (x1, x2) and its Floquet multipliers against the unit circle."""
+    from .model import loop
+    from .sim.hybrid import simulate
+
+    orbit = simulate(params, gains, cycle.state, cycle.period)
+    fig = Figure(figsize=(11, 4.6), layout="constrained")
+    phase, circle = fig.subplots(1, 2, width_ratios=(1.6, 1))
+    phase.plot(orbit.xi[:, 0], orbit.xi[:, 1], label="arm (x1, x2)", **CYCLE_STYLE)
+    phase.plot(orbit.xi[:, 2], orbit.xi[:, 3], "--", color="tab:blue", lw=1.2,
+               label="estimate (xhat1, xhat2)")
+    sticks = orbit.events.t[(orbit.events.after // loop.N_BRANCHES) == friction.STICK]
+    if sticks.size:
+        at = orbit.xi[np.searchsorted(orbit.t, sticks).clip(0, orbit.t.size - 1)]
+        phase.plot(at[:, 0], at[:, 1], "ko", ms=5, label="stick phase starts")
+    phase.set_xlabel("angle x1 [rad]")
+    phase.set_ylabel("velocity x2 [rad/s]")
+    phase.grid(alpha=0.3)
+    phase.legend(loc="best", fontsize=8)
+    phase.set_title(f"peak {cycle.amplitude:.4f} rad, period {cycle.period:.4f} s, "
+                    f"{'stable' if cycle.stable else 'unstable'}"
+                    f"{', symmetric' if cycle.symmetric else ''}, {cycle.stick_phases} stick phase(s)",
+                    fontsize=9)
+    theta = np.linspace(0.0, 2.0 * np.pi, 361)
+    circle.plot(np.cos(theta), np.sin(theta), color="0.5", lw=1)
+    mus = cycle.floquet_multipliers
+    circle.plot(mus[1:].real, mus[1:].imag, "x", color="tab:red", ms=10, mew=2, label="non-trivial")
+    circle.plot([mus[0].real], [mus[0].imag], "o", mfc="none", color="k", ms=10, label="trivial (1)")
+    reach = max(1.2, 1.1 * float(np.abs(mus).max()))
+    circle.set_xlim(-reach, reach)
+    circle.set_ylim(-reach, reach)
+    circle.set_aspect("equal")
+    circle.axhline(0, color="0.8", lw=0.8)
+    circle.axvline(0, color="0.8", lw=0.8)
+    circle.set_xlabel("Re")
+    circle.set_ylabel("Im")
+    circle.set_title("Floquet multipliers", fontsize=9)
+    circle.legend(loc="lower left", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)

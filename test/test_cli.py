@@ -1,0 +1,124 @@
+"""The simulate, equilibria and demo verbs (issue 2).
+
+In-process calls go through friction_arm.cli.main; the one subprocess call
+runs the installed console script.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from friction_arm import cli
+from friction_arm.model import ArmParams, Gains
+from friction_arm.sim.hybrid import simulate
+
+ROW1 = ["--gains", "-0.26", "-0.06", "2.3077", "1.4793"]
+LARGE = ["--gains", "-3.016", "-0.449", "21.2677", "101.8901"]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture
+def run(capsys):
+    def call(*argv):
+        try:
+            code = cli.main([str(a) for a in argv])
+        except SystemExit as stop:              # argparse errors
+            code = stop.code
+        captured = capsys.readouterr()
+        return code, captured.out, captured.err
+    return call
+
+
+def test_simulate_row1_writes_json_and_plot(run, tmp_path):
+    out_json, out_png = tmp_path / "row1.json", tmp_path / "row1.png"
+    code, out, err = run("simulate", *ROW1, "--json", out_json, "--plot", out_png)
+    assert code == 0, err
+    assert "limit cycle: peak x1 0.2082" in out
+    summary = json.loads(out_json.read_text())
+    assert summary["limit_cycle"]["amplitude"] == pytest.approx(0.2082, rel=5e-3)
+    assert summary["limit_cycle"]["period"] == pytest.approx(2.2292, rel=5e-3)
+    assert summary["steady_state_error"] is None
+    assert summary["events"] > 100 and summary["t_end"] == 40.0 and summary["tol"] == 1e-9
+    direct = simulate(ArmParams(), Gains((-0.26, -0.06), (2.3077, 1.4793)), [3.1, 0, 3, 0], 40.0)
+    np.testing.assert_allclose(summary["final_state"], direct.final_state, rtol=1e-5, atol=1e-6)
+    assert summary["events"] == len(direct.events)
+    assert out_png.read_bytes()[:8] == PNG
+    assert sorted(os.listdir(tmp_path)) == ["row1.json", "row1.png"]     # no temporary files left
+
+
+def test_simulate_large_gains_from_poles_settles(run, tmp_path):
+    out_json = tmp_path / "large.json"
+    code, out, err = run("simulate", "--controller-poles", -10, 4, "--observer-poles", -12, 4,
+                         "--t-end", 10, "--json", out_json)
+    assert code == 0, err
+    summary = json.loads(out_json.read_text())
+    assert summary["limit_cycle"] is None
+    assert 0 < summary["steady_state_error"] < 2.7e-6
+    assert summary["controller_poles"] == pytest.approx([-10.0, 4.0])
+    assert "steady-state error" in out
+
+
+def test_equilibria_json_and_plot(run, tmp_path):
+    out_json, out_png = tmp_path / "eq.json", tmp_path / "eq.png"
+    code, out, err = run("equilibria", *LARGE, "--json", out_json, "--plot", out_png)
+    assert code == 0, err
+    data = json.loads(out_json.read_text())
+    assert data["steady_state_bound"] == pytest.approx(2.6e-6, rel=0.01)
+    assert [s["stability"] for s in data["segments"]] == ["unstable", "stable", "unstable"]
+    assert [s["around_origin"] for s in data["segments"]] == [False, True, False]
+    assert "steady-state bound" in out
+    assert out_png.read_bytes()[:8] == PNG
+
+
+def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
+    out_dir = tmp_path / "demo"
+    code, out, err = run("demo", "--out", out_dir)
+    assert code == 0, err
+    assert "peak x1 [rad]" in out and "0.2082" in out and "2.2292" in out
+    assert "steady-state error [rad]" in out and "bound (origin segment) [rad]" in out
+    for name in ("demo.png", "a-limit-cycle.png", "b-large-gains.png", "b-equilibria.png"):
+        assert (out_dir / name).read_bytes()[:8] == PNG
+    rows = json.loads((out_dir / "demo.json").read_text())["sections"]
+    (a_peak, a_period), b = rows[0]["rows"], rows[1]["rows"]
+    assert a_peak["value"] == pytest.approx(0.2082, rel=5e-3)
+    assert a_period["value"] == pytest.approx(2.2292, rel=5e-3)
+    assert {r["quantity"]: r["value"] for r in b}["error within bound"] == "yes"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--controller-poles", "1", "2", "--observer-poles", "-1", "1"], "unstable"),
+    (["simulate", "--gains", "1", "2", "3"], "expected 4 arguments"),
+    (["simulate", *ROW1, "--x0", "nan", "0"], "finite"),
+    (["simulate", *ROW1, "--t-end", "-5"], "--t-end"),
+    (["simulate", *ROW1, "--tol", "1e-3"], "--tol"),
+    (["simulate", *ROW1, "--plot", "{tmp}/out.txt"], ".png"),
+    (["simulate", *ROW1, "--json", "{tmp}/missing/out.json"], "does not exist"),
+    (["simulate", *ROW1, "--controller-poles", "-7", "3"], "not both"),
+    (["equilibria", "--controller-poles", "-1", "2", "--observer-poles", "0.5", "1"], "unstable"),
+    (["demo", "--out", "{tmp}/missing/deeper"], "does not exist"),
+])
+def test_bad_input_exits_2_with_one_line_and_no_output(run, tmp_path, argv, message):
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    if "--json" not in argv and argv[0] == "simulate":
+        argv += ["--json", str(tmp_path / "out.json")]
+    code, out, err = run(*argv)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"friction-arm {argv[0]}")
+    assert any(part in lines[0] for part in message.split("|")), lines[0]
+    assert os.listdir(tmp_path) == []
+
+
+def test_console_script_in_a_subprocess(tmp_path):
+    script = Path(sys.executable).with_name("friction-arm")
+    out_json = tmp_path / "run.json"
+    result = subprocess.run([str(script), "simulate", *ROW1, "--t-end", "5", "--json", str(out_json)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "switching events" in result.stdout
+    assert len(json.loads(out_json.read_text())["final_state"]) == 4

@@ -1,0 +1,122 @@
+"""The equilibrium set of the loop and the steady-state bound (issue 2)."""
+
+import numpy as np
+import pytest
+
+from friction_arm.analysis.equilibria import (equilibrium_set, rest_line, steady_state_bound,
+                                              stick_condition)
+from friction_arm.model import ArmParams, Gains, ModelError, loop
+from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
+from friction_arm.sim.hybrid import simulate
+
+P = ArmParams()
+ROW1 = Gains((-0.26, -0.06), (2.3077, 1.4793))
+LARGE = Gains((-3.016, -0.449), (21.2677, 101.8901))
+
+
+@pytest.fixture(scope="module", params=[ROW1, LARGE], ids=["row1", "large"])
+def case(request):
+    return request.param, equilibrium_set(P, request.param)
+
+
+def _field(gains, xi):
+    p = loop.loop_parameters(P, gains)
+    out = np.empty(4)
+    mode = loop.mode_at(xi, p)
+    loop.rhs(mode, xi, p, out)
+    return mode, out
+
+
+def test_line_is_the_reference_formula(case):
+    gains, eqset = case
+    (n1, n2), (l1, l2) = gains.N, gains.L
+    J, D = P.J, P.D
+    assert eqset.line.x1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1 - n1) / (n1 * l1), rel=1e-12)
+    assert eqset.line.xhat1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1) / (n1 * l1), rel=1e-12)
+
+
+def test_the_vector_field_vanishes_on_every_segment(case):
+    gains, eqset = case
+    for seg in eqset.segments:
+        for xhat2 in np.linspace(seg.xhat2_lo, seg.xhat2_hi, 9):
+            mode, f = _field(gains, eqset.line.state(xhat2))
+            assert mode // loop.N_BRANCHES == STICK
+            assert np.abs(f).max() <= 1e-12 * (1 + abs(xhat2))
+
+
+def test_just_outside_a_segment_the_arm_breaks_away(case):
+    gains, eqset = case
+    for seg in eqset.segments:
+        for end, outward in ((seg.xhat2_lo, -1.0), (seg.xhat2_hi, 1.0)):
+            xhat2 = end + outward * 1e-7 * max(abs(end), P.eta)
+            assert abs(stick_condition(xhat2, eqset.line, P)) > P.Fs
+            mode, f = _field(gains, eqset.line.state(xhat2))
+            assert mode // loop.N_BRANCHES in (BREAK_NEG, BREAK_POS)
+            assert abs(f[1]) > 0
+
+
+def test_segments_are_mirrored_and_the_origin_one_is_the_band(case):
+    gains, eqset = case
+    lows = [s.xhat2_lo for s in eqset.segments]
+    highs = [s.xhat2_hi for s in eqset.segments]
+    assert lows == pytest.approx([-h for h in reversed(highs)], rel=1e-12)
+    assert sum(s.around_origin for s in eqset.segments) == 1
+    assert (eqset.origin.xhat2_lo, eqset.origin.xhat2_hi) == pytest.approx((-P.eta, P.eta))
+    assert len(eqset.others) == 2
+    assert all(abs(s.xhat2_hi) <= eqset.search_limit for s in eqset.segments)
+
+
+def test_stability_labels(case):
+    _, eqset = case
+    assert eqset.origin.stability == "stable"
+    assert eqset.origin.ends == ("attracting", "attracting")
+    for seg in eqset.others:
+        assert seg.stability == "unstable"
+        inner = seg.ends[0] if seg.xhat2_lo > 0 else seg.ends[1]
+        assert inner == "repelling"
+
+
+def test_reference_bound():
+    assert steady_state_bound(P, LARGE) == pytest.approx(2.6e-6, rel=0.01)
+    assert steady_state_bound(P, LARGE) == pytest.approx(abs(rest_line(P, LARGE).x1_slope) * P.eta)
+
+
+def test_end_labels_by_simulation():
+    """Past the repelling end the state leaves the segment; past the attracting end it comes back."""
+    eqset = equilibrium_set(P, LARGE)
+    seg = eqset.others[-1]                          # xhat2 > 0
+    past_inner = simulate(P, LARGE, eqset.line.state(seg.xhat2_lo * 0.99), 10.0)
+    assert abs(past_inner.final_state[0]) <= eqset.bound          # went to the origin segment
+    past_outer = simulate(P, LARGE, eqset.line.state(seg.xhat2_hi * 1.01), 10.0)
+    xhat2 = past_outer.final_state[3]
+    assert seg.xhat2_lo < xhat2 <= seg.xhat2_hi                   # back on the same segment
+    assert past_outer.final_state[0] == pytest.approx(eqset.line.x1_slope * xhat2, rel=1e-6)
+
+
+def test_interior_points_are_stable_not_attracting():
+    eqset = equilibrium_set(P, LARGE)
+    seg = eqset.others[-1]
+    xi = eqset.line.state(0.5 * (seg.xhat2_lo + seg.xhat2_hi))
+    kicked = simulate(P, LARGE, xi + np.array([0.0, 0.0, 1e-4, -1e-4]), 10.0).final_state
+    assert abs(kicked[1]) <= P.eta and abs(kicked[3] - xi[3]) < 1e-2     # stays close, rests
+    assert kicked[0] == pytest.approx(eqset.line.x1_slope * kicked[3], rel=1e-6)
+
+
+def test_degenerate_gains_are_rejected():
+    # J l2 / l1 + D = 0: the arm would stick on the whole line
+    l1 = 2.0
+    with pytest.raises(ModelError, match="unbounded"):
+        equilibrium_set(P, Gains((-0.26, -0.06), (l1, -P.D * l1 / P.J)))
+    with pytest.raises(ModelError, match="l1 != 0"):
+        rest_line(P, Gains((-0.26, -0.06), (0.0, 1.0)))
+
+
+def test_negative_l1_extends_the_origin_segment_into_slip():
+    """With l1 < 0 (slow observer) k < 0: the compensation slips on the origin segment too."""
+    gains = Gains((-0.26, -0.06), (-1.0, 5.0))
+    eqset = equilibrium_set(P, gains)
+    assert eqset.line.k < 0
+    assert eqset.origin.xhat2_hi > P.eta
+    assert eqset.origin.stability == "stable"
+    for xhat2 in np.linspace(-eqset.origin.xhat2_hi, eqset.origin.xhat2_hi, 7):
+        assert np.abs(_field(gains, eqset.line.state(xhat2))[1]).max() <= 1e-12
