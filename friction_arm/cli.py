@@ -73,8 +73,11 @@ def atomic_output(path):
         raise CommandError(f"cannot write {path}: folder {folder} does not exist")
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would hide the result from others
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
