@@ -16,26 +16,8 @@ import time
 import numpy as np
 
 from friction_arm.analysis.reference import TABLE3, reproduce_table3
-from friction_arm.analysis.shooting import find_cycle, search_guess
+from friction_arm.analysis.shooting import find_cycle, finite_difference_flow, search_guess
 from friction_arm.model import ArmParams, gains_from_poles
-from friction_arm.sim import integrator
-from friction_arm.sim.hybrid import Flow, flow
-
-STEP = 1e-5  # relative finite-difference step
-
-
-def finite_difference_flow(params, gains, xi, T, tol, mode):
-    """flow() whose Jacobian comes from central differences of the flow map."""
-    base = flow(params, gains, xi, T, tol, mode, variational=integrator.STATE_ONLY)
-    columns = []
-    for j in range(4):
-        e = np.zeros(4)
-        e[j] = STEP * max(1.0, abs(xi[j]))
-        plus = flow(params, gains, xi + e, T, tol, variational=integrator.STATE_ONLY).xi
-        minus = flow(params, gains, xi - e, T, tol, variational=integrator.STATE_ONLY).xi
-        columns.append((plus - minus) / (2 * e[j]))
-    return Flow(base.xi, np.column_stack(columns), base.mode, base.events, base.extrema_t,
-                base.extrema_xi)
 
 
 def best_time(fn, repeats=5):

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from friction_arm.analysis.reference import TABLE3, reproduce_table3
-from friction_arm.analysis.shooting import ShootingError, find_cycle, search_guess
+from friction_arm.analysis.shooting import (ShootingError, find_cycle, finite_difference_flow,
+                                            search_guess)
 from friction_arm.cli import main
 from friction_arm.model import ArmParams, Gains, gains_from_poles, radius_gains
 from friction_arm.sim import integrator
@@ -34,18 +35,6 @@ def test_table3_within_0p3_percent_and_stable(table):
         assert max(mus[1:]) < 1.0
 
 
-def _fd_jacobian(gains, x, T, step=1e-6, tol=1e-12):
-    """Central differences of the flow map, the check on the variational equations."""
-    columns = []
-    for j in range(4):
-        e = np.zeros(4)
-        e[j] = step * max(1.0, abs(x[j]))
-        plus = flow(P, gains, x + e, T, tol, variational=integrator.STATE_ONLY).xi
-        minus = flow(P, gains, x - e, T, tol, variational=integrator.STATE_ONLY).xi
-        columns.append((plus - minus) / (2 * e[j]))
-    return np.column_stack(columns)
-
-
 @pytest.mark.parametrize("gains, start, stick_phases", [
     (ROW1, None, 0),                              # switches of the compensation, no stick
     (radius_gains(4.0), None, 1),                 # asymmetric cycle, one stick phase
@@ -55,7 +44,7 @@ def test_monodromy_matches_finite_differences_only_with_saltation(gains, start, 
     guess = None if start is None else search_guess(P, gains, [start])
     cycle = find_cycle(P, gains, guess)
     assert cycle.stick_phases == stick_phases
-    fd = _fd_jacobian(gains, cycle.state, cycle.period)
+    fd = finite_difference_flow(P, gains, cycle.state, cycle.period, 1e-12, step=1e-6).jacobian
     scale = np.abs(fd).max()
     with_jumps = flow(P, gains, cycle.state, cycle.period, 1e-12).jacobian
     without = flow(P, gains, cycle.state, cycle.period, 1e-12,

@@ -21,7 +21,8 @@ import numpy as np
 
 from ..model import friction, loop
 from ..model.params import ArmParams, Gains
-from ..sim.hybrid import DEFAULT_TOL, Events, SimulationError, flow, simulate
+from ..sim import integrator
+from ..sim.hybrid import DEFAULT_TOL, Events, Flow, SimulationError, flow, simulate
 
 NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
 MAX_ITERATIONS = 40
@@ -173,6 +174,28 @@ def _jacobian_flow(params, gains, xi, T, tol, mode, variational):
         raise ShootingError(f"the flow map failed: {err}") from None
 
 
+def finite_difference_flow(params: ArmParams, gains: Gains, xi, T: float,
+                           tol: float = DEFAULT_TOL, mode: int | None = None,
+                           step: float = 1e-5) -> Flow:
+    """:func:`flow` with the Jacobian from central differences of the flow map.
+
+    Eight extra integrations, each perturbing one component by ``step``
+    (relative, at least absolute); the check on the variational equations and
+    the baseline they are measured against. Valid while the perturbed
+    trajectories cross the same switching surfaces in the same order.
+    """
+    base = flow(params, gains, xi, T, tol, mode, variational=integrator.STATE_ONLY)
+    columns = []
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = step * max(1.0, abs(xi[j]))
+        plus = flow(params, gains, xi + e, T, tol, variational=integrator.STATE_ONLY).xi
+        minus = flow(params, gains, xi - e, T, tol, variational=integrator.STATE_ONLY).xi
+        columns.append((plus - minus) / (2 * e[j]))
+    return Flow(base.xi, np.column_stack(columns), base.mode, base.events, base.extrema_t,
+                base.extrema_xi)
+
+
 def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Eigenvalues of the monodromy matrix, the trivial one (eigenvector ~ direction) first."""
     values, vectors = np.linalg.eig(monodromy)
@@ -210,8 +233,8 @@ def find_cycle(params: ArmParams, gains: Gains, guess=None, tol: float = DEFAULT
 
     Without a guess, the loop is simulated from SEARCH_STARTS in turn and the
     first settled oscillation seeds the shooting. ``variational`` replaces the
-    Jacobian of the flow map (a function like :func:`flow`; the benchmark
-    passes finite differences). Raises ShootingError when no cycle is found.
+    Jacobian of the flow map (a function like :func:`flow`, e.g.
+    :func:`finite_difference_flow`). Raises ShootingError when no cycle is found.
     """
     if guess is None:
         guess = search_guess(params, gains)

@@ -276,21 +276,30 @@ def _grow(arr, size):
 
 
 @njit(cache=True)
-def _saltation(system, mode_old, mode_new, k, y, p, n):
-    """Saltation matrix across guard k at state y[:n], shape (n, n)."""
+def _apply_saltation(system, mode_old, mode_new, k, y, p, n):
+    """Phi <- S Phi across guard k, in place on y = [x, vec(Phi)].
+
+    S = I + (F+ - F-) n^T / (n^T F-) is a rank-one update, so S Phi is
+    Phi + (F+ - F-) (n^T Phi) / (n^T F-), formed without building S.
+    Where the field is continuous (F+ = F-) nothing changes.
+    """
     f_minus = np.empty(n)
     f_plus = np.empty(n)
     grad = np.empty(n)
-    _rhs(system, mode_old, y[:n], p, f_minus)
-    _rhs(system, mode_new, y[:n], p, f_plus)
+    _rhs(system, mode_old, y, p, f_minus)
+    _rhs(system, mode_new, y, p, f_plus)
     _guard_grad(system, mode_old, y[:n], p, k, grad)
-    s = np.eye(n)
-    denom = np.dot(grad, f_minus)
-    if denom != 0.0:
+    denom = 0.0
+    for i in range(n):
+        denom += grad[i] * f_minus[i]
+    if denom == 0.0:
+        return
+    for j in range(n):
+        row = 0.0                       # (n^T Phi)_j
         for i in range(n):
-            for j in range(n):
-                s[i, j] += (f_plus[i] - f_minus[i]) * grad[j] / denom
-    return s
+            row += grad[i] * y[n + i * n + j]
+        for i in range(n):
+            y[n + i * n + j] += (f_plus[i] - f_minus[i]) * row / denom
 
 
 @njit(cache=True)
@@ -421,9 +430,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 same_instant += 1
             new_mode = _classify(system, y_new[:n], p, k_hit, -required[mode, k_hit], mode, atol)
             if variational == WITH_JACOBIAN:
-                s = _saltation(system, mode, new_mode, k_hit, y_new, p, n)
-                phi = y_new[n:].copy().reshape((n, n))
-                y_new[n:] = (s @ phi).ravel()
+                _apply_saltation(system, mode, new_mode, k_hit, y_new, p, n)
             if n_ev == ev_t.size:
                 ev_t = _grow(ev_t, n_ev + 1)
                 new_i = np.empty((2 * ev_i.shape[0], 3), dtype=np.int64)
