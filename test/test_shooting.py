@@ -35,15 +35,17 @@ def test_table3_within_0p3_percent_and_stable(table):
         assert max(mus[1:]) < 1.0
 
 
-@pytest.mark.parametrize("gains, start, stick_phases", [
-    (ROW1, None, 0),                              # switches of the compensation, no stick
-    (radius_gains(4.0), None, 1),                 # asymmetric cycle, one stick phase
-    (radius_gains(2.5), (0.05, 0.0, 0.0, 0.0), 2),  # symmetric cycle, two stick phases
+@pytest.mark.parametrize("gains, start, stick_phases, symmetric", [
+    (ROW1, None, 0, True),                              # switches of the compensation, no stick
+    (radius_gains(4.0), None, 1, False),                # branch C/D: asymmetric, one stick phase
+    (radius_gains(2.5), (0.05, 0.0, 0.0, 0.0), 2, True),  # branch A: two stick phases
 ])
-def test_monodromy_matches_finite_differences_only_with_saltation(gains, start, stick_phases):
+def test_monodromy_matches_finite_differences_only_with_saltation(gains, start, stick_phases,
+                                                                 symmetric):
     guess = None if start is None else search_guess(P, gains, [start])
     cycle = find_cycle(P, gains, guess)
     assert cycle.stick_phases == stick_phases
+    assert cycle.symmetric is symmetric
     fd = finite_difference_flow(P, gains, cycle.state, cycle.period, 1e-12, step=1e-6).jacobian
     scale = np.abs(fd).max()
     with_jumps = flow(P, gains, cycle.state, cycle.period, 1e-12).jacobian
@@ -94,11 +96,12 @@ def test_bad_guess_says_why():
         find_cycle(P, LARGE, ([1e-7, 0, 0, 0], 1.0))
 
 
-def test_cycle_verb_json(tmp_path):
-    out = tmp_path / "cycle.json"
+def test_cycle_verb_json_and_plot(tmp_path):
+    out, png = tmp_path / "cycle.json", tmp_path / "cycle.png"
     code = main(["cycle", "--controller-poles", "-2.519", "1.911", "--observer-poles",
-                 "-2.519", "1.198", "--json", str(out)])
+                 "-2.519", "1.198", "--json", str(out), "--plot", str(png)])
     assert code == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(out.read_text())
     for key in ("amplitude", "period", "floquet_multipliers", "stable", "symmetric",
                 "stick_phases", "newton_iterations", "residual"):
