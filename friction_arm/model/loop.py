@@ -56,14 +56,11 @@ def torque(comp, xi, p):
     return ubar + friction.branch(comp, xi[3], ubar, p)
 
 
-@njit(cache=True)
-def torque_gradient(comp, xi, p, out):
-    """du/dxi in branch ``comp``, shape (4,)."""
+@njit(cache=True, inline="always")
+def torque_slopes(comp, xi, p):
+    """(du/dxhat1, du/dxhat2) in branch ``comp``; u does not depend on x1, x2."""
     df_dv, df_dw = friction.branch_slopes(comp, xi[3], p)
-    out[0] = 0.0
-    out[1] = 0.0
-    out[2] = p[N1] * (1.0 + df_dw)
-    out[3] = p[N2] * (1.0 + df_dw) + df_dv
+    return p[N1] * (1.0 + df_dw), p[N2] * (1.0 + df_dw) + df_dv
 
 
 @njit(cache=True, inline="always")
@@ -78,22 +75,30 @@ def rhs(mode, xi, p, out):
 
 
 @njit(cache=True, inline="always")
-def jac(mode, xi, p, out):
-    """Jacobian of rhs in ``mode``, written into out (4, 4)."""
+def tangent(mode, y, p, out):
+    """The variational equation dPhi/dt = Df(xi) Phi in ``mode``.
+
+    y = [xi, vec(Phi)] with Phi (4, 4) row-major after the state; writes
+    vec(dPhi/dt) into out[4:20]. The Jacobian Df is applied row by row with
+    its zeros left out:
+
+        row x1:    Phi[x2]
+        row x2:    da/dx2 Phi[x2] + da/du (du/dxhat1 Phi[xhat1] + du/dxhat2 Phi[xhat2])
+        row xhat1: l1 (Phi[x1] - Phi[xhat1]) + Phi[xhat2]
+        row xhat2: l2 Phi[x1] + (n1/J - l2) Phi[xhat1] + (n2 - D)/J Phi[xhat2]
+    """
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
-    df_dv, df_dw = friction.branch_slopes(comp, xi[3], p)
-    da_dx2, da_du = plant.acceleration_slopes(arm, xi[1], p)
-    out[:, :] = 0.0
-    out[0, 1] = 1.0
-    out[1, 1] = da_dx2
-    out[1, 2] = da_du * p[N1] * (1.0 + df_dw)            # du/dxhat1
-    out[1, 3] = da_du * (p[N2] * (1.0 + df_dw) + df_dv)  # du/dxhat2
-    out[2, 0] = p[L1]
-    out[2, 2] = -p[L1]
-    out[2, 3] = 1.0
-    out[3, 0] = p[L2]
-    out[3, 2] = p[N1] / p[J] - p[L2]
-    out[3, 3] = (p[N2] - p[D]) / p[J]
+    du1, du2 = torque_slopes(comp, y, p)
+    da_dx2, da_du = plant.acceleration_slopes(arm, y[1], p)
+    u1, u2 = da_du * du1, da_du * du2              # d accel / d xhat1, d xhat2
+    o1 = p[N1] / p[J] - p[L2]
+    o2 = (p[N2] - p[D]) / p[J]
+    for j in range(4):
+        phi0, phi1, phi2, phi3 = y[4 + j], y[8 + j], y[12 + j], y[16 + j]
+        out[4 + j] = phi1
+        out[8 + j] = da_dx2 * phi1 + u1 * phi2 + u2 * phi3
+        out[12 + j] = p[L1] * (phi0 - phi2) + phi3
+        out[16 + j] = p[L2] * phi0 + o1 * phi2 + o2 * phi3
 
 
 @njit(cache=True, inline="always")
@@ -110,7 +115,7 @@ def guard_grad(mode, xi, p, k, out):
     if k < 2:
         out[1] = 1.0
     elif k < 4:
-        torque_gradient(mode % N_BRANCHES, xi, p, out)
+        out[2], out[3] = torque_slopes(mode % N_BRANCHES, xi, p)
     elif k < 6:
         out[3] = 1.0
     else:

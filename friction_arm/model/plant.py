@@ -45,10 +45,12 @@ def rhs(mode, x, p, out):
 
 
 @njit(cache=True, inline="always")
-def jac(mode, x, p, out):
-    out[:, :] = 0.0
-    out[0, 1] = 1.0
-    out[1, 1] = acceleration_slopes(mode, x[1], p)[0]
+def tangent(mode, y, p, out):
+    """dPhi/dt = Df(x) Phi for y = [x, vec(Phi)] (Phi (2, 2) row-major); writes out[2:6]."""
+    da_dx2 = acceleration_slopes(mode, y[1], p)[0]
+    for j in range(2):
+        out[2 + j] = y[4 + j]
+        out[4 + j] = da_dx2 * y[4 + j]
 
 
 @njit(cache=True, inline="always")

@@ -56,11 +56,11 @@ def _rhs(system, mode, x, p, out):
 
 
 @njit(cache=True, inline="always")
-def _jac(system, mode, x, p, out):
+def _tangent(system, mode, y, p, out):
     if system == LOOP:
-        loop.jac(mode, x, p, out)
+        loop.tangent(mode, y, p, out)
     else:
-        plant.jac(mode, x, p, out)
+        plant.tangent(mode, y, p, out)
 
 
 @njit(cache=True, inline="always")
@@ -87,32 +87,23 @@ def _classify(system, x, p, k, sign, prev, near):
 
 
 @njit(cache=True, inline="always")
-def _field(system, mode, y, p, n, variational, out, jm):
-    """Derivative of [x, vec(Phi)] in ``mode``; jm is (n, n) scratch space.
+def _field(system, mode, y, p, n, variational, out):
+    """Derivative of [x, vec(Phi)] in ``mode`` (the first n entries alone if not variational).
 
-    The model functions read and write only the first n entries, so no
-    slices (each a reference-counted view) are made on this hot path.
+    The model functions read and write only their own entries, so no slices
+    (each a reference-counted view) are made on this hot path.
     """
     _rhs(system, mode, y, p, out)
     if variational:
-        _jac(system, mode, y, p, jm)
-        for i in range(n):
-            base = n + i * n
-            for j in range(n):
-                out[base + j] = 0.0
-            for k in range(n):
-                a = jm[i, k]
-                if a != 0.0:
-                    for j in range(n):
-                        out[base + j] += a * y[n + k * n + j]
+        _tangent(system, mode, y, p, out)
 
 
 # reassociation lets LLVM vectorise the stage sums; NaN and inf keep their IEEE meaning
 @njit(cache=True, fastmath={"reassoc", "contract"})
-def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm, stage):
+def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
     """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
 
-    tmp, stage (m,) and jm (n, n) are scratch space.
+    tmp and stage (m,) are scratch space.
     """
     m = y.size
     for i in range(m):
@@ -126,7 +117,7 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm, sta
                 tmp[i] += a * K[j, i]
         for i in range(m):
             tmp[i] = y[i] + h * tmp[i]
-        _field(system, mode, tmp, p, n, variational, stage, jm)
+        _field(system, mode, tmp, p, n, variational, stage)
         for i in range(m):
             K[s, i] = stage[i]
     for i in range(m):
@@ -137,7 +128,7 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm, sta
             y_new[i] += b * K[j, i]
     for i in range(m):
         y_new[i] = y[i] + h * y_new[i]
-    _field(system, mode, y_new, p, n, variational, stage, jm)
+    _field(system, mode, y_new, p, n, variational, stage)
     for i in range(m):
         K[_STAGES, i] = stage[i]
 
@@ -171,7 +162,7 @@ def _dense(y, K, h, theta, out, count):
 
 
 @njit(cache=True)
-def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span, jm):
+def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
     """Hairer's starting step, as scipy's select_initial_step."""
     scale = atol + np.abs(y[:n]) * rtol
     d0 = np.sqrt(np.mean((y[:n] / scale) ** 2))
@@ -180,7 +171,7 @@ def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span, jm
     h0 = min(h0, span)
     y1 = y + h0 * f
     f1 = np.empty(y.size)
-    _field(system, mode, y1, p, n, variational, f1, jm)
+    _field(system, mode, y1, p, n, variational, f1)
     d2 = np.sqrt(np.mean(((f1[:n] - f[:n]) / scale) ** 2)) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
@@ -229,7 +220,7 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
 
 @njit(cache=True)
 def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g,
-            tmp, jm, stage, K_x):
+            tmp, stage, K_x):
     """Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
 
     The continuous extension is only 4th order, so its root can sit on the
@@ -244,7 +235,7 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, ato
     c = theta0
     side = 0
     for _ in range(60):
-        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, STATE_ONLY, K_x, y_out[:n], tmp[:n], jm,
+        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, STATE_ONLY, K_x, y_out[:n], tmp[:n],
                  stage[:n])
         _guards(system, mode, y_out, p, g)
         fc = g[k] * req
@@ -264,7 +255,7 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, ato
         if not (a < c < b):
             c = 0.5 * (a + b)
     if variational != STATE_ONLY:
-        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out, tmp, jm, stage)
+        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out, tmp, stage)
     return c
 
 
@@ -331,7 +322,6 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
     x = np.empty(m)
     tmp = np.empty(m)
     stage = np.empty(m)
-    jm = np.empty((n, n))
     g = np.empty(required.shape[1])
     g_end = np.empty(required.shape[1])
     cap = 1024 if record else 1
@@ -351,8 +341,8 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
     status = OK
     n_steps = 0
     same_instant = 0
-    _field(system, mode, y, p, n, variational, f, jm)
-    h = (_initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, t_end - t, jm)
+    _field(system, mode, y, p, n, variational, f)
+    h = (_initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, t_end - t)
          if t_end > t else 0.0)
     while t < t_end:
         rejected = False
@@ -365,7 +355,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
-            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, jm, stage)
+            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage)
             err = _error_norm(K, h, y, y_new, rtol, atol, n)
             if not np.isfinite(err):
                 err = 1e10
@@ -421,7 +411,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
                 req = required[mode, k_hit]
                 theta_hit = _refine(system, mode, k_hit, req, t, y, f, h, theta_hit,
                                     g_end[k_hit] * req, p, n, variational, atol, K, y_new, g,
-                                    tmp, jm, stage, K_x)
+                                    tmp, stage, K_x)
                 t_new = t + theta_hit * h
                 same_instant = 0
             else:
@@ -463,7 +453,7 @@ def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational
             status = TOO_MANY_EVENTS
             break
         if k_hit >= 0:
-            _field(system, mode, y, p, n, variational, f, jm)
+            _field(system, mode, y, p, n, variational, f)
         else:
             for i in range(m):
                 f[i] = K[_STAGES, i]     # first same as last
