@@ -208,3 +208,10 @@ def test_hysteresis_ignores_steps_smaller_than_tol():
     assert points.t.tolist() == [4.0, 9.0]          # plateau middle; the 0.5 dip is noise
     assert points.x1.tolist() == [3.0, 0.0]
     assert points.is_max.tolist() == [True, False]
+
+
+def test_two_surfaces_crossed_at_one_instant_are_taken_in_turn():
+    """With x = xhat, x2 and xhat2 leave the band at the same instant: no endless switching."""
+    traj = simulate(P, LARGE, [3.0, 0.0, 3.0, 0.0], 10.0)
+    assert len(traj.events) < 50
+    assert abs(traj.final_state[0]) <= steady_state_bound(P, LARGE)
