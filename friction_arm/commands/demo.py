@@ -126,8 +126,39 @@ def hidden_cycle_section(ctx: Context) -> Section:
     return Section(title, rows, [figure])
 
 
+def experiment_section(ctx: Context) -> Section:
+    """(e) The loop as ROS 2 nodes: row 1 on its cycle, large gains at 7 s, one bag analysed."""
+    import shutil
+
+    from .analyze_bag import analyze, plot_bag
+    from .experiment import load_config, run_experiment, shipped_config
+
+    title = ("(e) ROS 2 nodes in lockstep at 5 kHz (config small_to_large.yaml): row 1, then "
+             "gains past the fold set at 7 s through the parameter service")
+    bag = ctx.out / "experiment-bag"
+    if bag.exists():
+        shutil.rmtree(bag)          # the demo's own bag from an earlier run
+    run_experiment(load_config(shipped_config("small_to_large.yaml")), bag, quiet=True)
+    report = analyze(bag)
+    figure = plot_bag(bag, report, ctx.out / "e-experiment.png")
+    rows = []
+    for seg in report["segments"]:
+        measured, predicted = seg["measured"] or {}, seg.get("predicted") or {}
+        label = f"segment {seg['segment']} ({seg['t_start']:.1f}-{seg['t_end']:.1f} s)"
+        if predicted.get("cycle"):
+            rows += [_row(f"{label}: peak x1 (shooting)", measured.get("amplitude"),
+                          predicted["amplitude"], "rad"),
+                     _row(f"{label}: period (shooting)", measured.get("period"),
+                          predicted["period"], "s")]
+        else:
+            rows += [_row(f"{label}: limit cycle", "none" if not measured else "found", "none"),
+                     _row(f"{label}: steady-state error", seg["steady_state_error"], None, "rad")]
+    return Section(title, rows, [figure, bag])
+
+
 # Sections in print order.
-SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section]
+SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section,
+            experiment_section]
 
 
 def register(subparsers) -> None:

@@ -2,9 +2,19 @@
 
 State x = [x1 (rad), x2 (rad/s)], shape (2,). Used with the torque u held
 constant (one controller sample), ``p`` is ``plant_parameters(params, u)``:
-[J, D, Fc, Fs, vs, eta, u]. The mode is the friction branch of
+[J, D, Fc, Fs, vs, eta, u, gravity, cogging amplitude, cogging wavenumber,
+coulomb_negative]. The mode is the friction branch of
 :mod:`friction_arm.model.friction`.
+
+The last four entries are the optional physical effects of the true arm
+(:mod:`friction_arm.model.effects`), all zero unless given: a torque
+-gravity sin(x1) + amplitude sin(wavenumber x1) adds to u (so the torque w
+that the friction law sees depends on x1), and for negative velocity the
+Coulomb level is Fc + coulomb_negative. With them zero every function below
+computes exactly what it did without them.
 """
+
+import math
 
 import numpy as np
 from numba import njit
@@ -13,6 +23,8 @@ from . import friction
 from .friction import D, J
 
 U = 6
+GRAVITY, COG_AMP, COG_K, FC_NEG = 7, 8, 9, 10      # effects (zero: off)
+N_PARAMS = 11
 N_STATES = 2
 N_MODES = friction.N_MODES
 N_GUARDS = friction.N_GUARDS
@@ -20,9 +32,37 @@ REQUIRED_SIGN = friction.REQUIRED_SIGN
 NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 
-def plant_parameters(params, u: float) -> np.ndarray:
-    """Kernel parameter array for ArmParams ``params`` and held torque u [N m]."""
-    return np.append(params.as_array(), float(u))
+def plant_parameters(params, u: float, effects=None) -> np.ndarray:
+    """Kernel parameter array for ArmParams ``params``, held torque u [N m] and
+    optional PlantEffects ``effects`` (their kernel entries; zeros without)."""
+    extra = effects.kernel_entries() if effects is not None else np.zeros(N_PARAMS - U - 1)
+    return np.concatenate((params.as_array(), [float(u)], extra))
+
+
+@njit(cache=True, inline="always")
+def arm_torque(x, p):
+    """w = u plus the position-dependent effect torques [N m]."""
+    w = p[U]
+    if p[GRAVITY] != 0.0:
+        w -= p[GRAVITY] * math.sin(x[0])
+    if p[COG_AMP] != 0.0:
+        w += p[COG_AMP] * math.sin(p[COG_K] * x[0])
+    return w
+
+
+@njit(cache=True, inline="always")
+def arm_torque_slope(x, p):
+    """dw/dx1."""
+    return -p[GRAVITY] * math.cos(x[0]) + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x[0])
+
+
+@njit(cache=True, inline="always")
+def asymmetry(mode, x2, p):
+    """(extra friction, its slope d/dx2) of a negative-side Coulomb level Fc + coulomb_negative."""
+    if mode != friction.SLIP_NEG or p[FC_NEG] == 0.0:
+        return 0.0, 0.0
+    e = math.exp(-(x2 / p[friction.VS]) ** 2)
+    return -p[FC_NEG] * (1.0 - e), -p[FC_NEG] * 2.0 * x2 / p[friction.VS] ** 2 * e
 
 
 @njit(cache=True, inline="always")
@@ -41,21 +81,29 @@ def acceleration_slopes(mode, x2, p):
 @njit(cache=True, inline="always")
 def rhs(mode, x, p, out):
     out[0] = x[1]
-    out[1] = acceleration(mode, x[1], p[U], p)
+    out[1] = acceleration(mode, x[1], arm_torque(x, p), p)
+    if p[FC_NEG] != 0.0:
+        out[1] -= asymmetry(mode, x[1], p)[0] / p[J]
 
 
 @njit(cache=True, inline="always")
 def tangent(mode, y, p, out):
     """dPhi/dt = Df(x) Phi for y = [x, vec(Phi)] (Phi (2, 2) row-major); writes out[2:6]."""
-    da_dx2 = acceleration_slopes(mode, y[1], p)[0]
+    da_dx2, da_dw = acceleration_slopes(mode, y[1], p)
+    if p[FC_NEG] != 0.0:
+        da_dx2 -= asymmetry(mode, y[1], p)[1] / p[J]
     for j in range(2):
         out[2 + j] = y[4 + j]
         out[4 + j] = da_dx2 * y[4 + j]
+    if p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0:
+        da_dx1 = da_dw * arm_torque_slope(y, p)
+        for j in range(2):
+            out[4 + j] += da_dx1 * y[2 + j]
 
 
 @njit(cache=True, inline="always")
 def guards(mode, x, p, out):
-    friction.guard_values(x[1], p[U], p, out)
+    friction.guard_values(x[1], arm_torque(x, p), p, out)
 
 
 @njit(cache=True)
@@ -63,6 +111,8 @@ def guard_grad(mode, x, p, k, out):
     out[:] = 0.0
     if k < 2:
         out[1] = 1.0
+    elif p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0:
+        out[0] = arm_torque_slope(x, p)
 
 
 @njit(cache=True)
@@ -73,7 +123,7 @@ def classify(x, p, k, sign, prev, near):
     required; see :func:`friction.sides`.
     """
     g = np.empty(N_GUARDS)
-    friction.guard_values(x[1], p[U], p, g)
+    friction.guard_values(x[1], arm_torque(x, p), p, g)
     keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     return friction.mode_from_signs(friction.sides(g, k, sign, keep, near))
 

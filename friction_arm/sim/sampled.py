@@ -19,7 +19,8 @@ class PlantStepper:
     band edge exactly at a sample boundary is not mistaken for stick.
     """
 
-    def __init__(self, params: ArmParams, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
+    def __init__(self, params: ArmParams, x0=(0.0, 0.0), tol: float = DEFAULT_TOL,
+                 effects=None):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (2,) or not np.all(np.isfinite(x0)):
             raise ModelError(f"plant state must be two finite numbers [x1, x2], got {x0.tolist()}")
@@ -27,7 +28,12 @@ class PlantStepper:
         self.tol = tol
         self.x = x0.copy()
         self.t = 0.0
-        self._p = plant.plant_parameters(params, 0.0)
+        # effects: optional PlantEffects of the true arm (model/effects.py); their in-sample
+        # part (gravity, cogging, asymmetric Coulomb level) enters the kernel's parameters,
+        # the offset adds to every torque
+        self.effects = effects
+        self._offset = float(effects.torque_offset) if effects is not None else 0.0
+        self._p = plant.plant_parameters(params, 0.0, effects)
         self._mode = -1
         self.n_events = 0
 
@@ -44,7 +50,7 @@ class PlantStepper:
             raise ModelError(f"torque must be finite, got {u}")
         if not dt > 0:
             raise ModelError(f"sample time must be positive, got {dt}")
-        self._p[plant.U] = u
+        self._p[plant.U] = u + self._offset if self._offset else u
         out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
                                    self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
                                    integrator.STATE_ONLY, False, 10_000, -1)

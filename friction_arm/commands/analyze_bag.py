@@ -1,0 +1,205 @@
+"""``friction-arm analyze-bag DIR [--json FILE] [--plot FILE.png]``: a recorded experiment.
+
+Per gain segment (one per ``/arm/controller/config`` message, see
+:mod:`friction_arm.bags`): the limit cycle measured from the encoder samples
+(peak of x1 and period, :func:`friction_arm.analysis.response.limit_cycle` on
+the segment's settled tail) next to the shooting method's prediction for the
+segment's gains and model, their relative differences, and the steady-state
+error when the arm came to rest. ``--plot`` draws the recorded response
+(angle, estimate, torque) with the segments and predicted peaks marked.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from ..cli import CommandError
+
+
+def _cycle_prediction(settings) -> dict:
+    if settings.compensation != "switch":
+        return {"cycle": None, "reason": "shooting models the switch compensation only"}
+    from ..analysis.shooting import ShootingError, find_cycle
+
+    try:
+        cycle = find_cycle(settings.params, settings.gains)
+    except ShootingError as err:
+        return {"cycle": False, "reason": str(err)}
+    return {"cycle": True, **cycle.as_dict()}
+
+
+def analyze(path, tail: float | None = None, predict: bool = True) -> dict:
+    """The analysis of bag ``path`` as a JSON-ready dict (raises BagError).
+
+    ``tail``: fraction of each segment taken as settled; None: half of it, or
+    2.5 predicted periods if that is more.
+    """
+    from ..analysis.response import limit_cycle, steady_state_error
+    from ..bags import read_bag
+    from ..model.params import ModelError
+
+    data = read_bag(path)
+    resolution = _resolution(data.x1)
+    rows = []
+    for seg in data.segments():
+        row = {"segment": seg.index, "t_start": seg.t_start, "t_end": seg.t_end,
+               "samples": int(seg.t.size), "gains": seg.config.get("gains"),
+               "compensation": seg.config.get("compensation")}
+        try:
+            settings = seg.settings
+            row["controller_poles"] = list(settings.controller_poles)
+            row["observer_poles"] = list(settings.observer_poles)
+        except ModelError as err:
+            settings = None
+            row["config_error"] = str(err)
+        prediction = _cycle_prediction(settings) if predict and settings is not None else None
+        seg_tail = tail
+        if tail is None:           # auto: half the segment, but at least 2.5 predicted periods
+            seg_tail = 0.5
+            if prediction and prediction.get("cycle") and seg.duration > 0:
+                seg_tail = min(1.0, max(0.5, 2.5 * prediction["period"] / seg.duration))
+        row["tail"] = seg_tail
+        measured = sse = None
+        if seg.t.size >= 3:
+            measured = limit_cycle((seg.t, seg.x1), tail=seg_tail, tol=resolution)
+            sse = steady_state_error((seg.t, seg.x1), tail=seg_tail, tol=resolution)
+        row["measured"] = measured
+        row["steady_state_error"] = sse
+        settled = seg.x1[seg.t >= seg.t_end - seg_tail * seg.duration]
+        row["peak_abs_x1_tail"] = float(abs(settled).max()) if settled.size else None
+        if prediction is not None:
+            row["predicted"] = prediction
+            if measured and prediction.get("cycle"):
+                row["relative_error"] = {
+                    key: abs(measured[key] - prediction[key]) / abs(prediction[key])
+                    for key in ("amplitude", "period")}
+        rows.append(row)
+    return {"bag": str(path), "storage": data.storage, "complete": data.complete,
+            "note": data.note, "counts": data.counts, "duplicates": data.duplicates,
+            "encoder_resolution": resolution, "segments": rows}
+
+
+def _resolution(x1) -> float:
+    """The encoder quantum the samples show (3.84e-5 rad when it cannot be told)."""
+    import numpy as np
+
+    steps = np.abs(np.diff(np.unique(np.round(x1, 12))))
+    steps = steps[steps > 1e-12]
+    if steps.size == 0:
+        return 3.84e-5
+    q = float(steps.min())
+    return q if q > 1e-9 else 3.84e-5
+
+
+def _fmt(value, spec=".5g") -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def format_report(report: dict) -> str:
+    lines = [f"bag {report['bag']} ({report['storage']}"
+             f"{'' if report['complete'] else ', unfinished'}): " +
+             ", ".join(f"{t} {n}" for t, n in report["counts"].items())]
+    if report["note"]:
+        lines.append(f"  note: {report['note']}")
+    head = (f"{'seg':>3} {'t [s]':>15} {'controller poles':>18} {'observer poles':>18} "
+            f"{'peak':>9} {'(shoot)':>9} {'period':>8} {'(shoot)':>8} {'d peak':>7} "
+            f"{'d per.':>7} {'ss error':>9}")
+    lines += [head, "-" * len(head)]
+    for row in report["segments"]:
+        cp, op = row.get("controller_poles"), row.get("observer_poles")
+        m, p = row["measured"] or {}, row.get("predicted") or {}
+        err = row.get("relative_error") or {}
+        pair = (lambda q: f"{q[0]:.4g}{'+-' if q[1] >= 0 else ' r'}{abs(q[1]):.4g}i"
+                if q else "-")
+        lines.append(
+            f"{row['segment']:>3} {row['t_start']:>7.3f}-{row['t_end']:<7.3f} {pair(cp):>18} "
+            f"{pair(op):>18} {_fmt(m.get('amplitude')):>9} "
+            f"{_fmt(p.get('amplitude')) if p.get('cycle') else 'none':>9} "
+            f"{_fmt(m.get('period')):>8} {_fmt(p.get('period')) if p.get('cycle') else '-':>8} "
+            f"{_fmt(err.get('amplitude'), '.2%') if err else '-':>7} "
+            f"{_fmt(err.get('period'), '.2%') if err else '-':>7} "
+            f"{_fmt(row['steady_state_error'], '.3g'):>9}")
+    return "\n".join(lines)
+
+
+def plot_bag(path, report: dict, out) -> Path:
+    """Angle (with estimate), torque over time; segment starts and predicted peaks marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..bags import read_bag
+
+    data = read_bag(path)
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6.5))
+    ax1.plot(data.t, data.x1, lw=0.8, label="x1 (encoder)")
+    if data.estimate_t.size:
+        ax1.plot(data.estimate_t, data.estimate[:, 0], lw=0.6, alpha=0.7, label="xhat1 (observer)")
+    ax2.plot(data.torque_t, data.torque, lw=0.6, color="C2", label="u (torque command)")
+    for row in report["segments"]:
+        for ax in (ax1, ax2):
+            ax.axvline(row["t_start"], color="0.5", lw=0.8, ls=":")
+        p = row.get("predicted") or {}
+        if p.get("cycle"):
+            for sign in (1, -1):
+                ax1.hlines(sign * p["amplitude"], row["t_start"], row["t_end"], colors="C3",
+                           lw=0.8, ls="--", label="shooting peak" if sign > 0 and
+                           row["segment"] == 0 else None)
+        cp = row.get("controller_poles")
+        if cp:
+            ax1.annotate(f"seg {row['segment']}: {cp[0]:.3g}+-{abs(cp[1]):.3g}i",
+                         (row["t_start"], 1.0), xycoords=("data", "axes fraction"),
+                         va="top", fontsize=8)
+    ax1.set_ylabel("angle [rad]")
+    ax2.set_ylabel("torque [N m]")
+    ax2.set_xlabel("time [s]")
+    ax1.legend(loc="lower right", fontsize=8)
+    ax2.legend(loc="lower right", fontsize=8)
+    ax1.set_title(f"recorded response: {Path(path).name}")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "analyze-bag", help="limit cycle per gain segment of a recorded bag vs shooting",
+        description="Per gain segment of an experiment bag: measured peak and period of the "
+                    "limit cycle next to the shooting prediction, the steady-state error, and "
+                    "optionally JSON and a plot.")
+    parser.add_argument("bag", metavar="DIR", help="bag folder (MCAP or SQLite3)")
+    parser.add_argument("--json", metavar="FILE", help="write the analysis as JSON")
+    parser.add_argument("--plot", metavar="FILE.png", help="plot the recorded response")
+    parser.add_argument("--tail", type=float, default=None,
+                        help="fraction of each segment taken as settled (default: half, or "
+                             "2.5 predicted periods if more)")
+    parser.add_argument("--no-shooting", action="store_true",
+                        help="measure only, skip the shooting predictions")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..bags import BagError
+
+    if args.tail is not None and not (math.isfinite(args.tail) and 0 < args.tail <= 1):
+        raise CommandError(f"--tail must be in (0, 1], got {args.tail}")
+    for option in ("json", "plot"):
+        target = getattr(args, option)
+        if target and not Path(target).absolute().parent.is_dir():
+            raise CommandError(f"--{option} {target}: folder does not exist")
+    try:
+        report = analyze(args.bag, tail=args.tail, predict=not args.no_shooting)
+        print(format_report(report))
+        if args.json:
+            Path(args.json).write_text(json.dumps(report, indent=1, default=float))
+            print(f"wrote {args.json}")
+        if args.plot:
+            print(f"wrote {plot_bag(args.bag, report, args.plot)}")
+    except BagError as err:
+        raise CommandError(str(err)) from None
+    return 0

@@ -1,0 +1,190 @@
+"""``analyzer``: the shooting method on the gains the controller has now, as a service.
+
+``~/analyze`` (``std_srvs/srv/Trigger``) reads the controller's parameters
+(``N``, ``L``, ``model.*``, ``compensation``; node ``controller_node``) through
+its parameter service, finds the limit cycle of the loop with those gains
+(:func:`friction_arm.analysis.shooting.find_cycle`) and answers with JSON in
+``message``:
+
+    {"gains": {"N": [..], "L": [..]}, "controller_poles": [re, im],
+     "observer_poles": [re, im], "compensation": "switch", "model": {...},
+     "cycle": true, "amplitude": rad, "period": s,
+     "floquet_multipliers": [[re, im], ...], "stable": true, ...,
+     "elapsed": s}
+
+or ``"cycle": false`` with ``"reason"`` when shooting finds none (the large
+gains). ``success`` is false only when the analysis could not be done (no
+controller, compensation off). Each answer is also published on
+``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``): level WARN when a
+stable limit cycle exists, OK when none was found.
+
+The computation runs in a separate worker process, so a long analysis does
+not hold the Python interpreter of this node: its other services (parameters,
+further requests) keep answering, and the controller, a process of its own,
+is never involved beyond one parameter read. Results are cached per gain set.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
+from std_srvs.srv import Trigger
+
+from ..model.params import ArmParams, Gains
+from . import common
+
+READ = ["N", "L", "compensation"] + [f"model.{k}" for k in ArmParams().as_dict()]
+
+
+def analyse(model: dict, n, l, tol: float) -> dict:
+    """Worker: the shooting result for one gain set (plain types, JSON-ready)."""
+    from ..analysis.shooting import ShootingError, find_cycle
+
+    params = ArmParams.from_mapping(model)
+    gains = Gains(N=n, L=l)
+    t0 = time.perf_counter()
+    try:
+        cycle = find_cycle(params, gains, tol=tol)
+    except ShootingError as err:
+        return {"cycle": False, "reason": str(err), "elapsed": time.perf_counter() - t0}
+    out = {"cycle": True, **cycle.as_dict()}
+    out["elapsed"] = time.perf_counter() - t0
+    return out
+
+
+def _warm() -> bool:
+    import friction_arm.analysis.shooting  # noqa: F401 - imports numba and the kernels once
+    return True
+
+
+class AnalyzerNode(Node):
+    def __init__(self, stop):
+        super().__init__("analyzer")
+        self.stop = stop
+        d = common.descriptor
+        self.declare_parameter("controller_node", "controller", d("node whose gains to analyse"))
+        self.declare_parameter("timeout", 5.0, d("s to wait for the controller's parameters"))
+        self.declare_parameter("tol", 1e-9, d("integration tolerance of the shooting method"))
+        self.pool = ProcessPoolExecutor(max_workers=1,
+                                        mp_context=multiprocessing.get_context("spawn"))
+        self.pool.submit(_warm)
+        self.cache = {}
+        self.lock = threading.Lock()
+        self.clients_ = {}
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.srv = self.create_service(Trigger, "~/analyze", self._on_analyze,
+                                       callback_group=ReentrantCallbackGroup())
+        from rclpy.executors import MultiThreadedExecutor
+
+        self.executor_ = MultiThreadedExecutor(num_threads=4)
+        self.executor_.add_node(self)
+        self.get_logger().info(f"ready: /{self.get_name()}/analyze analyses the gains of "
+                               f"/{self.get_parameter('controller_node').value}")
+
+    def _client(self, name: str) -> AsyncParameterClient:
+        if name not in self.clients_:
+            self.clients_[name] = AsyncParameterClient(self, name)
+        return self.clients_[name]
+
+    def read_controller(self) -> dict:
+        name = self.get_parameter("controller_node").value
+        timeout = float(self.get_parameter("timeout").value)
+        client = self._client(name)
+        if not client.wait_for_services(timeout_sec=timeout):
+            raise RuntimeError(f"controller node /{name} does not answer parameter requests")
+        done = threading.Event()
+        future = client.get_parameters(READ, callback=lambda _f: done.set())
+        if not done.wait(timeout):
+            raise RuntimeError(f"no answer from /{name} within {timeout:g} s")
+        values = future.result().values
+        from rclpy.parameter import parameter_value_to_python
+
+        got = dict(zip(READ, (parameter_value_to_python(v) for v in values)))
+        return {"N": [float(v) for v in got["N"]], "L": [float(v) for v in got["L"]],
+                "compensation": got["compensation"],
+                "model": {k.split(".", 1)[1]: float(got[k]) for k in READ if k.startswith("model.")}}
+
+    def _on_analyze(self, _request, response):
+        t0 = time.perf_counter()
+        try:
+            live = self.read_controller()
+        except Exception as err:  # noqa: BLE001 - answer with the reason
+            response.success = False
+            response.message = json.dumps({"error": str(err)})
+            return response
+        from ..model.gains import controller_poles, observer_poles
+
+        params = ArmParams.from_mapping(live["model"])
+        result = {"gains": {"N": live["N"], "L": live["L"]},
+                  "controller_poles": list(controller_poles(live["N"], params)),
+                  "observer_poles": list(observer_poles(live["L"], params)),
+                  "compensation": live["compensation"], "model": live["model"]}
+        if live["compensation"] != "switch":
+            response.success = False
+            result["error"] = ("the shooting method models the switch compensation; "
+                               f"the controller runs with compensation {live['compensation']}")
+            response.message = json.dumps(result)
+            return response
+        key = (tuple(live["N"]), tuple(live["L"]), tuple(sorted(live["model"].items())))
+        with self.lock:
+            cached = self.cache.get(key)
+        if cached is None:
+            tol = float(self.get_parameter("tol").value)
+            try:
+                cached = self.pool.submit(analyse, live["model"], live["N"], live["L"],
+                                          tol).result()
+            except Exception as err:  # noqa: BLE001
+                response.success = False
+                result["error"] = f"analysis failed: {err}"
+                response.message = json.dumps(result)
+                return response
+            with self.lock:
+                self.cache[key] = cached
+        result.update(cached)
+        result["elapsed"] = time.perf_counter() - t0
+        response.success = True
+        response.message = json.dumps(result)
+        self.publish_diagnostics(result)
+        return response
+
+    def publish_diagnostics(self, result: dict) -> None:
+        status = DiagnosticStatus(name="friction_arm: limit cycle", hardware_id="arm")
+        if result.get("cycle"):
+            status.level = DiagnosticStatus.WARN if result.get("stable") else DiagnosticStatus.OK
+            status.message = (f"{'stable' if result.get('stable') else 'unstable'} limit cycle: "
+                              f"peak {result['amplitude']:.4g} rad, period {result['period']:.4g} s")
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = "no limit cycle found"
+        keys = ("amplitude", "period", "stable", "symmetric", "stick_phases", "reason")
+        status.values = [KeyValue(key="N", value=json.dumps(result["gains"]["N"])),
+                         KeyValue(key="L", value=json.dumps(result["gains"]["L"]))]
+        status.values += [KeyValue(key=k, value=str(result[k])) for k in keys if k in result]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def run(self) -> int:
+        while not self.stop:
+            self.executor_.spin_once(timeout_sec=common.SPIN_TIMEOUT)
+        return 0
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        self.executor_.shutdown(timeout_sec=1.0)
+
+
+def main(args=None) -> int:
+    return common.run(AnalyzerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

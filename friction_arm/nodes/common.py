@@ -1,0 +1,169 @@
+"""Pieces the nodes share: topics, QoS, parameters, signals and the spin loop.
+
+Every node runs the same way (:func:`run`): rclpy without its own signal
+handlers, SIGINT and SIGTERM setting a flag that the node's loop checks, so
+that each node can finish what it is doing (the recorder closes its bag,
+publishers wait until subscribers have what was sent) before it exits. The
+loops call ``spin_once`` with a short timeout rather than ``spin()``.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+
+from ..bags import CONFIG, ESTIMATE, JOINT_STATES, TORQUE  # noqa: F401 - re-exported
+from ..model.params import ArmParams
+
+CLOCK = "/clock"
+# Samples and torques: reliable, and deep enough that a subscriber lagging by a
+# couple of seconds at 5 kHz (the recorder under load) loses nothing.
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# The controller config: the latest one reaches late subscribers too.
+CONFIG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /clock as rclpy's time source subscribes to it (best effort, depth 1).
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+SPIN_TIMEOUT = 0.05      # s: how long a loop may sleep before it looks at its stop flag
+
+
+class Stop:
+    """Set by SIGINT or SIGTERM (or by the node itself)."""
+
+    def __init__(self):
+        self._event = threading.Event()
+        self.signal = None
+
+    def __bool__(self) -> bool:
+        return self._event.is_set()
+
+    def set(self, signum=None) -> None:
+        self.signal = signum
+        self._event.set()
+
+    def wait(self, timeout: float) -> bool:
+        return self._event.wait(timeout)
+
+
+def install_stop_handlers() -> Stop:
+    stop = Stop()
+
+    def handler(signum, _frame):
+        if stop:                       # a second signal: leave at once
+            raise KeyboardInterrupt
+        stop.set(signum)
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+def run(node_class, args=None) -> int:
+    """Create ``node_class(stop)``, call its ``run()``, clean up; returns the exit code.
+
+    A ValueError (ModelError, bad parameters) raised while the node starts
+    ends it with one line on stderr and exit code 2.
+    """
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = install_stop_handlers()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    try:
+        node = node_class(stop)
+        code = node.run() or 0
+    except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as err:
+        name = node_class.__name__
+        print(f"{name}: error: {err}", file=sys.stderr)
+        code = 2
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except Exception as err:  # noqa: BLE001 - report, but still shut down
+                print(f"{node_class.__name__}: error while closing: {err}", file=sys.stderr)
+                code = code or 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def events_executor(node: Node):
+    """rclpy's EventsExecutor (the fast one) with ``node`` added."""
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor()
+    executor.add_node(node)
+    return executor
+
+
+def descriptor(text: str, read_only: bool = False, **kw) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=read_only, **kw)
+
+
+def declare_model(node: Node, read_only: bool, prefix: str = "model") -> None:
+    """model.J ... model.eta, defaults from ArmParams (the study's arm)."""
+    docs = {"J": "inertia [kg m^2]", "D": "viscous coefficient [N m s/rad]",
+            "Fc": "Coulomb friction level [N m]", "Fs": "static friction level [N m]",
+            "vs": "Stribeck velocity [rad/s]", "eta": "half width of the stick band [rad/s]"}
+    for name, value in ArmParams().as_dict().items():
+        node.declare_parameter(f"{prefix}.{name}", float(value),
+                               descriptor(docs[name], read_only=read_only))
+
+
+def model_from(node: Node, prefix: str = "model") -> ArmParams:
+    return ArmParams.from_mapping({name: node.get_parameter(f"{prefix}.{name}").value
+                                   for name in ArmParams().as_dict()})
+
+
+def optional_array(node: Node, name: str):
+    """Value of a parameter declared by type only, None when it was never set."""
+    param = node.get_parameter_or(name, None)
+    if param is None or param.type_ == Parameter.Type.NOT_SET:
+        return None
+    try:
+        return list(param.value)
+    except Exception:  # noqa: BLE001 - uninitialized
+        return None
+
+
+def reject(reason: str) -> SetParametersResult:
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def accept() -> SetParametersResult:
+    return SetParametersResult(successful=True)
+
+
+def finite_positive(name: str, value, allow_inf: bool = False) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if math.isnan(value) or value <= 0 or (math.isinf(value) and not allow_inf):
+        raise ValueError(f"{name} must be a positive number, got {value}")
+    return value
+
+
+def ns_to_stamp(t_ns: int):
+    from builtin_interfaces.msg import Time
+
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)

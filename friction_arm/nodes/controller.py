@@ -1,0 +1,262 @@
+"""``controller``: the observer-based controller with friction compensation.
+
+For every ``/arm/joint_states`` sample it publishes the torque
+(``/arm/torque_command``) computed from its estimate, and the estimate itself
+(``/arm/state_estimate``, stamped with the sample's time), then advances the
+observer with the sample (:class:`friction_arm.model.controller.DiscreteController`,
+exact ZOH discretisation for ``sample_rate``).
+
+Parameters that may change at runtime: ``controller_poles`` / ``observer_poles``
+([re, im] of the pole pair) or ``N`` / ``L`` (setting one form sets the other
+to match, in the same atomic update), ``compensation`` (switch or none),
+``torque_limit`` [N m] (inf: none) and ``model.*`` (the model the controller
+was designed with). Every change is checked by
+:meth:`ControllerSettings.updated`; an unstable pole pair, a NaN, a wrong
+length or poles that disagree with gains given with them are rejected with
+the reason, and the gains in force stay. After every accepted change (and on
+start) the controller publishes its configuration on ``/arm/controller/config``
+(YAML, the bag contract's document plus ``controller_poles``, ``observer_poles``,
+``torque_limit`` and ``stamp``: the time from which it holds, half a sample
+after the last sample computed with the settings before).
+
+If no sample arrives for ``encoder_timeout`` seconds (wall clock) after the
+first one, the controller warns and holds zero torque: in realtime mode it
+publishes 0 N m; in lockstep mode (``use_sim_time``) the plant is waiting
+for it anyway and nothing is published unasked, so the loop stays in step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import yaml
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+
+from .. import bags
+from ..model.controller import (GAIN_KEYS, MODEL_KEYS, RUNTIME_KEYS, ControllerSettings,
+                                DiscreteController)
+from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
+from ..model.params import ModelError
+from . import common
+
+POLE_FORMS = (("controller_poles", "N", controller_gain, controller_poles),
+              ("observer_poles", "L", observer_gain, observer_poles))
+
+
+class ControllerNode(Node):
+    def __init__(self, stop):
+        super().__init__("controller")
+        self.stop = stop
+        d = common.descriptor
+        common.declare_model(self, read_only=False)
+        self.declare_parameter("sample_rate", 5000.0, d("sample rate the observer is "
+                                                        "discretised for [Hz]", True))
+        for name, text in (("controller_poles", "controller pole pair [re, im] (re +- im i)"),
+                           ("observer_poles", "observer pole pair [re, im]"),
+                           ("N", "controller gain [n1, n2], ubar = N xhat"),
+                           ("L", "observer gain [l1, l2]")):
+            self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, d(text))
+        self.declare_parameter("compensation", "switch", d("friction compensation: switch or "
+                                                           "none"))
+        self.declare_parameter("torque_limit", math.inf, d("|u| limit [N m]; inf: none"))
+        self.declare_parameter("initial_estimate", [3.0, 0.0],
+                               d("xhat(0) = [xhat1 rad, xhat2 rad/s]", True))
+        self.declare_parameter("busy_poll", True,
+                               d("lockstep (use_sim_time): poll for samples instead of sleeping",
+                                 True))
+        self.declare_parameter("encoder_timeout", 0.5, d("s without samples before the "
+                                                         "controller holds zero torque"))
+
+        given = {name: common.optional_array(self, name) for name in GAIN_KEYS}
+        given = {k: v for k, v in given.items() if v is not None}
+        base = ControllerSettings(params=common.model_from(self),
+                                  sample_rate=self.get_parameter("sample_rate").value)
+        if not given:
+            given = {"N": list(base.gains.N), "L": list(base.gains.L)}
+        self.settings = base.updated({
+            **given, "compensation": self.get_parameter("compensation").value,
+            "torque_limit": self.get_parameter("torque_limit").value})
+        self.encoder_timeout = common.finite_positive(
+            "encoder_timeout", self.get_parameter("encoder_timeout").value)
+        self.initial_estimate = list(self.get_parameter("initial_estimate").value)
+        self.core = DiscreteController(self.settings, self.initial_estimate)
+        self.core.torque()                      # compiles the friction kernel now, not in the loop
+        self.set_parameters(self._gain_parameters(self.settings))
+        self.half_sample_ns = round(0.5e9 / self.settings.sample_rate)
+        self.lockstep = bool(self.get_parameter("use_sim_time").value)
+
+        self.torque_pub = self.create_publisher(Float64, bags.TORQUE, common.DATA_QOS)
+        self.estimate_pub = self.create_publisher(JointState, bags.ESTIMATE, common.DATA_QOS)
+        self.config_pub = self.create_publisher(String, bags.CONFIG, common.CONFIG_QOS)
+        self.sub = self.create_subscription(JointState, bags.JOINT_STATES, self._on_sample,
+                                            common.DATA_QOS, raw=True)
+        self.pending = None
+        self.derived = set()
+        self.add_pre_set_parameters_callback(self._pre_set)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+        self.executor_ = common.events_executor(self)
+
+        self.last_ns = None
+        self.last_reply = None
+        self.last_wall = None
+        self.silent = False
+        self.publish_config(stamp_ns=None)
+        self.get_logger().info(self.describe())
+
+    # ------------------------------------------------------------------ parameters
+    @staticmethod
+    def _gain_parameters(settings: ControllerSettings) -> list[Parameter]:
+        return [Parameter("N", value=[float(v) for v in settings.gains.N]),
+                Parameter("L", value=[float(v) for v in settings.gains.L]),
+                Parameter("controller_poles", value=[float(v) for v in settings.controller_poles]),
+                Parameter("observer_poles", value=[float(v) for v in settings.observer_poles])]
+
+    def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
+        """Complete a gain change with the other form (poles <-> gains), if it can be computed."""
+        names = {p.name for p in params}
+        values = {p.name: p.value for p in params}
+        try:
+            model = self.settings.updated({k: values[k] for k in MODEL_KEYS if k in values}).params
+        except (ModelError, TypeError, ValueError):
+            return params                       # on_set reports the reason
+        out = list(params)
+        self.derived = set()
+        for poles_key, gain_key, place, poles_of in POLE_FORMS:
+            try:
+                if poles_key in names and gain_key not in names:
+                    derived = Parameter(gain_key, value=[float(v) for v in
+                                                         place(values[poles_key], model)])
+                elif gain_key in names and poles_key not in names:
+                    pair = poles_of([float(v) for v in values[gain_key]], model)
+                    derived = Parameter(poles_key, value=[float(v) for v in pair])
+                elif not ({poles_key, gain_key} & names) and set(MODEL_KEYS) & names:
+                    current = getattr(self.settings.gains, gain_key)
+                    derived = Parameter(poles_key, value=[float(v) for v in
+                                                          poles_of(current, model)])
+                else:
+                    continue
+            except (ModelError, TypeError, ValueError):
+                continue                        # invalid: on_set rejects it with the reason
+            out.append(derived)
+            self.derived.add(derived.name)
+        return out
+
+    def _on_set(self, params: list[Parameter]):
+        changes = {p.name: p.value for p in params if p.name in RUNTIME_KEYS}
+        for p in params:
+            if p.name in ("controller_poles", "observer_poles", "N", "L"):
+                if p.type_ != Parameter.Type.DOUBLE_ARRAY:
+                    return common.reject(f"{p.name} must be an array of 2 doubles")
+                changes[p.name] = list(p.value)
+            elif p.name == "encoder_timeout":
+                try:
+                    common.finite_positive("encoder_timeout", p.value)
+                except ValueError as err:
+                    return common.reject(str(err))
+        for name in self.derived:          # computed by _pre_set from the other form
+            changes.pop(name, None)
+        self.derived = set()
+        try:
+            self.pending = self.settings.updated(changes) if changes else None
+        except (ModelError, TypeError, ValueError) as err:
+            self.pending = None
+            self.derived = set()
+            self.get_logger().warning(f"rejected parameter change: {err}")
+            return common.reject(str(err))
+        return common.accept()
+
+    def _post_set(self, params: list[Parameter]) -> None:
+        for p in params:
+            if p.name == "encoder_timeout":
+                self.encoder_timeout = float(p.value)
+        if self.pending is None:
+            return
+        self.settings, self.pending = self.pending, None
+        self.core.settings = self.settings
+        stamp = None if self.last_ns is None else self.last_ns + self.half_sample_ns
+        self.publish_config(stamp)
+        self.get_logger().info(self.describe(stamp))
+
+    def describe(self, stamp_ns=None) -> str:
+        s = self.settings
+        cp, op = s.controller_poles, s.observer_poles
+        when = "" if stamp_ns is None else f" from t = {stamp_ns * 1e-9:.6g} s"
+        return (f"gains{when}: N = [{s.gains.N[0]:.6g}, {s.gains.N[1]:.6g}], "
+                f"L = [{s.gains.L[0]:.6g}, {s.gains.L[1]:.6g}] (poles {cp[0]:.4g} +- "
+                f"{abs(cp[1]):.4g}i, {op[0]:.4g} +- {abs(op[1]):.4g}i), compensation "
+                f"{s.compensation}, torque limit {s.torque_limit:g} N m")
+
+    def publish_config(self, stamp_ns) -> None:
+        doc = self.settings.as_config()
+        if stamp_ns is not None:
+            doc["stamp"] = stamp_ns * 1e-9
+        self.config_pub.publish(bags.encode_string(yaml.safe_dump(doc, sort_keys=False)))
+
+    # ------------------------------------------------------------------ the loop
+    def _on_sample(self, data) -> None:
+        stamp, _, position, _, _ = bags.decode_joint_state(data)
+        self.last_wall = time.monotonic()
+        if self.silent:
+            self.silent = False
+            self.get_logger().info("encoder samples are arriving again")
+        if self.last_ns is not None and stamp <= self.last_ns:
+            if stamp == self.last_ns:
+                self.torque_pub.publish(self.last_reply)     # the plant asked again
+                return
+            self.get_logger().warning(
+                f"sample time went back from {self.last_ns * 1e-9:.6g} s to {stamp * 1e-9:.6g} s:"
+                f" a new run, the observer starts again from initial_estimate")
+            self.core.reset(self.initial_estimate)
+        if not position or not math.isfinite(position[0]):
+            self.get_logger().warning("sample without a finite position: ignored")
+            return
+        u, xhat1, xhat2 = self.core.update(position[0])
+        reply = bags.encode_float64(u)
+        self.torque_pub.publish(reply)
+        self.estimate_pub.publish(bags.encode_joint_state(stamp, xhat1, velocity=xhat2))
+        self.last_ns, self.last_reply = stamp, reply
+
+    def check_encoder(self) -> None:
+        if self.last_wall is None or self.silent:
+            return
+        if time.monotonic() - self.last_wall > self.encoder_timeout:
+            self.silent = True
+            if self.lockstep:
+                self.get_logger().warning(
+                    f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque "
+                    f"(lockstep: the plant is stopped, nothing to send)")
+            else:
+                self.torque_pub.publish(bags.encode_float64(0.0))
+                self.get_logger().warning(
+                    f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque")
+
+    def run(self) -> int:
+        ex = self.executor_
+        poll = self.lockstep and bool(self.get_parameter("busy_poll").value)
+        while not self.stop:
+            busy = poll and self.last_wall is not None and not self.silent
+            ex.spin_once(timeout_sec=0.0 if busy else common.SPIN_TIMEOUT)
+            self.check_encoder()
+        return 0
+
+    def close(self) -> None:
+        from rclpy.duration import Duration
+
+        for pub in (self.torque_pub, self.estimate_pub, self.config_pub):
+            try:
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+            except Exception:  # noqa: BLE001
+                pass
+
+
+def main(args=None) -> int:
+    return common.run(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,351 @@
+"""``plant``: the true arm, integrated exactly between samples, sampled by its encoder.
+
+Publishes ``/arm/joint_states`` (position = the encoder angle, quantised to
+``encoder_resolution``; effort = the torque that acted on the arm over the
+sample before) at ``sample_rate`` and applies the latest ``/arm/torque_command``,
+held constant.
+
+Two clock modes (``clock_mode``):
+
+- ``lockstep``: simulated time. The plant publishes sample k (and ``/clock``
+  every ``clock_period`` of simulated time), waits for the torque reply, steps
+  the arm one sample under it, publishes sample k+1, and so on: one sample per
+  torque received, so a run is deterministic and goes as fast as the loop
+  can. Before the first sample it waits for ``wait_subscribers`` subscribers
+  of the samples and a torque publisher; if the first reply does not come it
+  sends sample 0 again (the controller answers a repeated sample with the same
+  torque). ``pause_at`` lists simulated times at which the plant stops before
+  publishing the sample at that time and sets its parameter ``paused``;
+  setting ``paused`` to false goes on. This is how the experiment command
+  makes a gain change take effect at an exact sample.
+- ``realtime``: wall-clock time. Sample k is taken at start + k / sample_rate;
+  a torque takes effect when it arrives (the arm is integrated up to that
+  instant under the torque before), as on the rig.
+
+``duration`` [s] ends the run (0: run until stopped); the node then exits by
+itself. ``stats_file`` names a JSON file for the loop rate and the reply
+latencies, written at exit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from .. import bags
+from ..model.effects import PlantEffects
+from ..model.params import ModelError
+from ..sim.sampled import PlantStepper
+from . import common
+
+MODES = ("lockstep", "realtime")
+ENCODER_RESOLUTION = 3.84e-5
+RESEND_AFTER = 1.0        # s without a first reply before sample 0 is sent again
+DRAIN_AFTER_RESEND = 0.3  # s to swallow duplicate replies after a resend
+LINGER = 5.0              # s at most to wait for subscribers to acknowledge the last samples
+
+
+class PlantNode(Node):
+    def __init__(self, stop):
+        super().__init__("plant")
+        self.stop = stop
+        d = common.descriptor
+        common.declare_model(self, read_only=True)
+        self.declare_parameter("initial_state", [3.1, 0.0],
+                               d("x(0) = [angle rad, velocity rad/s]", read_only=True))
+        self.declare_parameter("sample_rate", 5000.0, d("encoder sample rate [Hz]", True))
+        self.declare_parameter("encoder_resolution", ENCODER_RESOLUTION,
+                               d("encoder quantum [rad]; 0: no quantisation", True))
+        self.declare_parameter("clock_mode", "lockstep", d("lockstep or realtime", True))
+        self.declare_parameter("clock_period", 0.001,
+                               d("lockstep: /clock published every this much simulated time "
+                                 "[s]; 0: every sample", True))
+        self.declare_parameter("start_time", 0.0, d("lockstep: simulated time of sample 0 [s]",
+                                                    True))
+        self.declare_parameter("duration", 0.0, d("length of the run [s]; 0: until stopped",
+                                                  True))
+        self.declare_parameter("pause_at", Parameter.Type.DOUBLE_ARRAY,
+                               d("lockstep: simulated times [s] to pause at", True))
+        self.declare_parameter("paused", False, d("lockstep: paused (set false to go on)"))
+        self.declare_parameter("wait_subscribers", 1,
+                               d("subscribers of /arm/joint_states to wait for before the "
+                                 "first sample", True))
+        self.declare_parameter("start_timeout", 60.0,
+                               d("s to wait for subscribers before giving up", True))
+        self.declare_parameter("busy_poll", True,
+                               d("lockstep: poll for the torque instead of sleeping (faster "
+                                 "loop, one core busy)", True))
+        self.declare_parameter("stats_file", "", d("JSON file for loop statistics at exit", True))
+        for name, value in PlantEffects().as_dict().items():
+            self.declare_parameter(f"effects.{name}", value,
+                                   d(f"optional physical effect {name} (see model/effects.py)",
+                                     True))
+
+        self.params = common.model_from(self)
+        x0 = list(self.get_parameter("initial_state").value)
+        self.rate = common.finite_positive("sample_rate", self.get_parameter("sample_rate").value)
+        self.dt = 1.0 / self.rate
+        self.resolution = float(self.get_parameter("encoder_resolution").value)
+        if not (math.isfinite(self.resolution) and self.resolution >= 0):
+            raise ModelError(f"encoder_resolution must be >= 0, got {self.resolution}")
+        self.mode = self.get_parameter("clock_mode").value
+        if self.mode not in MODES:
+            raise ModelError(f"clock_mode must be lockstep or realtime, got {self.mode!r}")
+        clock_period = float(self.get_parameter("clock_period").value)
+        self.clock_every = max(1, round(clock_period * self.rate)) if clock_period > 0 else 1
+        self.duration = float(self.get_parameter("duration").value)
+        if not (math.isfinite(self.duration) and self.duration >= 0):
+            raise ModelError(f"duration must be >= 0 s, got {self.duration}")
+        self.last_k = round(self.duration * self.rate) if self.duration > 0 else None
+        pause_at = common.optional_array(self, "pause_at") or []
+        self.pauses = sorted(float(t) for t in pause_at)
+        self.wait_subscribers = int(self.get_parameter("wait_subscribers").value)
+        self.start_timeout = float(self.get_parameter("start_timeout").value)
+        self.stats_file = self.get_parameter("stats_file").value
+        self.busy_poll = bool(self.get_parameter("busy_poll").value)
+        self.effects = PlantEffects.from_mapping(
+            {name: self.get_parameter(f"effects.{name}").value
+             for name in PlantEffects().as_dict()})
+        self.effects.check(self.params)
+        self.stepper = PlantStepper(self.params, x0, effects=self.effects)
+        PlantStepper(self.params, x0).step(0.0, self.dt)   # compile the kernel before the loop
+        self.delay = deque([0.0] * self.effects.torque_delay)
+        self.rng = np.random.default_rng(self.effects.seed)
+        self.start_ns = round(float(self.get_parameter("start_time").value) * 1e9)
+
+        self.pub = self.create_publisher(JointState, bags.JOINT_STATES, common.DATA_QOS)
+        self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
+                          if self.mode == "lockstep" else None)
+        self.sub = self.create_subscription(Float64, bags.TORQUE, self._on_torque,
+                                            common.DATA_QOS, raw=True)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.executor_ = common.events_executor(self)
+
+        self.k = 0                 # index of the sample published last (or about to be)
+        self.applied = 0.0         # torque on the arm over the sample before sample k
+        self.u_hold = 0.0          # realtime: torque held now
+        self.replies = []          # lockstep start-up: replies to sample 0
+        self.phase = "start"       # start -> run -> done
+        self.paused = False
+        self.sent_at = deque()     # wall times of samples awaiting their torque
+        self.latency = []
+        self.late = 0
+        self.t_wall0 = None
+        self.t_wall1 = None
+        if self.effects.active():
+            self.get_logger().info(f"plant effects on: {', '.join(self.effects.active())}")
+
+    # ------------------------------------------------------------------ helpers
+    def stamp_ns(self, k: int) -> int:
+        return self.start_ns + round(k * 1e9 / self.rate)
+
+    def measure(self) -> float:
+        x1 = float(self.stepper.x[0])
+        if self.effects.encoder_noise > 0:
+            x1 += self.effects.encoder_noise * float(self.rng.standard_normal())
+        if self.resolution > 0:
+            x1 = round(x1 / self.resolution) * self.resolution
+        return x1
+
+    def actuate(self, u: float) -> float:
+        """The command the actuator applies now (after the transport delay).
+
+        The stepper adds the torque offset; ``applied`` (the effort published)
+        includes it: the torque that acted on the arm.
+        """
+        if self.delay:
+            self.delay.append(u)
+            u = self.delay.popleft()
+        return u
+
+    def publish_sample(self) -> None:
+        t_ns = self.stamp_ns(self.k)
+        self.pub.publish(bags.encode_joint_state(t_ns, self.measure(), self.applied))
+        self.sent_at.append(time.perf_counter())
+        if self.clock_pub is not None and self.k % self.clock_every == 0:
+            self.clock_pub.publish(bags.encode_clock(t_ns))
+
+    def _on_set(self, params):
+        for p in params:
+            if p.name == "paused":
+                if self.mode != "lockstep":
+                    return common.reject("paused applies to lockstep mode only")
+                resume = self.paused and not p.value
+                self.paused = bool(p.value)
+                if resume and self.phase == "run":
+                    self.get_logger().info(f"resuming at t = {self.stamp_ns(self.k) * 1e-9:.6g} s")
+                    self.publish_sample()
+        return common.accept()
+
+    # ------------------------------------------------------------------ torque replies
+    def _on_torque(self, data) -> None:
+        now = time.perf_counter()
+        u = bags.decode_float64(data)
+        if self.sent_at:
+            self.latency.append(now - self.sent_at.popleft())
+        if not math.isfinite(u):
+            self.get_logger().warning(f"ignoring a non-finite torque {u}")
+            u = 0.0
+        if self.mode == "realtime":
+            if self.phase == "run":
+                self.advance_to(now)
+                self.u_hold = self.actuate(u)
+            return
+        if self.phase == "start":
+            self.replies.append(u)
+            return
+        if self.phase != "run" or self.paused:
+            return
+        self.step_lockstep(u)
+
+    def step_lockstep(self, u: float) -> None:
+        if self.last_k is not None and self.k >= self.last_k:
+            self.phase = "done"
+            return
+        command = self.actuate(u)
+        self.stepper.step(command, self.dt)
+        self.applied = command + self.effects.torque_offset
+        self.k += 1
+        t = self.stamp_ns(self.k) * 1e-9 - self.start_ns * 1e-9
+        if self.pauses and t >= self.pauses[0] - 0.25 * self.dt:
+            while self.pauses and t >= self.pauses[0] - 0.25 * self.dt:
+                self.pauses.pop(0)
+            self.paused = True
+            self.set_parameters([Parameter("paused", value=True)])
+            self.get_logger().info(f"paused at t = {t:.6g} s")
+            return
+        self.publish_sample()
+
+    # ------------------------------------------------------------------ realtime
+    def advance_to(self, wall: float) -> None:
+        """Integrate the arm up to wall time ``wall`` under the torque held."""
+        target = wall - self.t_wall0
+        h = target - self.stepper.t
+        if h > 1e-9:
+            self.stepper.step(self.u_hold, h)
+
+    def run_realtime(self) -> int:
+        ex = self.executor_
+        if not self.wait_for_peers():
+            return 0 if self.stop else 1
+        self.start_ns = self.get_clock().now().nanoseconds
+        self.get_logger().info(f"realtime at {self.rate:g} Hz from x = {self.stepper.x.tolist()}")
+        self.t_wall0 = time.perf_counter()
+        self.phase = "run"
+        while not self.stop:
+            due = self.t_wall0 + self.k * self.dt
+            now = time.perf_counter()
+            if now >= due:
+                self.advance_to(due)
+                if now - due > self.dt:
+                    self.late += 1
+                self.applied = self.u_hold + self.effects.torque_offset
+                self.publish_sample()
+                if self.last_k is not None and self.k >= self.last_k:
+                    break
+                self.k += 1
+                continue
+            ex.spin_once(timeout_sec=min(due - now, common.SPIN_TIMEOUT))
+        self.t_wall1 = time.perf_counter()
+        return 0
+
+    # ------------------------------------------------------------------ lockstep
+    def wait_for_peers(self) -> bool:
+        ex = self.executor_
+        t0 = time.monotonic()
+        while not self.stop:
+            if (self.pub.get_subscription_count() >= self.wait_subscribers
+                    and self.sub.get_publisher_count() >= 1):
+                break
+            if time.monotonic() - t0 > self.start_timeout:
+                self.get_logger().error(
+                    f"gave up after {self.start_timeout:g} s: {self.pub.get_subscription_count()} "
+                    f"of {self.wait_subscribers} subscribers, "
+                    f"{self.sub.get_publisher_count()} torque publishers")
+                return False
+            ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
+        settle = time.monotonic() + 0.2          # let the other side match us too
+        while not self.stop and time.monotonic() < settle:
+            ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
+        return not self.stop
+
+    def run_lockstep(self) -> int:
+        ex = self.executor_
+        if not self.wait_for_peers():
+            return 0 if self.stop else 1
+        self.get_logger().info(f"lockstep at {self.rate:g} Hz from x = {self.stepper.x.tolist()}")
+        self.publish_sample()
+        sent, resent = time.monotonic(), False
+        while not self.stop and not self.replies:
+            ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
+            if not self.replies and time.monotonic() - sent > RESEND_AFTER:
+                self.get_logger().warning("no torque for sample 0 yet: sending it again")
+                self.sent_at.clear()
+                self.publish_sample()
+                sent, resent = time.monotonic(), True
+        if resent:
+            until = time.monotonic() + DRAIN_AFTER_RESEND
+            while not self.stop and time.monotonic() < until:
+                ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
+        if self.stop:
+            return 0
+        self.t_wall0 = time.perf_counter()
+        self.phase = "run"
+        self.sent_at.clear()
+        self.latency.clear()
+        self.step_lockstep(self.replies[0])
+        poll = self.busy_poll
+        while not self.stop and self.phase == "run":
+            ex.spin_once(timeout_sec=0.0 if poll and not self.paused else common.SPIN_TIMEOUT)
+        self.t_wall1 = time.perf_counter()
+        return 0
+
+    def run(self) -> int:
+        code = self.run_realtime() if self.mode == "realtime" else self.run_lockstep()
+        if self.phase == "done" or (self.mode == "realtime" and not self.stop):
+            self.get_logger().info(f"done: {self.k + 1} samples, t = "
+                                   f"{(self.stamp_ns(self.k) - self.start_ns) * 1e-9:.6g} s")
+        return code
+
+    def stats(self) -> dict:
+        wall = (self.t_wall1 or time.perf_counter()) - (self.t_wall0 or time.perf_counter())
+        samples = self.k
+        lat = np.array(self.latency) * 1e6
+        out = {"clock_mode": self.mode, "sample_rate": self.rate, "samples": samples,
+               "wall_time": wall, "samples_per_second": samples / wall if wall > 0 else None,
+               "real_time_factor": samples / self.rate / wall if wall > 0 else None,
+               "late_samples": self.late, "replies": int(lat.size)}
+        if lat.size:
+            out["latency_us"] = {f"p{q}": float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)}
+            out["latency_us"]["max"] = float(lat.max())
+            out["latency_us"]["mean"] = float(lat.mean())
+        return out
+
+    def close(self) -> None:
+        # let subscribers (the recorder) acknowledge what was sent before the writer goes
+        from rclpy.duration import Duration
+
+        try:
+            self.pub.wait_for_all_acked(Duration(seconds=LINGER))
+        except Exception:  # noqa: BLE001 - not every RMW implements it
+            pass
+        if self.stats_file:
+            with open(self.stats_file, "w") as fh:
+                json.dump(self.stats(), fh, indent=1)
+
+
+def main(args=None) -> int:
+    return common.run(PlantNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

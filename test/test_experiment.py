@@ -1,0 +1,172 @@
+"""The experiment, analyze-bag and param commands."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from conftest import CONFIG, rclpy_available
+from friction_arm.cli import CommandError
+from friction_arm.commands.experiment import load_config
+
+GOOD = {"duration": 2.0, "controller_poles": [-2.519, 1.911], "observer_poles": [-2.519, 1.198]}
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "friction_arm.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def write(tmp_path, doc, name="c.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in CONFIG.glob("*.yaml")))
+def test_shipped_configs_are_valid(name):
+    cfg = load_config(CONFIG / name)
+    assert cfg.duration > 0 and cfg.clock == "lockstep"
+
+
+def test_shipped_configs_cover_the_study():
+    rows = [load_config(CONFIG / f"reference_row{i}.yaml").settings for i in (1, 2, 3, 4)]
+    assert [tuple(round(v, 3) for v in s.controller_poles) for s in rows] == [
+        (-2.519, 1.911), (-2.519, 1.911), (-7.0, 3.0), (-7.0, 3.0)]
+    assert [tuple(round(v, 3) for v in s.observer_poles) for s in rows] == [
+        (-2.519, 1.198), (-6.519, 1.26), (-6.519, 1.26), (-12.0, 4.0)]
+    large = load_config(CONFIG / "large_gains.yaml").settings
+    assert large.gains.N == (-3.016, -0.449) and large.gains.L == (21.2677, 101.8901)
+    switch = load_config(CONFIG / "small_to_large.yaml")
+    assert len(switch.schedule) == 1 and switch.schedule[0][0] == 7.0
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"gain": 1}, "unknown key(s) gain"),
+    ({"duration": -1.0}, "duration must be a positive"),
+    ({"duration": "long"}, "duration must be a number"),
+    ({"controller_poles": [0.5, 1.0]}, "unstable pole pair"),
+    ({"observer_poles": [1.0, 2.0, 3.0]}, "two finite numbers"),
+    ({"clock": "fast"}, "clock must be lockstep or realtime"),
+    ({"model": {"J": -1}}, "J must be positive"),
+    ({"effects": {"backlash": 1.0}}, "unknown plant effect(s): backlash"),
+    ({"schedule": [{"at": 1.0, "N": [0.1, 0.0]}]}, "unstable controller poles"),
+    ({"schedule": [{"at": 5.0, "N": [-1.0, -0.1]}]}, "is not before the end"),
+    ({"schedule": [{"at": 1.0, "gains": 1}]}, "unknown key(s) gains"),
+    ({"schedule": [{"at": 1.0, "N": [-1, -0.1]}, {"at": 0.5, "N": [-1, -0.2]}]}, "must increase"),
+])
+def test_bad_config_is_one_line(tmp_path, change, message):
+    with pytest.raises(CommandError, match=None) as err:
+        load_config(write(tmp_path, {**GOOD, **change}))
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_missing_gains(tmp_path):
+    with pytest.raises(CommandError, match="give the gains"):
+        load_config(write(tmp_path, {"duration": 1.0, "N": [-0.26, -0.06]}))
+
+
+@pytest.mark.parametrize("change", [{"gain": 1}, {"controller_poles": [0.5, 1.0]},
+                                    {"duration": -2.0}])
+def test_experiment_bad_config_exit_2_no_bag(tmp_path, change):
+    bag = tmp_path / "bag"
+    result = cli("experiment", str(write(tmp_path, {**GOOD, **change})), "--bag", str(bag))
+    assert result.returncode == 2
+    assert result.stderr.startswith("friction-arm experiment: error:")
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not bag.exists()
+
+
+def test_experiment_refuses_existing_bag(tmp_path):
+    (tmp_path / "bag").mkdir()
+    result = cli("experiment", str(write(tmp_path, GOOD)), "--bag", str(tmp_path / "bag"))
+    assert result.returncode == 2 and "exists already" in result.stderr
+
+
+def test_analyze_bag_errors(tmp_path):
+    result = cli("analyze-bag", str(tmp_path / "none"))
+    assert result.returncode == 2 and "no such file" in result.stderr
+    (tmp_path / "empty").mkdir()
+    result = cli("analyze-bag", str(tmp_path / "empty"))
+    assert result.returncode == 2 and "is not a bag" in result.stderr
+
+
+def test_analyze_bag_on_a_written_bag(tmp_path):
+    """analyze-bag needs no ROS: a bag written from a sampled simulation."""
+    import numpy as np
+
+    from friction_arm.bags import write_experiment
+    from friction_arm.model import ArmParams
+    from friction_arm.model.controller import ControllerSettings, DiscreteController
+    from friction_arm.sim.sampled import PlantStepper
+
+    settings = ControllerSettings()                   # row 1
+    ctrl = DiscreteController(settings, (-0.0830576, 0.1778842))
+    arm = PlantStepper(ArmParams(), (-0.0702169, 0.4313351))
+    n = 35000
+    t = np.arange(n) / 5000.0
+    x1, u = np.empty(n), np.empty(n)
+    for k in range(n):
+        x1[k] = round(arm.x[0] / 3.84e-5) * 3.84e-5
+        u[k] = ctrl.update(x1[k])[0]
+        arm.step(u[k], 2e-4)
+    doc = {**ctrl.settings.as_config()}
+    bag = write_experiment(tmp_path / "bag", t, x1, torque=u, configs=[(0.0, doc)])
+    out = tmp_path / "a.json"
+    result = cli("analyze-bag", str(bag), "--json", str(out), "--plot", str(tmp_path / "a.png"))
+    assert result.returncode == 0, result.stderr
+    seg, = json.loads(out.read_text())["segments"]
+    assert seg["predicted"]["cycle"] is True
+    assert seg["relative_error"]["amplitude"] < 0.02 and seg["relative_error"]["period"] < 0.02
+    assert (tmp_path / "a.png").stat().st_size > 10_000
+    assert "0.208" in result.stdout
+
+
+@pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+def test_analyze_bag_on_the_experiment(switch_bag, tmp_path):
+    bag, _, _ = switch_bag
+    out = tmp_path / "report.json"
+    result = cli("analyze-bag", str(bag), "--json", str(out), "--plot", str(tmp_path / "r.png"))
+    assert result.returncode == 0, result.stderr
+    report = json.loads(out.read_text())
+    small, large = report["segments"]
+    assert small["relative_error"]["amplitude"] < 0.02
+    assert small["relative_error"]["period"] < 0.02
+    assert large["measured"] is None and large["predicted"]["cycle"] is False
+    assert large["steady_state_error"] is not None and large["steady_state_error"] < 1e-3
+
+
+@pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+def test_param_command(tmp_path, ros_domain):
+    log = open(tmp_path / "controller.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "friction_arm.nodes.controller"], stdout=log,
+                            stderr=subprocess.STDOUT)
+    try:
+        listed = cli("param", "list", "controller", "--timeout", "60")
+        assert listed.returncode == 0, listed.stderr
+        assert "controller_poles: [" in listed.stdout and "model.J: 0.026" in listed.stdout
+        result = cli("param", "set", "controller", "controller_poles", "[-7, 3]")
+        assert result.returncode == 0, result.stderr
+        got = cli("param", "get", "controller", "N")
+        assert got.returncode == 0
+        n = yaml.safe_load(got.stdout)
+        assert n == pytest.approx([-1.508, -0.293])
+        bad = cli("param", "set", "controller", "controller_poles", "[0.5, 1]")
+        assert bad.returncode == 2
+        assert "rejected controller_poles" in bad.stderr and "unstable pole pair" in bad.stderr
+        assert yaml.safe_load(cli("param", "get", "controller", "N").stdout) == \
+            pytest.approx([-1.508, -0.293])
+        missing = cli("param", "get", "controller", "nothing")
+        assert missing.returncode == 2 and "has no parameter nothing" in missing.stderr
+        absent = cli("param", "get", "nobody", "x", "--timeout", "1")
+        assert absent.returncode == 2 and "not found" in absent.stderr
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        log.close()
+    time.sleep(0.1)

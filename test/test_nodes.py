@@ -1,0 +1,413 @@
+"""The nodes as separate processes over DDS (localhost only, a fresh domain per test).
+
+The shared experiment (conftest.switch_bag: row-1 gains on their limit cycle,
+then large gains at 7 s, all through the real nodes in lockstep at 5 kHz)
+serves the checks on the recorded response and on the bag; the other tests
+start the nodes they need themselves.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import rclpy_available
+
+pytestmark = pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+
+SAMPLE_RATE = 5000.0
+RESOLUTION = 3.84e-5
+
+
+# --------------------------------------------------------------------------- helpers
+
+class Nodes:
+    """Node processes of one test, stopped (SIGINT, then SIGKILL) at the end."""
+
+    def __init__(self, tmp_path: Path):
+        self.tmp = tmp_path
+        self.procs = {}
+
+    def start(self, name, *params, module=None):
+        args = [sys.executable, "-m", f"friction_arm.nodes.{module or name}", "--ros-args"]
+        for p in params:
+            args += ["-p", p]
+        log = open(self.tmp / f"{name}.log", "w")
+        self.procs[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
+                                            stdin=subprocess.DEVNULL)
+        return self.procs[name]
+
+    def log(self, name) -> str:
+        return (self.tmp / f"{name}.log").read_text()
+
+    def stop(self, name, timeout=30.0):
+        proc = self.procs[name]
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return proc.returncode
+
+    def close(self):
+        for name in list(self.procs):
+            self.stop(name, timeout=10.0)
+
+
+@pytest.fixture
+def nodes(tmp_path, ros_domain):
+    n = Nodes(tmp_path)
+    yield n
+    n.close()
+
+
+@pytest.fixture
+def ros(ros_domain):
+    """An rclpy context and node of this test process on the test's domain."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node("test_client", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    class Ros:
+        def __init__(self):
+            self.node, self.executor = node, executor
+
+        def wait(self, future, timeout=30.0):
+            end = time.monotonic() + timeout
+            while not future.done():
+                assert time.monotonic() < end, "no answer in time"
+                executor.spin_once(timeout_sec=0.05)
+            return future.result()
+
+        def spin(self, seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+
+        def until(self, condition, timeout=60.0, what="condition"):
+            end = time.monotonic() + timeout
+            while not condition():
+                assert time.monotonic() < end, f"timed out waiting for {what}"
+                executor.spin_once(timeout_sec=0.05)
+
+    yield Ros()
+    executor.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def parameter_client(ros, name):
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(ros.node, name)
+    ros.until(client.services_are_ready, 60.0, f"parameter services of {name}")
+    return client
+
+
+def get_doubles(ros, client, names):
+    values = ros.wait(client.get_parameters(names)).values
+    return [list(v.double_array_value) for v in values]
+
+
+# --------------------------------------------------------------------------- the shared run
+
+def test_limit_cycle_matches_shooting(switch_bag):
+    """Row 1 at 5 kHz through the real nodes: peak and period within 2 % of shooting."""
+    from friction_arm.analysis.response import limit_cycle
+    from friction_arm.analysis.shooting import find_cycle
+    from friction_arm.bags import read_bag
+
+    bag, _, _ = switch_bag
+    first = read_bag(bag).segments()[0]
+    settings = first.settings
+    predicted = find_cycle(settings.params, settings.gains)
+    measured = limit_cycle((first.t, first.x1), tail=0.8)
+    assert measured is not None, "no settled cycle in the recorded segment"
+    assert measured["amplitude"] == pytest.approx(predicted.amplitude, rel=0.02)
+    assert measured["period"] == pytest.approx(predicted.period, rel=0.02)
+    assert predicted.amplitude == pytest.approx(0.2082, rel=0.01)
+
+
+def test_gain_change_ends_limit_cycling(switch_bag):
+    """The change to the large gains at 7 s (a parameter service call) stops the cycling."""
+    from friction_arm.analysis.response import limit_cycle, steady_state_error
+    from friction_arm.bags import read_bag
+
+    bag, summary, _ = switch_bag
+    segments = read_bag(bag).segments()
+    assert len(segments) == 2
+    assert [c["at"] for c in summary["changes"]] == [7.0]
+    large = segments[1]
+    assert large.t[0] == pytest.approx(7.0, abs=1e-9)       # exactly the sample at 7 s
+    assert large.config["gains"]["N"] == pytest.approx([-9.386, -0.423])
+    assert limit_cycle((large.t, large.x1)) is None
+    assert steady_state_error((large.t, large.x1), tail=0.5) is not None
+    tail = large.x1[large.t > large.t_end - 1.0]
+    assert np.ptp(tail) <= 3 * RESOLUTION and np.max(np.abs(tail)) < 1e-3
+    # before the change the arm was cycling with the full swing
+    assert np.ptp(segments[0].x1) > 0.4
+
+
+def test_bag_reads_back_every_message(switch_bag):
+    """Every sample, torque and estimate of the run is in the bag, once, in order."""
+    import yaml
+
+    from friction_arm.bags import read_bag
+
+    bag, _, _ = switch_bag
+    data = read_bag(bag)
+    n = round(10.0 * SAMPLE_RATE) + 1
+    assert data.complete and data.storage == "mcap"
+    assert data.counts["/arm/joint_states"] == n
+    assert data.counts["/arm/torque_command"] == n
+    assert data.counts["/arm/state_estimate"] == n
+    assert data.counts["/arm/controller/config"] == 2
+    assert data.parameter_events > 0
+    assert data.duplicates == 0
+    np.testing.assert_allclose(data.t, np.arange(n) / SAMPLE_RATE, atol=1e-9)
+    np.testing.assert_allclose(data.estimate_t, data.t, atol=1e-9)
+    # quantised to the encoder's resolution, the torque of each sample recorded as effort next
+    np.testing.assert_allclose(data.x1 / RESOLUTION, np.round(data.x1 / RESOLUTION), atol=1e-6)
+    np.testing.assert_allclose(data.effort[1:], data.torque[:-1], rtol=0, atol=1e-12)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    stored = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    assert stored == {topic: data.counts.get(topic, 0) for topic in stored}
+
+
+def test_lockstep_rate_is_reported(switch_bag):
+    _, summary, wall = switch_bag
+    print(f"\nshared experiment: 10 s simulated in {wall:.1f} s wall")
+    assert wall < 240
+
+
+# --------------------------------------------------------------------------- parameters
+
+def test_rejected_update_keeps_gains(nodes, ros):
+    """Unstable poles, NaN, wrong lengths: rejected with the reason, the old gains stay."""
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    configs = []
+    from friction_arm.nodes.common import CONFIG_QOS
+
+    ros.node.create_subscription(String, "/arm/controller/config",
+                                 lambda m: configs.append(m.data), CONFIG_QOS)
+    nodes.start("controller")
+    client = parameter_client(ros, "controller")
+    ros.until(lambda: configs, 30.0, "the start config")
+    before = get_doubles(ros, client, ["N", "L", "controller_poles", "observer_poles"])
+    assert before[0] == pytest.approx([-0.26, -0.06])
+
+    for params, expected in (
+            ([Parameter("controller_poles", value=[0.5, 1.0])], "unstable pole pair"),
+            ([Parameter("observer_poles", value=[float("nan"), 1.0])], "finite"),
+            ([Parameter("N", value=[-1.0, -0.1, 3.0])], "2 entries"),
+            ([Parameter("L", value=[-50.0, 1.0])], "unstable observer poles"),
+            ([Parameter("controller_poles", value=[-3.0, 1.0]),
+              Parameter("N", value=[-0.1, -0.2])], "disagrees")):
+        result = ros.wait(client.set_parameters_atomically(params)).result
+        assert not result.successful
+        assert expected in result.reason, result.reason
+        assert get_doubles(ros, client, ["N", "L", "controller_poles",
+                                         "observer_poles"]) == before
+    ros.spin(0.3)
+    assert len(configs) == 1                      # nothing accepted, nothing published
+    assert "rejected parameter change: unstable pole pair" in nodes.log("controller")
+
+    # a good change sets the other form too and is published
+    result = ros.wait(client.set_parameters_atomically(
+        [Parameter("controller_poles", value=[-7.0, 3.0])])).result
+    assert result.successful, result.reason
+    n, poles = get_doubles(ros, client, ["N", "controller_poles"])
+    assert n == pytest.approx([-0.026 * 58.0, 0.071 - 0.026 * 14.0])
+    assert poles == pytest.approx([-7.0, 3.0])
+    result = ros.wait(client.set_parameters([Parameter("L", value=[10.30723, 15.93829])])).results[0]
+    assert result.successful
+    assert get_doubles(ros, client, ["observer_poles"])[0] == pytest.approx([-6.519, 1.26],
+                                                                            abs=1e-4)
+    ros.until(lambda: len(configs) == 3, 10.0, "two more configs")
+    import yaml
+
+    last = yaml.safe_load(configs[-1])
+    assert last["gains"]["L"] == pytest.approx([10.30723, 15.93829])
+    assert last["gains"]["N"] == pytest.approx(n)
+
+
+def test_analyzer_answers_for_gains_in_force(nodes, ros):
+    """~/analyze reads the controller's gains live and answers with the shooting result."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    diagnostics = []
+    ros.node.create_subscription(DiagnosticArray, "/diagnostics",
+                                 lambda m: diagnostics.append(m), 10)
+    nodes.start("controller")
+    nodes.start("analyzer")
+    client = parameter_client(ros, "controller")
+    service = ros.node.create_client(Trigger, "/analyzer/analyze")
+    ros.until(service.service_is_ready, 60.0, "the analyzer")
+
+    def analyze():
+        response = ros.wait(service.call_async(Trigger.Request()), timeout=120.0)
+        return response.success, json.loads(response.message)
+
+    ok, first = analyze()
+    assert ok, first
+    assert first["gains"]["N"] == pytest.approx([-0.26, -0.06])
+    assert first["cycle"] and first["stable"]
+    assert first["amplitude"] == pytest.approx(0.2082, rel=5e-3)
+    assert first["period"] == pytest.approx(2.2292, rel=5e-3)
+    assert len(first["floquet_multipliers"]) == 4
+
+    # row 2 of the reference table, set at runtime: the answer follows the gains in force
+    assert ros.wait(client.set_parameters_atomically(
+        [Parameter("observer_poles", value=[-6.519, 1.26])])).result.successful
+    ok, second = analyze()
+    assert ok, second
+    assert second["observer_poles"] == pytest.approx([-6.519, 1.26], abs=1e-6)
+    assert second["amplitude"] == pytest.approx(0.1524, rel=5e-3)
+    assert second["period"] == pytest.approx(1.8541, rel=5e-3)
+
+    # past the fold: no cycle, still an answer
+    assert ros.wait(client.set_parameters_atomically(
+        [Parameter("controller_poles", value=[-9.5, 16.454482671904337]),
+         Parameter("observer_poles", value=[-11.4, 19.745379206285204])])).result.successful
+    # while it computes, the analyzer's other services answer
+    future = service.call_async(Trigger.Request())
+    analyzer = parameter_client(ros, "analyzer")
+    t0 = time.monotonic()
+    ros.wait(analyzer.get_parameters(["tol"]), timeout=5.0)
+    assert time.monotonic() - t0 < 2.0
+    third = json.loads(ros.wait(future, timeout=120.0).message)
+    assert third["cycle"] is False and "reason" in third
+    ros.until(lambda: len(diagnostics) >= 3, 10.0, "diagnostics")
+    assert diagnostics[0].status[0].name == "friction_arm: limit cycle"
+
+
+# --------------------------------------------------------------------------- recorder
+
+def _wait_for_bag_data(folder: Path, timeout=120.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        files = list(folder.glob("*.mcap"))
+        if files and files[0].stat().st_size > 200_000:
+            return
+        time.sleep(0.1)
+    raise AssertionError("the recorder wrote nothing")
+
+
+def test_recorder_killed_mid_run_leaves_readable_bag(nodes, ros, tmp_path):
+    """SIGKILL: no metadata, no MCAP summary, yet the bag reads, losing at most the last second."""
+    from rosgraph_msgs.msg import Clock
+
+    from friction_arm.bags import read_bag
+    from friction_arm.nodes.common import CLOCK_QOS
+
+    sim = []                                  # (wall, simulated time) as /clock shows it
+    ros.node.create_subscription(
+        Clock, "/clock", lambda m: sim.append((time.monotonic(),
+                                               m.clock.sec + 1e-9 * m.clock.nanosec)), CLOCK_QOS)
+    bag = tmp_path / "killed"
+    recorder = nodes.start("recorder", f"bag:={bag}")
+    nodes.start("controller", "use_sim_time:=true")
+    nodes.start("plant", "duration:=60.0", "wait_subscribers:=2")
+    _wait_for_bag_data(bag)
+    ros.spin(2.0)
+    recorder.kill()
+    t_kill = time.monotonic()
+    recorder.wait()
+    ros.spin(0.2)
+    nodes.stop("plant")
+    assert not (bag / "metadata.yaml").exists()
+
+    data = read_bag(bag)
+    assert not data.complete and "unfinished" in data.note
+    n = data.t.size
+    np.testing.assert_allclose(data.t, np.arange(n) / SAMPLE_RATE, atol=1e-9)   # no gap
+    assert data.counts["/arm/torque_command"] >= n - 1
+    assert data.counts["/arm/controller/config"] == 1
+    # everything that was simulated a second (wall) before the kill is in the bag
+    earlier = [s for w, s in sim if w <= t_kill - 1.0]
+    assert earlier, "no /clock seen a second before the kill"
+    assert data.t[-1] >= earlier[-1] - 1e-3
+    print(f"\nkilled at simulated {sim[-1][1]:.3f} s, bag holds up to {data.t[-1]:.3f} s")
+
+
+def test_recorder_sigint_closes_bag(nodes, ros, tmp_path):
+    """SIGINT while data flows: the recorder drains, closes, and the bag is complete (SQLite3)."""
+    from friction_arm.bags import read_bag
+
+    bag = tmp_path / "stopped"
+    nodes.start("recorder", f"bag:={bag}", "storage:=sqlite3")
+    nodes.start("controller", "use_sim_time:=true")
+    plant = nodes.start("plant", "duration:=1.0", "wait_subscribers:=2")
+    plant.wait(120)
+    assert plant.returncode == 0
+    assert nodes.stop("controller") == 0
+    assert nodes.stop("recorder") == 0
+    data = read_bag(bag)
+    assert data.complete and data.storage == "sqlite3"
+    assert data.counts["/arm/joint_states"] == 5001
+    assert data.counts["/arm/torque_command"] == 5001
+
+
+# --------------------------------------------------------------------------- controller safety
+
+def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
+    """Realtime: samples stop -> one 0 N m command and a warning."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from friction_arm import bags
+    from friction_arm.nodes.common import DATA_QOS
+
+    torques = []
+    ros.node.create_subscription(Float64, "/arm/torque_command",
+                                 lambda m: torques.append(m.data), DATA_QOS)
+    pub = ros.node.create_publisher(JointState, "/arm/joint_states", DATA_QOS)
+    nodes.start("controller", "encoder_timeout:=0.3")
+    ros.until(lambda: pub.get_subscription_count() > 0, 60.0, "the controller")
+    ros.spin(0.5)
+    for k in range(20):
+        pub.publish(bags.encode_joint_state(k * 1_000_000, 0.2))
+        ros.spin(0.001)
+    ros.until(lambda: len(torques) >= 20, 10.0, "20 torques")
+    assert all(abs(u) > 0.1 for u in torques[:20])        # x1 = 0.2 rad: a real command
+    ros.until(lambda: len(torques) >= 21, 5.0, "the zero torque")
+    assert torques[20] == 0.0
+    ros.until(lambda: "no encoder samples for 0.3 s: holding zero torque" in nodes.log("controller"),
+              5.0, "the warning")
+
+
+def test_plant_realtime_mode(nodes, ros, tmp_path):
+    """Realtime at 1 kHz: samples on the wall clock, torques applied as they arrive."""
+    stats = tmp_path / "stats.json"
+    nodes.start("controller")
+    plant = nodes.start("plant", "clock_mode:=realtime", "sample_rate:=1000.0",
+                        "duration:=2.0", f"stats_file:={stats}")
+    nodes.procs["controller"].poll()
+    plant.wait(120)
+    assert plant.returncode == 0, nodes.log("plant")
+    report = json.loads(stats.read_text())
+    assert report["samples"] == 2000
+    assert report["wall_time"] == pytest.approx(2.0, abs=0.2)
+    assert report["replies"] > 1900
+    assert report["latency_us"]["p50"] < 1000.0
+    assert math.isfinite(report["latency_us"]["p99"])

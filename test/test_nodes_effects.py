@@ -1,0 +1,112 @@
+"""The plant's optional physical effects (model/effects.py): off by default, each as documented."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from friction_arm.model import ArmParams, ModelError
+from friction_arm.model.effects import PlantEffects
+from friction_arm.sim.sampled import PlantStepper
+
+P = ArmParams()
+DT = 2e-4
+
+
+def run(effects, u, steps, x0=(0.0, 0.0)):
+    s = PlantStepper(P, x0, effects=effects)
+    return np.array([s.step(u, DT) for _ in range(steps)])
+
+
+def test_no_effects_is_the_plain_plant():
+    a = run(None, 0.8, 500)
+    b = run(PlantEffects(), 0.8, 500)
+    assert np.array_equal(a, b)
+    assert PlantEffects().active() == [] and not PlantEffects().in_kernel
+
+
+def test_offset_adds_to_the_torque():
+    np.testing.assert_allclose(run(PlantEffects(torque_offset=0.25), 0.5, 300),
+                               run(None, 0.75, 300), rtol=0, atol=1e-12)
+
+
+def test_gravity_breaks_away_only_above_the_static_level():
+    at_90 = (math.pi / 2, 0.0)
+    stays = run(PlantEffects(gravity=0.45), 0.0, 500, at_90)     # 0.45 < Fs: sticks
+    assert np.all(stays[:, 0] == math.pi / 2) and np.all(np.abs(stays[:, 1]) < 1e-4)
+    falls = run(PlantEffects(gravity=0.8), 0.0, 500, at_90)      # 0.8 > Fs: falls back
+    assert falls[-1, 0] < math.pi / 2 - 1e-3 and falls[-1, 1] < 0
+
+
+def test_cogging_depends_on_position():
+    effects = PlantEffects(cogging_amplitude=0.3, cogging_period=0.1)
+    # a torque just below break-away: moves where cogging helps, sticks where it opposes
+    helped = run(effects, 0.45, 300, (0.025, 0.0))     # sin(pi/2) = 1: +0.3 N m
+    opposed = run(effects, 0.45, 300, (0.075, 0.0))    # sin(3 pi/2) = -1
+    assert helped[-1, 1] > 0.01 and np.all(opposed[:, 0] == 0.075)
+
+
+def test_negative_coulomb_level():
+    effects = PlantEffects(coulomb_negative=0.05)
+    fwd_plain = run(None, 0.0, 2000, (0.0, 0.5))
+    back_plain = run(None, 0.0, 2000, (0.0, -0.5))
+    np.testing.assert_allclose(back_plain, -fwd_plain, atol=1e-12)   # symmetric without
+    fwd = run(effects, 0.0, 2000, (0.0, 0.5))
+    back = run(effects, 0.0, 2000, (0.0, -0.5))
+    np.testing.assert_array_equal(fwd, fwd_plain)                   # positive side unchanged
+    assert abs(back[-1, 0]) < abs(fwd[-1, 0])                       # more friction going back
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"torque_delay": -1}, "torque_delay"), ({"torque_delay": 1.5}, "integer"),
+    ({"encoder_noise": -1e-5}, "encoder_noise"), ({"cogging_amplitude": 0.1}, "cogging_period"),
+    ({"gravity": float("nan")}, "finite"), ({"friction": 1}, "unknown plant effect")])
+def test_bad_effects(bad, message):
+    with pytest.raises(ModelError, match=message):
+        PlantEffects.from_mapping(bad)
+
+
+def test_effects_must_fit_the_arm():
+    with pytest.raises(ModelError, match="negative-side Coulomb level"):
+        PlantEffects(coulomb_negative=-0.5).check(P)
+    PlantEffects(coulomb_negative=0.08).check(P)
+
+
+def test_plant_node_applies_effects(tmp_path, ros_domain):
+    """Through the nodes: delay and offset show in the recorded effort, noise in the angle."""
+    import subprocess
+    import sys
+
+    from conftest import rclpy_available
+    from friction_arm.bags import read_bag
+
+    if not rclpy_available():
+        pytest.skip("rclpy (ros-jazzy wheels) missing")
+    bag = tmp_path / "bag"
+
+    def start(name, *params):
+        args = [sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args"]
+        for p in params:
+            args += ["-p", p]
+        return subprocess.Popen(args, stdout=open(tmp_path / f"{name}.log", "w"),
+                                stderr=subprocess.STDOUT)
+
+    procs = [start("recorder", f"bag:={bag}"), start("controller", "use_sim_time:=true")]
+    plant = start("plant", "duration:=0.5", "wait_subscribers:=2", "effects.torque_offset:=0.05",
+                  "effects.torque_delay:=3", "effects.encoder_noise:=1e-4", "effects.seed:=7")
+    try:
+        assert plant.wait(180) == 0, (tmp_path / "plant.log").read_text()
+    finally:
+        for proc in procs:
+            proc.send_signal(2)
+            proc.wait(60)
+    data = read_bag(bag)
+    n = data.t.size
+    assert n == 2501
+    # effort of sample k = torque of sample k - 1 - delay, plus the offset
+    np.testing.assert_allclose(data.effort[4:], data.torque[:n - 4] + 0.05, atol=1e-12)
+    np.testing.assert_allclose(data.effort[1:4], 0.05, atol=1e-12)
+    assert "effects on: torque_offset, torque_delay, encoder_noise" in \
+        (tmp_path / "plant.log").read_text()
