@@ -300,6 +300,24 @@ class _Run:
             self.stop(name, timeout=10.0)
 
 
+def compile_kernels() -> None:
+    """Run each numba kernel the nodes use once, here, so that numba's on-disk cache holds them.
+
+    On a fresh install nothing is cached yet; without this, every node process
+    would compile for a minute or more on its first sample, longer than the
+    experiment waits for an answer.
+    """
+    from ..model import friction
+    from ..model.params import Gains
+    from ..sim.hybrid import flow
+    from ..sim.sampled import PlantStepper
+
+    params = ArmParams()
+    PlantStepper(params).step(0.1, 1e-4)                                   # plant
+    friction.switch_friction(0.0, 0.0, params.as_array())                  # controller
+    flow(params, Gains((-0.26, -0.06), (2.3077, 1.4793)), [0.1, 0.0, 0.0, 0.0], 1e-3)  # analyzer
+
+
 def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                    log_dir=None, timeout: float | None = None, quiet: bool = False,
                    stats_file: str | None = None) -> dict:
@@ -322,6 +340,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     domain_id = pick_domain_id() if domain_id is None else int(domain_id)
     if not 0 <= domain_id <= 232:
         raise CommandError(f"domain id must be in 0..232, got {domain_id}")
+    compile_kernels()
     tmp = Path(tempfile.mkdtemp(prefix="friction-arm-experiment-"))
     logs = Path(log_dir) if log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)
