@@ -84,10 +84,17 @@ def atomic_output(path):
             os.unlink(tmp)
 
 
+def _plain(value):
+    """numpy scalars and arrays as the Python numbers and lists JSON knows."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
 def write_json(path, data) -> None:
     """Write ``data`` as indented JSON to ``path``, atomically."""
     with atomic_output(path) as tmp, open(tmp, "w") as stream:
-        json.dump(data, stream, indent=2, allow_nan=False)
+        json.dump(data, stream, indent=2, allow_nan=False, default=_plain)
         stream.write("\n")
 
 

@@ -253,3 +253,40 @@ def plot_cycle(params: ArmParams, gains, cycle, path, title: str | None = None) 
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
+    """A recorded experiment: angle (with the estimate) and torque over time.
+
+    ``data`` is a :class:`friction_arm.bags.ExperimentBag`, ``report`` the
+    analysis of :func:`friction_arm.commands.analyze_bag.analyze`; segment starts
+    are marked, and the shooting prediction of the peak where there is a cycle.
+    """
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(data.t, data.x1, lw=0.8, label="x1 (encoder)")
+    if data.estimate_t.size:
+        ax1.plot(data.estimate_t, data.estimate[:, 0], lw=0.6, alpha=0.7, label="xhat1 (observer)")
+    ax2.plot(data.torque_t, data.torque, lw=0.6, color="C2", label="u (torque command)")
+    for row in report["segments"]:
+        for ax in (ax1, ax2):
+            ax.axvline(row["t_start"], color="0.5", lw=0.8, ls=":")
+        predicted = row.get("predicted") or {}
+        if predicted.get("cycle"):
+            for sign in (1, -1):
+                ax1.hlines(sign * predicted["amplitude"], row["t_start"], row["t_end"], colors="C3",
+                           lw=0.8, ls="--",
+                           label="shooting peak" if sign > 0 and row["segment"] == 0 else None)
+        poles = row.get("controller_poles")
+        if poles:
+            ax1.annotate(f"seg {row['segment']}: {poles[0]:.3g}+-{abs(poles[1]):.3g}i",
+                         (row["t_start"], 1.0), xycoords=("data", "axes fraction"),
+                         va="top", fontsize=8)
+    ax1.set_ylabel("angle [rad]")
+    ax2.set_ylabel("torque [N m]")
+    ax2.set_xlabel("time [s]")
+    ax1.legend(loc="lower right", fontsize=8)
+    ax2.legend(loc="lower right", fontsize=8)
+    if title:
+        ax1.set_title(title)
+    return save_figure(fig, path)

@@ -11,11 +11,10 @@ error when the arm came to rest. ``--plot`` draws the recorded response
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
-from ..cli import CommandError
+from ..cli import CommandError, write_json
 
 
 def _cycle_prediction(settings) -> dict:
@@ -125,45 +124,11 @@ def format_report(report: dict) -> str:
 
 
 def plot_bag(path, report: dict, out) -> Path:
-    """Angle (with estimate), torque over time; segment starts and predicted peaks marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """The recorded response of bag ``path`` with the report's segments (see plots.plot_recorded)."""
     from ..bags import read_bag
+    from ..plots import plot_recorded
 
-    data = read_bag(path)
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6.5))
-    ax1.plot(data.t, data.x1, lw=0.8, label="x1 (encoder)")
-    if data.estimate_t.size:
-        ax1.plot(data.estimate_t, data.estimate[:, 0], lw=0.6, alpha=0.7, label="xhat1 (observer)")
-    ax2.plot(data.torque_t, data.torque, lw=0.6, color="C2", label="u (torque command)")
-    for row in report["segments"]:
-        for ax in (ax1, ax2):
-            ax.axvline(row["t_start"], color="0.5", lw=0.8, ls=":")
-        p = row.get("predicted") or {}
-        if p.get("cycle"):
-            for sign in (1, -1):
-                ax1.hlines(sign * p["amplitude"], row["t_start"], row["t_end"], colors="C3",
-                           lw=0.8, ls="--", label="shooting peak" if sign > 0 and
-                           row["segment"] == 0 else None)
-        cp = row.get("controller_poles")
-        if cp:
-            ax1.annotate(f"seg {row['segment']}: {cp[0]:.3g}+-{abs(cp[1]):.3g}i",
-                         (row["t_start"], 1.0), xycoords=("data", "axes fraction"),
-                         va="top", fontsize=8)
-    ax1.set_ylabel("angle [rad]")
-    ax2.set_ylabel("torque [N m]")
-    ax2.set_xlabel("time [s]")
-    ax1.legend(loc="lower right", fontsize=8)
-    ax2.legend(loc="lower right", fontsize=8)
-    ax1.set_title(f"recorded response: {Path(path).name}")
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return plot_recorded(read_bag(path), report, out, title=f"recorded response: {Path(path).name}")
 
 
 def register(subparsers) -> None:
@@ -196,7 +161,7 @@ def run(args) -> int:
         report = analyze(args.bag, tail=args.tail, predict=not args.no_shooting)
         print(format_report(report))
         if args.json:
-            Path(args.json).write_text(json.dumps(report, indent=1, default=float))
+            write_json(args.json, report)
             print(f"wrote {args.json}")
         if args.plot:
             print(f"wrote {plot_bag(args.bag, report, args.plot)}")
