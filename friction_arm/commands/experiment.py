@@ -402,6 +402,19 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             spin(0.1)
         run.start("plant", files["plant"])
         pending = list(cfg.schedule)
+
+        def apply_next_change():
+            """Set the next scheduled change through the controller's parameter service."""
+            at, changes, _ = pending.pop(0)
+            result = wait_future(controller.set_parameters_atomically(
+                [Parameter(k, value=v) for k, v in changes.items()]),
+                "the controller's parameter change").result
+            if not result.successful:
+                raise CommandError(f"the controller rejected the change at {at:g} s: "
+                                   f"{result.reason}")
+            applied.append({"at": at, "changes": changes})
+            run.say(f"  t = {at:g} s: set {', '.join(f'{k}={v}' for k, v in changes.items())}")
+
         t_wall0 = None
         next_poll = time.monotonic() + 2.0
         while True:
@@ -419,29 +432,14 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                             paused.set()
                 if paused.is_set():
                     paused.clear()
-                    at, changes, _ = pending.pop(0)
-                    result = wait_future(controller.set_parameters_atomically(
-                        [Parameter(k, value=v) for k, v in changes.items()]),
-                        "the controller's parameter change").result
-                    if not result.successful:
-                        raise CommandError(f"the controller rejected the change at {at:g} s: "
-                                           f"{result.reason}")
-                    applied.append({"at": at, "changes": changes})
-                    run.say(f"  t = {at:g} s: set {', '.join(f'{k}={v}' for k, v in changes.items())}")
+                    apply_next_change()
                     wait_future(plant.set_parameters([Parameter("paused", value=False)]),
                                 "the plant's resume")
             elif pending:                              # realtime: by wall clock
                 if t_wall0 is None and plant.services_are_ready():
                     t_wall0 = time.monotonic()
                 if t_wall0 is not None and time.monotonic() - t_wall0 >= pending[0][0]:
-                    at, changes, _ = pending.pop(0)
-                    result = wait_future(controller.set_parameters_atomically(
-                        [Parameter(k, value=v) for k, v in changes.items()]),
-                        "the controller's parameter change").result
-                    if not result.successful:
-                        raise CommandError(f"the controller rejected the change at {at:g} s: "
-                                           f"{result.reason}")
-                    applied.append({"at": at, "changes": changes})
+                    apply_next_change()
             spin(0.02)
         code = run.procs["plant"].returncode
         if code != 0:
