@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .params import ArmParams, ModelError
+from .params import ArmParams, ModelError, from_mapping
 
 
 @dataclass(frozen=True)
@@ -76,16 +76,7 @@ class PlantEffects:
     @classmethod
     def from_mapping(cls, mapping) -> "PlantEffects":
         """From a dict such as the ``effects`` block of a config; unknown keys fail."""
-        if mapping is None:
-            return cls()
-        if not isinstance(mapping, dict):
-            raise ModelError(f"effects must be a mapping, got {type(mapping).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ModelError(f"unknown plant effect(s): {', '.join(unknown)} "
-                             f"(known: {', '.join(sorted(known))})")
-        return cls(**mapping)
+        return from_mapping(cls, mapping, "effects", "plant effect(s)")
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -26,6 +26,23 @@ def _finite(name: str, value) -> float:
     return value
 
 
+def from_mapping(cls, mapping, block: str, what: str):
+    """Dataclass ``cls`` from the config block ``mapping`` (None: the defaults).
+
+    A block that is not a mapping, or has keys ``cls`` does not know, fails
+    with a ModelError that names them (``what``: how to call the keys).
+    """
+    if mapping is None:
+        return cls()
+    if not isinstance(mapping, dict):
+        raise ModelError(f"{block} must be a mapping, got {type(mapping).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise ModelError(f"unknown {what}: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    return cls(**mapping)
+
+
 @dataclass(frozen=True)
 class ArmParams:
     """Rotating arm with switch-model friction (defaults: the source study).
@@ -59,15 +76,7 @@ class ArmParams:
     @classmethod
     def from_mapping(cls, mapping) -> "ArmParams":
         """Build from a dict such as the ``model`` block of a config; unknown keys fail."""
-        if mapping is None:
-            return cls()
-        if not isinstance(mapping, dict):
-            raise ModelError(f"model must be a mapping, got {type(mapping).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ModelError(f"unknown model parameter(s): {', '.join(unknown)}")
-        return cls(**mapping)
+        return from_mapping(cls, mapping, "model", "model parameter(s)")
 
     def as_dict(self) -> dict:
         return asdict(self)
