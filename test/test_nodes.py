@@ -412,3 +412,44 @@ def test_plant_realtime_mode(nodes, ros, tmp_path):
     # latency is a speed figure: benchmarks/loop_rate.py measures it; here it must only exist
     assert 0.0 < report["latency_us"]["p50"] <= report["latency_us"]["p99"]
     assert math.isfinite(report["latency_us"]["p99"])
+
+
+def test_lockstep_survives_lost_and_late_torques(nodes, ros):
+    """Lockstep over best-effort loop subscriptions: a torque that never comes and one that
+    comes 1.5 s late both end in the sample being sent again, and the plant steps exactly
+    once per sample (each sample's effort is the answer to the sample before)."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from friction_arm import bags
+    from friction_arm.nodes.common import DATA_QOS
+
+    lost, late = 50, 120
+    seen = []                                   # (k, effort) of every sample received
+    pub = ros.node.create_publisher(Float64, "/arm/torque_command", DATA_QOS)
+
+    def answer(k):
+        return 1e-4 * (k + 1)
+
+    def on_sample(data):
+        stamp, _, _, _, effort = bags.decode_joint_state(data)
+        k = round(stamp * SAMPLE_RATE * 1e-9)
+        first = all(k != j for j, _ in seen)
+        seen.append((k, effort[0]))
+        if k == lost and first:
+            return                              # this answer is lost
+        if k == late and first:
+            time.sleep(1.5)                     # and this one comes late
+        pub.publish(bags.encode_float64(answer(k)))
+
+    ros.node.create_subscription(JointState, "/arm/joint_states", on_sample, DATA_QOS, raw=True)
+    plant = nodes.start("plant", "duration:=0.06", "wait_subscribers:=1")
+    ros.until(lambda: plant.poll() is not None, 120.0, "the plant to finish")
+    assert plant.returncode == 0, nodes.log("plant")
+    assert nodes.log("plant").count("sending it again") == 2
+    ks = [k for k, _ in seen]
+    assert sorted(set(ks)) == list(range(301))
+    assert sorted(k for k in set(ks) if ks.count(k) > 1) == [lost, late]
+    efforts = dict(seen)
+    for k in range(1, 301):
+        assert efforts[k] == pytest.approx(answer(k - 1), abs=1e-15), k

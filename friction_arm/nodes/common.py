@@ -10,9 +10,11 @@ loops call ``spin_once`` with a short timeout rather than ``spin()``.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.node import Node
@@ -29,6 +31,9 @@ CLOCK = "/clock"
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
 # The controller config: the latest one reaches late subscribers too.
 CONFIG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -38,6 +43,9 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 SPIN_TIMEOUT = 0.05      # s: how long a loop may sleep before it looks at its stop flag
+SERVICE_PERIOD = 0.002   # s: a polling loop gives its executor a turn this often
+IDLE_AFTER = 0.1         # s without messages after which a polling loop polls gently,
+IDLE_POLL = 0.001        # every this many s
 
 
 class Stop:
@@ -112,6 +120,86 @@ def events_executor(node: Node):
     executor = EventsExecutor()
     executor.add_node(node)
     return executor
+
+
+def tap_node(node: Node, role: str = "tap") -> Node:
+    """A hidden helper node ``_<name>_<role>`` whose subscriptions no executor spins.
+
+    Their messages are taken with rclpy's non-blocking take (:func:`take`), the
+    way ``rclpy.wait_for_message`` does it, by a loop that knows when to look.
+    """
+    return rclpy.create_node(f"_{node.get_name()}_{role}", context=node.context,
+                             start_parameter_services=False, enable_rosout=False)
+
+
+def take(sub):
+    """(serialized message, message info) waiting on raw subscription ``sub``, or None."""
+    with sub.handle:
+        return sub.handle.take_message(sub.msg_type, True)
+
+
+class Inbox:
+    """The one subscription a node's loop waits on, handed to ``callback`` by :meth:`serve`.
+
+    ``poll=False``: an ordinary raw subscription of ``node``: :meth:`serve`
+    sleeps in the node's executor until it (or anything else) has something.
+
+    ``poll=True`` (lockstep loops): the subscription sits on a :func:`tap_node`
+    and :meth:`serve` takes from it directly. A message is handled microseconds
+    after it arrives, without the executor's wake-up (an idle
+    ``spin_once(0)`` of the EventsExecutor costs about 70 us here). Between
+    empty takes the thread yields its core, so that the DDS threads that
+    deliver the messages run even on a 2-core machine with both loops busy;
+    every SERVICE_PERIOD the executor gets one turn (``spin_once(0)``) for the
+    node's services, parameters and ``/clock``, so these must not bring more
+    than one event per turn (``/clock`` at most at 1/SERVICE_PERIOD). After
+    IDLE_AFTER s without a message it polls every IDLE_POLL s instead.
+    """
+
+    def __init__(self, node: Node, msg_class, topic: str, qos, callback, poll: bool):
+        self.callback = callback
+        self.poll = poll
+        self.tap = tap_node(node, "inbox") if poll else None
+        owner = self.tap if poll else node
+        self.sub = owner.create_subscription(msg_class, topic, _never if poll else callback,
+                                             qos, raw=True)
+        self._next_turn = 0.0
+        self._last_message = -math.inf
+
+    def get_publisher_count(self) -> int:
+        return self.sub.get_publisher_count()
+
+    def serve(self, executor, timeout: float) -> None:
+        """Handle the next message, or return after ``timeout`` s or a turn of ``executor``."""
+        if not self.poll:
+            executor.spin_once(timeout_sec=timeout)
+            return
+        deadline = time.perf_counter() + timeout
+        while True:
+            got = take(self.sub)
+            if got is not None:
+                self._last_message = time.perf_counter()
+                self.callback(got[0])
+                return
+            now = time.perf_counter()
+            if now >= self._next_turn:
+                self._next_turn = now + SERVICE_PERIOD
+                executor.spin_once(timeout_sec=0.0)
+                return
+            if now >= deadline:
+                return
+            if now - self._last_message > IDLE_AFTER:
+                time.sleep(IDLE_POLL)         # nothing for a while: poll gently
+            else:
+                os.sched_yield()
+
+    def destroy(self) -> None:
+        if self.tap is not None:
+            self.tap.destroy_node()
+
+
+def _never(_data) -> None:
+    """Callback of tapped subscriptions: they are taken, never spun."""
 
 
 def descriptor(text: str, read_only: bool = False, **kw) -> ParameterDescriptor:

@@ -92,8 +92,9 @@ class ControllerNode(Node):
         self.torque_pub = self.create_publisher(Float64, bags.TORQUE, common.DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, bags.ESTIMATE, common.DATA_QOS)
         self.config_pub = self.create_publisher(String, bags.CONFIG, common.CONFIG_QOS)
-        self.sub = self.create_subscription(JointState, bags.JOINT_STATES, self._on_sample,
-                                            common.DATA_QOS, raw=True)
+        self.inbox = common.Inbox(self, JointState, bags.JOINT_STATES, common.LOOP_QOS,
+                                  self._on_sample,
+                                  poll=self.lockstep and bool(self.get_parameter("busy_poll").value))
         self.pending = None
         self.derived = set()
         self.add_pre_set_parameters_callback(self._pre_set)
@@ -236,11 +237,8 @@ class ControllerNode(Node):
                     f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque")
 
     def run(self) -> int:
-        ex = self.executor_
-        poll = self.lockstep and bool(self.get_parameter("busy_poll").value)
         while not self.stop:
-            busy = poll and self.last_wall is not None and not self.silent
-            ex.spin_once(timeout_sec=0.0 if busy else common.SPIN_TIMEOUT)
+            self.inbox.serve(self.executor_, common.SPIN_TIMEOUT)
             self.check_encoder()
         return 0
 
@@ -252,6 +250,7 @@ class ControllerNode(Node):
                 pub.wait_for_all_acked(Duration(seconds=2.0))
             except Exception:  # noqa: BLE001
                 pass
+        self.inbox.destroy()
 
 
 def main(args=None) -> int:

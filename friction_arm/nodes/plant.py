@@ -49,8 +49,12 @@ from . import common
 
 MODES = ("lockstep", "realtime")
 ENCODER_RESOLUTION = 3.84e-5
-RESEND_AFTER = 1.0        # s without a first reply before sample 0 is sent again
+RESEND_AFTER = 1.0        # lockstep: s without a reply before the sample is sent again
 DRAIN_AFTER_RESEND = 0.3  # s to swallow duplicate replies after a resend
+# /clock: often enough for rclpy timers under use_sim_time, rarely enough that a polling
+# loop (common.Inbox) keeps up with it with one executor turn per SERVICE_PERIOD
+CLOCK_PERIOD = 0.01       # s of simulated time
+MIN_CLOCK_PERIOD = 2.5 * common.SERVICE_PERIOD
 LINGER = 5.0              # s at most to wait for subscribers to acknowledge the last samples
 
 
@@ -66,9 +70,9 @@ class PlantNode(Node):
         self.declare_parameter("encoder_resolution", ENCODER_RESOLUTION,
                                d("encoder quantum [rad]; 0: no quantisation", True))
         self.declare_parameter("clock_mode", "lockstep", d("lockstep or realtime", True))
-        self.declare_parameter("clock_period", 0.001,
-                               d("lockstep: /clock published every this much simulated time "
-                                 "[s]; 0: every sample", True))
+        self.declare_parameter("clock_period", CLOCK_PERIOD,
+                               d(f"lockstep: /clock published every this much simulated time "
+                                 f"[s], at least {MIN_CLOCK_PERIOD:g}", True))
         self.declare_parameter("start_time", 0.0, d("lockstep: simulated time of sample 0 [s]",
                                                     True))
         self.declare_parameter("duration", 0.0, d("length of the run [s]; 0: until stopped",
@@ -101,7 +105,10 @@ class PlantNode(Node):
         if self.mode not in MODES:
             raise ModelError(f"clock_mode must be lockstep or realtime, got {self.mode!r}")
         clock_period = float(self.get_parameter("clock_period").value)
-        self.clock_every = max(1, round(clock_period * self.rate)) if clock_period > 0 else 1
+        if not clock_period >= MIN_CLOCK_PERIOD:
+            raise ModelError(f"clock_period must be at least {MIN_CLOCK_PERIOD:g} s, got "
+                             f"{clock_period}")
+        self.clock_every = max(1, round(clock_period * self.rate))
         self.duration = float(self.get_parameter("duration").value)
         if not (math.isfinite(self.duration) and self.duration >= 0):
             raise ModelError(f"duration must be >= 0 s, got {self.duration}")
@@ -125,16 +132,17 @@ class PlantNode(Node):
         self.pub = self.create_publisher(JointState, bags.JOINT_STATES, common.DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
                           if self.mode == "lockstep" else None)
-        self.sub = self.create_subscription(Float64, bags.TORQUE, self._on_torque,
-                                            common.DATA_QOS, raw=True)
+        self.inbox = common.Inbox(self, Float64, bags.TORQUE, common.LOOP_QOS, self._on_torque,
+                                  poll=self.mode == "lockstep" and self.busy_poll)
         self.add_on_set_parameters_callback(self._on_set)
         self.executor_ = common.events_executor(self)
 
         self.k = 0                 # index of the sample published last (or about to be)
         self.applied = 0.0         # torque on the arm over the sample before sample k
         self.u_hold = 0.0          # realtime: torque held now
-        self.replies = []          # lockstep start-up: replies to sample 0
-        self.phase = "start"       # start -> run -> done
+        self.sample = b""          # the sample published last (serialized)
+        self.replies = []          # lockstep, phase "wait": answers to the sample published last
+        self.phase = "start"       # start -> (wait <-> run) -> done
         self.paused = False
         self.sent_at = deque()     # wall times of samples awaiting their torque
         self.latency = []
@@ -169,10 +177,16 @@ class PlantNode(Node):
 
     def publish_sample(self) -> None:
         t_ns = self.stamp_ns(self.k)
-        self.pub.publish(bags.encode_joint_state(t_ns, self.measure(), self.applied))
+        self.sample = bags.encode_joint_state(t_ns, self.measure(), self.applied)
+        self.pub.publish(self.sample)
         self.sent_at.append(time.perf_counter())
         if self.clock_pub is not None and self.k % self.clock_every == 0:
             self.clock_pub.publish(bags.encode_clock(t_ns))
+
+    def resend_sample(self) -> None:
+        """Publish the last sample again, as it was (lockstep: its answer did not come)."""
+        self.pub.publish(self.sample)
+        self.sent_at.append(time.perf_counter())
 
     def _on_set(self, params):
         for p in params:
@@ -200,7 +214,7 @@ class PlantNode(Node):
                 self.advance_to(now)
                 self.u_hold = self.actuate(u)
             return
-        if self.phase == "start":
+        if self.phase == "wait":
             self.replies.append(u)
             return
         if self.phase != "run" or self.paused:
@@ -254,7 +268,7 @@ class PlantNode(Node):
                     break
                 self.k += 1
                 continue
-            ex.spin_once(timeout_sec=min(due - now, common.SPIN_TIMEOUT))
+            self.inbox.serve(ex, min(due - now, common.SPIN_TIMEOUT))
         self.t_wall1 = time.perf_counter()
         return 0
 
@@ -264,13 +278,13 @@ class PlantNode(Node):
         t0 = time.monotonic()
         while not self.stop:
             if (self.pub.get_subscription_count() >= self.wait_subscribers
-                    and self.sub.get_publisher_count() >= 1):
+                    and self.inbox.get_publisher_count() >= 1):
                 break
             if time.monotonic() - t0 > self.start_timeout:
                 self.get_logger().error(
                     f"gave up after {self.start_timeout:g} s: {self.pub.get_subscription_count()} "
                     f"of {self.wait_subscribers} subscribers, "
-                    f"{self.sub.get_publisher_count()} torque publishers")
+                    f"{self.inbox.get_publisher_count()} torque publishers")
                 return False
             ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
         settle = time.monotonic() + 0.2          # let the other side match us too
@@ -278,34 +292,56 @@ class PlantNode(Node):
             ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
         return not self.stop
 
+    def reply(self, resend: bool) -> float | None:
+        """The torque answering the sample published last (None if stopped first).
+
+        The sample is sent again (the same bytes) right away if ``resend``, and
+        every RESEND_AFTER s without an answer: the loop's subscriptions are
+        best effort, so a lost message must not stall it. After a resend the
+        answers arriving within DRAIN_AFTER_RESEND of the first are duplicates
+        (the controller answers a repeated sample with the same torque) and
+        are dropped.
+        """
+        ex = self.executor_
+        self.phase = "wait"
+        self.replies = []
+        sent = -math.inf if resend else time.monotonic()
+        while not self.stop and not self.replies:
+            if time.monotonic() - sent > RESEND_AFTER:
+                if resend:
+                    self.get_logger().warning(
+                        f"no torque for the sample at t = {self.stamp_ns(self.k) * 1e-9:.6g} s:"
+                        f" sending it again")
+                self.sent_at.clear()
+                self.resend_sample()
+                sent, resend = time.monotonic(), True
+            self.inbox.serve(ex, common.SPIN_TIMEOUT)
+        if resend:
+            until = time.monotonic() + DRAIN_AFTER_RESEND
+            while not self.stop and time.monotonic() < until:
+                self.inbox.serve(ex, common.SPIN_TIMEOUT)
+        self.phase = "run"
+        return None if self.stop else self.replies[0]
+
     def run_lockstep(self) -> int:
         ex = self.executor_
         if not self.wait_for_peers():
             return 0 if self.stop else 1
         self.get_logger().info(f"lockstep at {self.rate:g} Hz from x = {self.stepper.x.tolist()}")
         self.publish_sample()
-        sent, resent = time.monotonic(), False
-        while not self.stop and not self.replies:
-            ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
-            if not self.replies and time.monotonic() - sent > RESEND_AFTER:
-                self.get_logger().warning("no torque for sample 0 yet: sending it again")
-                self.sent_at.clear()
-                self.publish_sample()
-                sent, resent = time.monotonic(), True
-        if resent:
-            until = time.monotonic() + DRAIN_AFTER_RESEND
-            while not self.stop and time.monotonic() < until:
-                ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
-        if self.stop:
+        u = self.reply(resend=False)
+        if u is None:
             return 0
         self.t_wall0 = time.perf_counter()
-        self.phase = "run"
         self.sent_at.clear()
         self.latency.clear()
-        self.step_lockstep(self.replies[0])
-        poll = self.busy_poll
+        self.step_lockstep(u)
         while not self.stop and self.phase == "run":
-            ex.spin_once(timeout_sec=0.0 if poll and not self.paused else common.SPIN_TIMEOUT)
+            self.inbox.serve(ex, common.SPIN_TIMEOUT)
+            if self.sent_at and time.perf_counter() - self.sent_at[0] > RESEND_AFTER:
+                u = self.reply(resend=True)
+                if u is not None:
+                    self.step_lockstep(u)
         self.t_wall1 = time.perf_counter()
         return 0
 
@@ -341,6 +377,7 @@ class PlantNode(Node):
         if self.stats_file:
             with open(self.stats_file, "w") as fh:
                 json.dump(self.stats(), fh, indent=1)
+        self.inbox.destroy()
 
 
 def main(args=None) -> int:
