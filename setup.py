@@ -25,6 +25,7 @@ setup(
         "tqdm>=4.66",
         "PyYAML>=6.0",
         "rosbags>=0.11",
+        "mcap>=1.1",
     ],
     extras_require={
         # Under a ROS 2 install rclpy and the messages come from the distribution;

@@ -18,13 +18,14 @@ False and ``note`` says what was recovered). A finished bag that cannot be
 read to its end is *truncated*; that, a missing topic or a folder that is no
 bag raise :class:`BagError` with a one-line message.
 
-The CDR helpers at the top encode and decode the contract's message types
-directly (little-endian XCDR1, the layout rclpy and rosbags produce); they
-are what the nodes use on their hot paths too.
+The helpers at the top serialize and deserialize the contract's message
+types with rosbags' typestore; the nodes use them too, for the raw
+messages they publish and take.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass, field
@@ -54,170 +55,97 @@ class BagError(RuntimeError):
     """A bag that cannot be read or written; the message is one line."""
 
 
-# --------------------------------------------------------------------------- CDR
+# --------------------------------------------------------------------------- messages
 
-CDR_LE = b"\x00\x01\x00\x00"
-_JS_PE = struct.Struct("<iII4sII4sIdIId")            # name ["arm"], position [p], effort [e]
-_JS_PVE = struct.Struct("<iII4sII4sIdI4xdI4xd")        # position, velocity and effort, one each
-_JS_PV = struct.Struct("<iII4sII4sIdI4xdI")           # position and velocity, no effort
-_JS_P = struct.Struct("<iII4sII4sIdII")               # position only
-_F64 = struct.Struct("<4sd")
-_CLOCK = struct.Struct("<4siI")
-_I32 = struct.Struct("<i")
+@functools.cache
+def typestore():
+    """rosbags' ROS 2 Jazzy types: the one CDR (de)serializer of the bags and the nodes."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _deserialize(data, msgtype: str):
+    """rosbags' deserialization of ``data``; ValueError (one line) if it is not a ``msgtype``."""
+    from rosbags.serde import SerdeError
+
+    try:
+        return typestore().deserialize_cdr(data, msgtype)
+    except SerdeError as err:
+        raise ValueError(f"not a {msgtype}: {err}") from None
+
+
+def _message(msgtype: str, **fields):
+    return typestore().types[msgtype](**fields)
+
+
+def _time(t_ns: int):
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return _message("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+
+
+def _values(value: float | None) -> np.ndarray:
+    return np.array(() if value is None else (value,), dtype=np.float64)
 
 
 def encode_joint_state(t_ns: int, position: float, effort: float | None = None,
                        velocity: float | None = None) -> bytes:
-    """sensor_msgs/JointState with name ["arm"] and one value per given field."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    head = (sec, nsec, 1, b"\0\0\0\0", 1, 4, b"arm\0", 1, position)
-    if velocity is None:
-        if effort is None:
-            return CDR_LE + _JS_P.pack(*head, 0, 0)
-        return CDR_LE + _JS_PE.pack(*head, 0, 1, effort)
-    if effort is None:
-        return CDR_LE + _JS_PV.pack(*head, 1, velocity, 0)
-    return CDR_LE + _JS_PVE.pack(*head, 1, velocity, 1, effort)
+    """Serialized sensor_msgs/JointState stamped t_ns [ns], name ["arm"], one value per field given."""
+    header = _message("std_msgs/msg/Header", stamp=_time(t_ns), frame_id="")
+    msg = _message("sensor_msgs/msg/JointState", header=header, name=[JOINT_NAME],
+                   position=_values(position), velocity=_values(velocity),
+                   effort=_values(effort))
+    return bytes(typestore().serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
 
 def encode_float64(value: float) -> bytes:
-    """std_msgs/Float64."""
-    return _F64.pack(CDR_LE, value)
-
-
-def encode_clock(t_ns: int) -> bytes:
-    """rosgraph_msgs/Clock."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    return _CLOCK.pack(CDR_LE, sec, nsec)
+    """Serialized std_msgs/Float64."""
+    msg = _message("std_msgs/msg/Float64", data=float(value))
+    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/Float64"))
 
 
 def encode_string(text: str) -> bytes:
-    """std_msgs/String."""
-    data = text.encode() + b"\0"
-    return CDR_LE + struct.pack("<I", len(data)) + data
-
-
-class _Cdr:
-    """Sequential CDR reader (alignment relative to the payload after the 4-byte header)."""
-
-    __slots__ = ("data", "pos", "e")
-
-    def __init__(self, data):
-        if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
-            raise ValueError("not a plain CDR payload")
-        self.data = data
-        self.pos = 4
-        self.e = "<" if data[1] == 1 else ">"
-
-    def _align(self, n):
-        r = (self.pos - 4) % n
-        if r:
-            self.pos += n - r
-
-    def u32(self) -> int:
-        self._align(4)
-        (v,) = struct.unpack_from(self.e + "I", self.data, self.pos)
-        self.pos += 4
-        return v
-
-    def i32(self) -> int:
-        self._align(4)
-        (v,) = struct.unpack_from(self.e + "i", self.data, self.pos)
-        self.pos += 4
-        return v
-
-    def f64(self) -> float:
-        self._align(8)
-        (v,) = struct.unpack_from(self.e + "d", self.data, self.pos)
-        self.pos += 8
-        return v
-
-    def string(self) -> str:
-        n = self.u32()
-        if n == 0 or self.pos + n > len(self.data):
-            raise ValueError("bad CDR string")
-        text = bytes(self.data[self.pos:self.pos + n - 1]).decode()
-        self.pos += n
-        return text
-
-    def doubles(self) -> tuple:
-        n = self.u32()
-        if n == 0:
-            return ()
-        self._align(8)
-        if self.pos + 8 * n > len(self.data):
-            raise ValueError("bad CDR sequence")
-        v = struct.unpack_from(f"{self.e}{n}d", self.data, self.pos)
-        self.pos += 8 * n
-        return v
-
-
-def stamp_ns(data) -> int:
-    """header.stamp [ns] of a serialized message whose first field is a std_msgs/Header."""
-    e = "<" if data[1] == 1 else ">"
-    sec, nsec = struct.unpack_from(e + "iI", data, 4)
-    return sec * 1_000_000_000 + nsec
-
-
-_ARM_NAMES = b"\x01\x00\x00\x00\x04\x00\x00\x00arm\x00"
-_U32 = struct.Struct("<I")
-_D = struct.Struct("<d")
-
-
-def _fast_joint_state(data):
-    """The common layout (little-endian, empty frame_id, name ["arm"], <= 1 value per field)."""
-    if (data[1] != 1 or data[12:17] != b"\x01\x00\x00\x00\x00" or data[20:32] != _ARM_NAMES
-            or len(data) < 40):
-        return None
-    sec, nsec = struct.unpack_from("<iI", data, 4)
-    out = []
-    pos = 32
-    for _ in range(3):
-        (n,) = _U32.unpack_from(data, pos)
-        pos += 4
-        if n == 0:
-            out.append(())
-        elif n == 1:
-            pos += -(pos - 4) % 8
-            out.append(_D.unpack_from(data, pos))
-            pos += 8
-        else:
-            return None
-    return (sec * 1_000_000_000 + nsec, (JOINT_NAME,), out[0], out[1], out[2])
+    """Serialized std_msgs/String."""
+    msg = _message("std_msgs/msg/String", data=text)
+    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/String"))
 
 
 def decode_joint_state(data):
     """(stamp_ns, names, position, velocity, effort) of a serialized JointState."""
-    try:
-        fast = _fast_joint_state(data)
-    except struct.error:
-        fast = None
-    if fast is not None:
-        return fast
-    r = _Cdr(data)
-    sec = r.i32()
-    nsec = r.u32()
-    r.string()                                            # frame_id
-    names = tuple(r.string() for _ in range(r.u32()))
-    return (sec * 1_000_000_000 + nsec, names, r.doubles(), r.doubles(), r.doubles())
+    msg = _deserialize(data, "sensor_msgs/msg/JointState")
+    stamp = msg.header.stamp
+    return (stamp.sec * 1_000_000_000 + stamp.nanosec, tuple(msg.name),
+            tuple(msg.position.tolist()), tuple(msg.velocity.tolist()), tuple(msg.effort.tolist()))
 
 
 def decode_float64(data) -> float:
-    if data[1] == 1 and len(data) >= 12:
-        return _D.unpack_from(data, 4)[0]
-    return _Cdr(data).f64()
+    """The value of a serialized std_msgs/Float64."""
+    return float(_deserialize(data, "std_msgs/msg/Float64").data)
 
 
 def decode_string(data) -> str:
-    return _Cdr(data).string()
+    """The text of a serialized std_msgs/String."""
+    return _deserialize(data, "std_msgs/msg/String").data
+
+
+def stamp_ns(data) -> int:
+    """header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
+
+    Only the header is deserialized (rosbags' deserializer of std_msgs/Header
+    run on the start of the payload, after the 4-byte CDR encapsulation).
+    """
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError("not a CDR payload")
+    header = typestore().get_msgdef("std_msgs/msg/Header")
+    read = header.deserialize_cdr_le if data[1] else header.deserialize_cdr_be
+    try:
+        stamp = read(memoryview(data)[4:], 0, header.cls, typestore())[0].stamp
+    except (struct.error, UnicodeDecodeError) as err:
+        raise ValueError(f"no std_msgs/msg/Header at the start: {err}") from None
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 # --------------------------------------------------------------------------- writing
-
-def _typestore():
-    from rosbags.typesys import Stores, get_typestore
-    return get_typestore(Stores.ROS2_JAZZY)
-
 
 class BagWriter:
     """A rosbag2 bag being written (a context manager; see the module docstring).
@@ -242,7 +170,7 @@ class BagWriter:
         self.storage_name = storage
         self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
         self._writer.open()
-        self._typestore = _typestore()
+        self._typestore = typestore()
         self._connections = {}
         self.counts: dict[str, int] = {}
         self.closed = False
@@ -425,75 +353,31 @@ def _iter_db3(path: Path):
             yield conn.topic, conn.msgtype, t_ns, data
 
 
-def _iter_unfinished_mcap(path: Path, state: dict):
-    """Records of an MCAP file without summary or footer, up to its last complete record.
+def _iter_unfinished_mcap(path: Path):
+    """Messages of an MCAP file without summary or footer, up to its last complete record.
 
-    ``state["end"]`` is set to the byte offset where reading stopped and
-    ``state["truncated"]`` to whether an incomplete record followed.
+    Read with the ``mcap`` package's stream reader, which goes record by
+    record (chunks included) and stops where the data ends.
     """
-    from rosbags.rosbag2.storage_mcap import decompress
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
 
-    data = path.read_bytes()
-    if data[:8] != b"\x89MCAP0\r\n":
-        raise BagError(f"{path} is not an MCAP file")
     schemas, channels = {}, {}
-    pos = 8
-    state["truncated"] = False
-
-    def records(buf, start, end):
-        p = start
-        while p < end:
-            if p + 9 > end:
-                state["truncated"] = True
-                return
-            op = buf[p]
-            (n,) = struct.unpack_from("<Q", buf, p + 1)
-            if p + 9 + n > end:
-                state["truncated"] = True
-                return
-            yield op, p + 9, p + 9 + n
-            p += 9 + n
-            state["pos"] = p
-
-    def handle(buf, op, a, b):
-        if op == 0x03:                                 # schema
-            (sid,) = struct.unpack_from("<H", buf, a)
-            (ln,) = struct.unpack_from("<I", buf, a + 2)
-            schemas[sid] = bytes(buf[a + 6:a + 6 + ln]).decode()
-        elif op == 0x04:                               # channel
-            cid, sid = struct.unpack_from("<HH", buf, a)
-            (ln,) = struct.unpack_from("<I", buf, a + 4)
-            topic = bytes(buf[a + 8:a + 8 + ln]).decode()
-            channels[cid] = (topic, schemas.get(sid, ""))
-        elif op == 0x05:                               # message
-            cid, _, log_time, _ = struct.unpack_from("<HIQQ", buf, a)
-            if cid in channels:
-                return channels[cid][0], channels[cid][1], log_time, bytes(buf[a + 22:b])
-        return None
-
-    for op, a, b in records(data, pos, len(data)):
-        if op == 0x06:                                 # chunk
-            _, _, usize, crc = struct.unpack_from("<QQQI", data, a)
-            (clen,) = struct.unpack_from("<I", data, a + 28)
-            comp = bytes(data[a + 32:a + 32 + clen]).decode()
-            (csize,) = struct.unpack_from("<Q", data, a + 32 + clen)
-            c0 = a + 40 + clen
-            try:
-                inner = decompress(data[c0:c0 + csize], comp, usize, crc)
-            except Exception as err:  # noqa: BLE001
-                raise BagError(f"{path}: damaged chunk at byte {a - 9}: {err}") from None
-            for iop, ia, ib in records(inner, 0, len(inner)):
-                msg = handle(inner, iop, ia, ib)
-                if msg:
-                    yield msg
-        elif op in (0x02, 0x0F):                       # footer / data end: summary follows
-            state["end"] = a - 9
-            return
-        else:
-            msg = handle(data, op, a, b)
-            if msg:
-                yield msg
-    state["end"] = state.get("pos", pos)
+    with path.open("rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    topic, msgtype = channels[record.channel_id]
+                    yield topic, msgtype, record.log_time, record.data
+        except InvalidMagic:
+            raise BagError(f"{path} is not an MCAP file") from None
+        except (McapError, EOFError, struct.error, ValueError):
+            return                            # the writer stopped inside this record
 
 
 def _messages(path: Path, state: dict):
@@ -521,7 +405,7 @@ def _messages(path: Path, state: dict):
         state["storage"] = "sqlite3"
         return _iter_db3(files[0])
     state["storage"] = "mcap"
-    return _iter_unfinished_mcap(files[0], state)
+    return _iter_unfinished_mcap(files[0])
 
 
 def _reading_error(path: Path, err: Exception) -> BagError:
@@ -560,9 +444,9 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
                 u.append(decode_float64(data))
             elif topic == ESTIMATE:
                 stamp, names, pos, vel, _ = decode_joint_state(data)
-                if pos:
+                if len(pos):
                     est_t.append(stamp)
-                    est.append((pos[0], vel[0] if vel else math.nan))
+                    est.append((pos[0], vel[0] if len(vel) else math.nan))
             elif topic == CONFIG:
                 text = decode_string(data)
                 try:

@@ -48,35 +48,47 @@ def test_roundtrip_and_segments(tmp_path, storage):
     assert first.torque.size + second.torque.size == 1000
 
 
-def test_cdr_matches_rosbags():
-    from rosbags.typesys import Stores, get_typestore
+def test_messages_read_in_rclpy():
+    """What the nodes publish raw (rosbags' CDR) reads in rclpy as it was meant."""
+    from conftest import rclpy_available
 
-    store = get_typestore(Stores.ROS2_JAZZY)
-    raw = bags.encode_joint_state(1_234_567_890_123, 0.25, effort=-0.5, velocity=1.5)
-    msg = store.deserialize_cdr(raw, "sensor_msgs/msg/JointState")
-    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1234, 567_890_123)
-    assert list(msg.name) == ["arm"] and list(msg.position) == [0.25]
-    assert list(msg.velocity) == [1.5] and list(msg.effort) == [-0.5]
-    for kw in ({}, {"effort": 0.1}, {"velocity": 0.2}):
-        again = store.deserialize_cdr(bags.encode_joint_state(5, 1.0, **kw),
-                                      "sensor_msgs/msg/JointState")
-        assert list(again.position) == [1.0]
-    # and a message with two joints, a frame id and no effort, serialized by rosbags
+    if not rclpy_available():
+        pytest.skip("rclpy (ros-jazzy wheels) missing")
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Header, String
+
+    stamp = Time(sec=1234, nanosec=567_890_123)
+    for kw in ({}, {"effort": -0.5}, {"velocity": 1.5}, {"effort": -0.5, "velocity": 1.5}):
+        ours = bags.encode_joint_state(1_234_567_890_123, 0.25, **kw)
+        theirs = JointState(header=Header(stamp=stamp), name=["arm"], position=[0.25],
+                            velocity=[kw["velocity"]] if "velocity" in kw else [],
+                            effort=[kw["effort"]] if "effort" in kw else [])
+        assert deserialize_message(ours, JointState) == theirs, kw
+        assert bags.stamp_ns(ours) == 1_234_567_890_123
+    assert deserialize_message(bags.encode_float64(0.75), Float64) == Float64(data=0.75)
+    assert deserialize_message(bags.encode_string("a: 1"), String) == String(data="a: 1")
+
+
+def test_decoding_messages_from_elsewhere():
+    """Two joints, a frame id, no velocity: the arm's values are found by name."""
+    store = bags.typestore()
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
     JointState = store.types["sensor_msgs/msg/JointState"]
     two = JointState(header=Header(stamp=Time(sec=3, nanosec=4), frame_id="base"),
                      name=["other", "arm"], position=np.array([1.0, 2.0]),
                      velocity=np.array([], dtype=float), effort=np.array([3.0, 4.0]))
-    decoded = bags.decode_joint_state(store.serialize_cdr(two, "sensor_msgs/msg/JointState"))
-    assert decoded == (3_000_000_004, ("other", "arm"), (1.0, 2.0), (), (3.0, 4.0))
+    raw = store.serialize_cdr(two, "sensor_msgs/msg/JointState")
+    assert bags.decode_joint_state(raw) == (3_000_000_004, ("other", "arm"), (1.0, 2.0), (),
+                                            (3.0, 4.0))
+    assert bags.stamp_ns(raw) == 3_000_000_004
     Float64 = store.types["std_msgs/msg/Float64"]
     assert bags.decode_float64(store.serialize_cdr(Float64(data=-2.5), "std_msgs/msg/Float64")) \
         == -2.5
-    assert store.deserialize_cdr(bags.encode_float64(0.75), "std_msgs/msg/Float64").data == 0.75
-    assert store.deserialize_cdr(bags.encode_string("a: 1"), "std_msgs/msg/String").data == "a: 1"
-    clock = store.deserialize_cdr(bags.encode_clock(2_000_000_001), "rosgraph_msgs/msg/Clock")
-    assert (clock.clock.sec, clock.clock.nanosec) == (2, 1)
+    with pytest.raises(ValueError):
+        bags.decode_float64(b"\x00\x01\x00\x00\x01")
 
 
 def _unfinished(tmp_path, storage="mcap", flush_every=200, n=1000):

@@ -41,7 +41,7 @@ from ..model.controller import (GAIN_KEYS, MODEL_KEYS, RUNTIME_KEYS, ControllerS
                                 DiscreteController)
 from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
 from ..model.params import ModelError
-from . import common
+from . import common, wire
 
 POLE_FORMS = (("controller_poles", "N", controller_gain, controller_poles),
               ("observer_poles", "L", observer_gain, observer_poles))
@@ -196,11 +196,15 @@ class ControllerNode(Node):
         doc = self.settings.as_config()
         if stamp_ns is not None:
             doc["stamp"] = stamp_ns * 1e-9
-        self.config_pub.publish(bags.encode_string(yaml.safe_dump(doc, sort_keys=False)))
+        self.config_pub.publish(String(data=yaml.safe_dump(doc, sort_keys=False)))
 
     # ------------------------------------------------------------------ the loop
     def _on_sample(self, data) -> None:
-        stamp, _, position, _, _ = bags.decode_joint_state(data)
+        try:
+            stamp, x1 = wire.read_sample(data)
+        except ValueError as err:
+            self.get_logger().warning(f"ignoring a sample: {err}", throttle_duration_sec=1.0)
+            return
         self.last_wall = time.monotonic()
         if self.silent:
             self.silent = False
@@ -213,13 +217,13 @@ class ControllerNode(Node):
                 f"sample time went back from {self.last_ns * 1e-9:.6g} s to {stamp * 1e-9:.6g} s:"
                 f" a new run, the observer starts again from initial_estimate")
             self.core.reset(self.initial_estimate)
-        if not position or not math.isfinite(position[0]):
+        if not math.isfinite(x1):
             self.get_logger().warning("sample without a finite position: ignored")
             return
-        u, xhat1, xhat2 = self.core.update(position[0])
-        reply = bags.encode_float64(u)
+        u, xhat1, xhat2 = self.core.update(x1)
+        reply = wire.torque(u)
         self.torque_pub.publish(reply)
-        self.estimate_pub.publish(bags.encode_joint_state(stamp, xhat1, velocity=xhat2))
+        self.estimate_pub.publish(wire.estimate(stamp, xhat1, xhat2))
         self.last_ns, self.last_reply = stamp, reply
 
     def check_encoder(self) -> None:
@@ -232,7 +236,7 @@ class ControllerNode(Node):
                     f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque "
                     f"(lockstep: the plant is stopped, nothing to send)")
             else:
-                self.torque_pub.publish(bags.encode_float64(0.0))
+                self.torque_pub.publish(wire.torque(0.0))
                 self.get_logger().warning(
                     f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque")
 

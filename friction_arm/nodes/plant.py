@@ -45,7 +45,7 @@ from .. import bags
 from ..model.effects import PlantEffects
 from ..model.params import ModelError
 from ..sim.sampled import PlantStepper
-from . import common
+from . import common, wire
 
 MODES = ("lockstep", "realtime")
 ENCODER_RESOLUTION = 3.84e-5
@@ -177,11 +177,11 @@ class PlantNode(Node):
 
     def publish_sample(self) -> None:
         t_ns = self.stamp_ns(self.k)
-        self.sample = bags.encode_joint_state(t_ns, self.measure(), self.applied)
+        self.sample = wire.sample(t_ns, self.measure(), self.applied)
         self.pub.publish(self.sample)
         self.sent_at.append(time.perf_counter())
         if self.clock_pub is not None and self.k % self.clock_every == 0:
-            self.clock_pub.publish(bags.encode_clock(t_ns))
+            self.clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
 
     def resend_sample(self) -> None:
         """Publish the last sample again, as it was (lockstep: its answer did not come)."""
@@ -203,7 +203,11 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ torque replies
     def _on_torque(self, data) -> None:
         now = time.perf_counter()
-        u = bags.decode_float64(data)
+        try:
+            u = wire.read_torque(data)
+        except ValueError as err:
+            self.get_logger().warning(f"ignoring a torque: {err}", throttle_duration_sec=1.0)
+            return
         if self.sent_at:
             self.latency.append(now - self.sent_at.popleft())
         if not math.isfinite(u):

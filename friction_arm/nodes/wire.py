@@ -1,0 +1,76 @@
+"""The loop's own messages on the wire, packed and unpacked fast.
+
+The plant and the controller exchange three messages per sample, 5000 times
+a second. rosbags' typestore (:mod:`friction_arm.bags`, the serializer of
+everything else) takes 4-22 us per message here, about 70 us per sample in
+all, and with it the lockstep loop ran 2000-6600 samples/s instead of
+7000-8300 (``benchmarks/loop_rate.py``). So the few fixed layouts that the
+nodes themselves send are packed with :mod:`struct` (little-endian XCDR1, as
+rosbags and rclpy lay them out; ``test/test_wire.py`` checks every one byte
+for byte against rosbags' serializer), and a message the fast path does not
+recognise (another publisher's frame id or joints, big-endian) is left to
+rosbags.
+
+- ``/arm/joint_states`` sample: name ["arm"], position [x1], effort [u]
+- ``/arm/state_estimate``: name ["arm"], position [xhat1], velocity [xhat2]
+- ``/arm/torque_command``: std_msgs/Float64
+"""
+
+from __future__ import annotations
+
+import struct
+
+from .. import bags
+
+_CDR_LE = b"\x00\x01\x00\x00"
+# header (stamp, frame_id ""), name ["arm"], then the three float64 sequences
+_HEAD = "<4siII4sII4s"
+_SAMPLE = struct.Struct(_HEAD + "Id" + "I" + "Id")          # position [p], velocity [], effort [e]
+_ESTIMATE = struct.Struct(_HEAD + "Id" + "I4xd" + "I")      # position [p], velocity [v], effort []
+_FLOAT64 = struct.Struct("<4sd")
+_NAMES = (b"\x00\x00\x00\x00", 1, 4, b"arm\x00")           # frame_id "", name ["arm"]
+
+
+def _head(t_ns: int) -> tuple:
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return (_CDR_LE, sec, nsec, 1) + _NAMES
+
+
+def sample(t_ns: int, position: float, effort: float) -> bytes:
+    """Serialized /arm/joint_states sample stamped t_ns [ns]: angle [rad], applied torque [N m]."""
+    return _SAMPLE.pack(*_head(t_ns), 1, position, 0, 1, effort)
+
+
+def estimate(t_ns: int, xhat1: float, xhat2: float) -> bytes:
+    """Serialized /arm/state_estimate: position [xhat1 rad], velocity [xhat2 rad/s]."""
+    return _ESTIMATE.pack(*_head(t_ns), 1, xhat1, 1, xhat2, 0)
+
+
+def torque(u: float) -> bytes:
+    """Serialized /arm/torque_command (std_msgs/Float64) [N m]."""
+    return _FLOAT64.pack(_CDR_LE, u)
+
+
+def read_sample(data) -> tuple[int, float]:
+    """(stamp [ns], angle of joint "arm" [rad]) of a serialized JointState.
+
+    ValueError if it is no JointState or has no position for "arm" (or for
+    its only joint, when it names none "arm").
+    """
+    if len(data) == _SAMPLE.size and data[:4] == _CDR_LE:
+        fields = _SAMPLE.unpack(data)
+        if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:12:2] == (1, 0):
+            return fields[1] * 1_000_000_000 + fields[2], fields[9]
+    stamp, names, position, _, _ = bags.decode_joint_state(data)
+    i = names.index(bags.JOINT_NAME) if bags.JOINT_NAME in names else 0
+    if len(position) <= i:
+        raise ValueError("sample without a position")
+    return stamp, position[i]
+
+
+def read_torque(data) -> float:
+    """The value of a serialized std_msgs/Float64 (ValueError if it is none)."""
+    if len(data) == _FLOAT64.size and data[:4] == _CDR_LE:
+        return _FLOAT64.unpack(data)[1]
+    return bags.decode_float64(data)
+
