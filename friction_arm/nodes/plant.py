@@ -132,8 +132,10 @@ class PlantNode(Node):
         self.pub = self.create_publisher(JointState, bags.JOINT_STATES, common.DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
                           if self.mode == "lockstep" else None)
-        self.inbox = common.Inbox(self, Float64, bags.TORQUE, common.LOOP_QOS, self._on_torque,
-                                  poll=self.mode == "lockstep" and self.busy_poll)
+        lockstep = self.mode == "lockstep"
+        self.inbox = common.Inbox(self, Float64, bags.TORQUE,
+                                  common.LOCKSTEP_QOS if lockstep else common.DATA_QOS,
+                                  self._on_torque, poll=lockstep and self.busy_poll)
         self.add_on_set_parameters_callback(self._on_set)
         self.executor_ = common.events_executor(self)
 
