@@ -5,11 +5,13 @@
 2. realtime at 1 kHz: the reply latency (sample published -> torque back at
    the plant) as percentiles, and how many samples were taken late.
 
-Both nodes run as they do in an experiment (``python -m friction_arm.nodes.X``,
-EventsExecutor spin_once loops, hand-encoded CDR); no recorder runs, as the
-target is the loop itself. The numbers come from the plant's ``stats_file``.
+Both nodes run as they do in an experiment (``python -m friction_arm.nodes.X``;
+in lockstep they poll their input, see ``friction_arm.nodes.common.Inbox``); no
+recorder runs, as the target is the loop itself. The numbers come from the
+plant's ``stats_file``. ``--pin`` runs the plant on core 0 and the controller
+on core 1 (``taskset``), which makes the lockstep rate steadier from run to run.
 
-    python benchmarks/loop_rate.py [--seconds 10] [--realtime-seconds 10] [--json out.json]
+    python benchmarks/loop_rate.py [--seconds 10] [--realtime-seconds 10] [--pin] [--json out.json]
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ def _env(domain: int) -> dict:
 
 
 def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
-             busy_poll: bool = True) -> dict:
+             busy_poll: bool = True, pin: bool = False) -> dict:
     stats = folder / f"stats-{mode}.json"
     env = _env(domain)
     ros = "--ros-args"
@@ -43,6 +45,8 @@ def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
                   "-p", f"clock_mode:={mode}", "-p", f"sample_rate:={rate}",
                   "-p", f"duration:={float(seconds)}", "-p", f"stats_file:={stats}",
                   "-p", f"busy_poll:={str(busy_poll).lower()}"]
+    if pin:
+        ctrl_args, plant_args = ["taskset", "-c", "1", *ctrl_args], ["taskset", "-c", "0", *plant_args]
     with open(folder / f"controller-{mode}.log", "w") as clog, \
             open(folder / f"plant-{mode}.log", "w") as plog:
         controller = subprocess.Popen(ctrl_args, env=env, stdout=clog, stderr=subprocess.STDOUT)
@@ -69,6 +73,8 @@ def main(argv=None) -> int:
                         help="wall seconds of the realtime run (10)")
     parser.add_argument("--no-busy-poll", action="store_true",
                         help="lockstep loops sleep in the executor instead of polling")
+    parser.add_argument("--pin", action="store_true",
+                        help="plant on core 0, controller on core 1 (taskset)")
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = parser.parse_args(argv)
     domain = 1 + (os.getpid() * 13) % 200
@@ -77,9 +83,9 @@ def main(argv=None) -> int:
         folder = Path(tmp)
         t0 = time.perf_counter()
         lock = run_loop("lockstep", 5000.0, args.seconds, domain, folder,
-                        busy_poll=not args.no_busy_poll)
+                        busy_poll=not args.no_busy_poll, pin=args.pin)
         results["lockstep"] = lock
-        rt = run_loop("realtime", 1000.0, args.realtime_seconds, domain, folder)
+        rt = run_loop("realtime", 1000.0, args.realtime_seconds, domain, folder, pin=args.pin)
         results["realtime"] = rt
         results["benchmark_wall_time"] = time.perf_counter() - t0
     lat = rt.get("latency_us", {})

@@ -53,7 +53,7 @@ from pathlib import Path
 import yaml
 
 from ..cli import CommandError
-from ..model.controller import MODEL_KEYS, RUNTIME_KEYS, ControllerSettings
+from ..model.controller import ControllerSettings
 from ..model.effects import PlantEffects
 from ..model.params import ArmParams, ModelError
 

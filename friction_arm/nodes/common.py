@@ -22,7 +22,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 
-from ..bags import CONFIG, ESTIMATE, JOINT_STATES, TORQUE  # noqa: F401 - re-exported
 from ..model.params import ArmParams
 
 CLOCK = "/clock"
@@ -164,7 +163,7 @@ class Inbox:
         self.poll = poll
         self.tap = tap_node(node, "inbox") if poll else None
         owner = self.tap if poll else node
-        self.sub = owner.create_subscription(msg_class, topic, _never if poll else callback,
+        self.sub = owner.create_subscription(msg_class, topic, never if poll else callback,
                                              qos, raw=True)
         self._next_turn = 0.0
         self._last_message = -math.inf
@@ -201,7 +200,7 @@ class Inbox:
             self.tap.destroy_node()
 
 
-def _never(_data) -> None:
+def never(_data) -> None:
     """Callback of tapped subscriptions: they are taken, never spun."""
 
 

@@ -12,9 +12,10 @@ Two clock modes (``clock_mode``):
   the arm one sample under it, publishes sample k+1, and so on: one sample per
   torque received, so a run is deterministic and goes as fast as the loop
   can. Before the first sample it waits for ``wait_subscribers`` subscribers
-  of the samples and a torque publisher; if the first reply does not come it
-  sends sample 0 again (the controller answers a repeated sample with the same
-  torque). ``pause_at`` lists simulated times at which the plant stops before
+  of the samples and a torque publisher. The torques are subscribed best
+  effort and polled (``busy_poll``); if a reply does not come within a second
+  the plant sends the same sample again and drops the duplicate answers (the
+  controller answers a repeated sample with the same torque). ``pause_at`` lists simulated times at which the plant stops before
   publishing the sample at that time and sets its parameter ``paused``;
   setting ``paused`` to false goes on. This is how the experiment command
   makes a gain change take effect at an exact sample.

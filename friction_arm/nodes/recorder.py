@@ -27,7 +27,6 @@ from __future__ import annotations
 import time
 from datetime import datetime
 
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_parameter_events
@@ -93,7 +92,7 @@ class RecorderNode(Node):
             raise ValueError(str(err)) from None
         self.path = self.writer.path
         # the data subscriptions live on a hidden node that no executor spins: they are taken
-        self.tap = rclpy.create_node("_recorder_tap", context=self.context)
+        self.tap = common.tap_node(self)
         self.subs = []
         self.types = types
         self.deferred = []
@@ -119,7 +118,8 @@ class RecorderNode(Node):
         msgtype = self.types[topic]
         qos = (qos_profile_parameter_events if topic == bags.PARAMETER_EVENTS
                else common.CONFIG_QOS if topic == bags.CONFIG else common.DATA_QOS)
-        sub = self.tap.create_subscription(_msg_class(msgtype), topic, _unused, qos, raw=True)
+        sub = self.tap.create_subscription(_msg_class(msgtype), topic, common.never, qos,
+                                           raw=True)
         self.subs.append((topic, msgtype in STAMPED, sub))
 
     def sync(self) -> None:
@@ -143,14 +143,9 @@ class RecorderNode(Node):
         """Write everything the subscriptions hold; returns the number of messages."""
         batch = []
         for topic, stamped, sub in self.subs:
-            handle, msgtype = sub.handle, sub.msg_type
-            with handle:
-                while True:
-                    item = handle.take_message(msgtype, True)
-                    if item is None:
-                        break
-                    batch.append((item[1].get("source_timestamp") or 0, topic, stamped,
-                                  item[0], item[1].get("publication_sequence_number")))
+            while (item := common.take(sub)) is not None:
+                batch.append((item[1].get("source_timestamp") or 0, topic, stamped,
+                              item[0], item[1].get("publication_sequence_number")))
         if not batch:
             return 0
         self.last_message = time.monotonic()
@@ -217,9 +212,6 @@ class RecorderNode(Node):
                                       ", ".join(f"{t} {n}" for t, n in self.lost.items()))
         self.tap.destroy_node()
 
-
-def _unused(_data) -> None:
-    """Callback of the tapped subscriptions (never called: they are taken, not spun)."""
 
 
 def main(args=None) -> int:
