@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -30,38 +27,22 @@ RESOLUTION = 3.84e-5
 # --------------------------------------------------------------------------- helpers
 
 class Nodes:
-    """Node processes of one test, stopped (SIGINT, then SIGKILL) at the end."""
+    """Node processes of one test (experiment.NodeProcesses), ``-p`` parameters given as
+    "name:=value"; all are stopped at the end."""
 
     def __init__(self, tmp_path: Path):
-        self.tmp = tmp_path
-        self.procs = {}
+        from friction_arm.commands.experiment import NodeProcesses
 
-    def start(self, name, *params, module=None):
-        args = [sys.executable, "-m", f"friction_arm.nodes.{module or name}", "--ros-args"]
-        for p in params:
-            args += ["-p", p]
-        log = open(self.tmp / f"{name}.log", "w")
-        self.procs[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
-                                            stdin=subprocess.DEVNULL)
-        return self.procs[name]
+        self.processes = NodeProcesses(tmp_path)
+        self.procs = self.processes.procs
+        self.log = self.processes.log
+        self.stop = self.processes.stop
 
-    def log(self, name) -> str:
-        return (self.tmp / f"{name}.log").read_text()
-
-    def stop(self, name, timeout=30.0):
-        proc = self.procs[name]
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        return proc.returncode
+    def start(self, name, *params):
+        return self.processes.start(name, *(arg for p in params for arg in ("-p", p)))
 
     def close(self):
-        for name in list(self.procs):
-            self.stop(name, timeout=10.0)
+        self.processes.stop_all()
 
 
 @pytest.fixture
@@ -341,12 +322,15 @@ def test_recorder_killed_mid_run_leaves_readable_bag(nodes, ros, tmp_path):
     assert not data.complete and "unfinished" in data.note
     n = data.t.size
     np.testing.assert_allclose(data.t, np.arange(n) / SAMPLE_RATE, atol=1e-9)   # no gap
-    assert data.counts["/arm/torque_command"] >= n - 1
+    # each torque is logged at the time of the sample it answers, none missing before the cut
+    m = data.torque.size
+    np.testing.assert_allclose(data.torque_t, data.t[:m], atol=1e-9)
     assert data.counts["/arm/controller/config"] == 1
     # everything that was simulated a second (wall) before the kill is in the bag
     earlier = [s for w, s in sim if w <= t_kill - 1.0]
     assert earlier, "no /clock seen a second before the kill"
     assert data.t[-1] >= earlier[-1] - 1e-3
+    assert data.torque_t[-1] >= earlier[-1] - 1e-3
     print(f"\nkilled at simulated {sim[-1][1]:.3f} s, bag holds up to {data.t[-1]:.3f} s")
 
 

@@ -76,9 +76,6 @@ def test_effects_must_fit_the_arm():
 
 def test_plant_node_applies_effects(tmp_path, ros_domain):
     """Through the nodes: delay and offset show in the recorded effort, noise in the angle."""
-    import subprocess
-    import sys
-
     from conftest import rclpy_available
     from friction_arm.bags import read_bag
 
@@ -86,27 +83,25 @@ def test_plant_node_applies_effects(tmp_path, ros_domain):
         pytest.skip("rclpy (ros-jazzy wheels) missing")
     bag = tmp_path / "bag"
 
-    def start(name, *params):
-        args = [sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args"]
-        for p in params:
-            args += ["-p", p]
-        return subprocess.Popen(args, stdout=open(tmp_path / f"{name}.log", "w"),
-                                stderr=subprocess.STDOUT)
+    from friction_arm.commands.experiment import NodeProcesses
 
-    procs = [start("recorder", f"bag:={bag}"), start("controller", "use_sim_time:=true")]
+    nodes = NodeProcesses(tmp_path)
+
+    def start(name, *params):
+        return nodes.start(name, *(arg for p in params for arg in ("-p", p)))
+
+    start("recorder", f"bag:={bag}")
+    start("controller", "use_sim_time:=true")
     plant = start("plant", "duration:=0.5", "wait_subscribers:=2", "effects.torque_offset:=0.05",
                   "effects.torque_delay:=3", "effects.encoder_noise:=1e-4", "effects.seed:=7")
     try:
-        assert plant.wait(180) == 0, (tmp_path / "plant.log").read_text()
+        assert plant.wait(180) == 0, nodes.log("plant")
     finally:
-        for proc in procs:
-            proc.send_signal(2)
-            proc.wait(60)
+        nodes.stop_all(60.0)
     data = read_bag(bag)
     n = data.t.size
     assert n == 2501
     # effort of sample k = torque of sample k - 1 - delay, plus the offset
     np.testing.assert_allclose(data.effort[4:], data.torque[:n - 4] + 0.05, atol=1e-12)
     np.testing.assert_allclose(data.effort[1:4], 0.05, atol=1e-12)
-    assert "effects on: torque_offset, torque_delay, encoder_noise" in \
-        (tmp_path / "plant.log").read_text()
+    assert "effects on: torque_offset, torque_delay, encoder_noise" in nodes.log("plant")

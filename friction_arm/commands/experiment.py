@@ -251,38 +251,41 @@ def pick_domain_id() -> int:
     return 1 + (os.getpid() * 7919) % 200
 
 
-class _Run:
-    def __init__(self, cfg, bag, domain_id, logs: Path, quiet):
-        self.cfg, self.bag, self.domain_id, self.logs, self.quiet = cfg, bag, domain_id, logs, quiet
+class NodeProcesses:
+    """Node processes (``python -m friction_arm.nodes.<name> --ros-args ...``).
+
+    Each logs to ``logs/<name>.log``; ``env`` is their environment (None:
+    this process's). :meth:`stop` sends SIGINT, so that the node finishes
+    cleanly, and SIGKILL only after ``timeout`` s.
+    """
+
+    def __init__(self, logs: Path, env: dict | None = None):
+        self.logs, self.env = Path(logs), env
         self.procs: dict[str, subprocess.Popen] = {}
-        self.env = ros_environment(domain_id)
 
-    def say(self, text):
-        if not self.quiet:
-            print(text, flush=True)
+    def start(self, name: str, *ros_args: str) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args", *ros_args]
+        with open(self.logs / f"{name}.log", "w") as log:
+            self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                                stdin=subprocess.DEVNULL, env=self.env)
+        return self.procs[name]
 
-    def start(self, name, params_file):
-        log = open(self.logs / f"{name}.log", "w")
-        cmd = [sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args",
-               "--params-file", str(params_file)]
-        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                            stdin=subprocess.DEVNULL, env=self.env)
-        log.close()
-
-    def log_tail(self, name, lines=5) -> str:
+    def log(self, name: str) -> str:
         try:
-            text = (self.logs / f"{name}.log").read_text().strip().splitlines()
+            return (self.logs / f"{name}.log").read_text()
         except OSError:
             return ""
-        return " | ".join(line.strip() for line in text[-lines:])
 
-    def check_alive(self, allow_exit=()):
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        return " | ".join(line.strip() for line in self.log(name).strip().splitlines()[-lines:])
+
+    def check_alive(self, allow_exit=()) -> None:
         for name, proc in self.procs.items():
             code = proc.poll()
             if code is not None and (name not in allow_exit or code != 0):
                 raise CommandError(f"node {name} exited with code {code}: {self.log_tail(name)}")
 
-    def stop(self, name, timeout=STOP_TIMEOUT) -> int | None:
+    def stop(self, name: str, timeout: float = STOP_TIMEOUT) -> int | None:
         proc = self.procs.get(name)
         if proc is None:
             return None
@@ -295,9 +298,9 @@ class _Run:
                 proc.wait()
         return proc.returncode
 
-    def kill_all(self):
+    def stop_all(self, timeout: float = 10.0) -> None:
         for name in reversed(list(self.procs)):
-            self.stop(name, timeout=10.0)
+            self.stop(name, timeout)
 
 
 def compile_kernels() -> None:
@@ -347,7 +350,12 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     files = _params_files(cfg, bag.absolute(), tmp, stats_file)
     if timeout is None:
         timeout = START_TIMEOUT + 30.0 * cfg.duration + 60.0
-    run = _Run(cfg, bag, domain_id, logs, quiet)
+    run = NodeProcesses(logs, ros_environment(domain_id))
+
+    def say(text):
+        if not quiet:
+            print(text, flush=True)
+
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id,
@@ -387,12 +395,12 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
         return future.result()
 
     try:
-        run.say(f"experiment {cfg.source or ''}: {cfg.duration:g} s {cfg.clock} at "
+        say(f"experiment {cfg.source or ''}: {cfg.duration:g} s {cfg.clock} at "
                 f"{cfg.sample_rate:g} Hz on ROS domain {domain_id}, bag {bag}")
-        run.start("recorder", files["recorder"])
-        run.start("controller", files["controller"])
+        run.start("recorder", "--params-file", str(files["recorder"]))
+        run.start("controller", "--params-file", str(files["controller"]))
         if cfg.analyzer:
-            run.start("analyzer", files["analyzer"])
+            run.start("analyzer", "--params-file", str(files["analyzer"]))
         controller = AsyncParameterClient(node, "controller")
         plant = AsyncParameterClient(node, "plant")
         while not controller.services_are_ready():
@@ -400,7 +408,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             if time.monotonic() - t_start > START_TIMEOUT:
                 raise CommandError("the controller did not come up")
             spin(0.1)
-        run.start("plant", files["plant"])
+        run.start("plant", "--params-file", str(files["plant"]))
         pending = list(cfg.schedule)
 
         def apply_next_change():
@@ -413,7 +421,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                 raise CommandError(f"the controller rejected the change at {at:g} s: "
                                    f"{result.reason}")
             applied.append({"at": at, "changes": changes})
-            run.say(f"  t = {at:g} s: set {', '.join(f'{k}={v}' for k, v in changes.items())}")
+            say(f"  t = {at:g} s: set {', '.join(f'{k}={v}' for k, v in changes.items())}")
 
         t_wall0 = None
         next_poll = time.monotonic() + 2.0
@@ -449,7 +457,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             if code not in (None, 0):
                 raise CommandError(f"node {name} ended with code {code}: {run.log_tail(name)}")
     except BaseException:
-        run.kill_all()
+        run.stop_all()
         raise
     finally:
         executor.shutdown(timeout_sec=1.0)
@@ -468,7 +476,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     wall = time.monotonic() - t_start
     summary = {"bag": str(bag), "domain_id": domain_id, "duration": cfg.duration,
                "clock": cfg.clock, "wall_time": wall, "messages": counts, "changes": applied}
-    run.say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
+    say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
             f"in {wall:.1f} s")
     return summary
 

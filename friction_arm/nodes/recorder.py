@@ -4,8 +4,10 @@ Subscribes to ``topics`` with ``raw=True`` and writes the serialized bytes
 untouched with :class:`friction_arm.bags.BagWriter` (rosbags; ``storage`` mcap,
 the default, or sqlite3). Messages are taken in batches every ``batch_period``
 seconds straight from the subscriptions (a sink needs no callbacks, and at
-5 kHz the per-callback cost of an executor is what limits the loop), ordered
-by their source timestamps, and written in that order. The log time of a
+5 kHz the per-callback cost of an executor is what limits the loop), held
+back for ``hold_time`` seconds (so that a message from a slower writer
+published before them can still go first), ordered by their source
+timestamps, and written in that order. The log time of a
 message with a header is its ``header.stamp`` (the sample time); a message
 without one (the torque, the config, parameter events) gets the stamp of the
 last ``/arm/joint_states`` sample published before it, the sample it belongs
@@ -15,8 +17,8 @@ numbers are counted and reported as lost messages.
 Kill safety: every ``flush_period`` seconds (0.5 by default) the writer makes
 all it has durable (MCAP: the pending chunk is closed and written and the file
 flushed; SQLite3: a commit), so a recorder killed with SIGKILL loses at most
-the last ``flush_period`` plus one batch. Such a bag has no ``metadata.yaml``
-and its MCAP no summary; :func:`friction_arm.bags.read_bag` reads it up to its
+the last ``flush_period`` plus ``hold_time`` plus one batch (0.71 s by
+default). Such a bag has no ``metadata.yaml`` and its MCAP no summary; :func:`friction_arm.bags.read_bag` reads it up to its
 last complete chunk. On SIGINT or SIGTERM the recorder keeps taking until
 nothing has arrived for ``drain_time`` seconds, then closes the bag, which
 makes it a complete rosbag2 bag.
@@ -24,6 +26,7 @@ makes it a complete rosbag2 bag.
 
 from __future__ import annotations
 
+import bisect
 import time
 from datetime import datetime
 
@@ -65,6 +68,9 @@ class RecorderNode(Node):
         self.declare_parameter("drain_time", 0.3, d("on stop: s of silence before closing",
                                                     True))
         self.declare_parameter("batch_period", 0.01, d("s between takes", True))
+        self.declare_parameter("hold_time", 0.2, d("s a message is held back so that later "
+                                                   "arrivals published before it go first",
+                                                   True))
         self.declare_parameter("sync_start", True,
                                d("subscribe to /arm/joint_states only once torque and estimate "
                                  "publishers are matched (see sync())", True))
@@ -104,6 +110,8 @@ class RecorderNode(Node):
             else:
                 self.subscribe(topic)
         self.batch_period = float(self.get_parameter("batch_period").value)
+        self.hold_ns = round(float(self.get_parameter("hold_time").value) * 1e9)
+        self.held = []                      # (source stamp, topic, stamped, data, sequence)
         self.writer.flush()                 # schemas and channels on disk from the start
         self.executor_ = common.events_executor(self)
         self.sample_ns = None               # stamp of the last /arm/joint_states sample
@@ -140,18 +148,33 @@ class RecorderNode(Node):
             self.deferred = []
 
     def take(self) -> int:
-        """Write everything the subscriptions hold; returns the number of messages."""
-        batch = []
+        """Move everything the subscriptions hold into ``held``; returns the number of messages."""
+        n = len(self.held)
         for topic, stamped, sub in self.subs:
             while (item := common.take(sub)) is not None:
-                batch.append((item[1].get("source_timestamp") or 0, topic, stamped,
-                              item[0], item[1].get("publication_sequence_number")))
-        if not batch:
-            return 0
-        self.last_message = time.monotonic()
-        batch.sort(key=lambda m: m[0])
+                self.held.append((item[1].get("source_timestamp") or 0, topic, stamped,
+                                  item[0], item[1].get("publication_sequence_number")))
+        if len(self.held) > n:
+            self.last_message = time.monotonic()
+        return len(self.held) - n
+
+    def write_held(self, everything: bool = False) -> None:
+        """Write the held messages published more than ``hold_time`` ago, in publication order.
+
+        Holding them back that long lets a message from a slower writer (the
+        torque answering a sample reaches the recorder after the sample)
+        take its place in the order before the messages after it are written.
+        """
+        if not self.held:
+            return
+        self.held.sort(key=lambda m: m[0])
+        if everything:
+            ready, self.held = self.held, []
+        else:
+            cut = bisect.bisect_left(self.held, time.time_ns() - self.hold_ns, key=lambda m: m[0])
+            ready, self.held = self.held[:cut], self.held[cut:]
         write = self.writer.write_raw
-        for _, topic, stamped, data, seq in batch:
+        for _, topic, stamped, data, seq in ready:
             if stamped:
                 t_ns = bags.stamp_ns(data)
                 if topic == bags.JOINT_STATES:
@@ -171,7 +194,6 @@ class RecorderNode(Node):
                 if last is not None and seq > last + 1:
                     self.lost[topic] = self.lost.get(topic, 0) + seq - last - 1
                 self.sequence[topic] = seq
-        return len(batch)
 
     def run(self) -> int:
         ex = self.executor_
@@ -183,6 +205,7 @@ class RecorderNode(Node):
                 if self.deferred:
                     self.sync()
                 self.take()
+                self.write_held()
                 next_take = now + self.batch_period
             if now >= next_flush:
                 self.writer.flush()
@@ -195,9 +218,11 @@ class RecorderNode(Node):
                and time.monotonic() - t_stop < self.max_drain):
             if not self.take():
                 time.sleep(self.batch_period)
+            self.write_held()
             if time.monotonic() >= next_flush:
                 self.writer.flush()
                 next_flush = time.monotonic() + self.flush_period
+        self.write_held(everything=True)
         return 0
 
     def close(self) -> None:
