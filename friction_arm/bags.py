@@ -336,16 +336,8 @@ def _storage_files(path: Path) -> list[Path]:
     return sorted([*path.glob("*.mcap"), *path.glob("*.db3")])
 
 
-def _iter_finished(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
-    """(topic, msgtype, log time ns, data) of a bag with metadata.yaml, via rosbags."""
-    from rosbags.rosbag2 import Reader
-
-    with Reader(path) as reader:
-        for conn, t_ns, data in reader.messages():
-            yield conn.topic, conn.msgtype, t_ns, data
-
-
-def _iter_db3(path: Path):
+def _iter_rosbags(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, msgtype, log time ns, data) via rosbags: a bag folder, or a bare .db3 file."""
     from rosbags.rosbag2 import Reader
 
     with Reader(path) as reader:
@@ -394,7 +386,7 @@ def _messages(path: Path, state: dict):
             state["storage"] = meta["rosbag2_bagfile_information"]["storage_identifier"]
         except Exception:  # noqa: BLE001
             raise BagError(f"{path}/metadata.yaml is not rosbag2 metadata") from None
-        return _iter_finished(path)
+        return _iter_rosbags(path)
     if not files:
         raise BagError(f"{path} is not a bag: no metadata.yaml and no .mcap or .db3 file")
     if len(files) > 1:
@@ -403,7 +395,7 @@ def _messages(path: Path, state: dict):
     state["complete"] = False
     if files[0].suffix == ".db3":
         state["storage"] = "sqlite3"
-        return _iter_db3(files[0])
+        return _iter_rosbags(files[0])
     state["storage"] = "mcap"
     return _iter_unfinished_mcap(files[0])
 
