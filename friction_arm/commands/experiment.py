@@ -396,7 +396,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
 
     try:
         say(f"experiment {cfg.source or ''}: {cfg.duration:g} s {cfg.clock} at "
-                f"{cfg.sample_rate:g} Hz on ROS domain {domain_id}, bag {bag}")
+            f"{cfg.sample_rate:g} Hz on ROS domain {domain_id}, bag {bag}")
         run.start("recorder", "--params-file", str(files["recorder"]))
         run.start("controller", "--params-file", str(files["controller"]))
         if cfg.analyzer:
@@ -477,7 +477,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     summary = {"bag": str(bag), "domain_id": domain_id, "duration": cfg.duration,
                "clock": cfg.clock, "wall_time": wall, "messages": counts, "changes": applied}
     say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
-            f"in {wall:.1f} s")
+        f"in {wall:.1f} s")
     return summary
 
 

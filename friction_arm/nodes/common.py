@@ -143,10 +143,13 @@ def take(sub):
 class Inbox:
     """The one subscription a node's loop waits on, handed to ``callback`` by :meth:`serve`.
 
-    ``poll=False``: an ordinary raw subscription of ``node``: :meth:`serve`
+    In realtime mode it is reliable (DATA_QOS); in ``lockstep`` it is best
+    effort (LOCKSTEP_QOS) and polled if ``busy_poll``.
+
+    Not polled: an ordinary raw subscription of ``node``: :meth:`serve`
     sleeps in the node's executor until it (or anything else) has something.
 
-    ``poll=True`` (lockstep loops): the subscription sits on a :func:`tap_node`
+    Polled: the subscription sits on a :func:`tap_node`
     and :meth:`serve` takes from it directly. A message is handled microseconds
     after it arrives, without the executor's wake-up (an idle
     ``spin_once(0)`` of the EventsExecutor costs about 70 us here). Between
@@ -158,13 +161,15 @@ class Inbox:
     IDLE_AFTER s without a message it polls every IDLE_POLL s instead.
     """
 
-    def __init__(self, node: Node, msg_class, topic: str, qos, callback, poll: bool):
+    def __init__(self, node: Node, msg_class, topic: str, callback, lockstep: bool,
+                 busy_poll: bool):
         self.callback = callback
-        self.poll = poll
-        self.tap = tap_node(node, "inbox") if poll else None
-        owner = self.tap if poll else node
-        self.sub = owner.create_subscription(msg_class, topic, never if poll else callback,
-                                             qos, raw=True)
+        self.poll = lockstep and busy_poll
+        self.tap = tap_node(node, "inbox") if self.poll else None
+        owner = self.tap if self.poll else node
+        self.sub = owner.create_subscription(msg_class, topic,
+                                             never if self.poll else callback,
+                                             LOCKSTEP_QOS if lockstep else DATA_QOS, raw=True)
         self._next_turn = 0.0
         self._last_message = -math.inf
 

@@ -92,10 +92,9 @@ class ControllerNode(Node):
         self.torque_pub = self.create_publisher(Float64, bags.TORQUE, common.DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, bags.ESTIMATE, common.DATA_QOS)
         self.config_pub = self.create_publisher(String, bags.CONFIG, common.CONFIG_QOS)
-        self.inbox = common.Inbox(self, JointState, bags.JOINT_STATES,
-                                  common.LOCKSTEP_QOS if self.lockstep else common.DATA_QOS,
-                                  self._on_sample,
-                                  poll=self.lockstep and bool(self.get_parameter("busy_poll").value))
+        self.inbox = common.Inbox(self, JointState, bags.JOINT_STATES, self._on_sample,
+                                  lockstep=self.lockstep,
+                                  busy_poll=bool(self.get_parameter("busy_poll").value))
         self.pending = None
         self.derived = set()
         self.add_pre_set_parameters_callback(self._pre_set)

@@ -15,7 +15,8 @@ Two clock modes (``clock_mode``):
   of the samples and a torque publisher. The torques are subscribed best
   effort and polled (``busy_poll``); if a reply does not come within a second
   the plant sends the same sample again and drops the duplicate answers (the
-  controller answers a repeated sample with the same torque). ``pause_at`` lists simulated times at which the plant stops before
+  controller answers a repeated sample with the same torque). ``pause_at``
+  lists simulated times at which the plant stops before
   publishing the sample at that time and sets its parameter ``paused``;
   setting ``paused`` to false goes on. This is how the experiment command
   makes a gain change take effect at an exact sample.
@@ -133,10 +134,8 @@ class PlantNode(Node):
         self.pub = self.create_publisher(JointState, bags.JOINT_STATES, common.DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
                           if self.mode == "lockstep" else None)
-        lockstep = self.mode == "lockstep"
-        self.inbox = common.Inbox(self, Float64, bags.TORQUE,
-                                  common.LOCKSTEP_QOS if lockstep else common.DATA_QOS,
-                                  self._on_torque, poll=lockstep and self.busy_poll)
+        self.inbox = common.Inbox(self, Float64, bags.TORQUE, self._on_torque,
+                                  lockstep=self.mode == "lockstep", busy_poll=self.busy_poll)
         self.add_on_set_parameters_callback(self._on_set)
         self.executor_ = common.events_executor(self)
 
@@ -185,11 +184,6 @@ class PlantNode(Node):
         self.sent_at.append(time.perf_counter())
         if self.clock_pub is not None and self.k % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
-
-    def resend_sample(self) -> None:
-        """Publish the last sample again, as it was (lockstep: its answer did not come)."""
-        self.pub.publish(self.sample)
-        self.sent_at.append(time.perf_counter())
 
     def _on_set(self, params):
         for p in params:
@@ -299,12 +293,20 @@ class PlantNode(Node):
             ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
         return not self.stop
 
+    def send_again(self) -> None:
+        """Publish the last sample again, the same bytes: its torque did not come."""
+        self.get_logger().warning(f"no torque for the sample at t = "
+                                  f"{self.stamp_ns(self.k) * 1e-9:.6g} s: sending it again")
+        self.sent_at.clear()
+        self.pub.publish(self.sample)
+        self.sent_at.append(time.perf_counter())
+
     def reply(self, resend: bool) -> float | None:
         """The torque answering the sample published last (None if stopped first).
 
-        The sample is sent again (the same bytes) right away if ``resend``, and
-        every RESEND_AFTER s without an answer: the loop's subscriptions are
-        best effort, so a lost message must not stall it. After a resend the
+        The sample is sent again right away if ``resend``, and every
+        RESEND_AFTER s without an answer: the loop's subscriptions are best
+        effort, so a lost message must not stall it. After a resend the
         answers arriving within DRAIN_AFTER_RESEND of the first are duplicates
         (the controller answers a repeated sample with the same torque) and
         are dropped.
@@ -312,15 +314,12 @@ class PlantNode(Node):
         ex = self.executor_
         self.phase = "wait"
         self.replies = []
-        sent = -math.inf if resend else time.monotonic()
+        if resend:
+            self.send_again()
+        sent = time.monotonic()
         while not self.stop and not self.replies:
             if time.monotonic() - sent > RESEND_AFTER:
-                if resend:
-                    self.get_logger().warning(
-                        f"no torque for the sample at t = {self.stamp_ns(self.k) * 1e-9:.6g} s:"
-                        f" sending it again")
-                self.sent_at.clear()
-                self.resend_sample()
+                self.send_again()
                 sent, resend = time.monotonic(), True
             self.inbox.serve(ex, common.SPIN_TIMEOUT)
         if resend:

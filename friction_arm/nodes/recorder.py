@@ -18,10 +18,11 @@ Kill safety: every ``flush_period`` seconds (0.5 by default) the writer makes
 all it has durable (MCAP: the pending chunk is closed and written and the file
 flushed; SQLite3: a commit), so a recorder killed with SIGKILL loses at most
 the last ``flush_period`` plus ``hold_time`` plus one batch (0.71 s by
-default). Such a bag has no ``metadata.yaml`` and its MCAP no summary; :func:`friction_arm.bags.read_bag` reads it up to its
-last complete chunk. On SIGINT or SIGTERM the recorder keeps taking until
-nothing has arrived for ``drain_time`` seconds, then closes the bag, which
-makes it a complete rosbag2 bag.
+default). Such a bag has no ``metadata.yaml`` and its MCAP no summary;
+:func:`friction_arm.bags.read_bag` reads it up to its last complete chunk.
+On SIGINT or SIGTERM the recorder keeps taking until nothing has arrived for
+``drain_time`` seconds, then closes the bag, which makes it a complete
+rosbag2 bag.
 """
 
 from __future__ import annotations
