@@ -9,7 +9,7 @@ Both nodes run as they do in an experiment (``python -m friction_arm.nodes.X``;
 in lockstep they poll their input, see ``friction_arm.nodes.common.Inbox``); no
 recorder runs, as the target is the loop itself. The numbers come from the
 plant's ``stats_file``. ``--pin`` runs the plant on core 0 and the controller
-on core 1 (``taskset``), which makes the lockstep rate steadier from run to run.
+on core 1 (``os.sched_setaffinity``), which makes the lockstep rate steadier from run to run.
 
     python benchmarks/loop_rate.py [--seconds 10] [--realtime-seconds 10] [--pin] [--json out.json]
 """
@@ -19,49 +19,33 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-
-def _env(domain: int) -> dict:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
-    return env
+from friction_arm.commands.experiment import NodeProcesses, ros_environment
 
 
 def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
              busy_poll: bool = True, pin: bool = False) -> dict:
     stats = folder / f"stats-{mode}.json"
-    env = _env(domain)
-    ros = "--ros-args"
-    ctrl_args = [sys.executable, "-m", "friction_arm.nodes.controller", ros,
-                 "-p", f"sample_rate:={rate}", "-p", f"use_sim_time:={str(mode == 'lockstep').lower()}",
-                 "-p", f"busy_poll:={str(busy_poll).lower()}"]
-    plant_args = [sys.executable, "-m", "friction_arm.nodes.plant", ros,
-                  "-p", f"clock_mode:={mode}", "-p", f"sample_rate:={rate}",
-                  "-p", f"duration:={float(seconds)}", "-p", f"stats_file:={stats}",
-                  "-p", f"busy_poll:={str(busy_poll).lower()}"]
-    if pin:
-        ctrl_args, plant_args = ["taskset", "-c", "1", *ctrl_args], ["taskset", "-c", "0", *plant_args]
-    with open(folder / f"controller-{mode}.log", "w") as clog, \
-            open(folder / f"plant-{mode}.log", "w") as plog:
-        controller = subprocess.Popen(ctrl_args, env=env, stdout=clog, stderr=subprocess.STDOUT)
-        try:
-            plant = subprocess.run(plant_args, env=env, stdout=plog, stderr=subprocess.STDOUT,
-                                   timeout=120 + 20 * seconds)
-        finally:
-            controller.send_signal(2)
-            try:
-                controller.wait(30)
-            except subprocess.TimeoutExpired:
-                controller.kill()
+    lockstep, poll = str(mode == "lockstep").lower(), str(busy_poll).lower()
+    nodes = NodeProcesses(folder, ros_environment(domain))
+    try:
+        controller = nodes.start("controller", "-p", f"sample_rate:={rate}",
+                                 "-p", f"use_sim_time:={lockstep}", "-p", f"busy_poll:={poll}")
+        plant = nodes.start("plant", "-p", f"clock_mode:={mode}", "-p", f"sample_rate:={rate}",
+                            "-p", f"duration:={float(seconds)}", "-p", f"stats_file:={stats}",
+                            "-p", f"busy_poll:={poll}")
+        if pin:      # before the nodes start their threads, which inherit it
+            os.sched_setaffinity(plant.pid, {0})
+            os.sched_setaffinity(controller.pid, {1})
+        plant.wait(120 + 20 * seconds)
+    finally:
+        nodes.stop_all(30.0)
     if plant.returncode != 0:
-        raise RuntimeError(f"plant failed ({plant.returncode}): "
-                           f"{(folder / f'plant-{mode}.log').read_text()[-500:]}")
+        raise RuntimeError(f"plant failed ({plant.returncode}): {nodes.log_tail('plant')}")
     return json.loads(stats.read_text())
 
 
@@ -74,7 +58,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-busy-poll", action="store_true",
                         help="lockstep loops sleep in the executor instead of polling")
     parser.add_argument("--pin", action="store_true",
-                        help="plant on core 0, controller on core 1 (taskset)")
+                        help="plant on core 0, controller on core 1")
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
     args = parser.parse_args(argv)
     domain = 1 + (os.getpid() * 13) % 200
