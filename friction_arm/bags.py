@@ -254,17 +254,14 @@ class ConfigMessage:
 
 
 @dataclass
-class Segment:
-    """The part of a bag under one controller configuration, [t_start, t_end) [s].
+class Recording:
+    """The contract's time series; times in seconds (header stamps, else log time).
 
-    Arrays as in :class:`ExperimentBag`, cut to the segment. ``gains`` etc.
-    are parsed from the config (None when the document lacks them).
+    t, x1, effort: one entry per /arm/joint_states sample (effort NaN where
+    absent); torque_t, torque: /arm/torque_command; estimate_t, estimate
+    (n, 2): /arm/state_estimate [xhat1, xhat2] (xhat2 NaN where absent).
     """
 
-    index: int
-    t_start: float
-    t_end: float
-    config: dict
     t: np.ndarray
     x1: np.ndarray
     effort: np.ndarray
@@ -272,6 +269,29 @@ class Segment:
     torque: np.ndarray
     estimate_t: np.ndarray
     estimate: np.ndarray
+
+    def between(self, start: float, end: float) -> dict:
+        """The arrays cut to start <= time < end, by name (keyword arguments of a Recording)."""
+        m = (self.t >= start) & (self.t < end)
+        mu = (self.torque_t >= start) & (self.torque_t < end)
+        me = (self.estimate_t >= start) & (self.estimate_t < end)
+        return {"t": self.t[m], "x1": self.x1[m], "effort": self.effort[m],
+                "torque_t": self.torque_t[mu], "torque": self.torque[mu],
+                "estimate_t": self.estimate_t[me], "estimate": self.estimate[me]}
+
+
+@dataclass
+class Segment(Recording):
+    """The part of a bag under one controller configuration, [t_start, t_end) [s].
+
+    The recording cut to the segment; ``config`` is its controller
+    configuration document.
+    """
+
+    index: int
+    t_start: float
+    t_end: float
+    config: dict
 
     @property
     def settings(self):
@@ -285,12 +305,9 @@ class Segment:
 
 
 @dataclass
-class ExperimentBag:
-    """The contract topics of a bag as arrays; times in seconds (header stamps, else log time).
+class ExperimentBag(Recording):
+    """The contract topics of a bag: the recording, and what the bag says about it.
 
-    t, x1, effort: one entry per /arm/joint_states sample (effort NaN where
-    absent); torque_t, torque: /arm/torque_command; estimate_t, estimate
-    (n, 2): /arm/state_estimate [xhat1, xhat2] (xhat2 NaN where absent);
     configs: the /arm/controller/config messages in time order; counts:
     messages per topic as stored; parameter_events: their number.
     """
@@ -299,13 +316,6 @@ class ExperimentBag:
     storage: str
     complete: bool
     note: str | None
-    t: np.ndarray
-    x1: np.ndarray
-    effort: np.ndarray
-    torque_t: np.ndarray
-    torque: np.ndarray
-    estimate_t: np.ndarray
-    estimate: np.ndarray
     configs: list
     counts: dict
     parameter_events: int
@@ -320,15 +330,11 @@ class ExperimentBag:
         ends = starts[1:] + [math.inf]
         out = []
         for i, (cfg, end) in enumerate(zip(self.configs, ends)):
-            start = -math.inf if i == 0 else cfg.t
-            m = (self.t >= start) & (self.t < end)
-            mu = (self.torque_t >= start) & (self.torque_t < end)
-            me = (self.estimate_t >= start) & (self.estimate_t < end)
-            t_start = min(cfg.t, float(self.t[m][0])) if i == 0 and m.any() else cfg.t
-            t_end = end if math.isfinite(end) else (float(self.t[m][-1]) if m.any() else t_start)
-            out.append(Segment(i, t_start, t_end, cfg.doc, self.t[m], self.x1[m], self.effort[m],
-                               self.torque_t[mu], self.torque[mu], self.estimate_t[me],
-                               self.estimate[me]))
+            arrays = self.between(-math.inf if i == 0 else cfg.t, end)
+            t = arrays["t"]
+            t_start = min(cfg.t, float(t[0])) if i == 0 and t.size else cfg.t
+            t_end = end if math.isfinite(end) else (float(t[-1]) if t.size else t_start)
+            out.append(Segment(index=i, t_start=t_start, t_end=t_end, config=cfg.doc, **arrays))
         return out
 
 
