@@ -99,6 +99,20 @@ def _field(system, mode, y, p, n, variational, out):
 
 
 # reassociation lets LLVM vectorise the stage sums; NaN and inf keep their IEEE meaning
+@njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+def _combine(y, h, coef, K, count, out):
+    """out = y + h * sum over j < count of coef[j] K[j]; all (m,) but K (stages, m)."""
+    m = y.size
+    for i in range(m):
+        out[i] = 0.0
+    for j in range(count):
+        c = coef[j]
+        for i in range(m):
+            out[i] += c * K[j, i]
+    for i in range(m):
+        out[i] = y[i] + h * out[i]
+
+
 @njit(cache=True, fastmath={"reassoc", "contract"})
 def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
     """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
@@ -109,25 +123,11 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
     for i in range(m):
         K[0, i] = f[i]
     for s in range(1, _STAGES):
-        for i in range(m):
-            tmp[i] = 0.0
-        for j in range(s):
-            a = _A[s, j]
-            for i in range(m):
-                tmp[i] += a * K[j, i]
-        for i in range(m):
-            tmp[i] = y[i] + h * tmp[i]
+        _combine(y, h, _A[s], K, s, tmp)
         _field(system, mode, tmp, p, n, variational, stage)
         for i in range(m):
             K[s, i] = stage[i]
-    for i in range(m):
-        y_new[i] = 0.0
-    for j in range(_STAGES):
-        b = _B[j]
-        for i in range(m):
-            y_new[i] += b * K[j, i]
-    for i in range(m):
-        y_new[i] = y[i] + h * y_new[i]
+    _combine(y, h, _B, K, _STAGES, y_new)
     _field(system, mode, y_new, p, n, variational, stage)
     for i in range(m):
         K[_STAGES, i] = stage[i]
