@@ -39,6 +39,31 @@ def ros_domain(monkeypatch) -> int:
     return domain
 
 
+class Nodes:
+    """Node processes of one test (experiment.NodeProcesses), ``-p`` parameters given as
+    "name:=value"; all are stopped at the end."""
+
+    def __init__(self, tmp_path: Path):
+        from friction_arm.commands.experiment import NodeProcesses
+
+        self.processes = NodeProcesses(tmp_path)
+        self.procs = self.processes.procs
+        self.log = self.processes.log
+        self.stop = self.processes.stop
+        self.stop_all = self.processes.stop_all
+
+    def start(self, name, *params):
+        return self.processes.start(name, *(arg for p in params for arg in ("-p", p)))
+
+
+@pytest.fixture
+def nodes(tmp_path, ros_domain):
+    """Node processes for this test, on its fresh domain."""
+    n = Nodes(tmp_path)
+    yield n
+    n.stop_all()
+
+
 def rclpy_available() -> bool:
     try:
         import rclpy  # noqa: F401

@@ -26,32 +26,6 @@ RESOLUTION = 3.84e-5
 
 # --------------------------------------------------------------------------- helpers
 
-class Nodes:
-    """Node processes of one test (experiment.NodeProcesses), ``-p`` parameters given as
-    "name:=value"; all are stopped at the end."""
-
-    def __init__(self, tmp_path: Path):
-        from friction_arm.commands.experiment import NodeProcesses
-
-        self.processes = NodeProcesses(tmp_path)
-        self.procs = self.processes.procs
-        self.log = self.processes.log
-        self.stop = self.processes.stop
-
-    def start(self, name, *params):
-        return self.processes.start(name, *(arg for p in params for arg in ("-p", p)))
-
-    def close(self):
-        self.processes.stop_all()
-
-
-@pytest.fixture
-def nodes(tmp_path, ros_domain):
-    n = Nodes(tmp_path)
-    yield n
-    n.close()
-
-
 @pytest.fixture
 def ros(ros_domain):
     """An rclpy context and node of this test process on the test's domain."""

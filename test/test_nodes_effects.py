@@ -74,7 +74,7 @@ def test_effects_must_fit_the_arm():
     PlantEffects(coulomb_negative=0.08).check(P)
 
 
-def test_plant_node_applies_effects(tmp_path, ros_domain):
+def test_plant_node_applies_effects(tmp_path, nodes):
     """Through the nodes: delay and offset show in the recorded effort, noise in the angle."""
     from conftest import rclpy_available
     from friction_arm.bags import read_bag
@@ -82,18 +82,11 @@ def test_plant_node_applies_effects(tmp_path, ros_domain):
     if not rclpy_available():
         pytest.skip("rclpy (ros-jazzy wheels) missing")
     bag = tmp_path / "bag"
-
-    from friction_arm.commands.experiment import NodeProcesses
-
-    nodes = NodeProcesses(tmp_path)
-
-    def start(name, *params):
-        return nodes.start(name, *(arg for p in params for arg in ("-p", p)))
-
-    start("recorder", f"bag:={bag}")
-    start("controller", "use_sim_time:=true")
-    plant = start("plant", "duration:=0.5", "wait_subscribers:=2", "effects.torque_offset:=0.05",
-                  "effects.torque_delay:=3", "effects.encoder_noise:=1e-4", "effects.seed:=7")
+    nodes.start("recorder", f"bag:={bag}")
+    nodes.start("controller", "use_sim_time:=true")
+    plant = nodes.start("plant", "duration:=0.5", "wait_subscribers:=2",
+                        "effects.torque_offset:=0.05", "effects.torque_delay:=3",
+                        "effects.encoder_noise:=1e-4", "effects.seed:=7")
     try:
         assert plant.wait(180) == 0, nodes.log("plant")
     finally:
