@@ -26,10 +26,11 @@ from scipy.integrate import solve_ivp
 from friction_arm.analysis.response import (TurningPoints, cycle_from_turning_points,
                                             limit_cycle, tail_start)
 from friction_arm.model import ArmParams, Gains, loop
+from friction_arm.model.params import ROW1_GAINS
 from friction_arm.model.friction import BREAK_POS, SLIP_NEG, SLIP_POS, STICK
 from friction_arm.sim.hybrid import simulate
 
-GAINS = Gains(N=(-0.26, -0.06), L=(2.3077, 1.4793))
+GAINS = ROW1_GAINS
 XI0 = (3.1, 0.0, 3.0, 0.0)
 T_END = 40.0
 TOL = 1e-9

@@ -16,11 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..cli import CommandError, write_json
-from ..model.params import ArmParams, Gains
+from ..model.params import LARGE_GAINS, ROW1_GAINS, ArmParams
 from .simulate import check_time_and_tol
 
-ROW1 = Gains(N=(-0.26, -0.06), L=(2.3077, 1.4793))
-LARGE = Gains(N=(-3.016, -0.449), L=(21.2677, 101.8901))
 XI0 = (3.1, 0.0, 3.0, 0.0)
 T_END = 40.0
 
@@ -48,17 +46,18 @@ def _row(quantity: str, value, reference, unit: str = "") -> dict:
 
 def limit_cycle_section(ctx: Context) -> Section:
     """(a) Row 1 gains from x(0) = [3.1, 0], xhat(0) = [3, 0]: the limit cycle."""
+    from ..analysis.reference import TABLE3
     from ..analysis.response import limit_cycle
     from ..plots import plot_response
     from ..sim.hybrid import simulate
 
     title = "(a) row 1 gains N=[-0.26,-0.06], L=[2.3077,1.4793]"
-    traj = simulate(ctx.params, ROW1, XI0, T_END, ctx.tol)
+    traj = simulate(ctx.params, ROW1_GAINS, XI0, T_END, ctx.tol)
     cycle = limit_cycle(traj)
     figure = plot_response(traj, ctx.out / "a-limit-cycle.png", title=title, params=ctx.params,
-                           gains=ROW1, cycle=cycle)
-    rows = [_row("peak x1", cycle and cycle["amplitude"], 0.2082, "rad"),
-            _row("period", cycle and cycle["period"], 2.2292, "s")]
+                           gains=ROW1_GAINS, cycle=cycle)
+    rows = [_row("peak x1", cycle and cycle["amplitude"], TABLE3[0]["amplitude"], "rad"),
+            _row("period", cycle and cycle["period"], TABLE3[0]["period"], "s")]
     return Section(title, rows, [figure], [{"traj": traj, "title": title, "cycle": cycle}])
 
 
@@ -70,12 +69,12 @@ def large_gains_section(ctx: Context) -> Section:
     from ..sim.hybrid import simulate
 
     title = "(b) large gains N=[-3.016,-0.449], L=[21.2677,101.8901]"
-    traj = simulate(ctx.params, LARGE, XI0, T_END, ctx.tol)
+    traj = simulate(ctx.params, LARGE_GAINS, XI0, T_END, ctx.tol)
     cycle = limit_cycle(traj)
     error = steady_state_error(traj)
-    eqset = equilibrium_set(ctx.params, LARGE)
+    eqset = equilibrium_set(ctx.params, LARGE_GAINS)
     figures = [plot_response(traj, ctx.out / "b-large-gains.png", title=title, params=ctx.params,
-                             gains=LARGE, cycle=cycle),
+                             gains=LARGE_GAINS, cycle=cycle),
                plot_equilibria(eqset, ctx.params, ctx.out / "b-equilibria.png",
                                title="equilibrium set for the large gains")]
     rows = [_row("limit cycle", "none" if cycle is None else "found", "none"),
@@ -90,7 +89,7 @@ def large_gains_section(ctx: Context) -> Section:
 
 def table3_section(ctx: Context) -> Section:
     """(c) The study's Table 3 by shooting, with Floquet multipliers."""
-    from ..analysis.reference import reproduce_table3
+    from ..analysis.reference import TABLE3, reproduce_table3
     from ..analysis.shooting import find_cycle
     from ..model.gains import gains_from_poles
     from ..plots import plot_cycle
@@ -104,7 +103,8 @@ def table3_section(ctx: Context) -> Section:
         rows += [_row(f"{k}: peak x1 ({poles})", row["amplitude"], row["reference"]["amplitude"], "rad"),
                  _row(f"{k}: period", row["period"], row["reference"]["period"], "s"),
                  _row(f"{k}: stable (max |mu| {mu:.3f})", "yes" if row["stable"] else "no", "yes")]
-    first = gains_from_poles((-2.519, 1.911), (-2.519, 1.198), ctx.params)
+    first = gains_from_poles(TABLE3[0]["controller_poles"], TABLE3[0]["observer_poles"],
+                             ctx.params)
     figure = plot_cycle(ctx.params, first, find_cycle(ctx.params, first, tol=ctx.tol),
                         ctx.out / "c-cycle-row1.png", title="Table 3, row 1: the cycle by shooting")
     return Section(title, rows, [figure])
@@ -116,9 +116,9 @@ def hidden_cycle_section(ctx: Context) -> Section:
     from ..plots import plot_cycle
 
     title = "(d) large gains from x(0) = [0.05, 0], xhat(0) = [0, 0]: a coexisting cycle"
-    cycle = find_cycle(ctx.params, LARGE, tol=ctx.tol)
+    cycle = find_cycle(ctx.params, LARGE_GAINS, tol=ctx.tol)
     mu = max(abs(m) for m in cycle.floquet_multipliers[1:])
-    figure = plot_cycle(ctx.params, LARGE, cycle, ctx.out / "d-hidden-cycle.png",
+    figure = plot_cycle(ctx.params, LARGE_GAINS, cycle, ctx.out / "d-hidden-cycle.png",
                         title="large gains: a stable cycle the study's start does not reach")
     rows = [_row("peak x1", cycle.amplitude, None, "rad"),
             _row("period", cycle.period, None, "s"),

@@ -311,14 +311,14 @@ def compile_kernels() -> None:
     experiment waits for an answer.
     """
     from ..model import friction
-    from ..model.params import Gains
+    from ..model.params import ROW1_GAINS
     from ..sim.hybrid import flow
     from ..sim.sampled import PlantStepper
 
     params = ArmParams()
     PlantStepper(params).step(0.1, 1e-4)                                   # plant
     friction.switch_friction(0.0, 0.0, params.as_array())                  # controller
-    flow(params, Gains((-0.26, -0.06), (2.3077, 1.4793)), [0.1, 0.0, 0.0, 0.0], 1e-3)  # analyzer
+    flow(params, ROW1_GAINS, [0.1, 0.0, 0.0, 0.0], 1e-3)                 # analyzer
 
 
 def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,

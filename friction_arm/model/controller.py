@@ -34,12 +34,10 @@ from scipy.linalg import expm
 
 from . import friction
 from .gains import check_stable, controller_gain, controller_poles, observer_gain, observer_poles
-from .params import ArmParams, Gains, ModelError
+from .params import ROW1_GAINS, ArmParams, Gains, ModelError
 
 COMPENSATION_LAWS = ("switch", "none")
 DEFAULT_SAMPLE_RATE = 5000.0
-# The study's first reference row (controller -2.519 +- 1.911i, observer -2.519 +- 1.198i).
-DEFAULT_GAINS = Gains(N=(-0.26, -0.06), L=(2.3077, 1.4793))
 # Keys accepted by ControllerSettings.updated (the controller node's runtime parameters).
 GAIN_KEYS = ("controller_poles", "observer_poles", "N", "L")
 MODEL_KEYS = tuple(f"model.{name}" for name in ArmParams.__dataclass_fields__)
@@ -73,7 +71,7 @@ class ControllerSettings:
     """
 
     params: ArmParams = field(default_factory=ArmParams)
-    gains: Gains = DEFAULT_GAINS
+    gains: Gains = ROW1_GAINS          # the study's first reference row
     compensation: str = "switch"
     torque_limit: float = math.inf
     sample_rate: float = DEFAULT_SAMPLE_RATE

@@ -117,3 +117,10 @@ class Gains:
     def as_array(self) -> np.ndarray:
         """[n1, n2, l1, l2]."""
         return np.array([*self.N, *self.L])
+
+
+# The study's gains: its first reference row (controller poles -2.519 +- 1.911i, observer
+# poles -2.519 +- 1.198i, rounded as the study gives them) and the large gains it reports
+# free of limit cycling (controller poles -10 +- 4i, observer poles -12 +- 4i).
+ROW1_GAINS = Gains(N=(-0.26, -0.06), L=(2.3077, 1.4793))
+LARGE_GAINS = Gains(N=(-3.016, -0.449), L=(21.2677, 101.8901))
