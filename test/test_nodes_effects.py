@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from friction_arm.model import ArmParams, ModelError
-from friction_arm.model.effects import PlantEffects
+from friction_arm.model.effects import Effects
 from friction_arm.sim.sampled import PlantStepper
 
 P = ArmParams()
@@ -22,26 +22,26 @@ def run(effects, u, steps, x0=(0.0, 0.0)):
 
 def test_no_effects_is_the_plain_plant():
     a = run(None, 0.8, 500)
-    b = run(PlantEffects(), 0.8, 500)
+    b = run(Effects(), 0.8, 500)
     assert np.array_equal(a, b)
-    assert PlantEffects().active() == [] and not PlantEffects().in_kernel
+    assert Effects().active() == [] and not Effects().in_kernel
 
 
 def test_offset_adds_to_the_torque():
-    np.testing.assert_allclose(run(PlantEffects(torque_offset=0.25), 0.5, 300),
+    np.testing.assert_allclose(run(Effects(torque_offset=0.25), 0.5, 300),
                                run(None, 0.75, 300), rtol=0, atol=1e-12)
 
 
 def test_gravity_breaks_away_only_above_the_static_level():
     at_90 = (math.pi / 2, 0.0)
-    stays = run(PlantEffects(gravity=0.45), 0.0, 500, at_90)     # 0.45 < Fs: sticks
+    stays = run(Effects(gravity=0.45), 0.0, 500, at_90)     # 0.45 < Fs: sticks
     assert np.all(stays[:, 0] == math.pi / 2) and np.all(np.abs(stays[:, 1]) < 1e-4)
-    falls = run(PlantEffects(gravity=0.8), 0.0, 500, at_90)      # 0.8 > Fs: falls back
+    falls = run(Effects(gravity=0.8), 0.0, 500, at_90)      # 0.8 > Fs: falls back
     assert falls[-1, 0] < math.pi / 2 - 1e-3 and falls[-1, 1] < 0
 
 
 def test_cogging_depends_on_position():
-    effects = PlantEffects(cogging_amplitude=0.3, cogging_period=0.1)
+    effects = Effects(cogging_amplitude=0.3, cogging_period=0.1)
     # a torque just below break-away: moves where cogging helps, sticks where it opposes
     helped = run(effects, 0.45, 300, (0.025, 0.0))     # sin(pi/2) = 1: +0.3 N m
     opposed = run(effects, 0.45, 300, (0.075, 0.0))    # sin(3 pi/2) = -1
@@ -49,7 +49,7 @@ def test_cogging_depends_on_position():
 
 
 def test_negative_coulomb_level():
-    effects = PlantEffects(coulomb_negative=0.05)
+    effects = Effects(coulomb_negative=0.05)
     fwd_plain = run(None, 0.0, 2000, (0.0, 0.5))
     back_plain = run(None, 0.0, 2000, (0.0, -0.5))
     np.testing.assert_allclose(back_plain, -fwd_plain, atol=1e-12)   # symmetric without
@@ -65,13 +65,13 @@ def test_negative_coulomb_level():
     ({"gravity": float("nan")}, "finite"), ({"friction": 1}, "unknown plant effect")])
 def test_bad_effects(bad, message):
     with pytest.raises(ModelError, match=message):
-        PlantEffects.from_mapping(bad)
+        Effects.from_mapping(bad)
 
 
 def test_effects_must_fit_the_arm():
     with pytest.raises(ModelError, match="negative-side Coulomb level"):
-        PlantEffects(coulomb_negative=-0.5).check(P)
-    PlantEffects(coulomb_negative=0.08).check(P)
+        Effects(coulomb_negative=-0.5).check(P)
+    Effects(coulomb_negative=0.08).check(P)
 
 
 def test_plant_node_applies_effects(tmp_path, nodes):

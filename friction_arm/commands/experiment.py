@@ -54,8 +54,9 @@ import yaml
 
 from ..cli import CommandError
 from ..model.controller import ControllerSettings
-from ..model.effects import PlantEffects
+from ..model.effects import Effects
 from ..model.params import ArmParams, ModelError
+from ..sim.warmup import warm_up
 
 CONTROLLER_KEYS = ("controller_poles", "observer_poles", "N", "L", "compensation",
                    "torque_limit")
@@ -79,7 +80,7 @@ class ExperimentConfig:
     initial_estimate: tuple = (3.0, 0.0)
     settings: ControllerSettings = field(default_factory=ControllerSettings)
     plant_model: ArmParams = field(default_factory=ArmParams)
-    effects: PlantEffects = field(default_factory=PlantEffects)
+    effects: Effects = field(default_factory=Effects)
     storage: str = "mcap"
     analyzer: bool = False
     schedule: list = field(default_factory=list)    # [(at, {param: value}, settings after)]
@@ -164,7 +165,7 @@ def load_config(path) -> ExperimentConfig:
         model = ArmParams.from_mapping(doc.get("model"))
         cfg.plant_model = (ArmParams.from_mapping(doc["plant_model"]) if "plant_model" in doc
                            else model)
-        cfg.effects = PlantEffects.from_mapping(doc.get("effects"))
+        cfg.effects = Effects.from_mapping(doc.get("effects"))
         cfg.effects.check(cfg.plant_model)
         start = _changes({k: doc[k] for k in CONTROLLER_KEYS if k in doc}, "config")
         if not any(k in start for k in ("controller_poles", "N")) or \
@@ -303,24 +304,6 @@ class NodeProcesses:
             self.stop(name, timeout)
 
 
-def compile_kernels() -> None:
-    """Run each numba kernel the nodes use once, here, so that numba's on-disk cache holds them.
-
-    On a fresh install nothing is cached yet; without this, every node process
-    would compile for a minute or more on its first sample, longer than the
-    experiment waits for an answer.
-    """
-    from ..model import friction
-    from ..model.params import ROW1_GAINS
-    from ..sim.hybrid import flow
-    from ..sim.sampled import PlantStepper
-
-    params = ArmParams()
-    PlantStepper(params).step(0.1, 1e-4)                                   # plant
-    friction.switch_friction(0.0, 0.0, params.as_array())                  # controller
-    flow(params, ROW1_GAINS, [0.1, 0.0, 0.0, 0.0], 1e-3)                 # analyzer
-
-
 def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                    log_dir=None, timeout: float | None = None, quiet: bool = False,
                    stats_file: str | None = None) -> dict:
@@ -343,7 +326,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     domain_id = pick_domain_id() if domain_id is None else int(domain_id)
     if not 0 <= domain_id <= 232:
         raise CommandError(f"domain id must be in 0..232, got {domain_id}")
-    compile_kernels()
+    warm_up()
     tmp = Path(tempfile.mkdtemp(prefix="friction-arm-experiment-"))
     logs = Path(log_dir) if log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)

@@ -38,7 +38,7 @@ from .params import ArmParams, ModelError, from_mapping
 
 
 @dataclass(frozen=True)
-class PlantEffects:
+class Effects:
     torque_offset: float = 0.0
     torque_delay: int = 0
     gravity: float = 0.0
@@ -74,7 +74,7 @@ class PlantEffects:
             raise ModelError("cogging_amplitude needs a positive cogging_period [rad]")
 
     @classmethod
-    def from_mapping(cls, mapping) -> "PlantEffects":
+    def from_mapping(cls, mapping) -> "Effects":
         """From a dict such as the ``effects`` block of a config; unknown keys fail."""
         return from_mapping(cls, mapping, "effects", "plant effect(s)")
 
@@ -83,7 +83,7 @@ class PlantEffects:
 
     def active(self) -> list[str]:
         """Names of the effects that are on."""
-        off = PlantEffects()
+        off = Effects()
         return [f.name for f in fields(self)
                 if f.name != "seed" and getattr(self, f.name) != getattr(off, f.name)]
 
@@ -105,4 +105,4 @@ class PlantEffects:
         return bool(np.any(self.kernel_entries()[[0, 1, 3]] != 0))
 
 
-NO_EFFECTS = PlantEffects()
+NO_EFFECTS = Effects()

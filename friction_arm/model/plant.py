@@ -34,7 +34,7 @@ NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 def plant_parameters(params, u: float, effects=None) -> np.ndarray:
     """Kernel parameter array for ArmParams ``params``, held torque u [N m] and
-    optional PlantEffects ``effects`` (their kernel entries; zeros without)."""
+    optional Effects ``effects`` (their kernel entries; zeros without)."""
     extra = effects.kernel_entries() if effects is not None else np.zeros(N_PARAMS - U - 1)
     return np.concatenate((params.as_array(), [float(u)], extra))
 

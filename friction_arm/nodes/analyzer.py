@@ -39,6 +39,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
 from ..model.params import ArmParams, Gains
+from ..sim.warmup import warm_up
 from . import common
 
 READ = ["N", "L", "compensation"] + [f"model.{k}" for k in ArmParams().as_dict()]
@@ -60,11 +61,6 @@ def analyse(model: dict, n, l, tol: float) -> dict:
     return out
 
 
-def _warm() -> bool:
-    import friction_arm.analysis.shooting  # noqa: F401 - imports numba and the kernels once
-    return True
-
-
 class AnalyzerNode(Node):
     def __init__(self, stop):
         super().__init__("analyzer")
@@ -75,7 +71,7 @@ class AnalyzerNode(Node):
         self.declare_parameter("tol", 1e-9, d("integration tolerance of the shooting method"))
         self.pool = ProcessPoolExecutor(max_workers=1,
                                         mp_context=multiprocessing.get_context("spawn"))
-        self.pool.submit(_warm)
+        self.pool.submit(warm_up)
         self.cache = {}
         self.lock = threading.Lock()
         self.clients_ = {}

@@ -44,9 +44,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from .. import bags
-from ..model.effects import PlantEffects
+from ..model.effects import Effects
 from ..model.params import ModelError
 from ..sim.sampled import PlantStepper
+from ..sim.warmup import warm_up
 from . import common, wire
 
 MODES = ("lockstep", "realtime")
@@ -91,7 +92,7 @@ class PlantNode(Node):
                                d("lockstep: poll for the torque instead of sleeping (faster "
                                  "loop, one core busy)", True))
         self.declare_parameter("stats_file", "", d("JSON file for loop statistics at exit", True))
-        for name, value in PlantEffects().as_dict().items():
+        for name, value in Effects().as_dict().items():
             self.declare_parameter(f"effects.{name}", value,
                                    d(f"optional physical effect {name} (see model/effects.py)",
                                      True))
@@ -121,12 +122,12 @@ class PlantNode(Node):
         self.start_timeout = float(self.get_parameter("start_timeout").value)
         self.stats_file = self.get_parameter("stats_file").value
         self.busy_poll = bool(self.get_parameter("busy_poll").value)
-        self.effects = PlantEffects.from_mapping(
+        self.effects = Effects.from_mapping(
             {name: self.get_parameter(f"effects.{name}").value
-             for name in PlantEffects().as_dict()})
+             for name in Effects().as_dict()})
         self.effects.check(self.params)
+        warm_up()                                # compile or load the kernels before the loop
         self.stepper = PlantStepper(self.params, x0, effects=self.effects)
-        PlantStepper(self.params, x0).step(0.0, self.dt)   # compile the kernel before the loop
         self.delay = deque([0.0] * self.effects.torque_delay)
         self.rng = np.random.default_rng(self.effects.seed)
         self.start_ns = round(float(self.get_parameter("start_time").value) * 1e9)

@@ -28,7 +28,7 @@ class PlantStepper:
         self.tol = tol
         self.x = x0.copy()
         self.t = 0.0
-        # effects: optional PlantEffects of the true arm (model/effects.py); their in-sample
+        # effects: optional Effects of the true arm (model/effects.py); their in-sample
         # part (gravity, cogging, asymmetric Coulomb level) enters the kernel's parameters,
         # the offset adds to every torque
         self.effects = effects

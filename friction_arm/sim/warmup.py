@@ -1,0 +1,27 @@
+"""One warm-up of the compiled kernels, for every process that runs them.
+
+numba compiles a kernel on its first call and caches the machine code on
+disk beside the sources; a process that calls :func:`warm_up` first loads
+(or, on a fresh install, compiles) every kernel the package runs: the plant
+stepper (plant node), the friction law (controller node) and the closed
+loop's flow map with its Jacobian (simulation, shooting, the analyzer node,
+sweep workers). Later calls in the same process cost nothing.
+"""
+
+from __future__ import annotations
+
+import functools
+
+
+@functools.cache
+def warm_up() -> None:
+    """Compile or load every numba kernel of the package (once per process)."""
+    from ..model import friction
+    from ..model.params import ROW1_GAINS, ArmParams
+    from .hybrid import flow
+    from .sampled import PlantStepper
+
+    params = ArmParams()
+    PlantStepper(params).step(0.1, 1e-4)
+    friction.switch_friction(0.0, 0.0, params.as_array())
+    flow(params, ROW1_GAINS, [0.1, 0.0, 0.0, 0.0], 1e-3)
