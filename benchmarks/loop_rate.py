@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from friction_arm.commands.experiment import NodeProcesses, ros_environment
+from friction_arm.experiment.processes import NodeProcesses, ros_environment
 
 
 def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,

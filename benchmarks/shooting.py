@@ -17,7 +17,8 @@ import numpy as np
 
 from friction_arm.analysis.reference import TABLE3, reproduce_table3
 from friction_arm.analysis.shooting import find_cycle, finite_difference_flow, search_guess
-from friction_arm.model import ArmParams, gains_from_poles
+from friction_arm.model import gains_from_poles
+from friction_arm.model.spec import ModelSpec
 
 
 def best_time(fn, repeats=5):
@@ -30,17 +31,19 @@ def best_time(fn, repeats=5):
 
 
 def main() -> int:
-    params = ArmParams()
-    reproduce_table3(params)   # warm up numba's cache and every code path
-    rows = [gains_from_poles(r["controller_poles"], r["observer_poles"], params) for r in TABLE3]
-    t_table, table = best_time(lambda: reproduce_table3(params))
-    t_table_fd, _ = best_time(lambda: reproduce_table3(params, variational=finite_difference_flow))
-    guesses = [search_guess(params, g) for g in rows]
+    model = ModelSpec()
+    reproduce_table3(model)   # warm up numba's cache and every code path
+    rows = [model.with_gains(gains_from_poles(r["controller_poles"], r["observer_poles"],
+                                              model.arm)) for r in TABLE3]
+    t_table, table = best_time(lambda: reproduce_table3(model))
+    t_table_fd, _ = best_time(lambda: reproduce_table3(model, variational=finite_difference_flow))
+    guesses = [search_guess(spec) for spec in rows]
     # start Newton a little off the simulated cycle so that it has work to do
     guesses = [(1.01 * xi, 1.01 * T) for xi, T in guesses]
 
     def shoot(variational):
-        return [find_cycle(params, g, guess, variational=variational) for g, guess in zip(rows, guesses)]
+        return [find_cycle(spec, guess, variational=variational)
+                for spec, guess in zip(rows, guesses)]
 
     t_var, with_var = best_time(lambda: shoot(None))
     t_fd, with_fd = best_time(lambda: shoot(finite_difference_flow))

@@ -28,6 +28,7 @@ from friction_arm.analysis.response import (TurningPoints, cycle_from_turning_po
 from friction_arm.model import ArmParams, Gains, loop
 from friction_arm.model.params import ROW1_GAINS
 from friction_arm.model.friction import BREAK_POS, SLIP_NEG, SLIP_POS, STICK
+from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
 
 GAINS = ROW1_GAINS
@@ -105,7 +106,7 @@ class Baseline:
 def baseline(params: ArmParams, gains: Gains, xi0, t_end: float, tol: float) -> Baseline:
     """The loop by solve_ivp (RK45), restarted in the new mode at every switch."""
     model = PythonLoop(params, gains)
-    p = loop.loop_parameters(params, gains)
+    p = ModelSpec(arm=params, gains=gains).kernel_parameters
     t, y = 0.0, np.array(xi0, dtype=float)
     mode = loop.mode_at(y, p)
     tp_t, tp_x, tp_max, ev_t, ev_k = [], [], [], [], []
@@ -147,9 +148,10 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=5, help="timed runs of the compiled simulator (5); the baseline runs 3 times")
     args = parser.parse_args(argv)
     params = ArmParams()
+    spec = ModelSpec(arm=params, gains=GAINS)
 
-    simulate(params, GAINS, XI0, 1.0, TOL)                       # compile / load the cache
-    fast_time, traj = _best_time(lambda: simulate(params, GAINS, XI0, T_END, TOL), args.repeat)
+    simulate(spec, XI0, 1.0, TOL)                                # compile / load the cache
+    fast_time, traj = _best_time(lambda: simulate(spec, XI0, T_END, TOL), args.repeat)
     fast = limit_cycle(traj)
     slow_time, base = _best_time(lambda: baseline(params, GAINS, XI0, T_END, TOL), 3)
     slow = cycle_from_turning_points(base.turning_points, tail_start(traj.t), T_END)

@@ -17,8 +17,8 @@ import os
 import sys
 import tempfile
 
-from .model.params import ArmParams, Gains, ModelError
 from .model import gains as gainlib
+from .model.params import ArmParams, Gains, ModelError
 
 VERBS = {  # verb: (module in friction_arm.commands, summary)
     "simulate": ("simulate", "simulate the loop exactly, switch by switch"),
@@ -48,8 +48,9 @@ def add_gain_options(parser: argparse.ArgumentParser) -> None:
                        help="observer pole pair RE +- IM i")
 
 
-def gains_from_args(args, params: ArmParams) -> Gains:
-    """The gains selected by add_gain_options, checked for a stable linear loop."""
+def gains_from_args(args, params: ArmParams, default: Gains | None = None) -> Gains:
+    """The gains selected by add_gain_options (poles placed with ``params``, the controller's
+    model), checked for a stable linear loop; ``default`` when none are given (None: an error)."""
     poles = (args.controller_poles, args.observer_poles)
     if args.gains is not None:
         if any(p is not None for p in poles):
@@ -57,11 +58,31 @@ def gains_from_args(args, params: ArmParams) -> Gains:
         gains = Gains.from_array(args.gains)
     elif all(p is not None for p in poles):
         gains = gainlib.gains_from_poles(*poles, params)
+    elif default is not None and not any(p is not None for p in poles):
+        gains = default
     else:
         raise CommandError("gains missing: give --gains N1 N2 L1 L2 or both "
                            "--controller-poles RE IM and --observer-poles RE IM")
     gainlib.check_stable(gains, params)
     return gains
+
+
+def add_model_options(parser: argparse.ArgumentParser) -> None:
+    """--model FILE (the arm and its effects) and the gain options."""
+    parser.add_argument("--model", metavar="FILE",
+                        help="model file (YAML with model: and effects:, optionally gains:); "
+                             "default: the study's arm without effects")
+    add_gain_options(parser)
+
+
+def spec_from_args(args):
+    """The ModelSpec selected by add_model_options: the model file's (or the study's arm)
+    with the gains given, or the file's own gains when none are given."""
+    from .model.spec import ModelSpec, read_model_file
+
+    spec, doc = read_model_file(args.model) if args.model else (ModelSpec(), {})
+    default = spec.gains if "gains" in doc else None
+    return spec.with_gains(gains_from_args(args, spec.controller_model, default))
 
 
 @contextlib.contextmanager

@@ -45,11 +45,12 @@ def save_figure(fig: Figure, path) -> Path:
     return Path(path)
 
 
-def control_torque(xi: np.ndarray, params: ArmParams, gains) -> np.ndarray:
-    """u = ubar + fhat(xhat2, ubar) [N m] at each row of xi (shape (n, 4))."""
-    p = params.as_array()
-    ubar = xi[:, 2] * gains.N[0] + xi[:, 3] * gains.N[1]
-    return np.array([w + friction.switch_friction(v, w, p) for v, w in zip(xi[:, 3], ubar)])
+def control_torque(xi: np.ndarray, spec) -> np.ndarray:
+    """The command u = ubar + fhat [N m] of ModelSpec ``spec`` at each row of xi (n, 4)."""
+    from .model import loop
+
+    p = spec.kernel_parameters
+    return np.array([loop.command(row, p) for row in np.asarray(xi, dtype=float)])
 
 
 def _last_period(traj, cycle) -> np.ndarray:
@@ -80,9 +81,10 @@ def _cycle_label(cycle) -> str:
 
 # ---- figures -------------------------------------------------------------
 
-def plot_response(traj, path, title: str | None = None, params: ArmParams | None = None,
-                  gains=None, cycle: dict | None = None) -> Path:
-    """Time series of x1, xhat1, x2, xhat2 (and u when gains are given) and the phase plane.
+def plot_response(traj, path, title: str | None = None, spec=None,
+                  cycle: dict | None = None) -> Path:
+    """Time series of x1, xhat1, x2, xhat2 (and u of ModelSpec ``spec`` when given) and the
+    phase plane.
 
     The last period of the settled limit cycle (``cycle``, measured with
     :func:`friction_arm.analysis.response.limit_cycle` when not given) is
@@ -90,7 +92,7 @@ def plot_response(traj, path, title: str | None = None, params: ArmParams | None
     """
     if cycle is None:
         cycle = response.limit_cycle(traj)
-    rows = 3 if gains is not None else 2
+    rows = 3 if spec is not None else 2
     fig = Figure(figsize=(13, 2.6 * rows + 0.6), layout="constrained")
     grid = fig.add_gridspec(rows, 2, width_ratios=(1.6, 1))
     t, xi = traj.t, traj.xi
@@ -104,9 +106,9 @@ def plot_response(traj, path, title: str | None = None, params: ArmParams | None
     ax.plot(t, xi[:, 3], "--", label="xhat2 (observer)")
     ax.set_ylabel("velocity [rad/s]")
     axes.append(ax)
-    if gains is not None:
+    if spec is not None:
         ax = fig.add_subplot(grid[2, 0], sharex=axes[0])
-        ax.plot(t, control_torque(xi, params or ArmParams(), gains), color="tab:green", label="u")
+        ax.plot(t, control_torque(xi, spec), color="tab:green", label="u")
         ax.set_ylabel("torque u [N m]")
         axes.append(ax)
     for ax in axes:
@@ -212,12 +214,13 @@ def plot_side_by_side(panels, path, title: str | None = None) -> Path:
     return save_figure(fig, path)
 
 
-def plot_cycle(params: ArmParams, gains, cycle, path, title: str | None = None) -> Path:
-    """A limit cycle in the phase plane (x1, x2) and its Floquet multipliers against the unit circle."""
+def plot_cycle(spec, cycle, path, title: str | None = None) -> Path:
+    """A limit cycle of ModelSpec ``spec`` in the phase plane (x1, x2) and its Floquet
+    multipliers against the unit circle."""
     from .model import loop
     from .sim.hybrid import simulate
 
-    orbit = simulate(params, gains, cycle.state, cycle.period)
+    orbit = simulate(spec, cycle.state, cycle.period)
     fig = Figure(figsize=(11, 4.6), layout="constrained")
     phase, circle = fig.subplots(1, 2, width_ratios=(1.6, 1))
     phase.plot(orbit.xi[:, 0], orbit.xi[:, 1], label="arm (x1, x2)", **CYCLE_STYLE)

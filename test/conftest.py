@@ -40,11 +40,11 @@ def ros_domain(monkeypatch) -> int:
 
 
 class Nodes:
-    """Node processes of one test (experiment.NodeProcesses), ``-p`` parameters given as
+    """Node processes of one test (experiment.processes.NodeProcesses), ``-p`` parameters as
     "name:=value"; all are stopped at the end."""
 
     def __init__(self, tmp_path: Path):
-        from friction_arm.commands.experiment import NodeProcesses
+        from friction_arm.experiment.processes import NodeProcesses
 
         self.processes = NodeProcesses(tmp_path)
         self.procs = self.processes.procs
@@ -84,7 +84,8 @@ def switch_bag(tmp_path_factory):
         pytest.skip("rclpy (ros-jazzy wheels) not installed")
     import time
 
-    from friction_arm.commands.experiment import load_config, run_experiment
+    from friction_arm.experiment.config import load_config
+    from friction_arm.experiment.runner import run_experiment
 
     bag = tmp_path_factory.mktemp("experiment") / "small_to_large"
     t0 = time.monotonic()

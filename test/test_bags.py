@@ -8,8 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from friction_arm import bags
-from friction_arm.bags import BagError, BagWriter, read_bag, write_experiment
+from friction_arm.bags import BagError, BagWriter, contract, read_bag, write_experiment
 
 CONFIG_SMALL = {"gains": {"N": [-0.26, -0.06], "L": [2.3077, 1.4793]}, "compensation": "switch",
                 "model": {"J": 0.026, "D": 0.071, "Fc": 0.4195, "Fs": 0.5005, "vs": 0.15,
@@ -32,8 +31,8 @@ def test_roundtrip_and_segments(tmp_path, storage):
                             estimate=est)
     data = read_bag(path)
     assert data.complete and data.storage == storage and data.note is None
-    assert data.counts == {bags.JOINT_STATES: 1000, bags.TORQUE: 1000, bags.ESTIMATE: 1000,
-                           bags.CONFIG: 2}
+    assert data.counts == {contract.JOINT_STATES: 1000, contract.TORQUE: 1000,
+                           contract.ESTIMATE: 1000, contract.CONFIG: 2}
     np.testing.assert_allclose(data.t, t, atol=1e-12)
     np.testing.assert_array_equal(data.x1, x1)
     np.testing.assert_array_equal(data.effort, u)
@@ -61,19 +60,19 @@ def test_messages_read_in_rclpy():
 
     stamp = Time(sec=1234, nanosec=567_890_123)
     for kw in ({}, {"effort": -0.5}, {"velocity": 1.5}, {"effort": -0.5, "velocity": 1.5}):
-        ours = bags.encode_joint_state(1_234_567_890_123, 0.25, **kw)
+        ours = contract.encode_joint_state(1_234_567_890_123, 0.25, **kw)
         theirs = JointState(header=Header(stamp=stamp), name=["arm"], position=[0.25],
                             velocity=[kw["velocity"]] if "velocity" in kw else [],
                             effort=[kw["effort"]] if "effort" in kw else [])
         assert deserialize_message(ours, JointState) == theirs, kw
-        assert bags.stamp_ns(ours) == 1_234_567_890_123
-    assert deserialize_message(bags.encode_float64(0.75), Float64) == Float64(data=0.75)
-    assert deserialize_message(bags.encode_string("a: 1"), String) == String(data="a: 1")
+        assert contract.stamp_ns(ours) == 1_234_567_890_123
+    assert deserialize_message(contract.encode_float64(0.75), Float64) == Float64(data=0.75)
+    assert deserialize_message(contract.encode_string("a: 1"), String) == String(data="a: 1")
 
 
 def test_decoding_messages_from_elsewhere():
     """Two joints, a frame id, no velocity: the arm's values are found by name."""
-    store = bags.typestore()
+    store = contract.typestore()
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
     JointState = store.types["sensor_msgs/msg/JointState"]
@@ -81,14 +80,14 @@ def test_decoding_messages_from_elsewhere():
                      name=["other", "arm"], position=np.array([1.0, 2.0]),
                      velocity=np.array([], dtype=float), effort=np.array([3.0, 4.0]))
     raw = store.serialize_cdr(two, "sensor_msgs/msg/JointState")
-    assert bags.decode_joint_state(raw) == (3_000_000_004, ("other", "arm"), (1.0, 2.0), (),
-                                            (3.0, 4.0))
-    assert bags.stamp_ns(raw) == 3_000_000_004
+    assert contract.decode_joint_state(raw) == (3_000_000_004, ("other", "arm"), (1.0, 2.0), (),
+                                                (3.0, 4.0))
+    assert contract.stamp_ns(raw) == 3_000_000_004
     Float64 = store.types["std_msgs/msg/Float64"]
-    assert bags.decode_float64(store.serialize_cdr(Float64(data=-2.5), "std_msgs/msg/Float64")) \
-        == -2.5
+    raw = store.serialize_cdr(Float64(data=-2.5), "std_msgs/msg/Float64")
+    assert contract.decode_float64(raw) == -2.5
     with pytest.raises(ValueError):
-        bags.decode_float64(b"\x00\x01\x00\x00\x01")
+        contract.decode_float64(b"\x00\x01\x00\x00\x01")
 
 
 def _unfinished(tmp_path, storage="mcap", flush_every=200, n=1000):
@@ -112,7 +111,7 @@ def test_unfinished_bag_reads_to_last_flush(tmp_path, storage):
     assert not (path / "metadata.yaml").exists()
     data = read_bag(path)
     assert not data.complete and "unfinished" in data.note
-    assert data.counts[bags.JOINT_STATES] == 900          # up to the last flush
+    assert data.counts[contract.JOINT_STATES] == 900      # up to the last flush
     np.testing.assert_allclose(data.t, np.arange(900) / 1000.0, atol=1e-12)
     assert len(data.segments()) == 1
 
@@ -124,7 +123,7 @@ def test_unfinished_mcap_cut_mid_record(tmp_path):
     with open(mcap, "r+b") as fh:                          # the last chunk half written
         fh.truncate(size - 20000)
     data = read_bag(path)
-    assert data.counts[bags.JOINT_STATES] == 750
+    assert data.counts[contract.JOINT_STATES] == 750
 
 
 def test_truncated_finished_bag_is_an_error(tmp_path):
@@ -143,7 +142,7 @@ def test_missing_topic_and_non_bag(tmp_path):
     path = write_experiment(tmp_path / "bag", t, x1, configs=[(0.0, CONFIG_SMALL)])
     with pytest.raises(BagError, match="no messages on /arm/torque_command"):
         read_bag(path)
-    assert read_bag(path, require=[bags.JOINT_STATES]).t.size == 50
+    assert read_bag(path, require=[contract.JOINT_STATES]).t.size == 50
     (tmp_path / "empty").mkdir()
     with pytest.raises(BagError, match="is not a bag"):
         read_bag(tmp_path / "empty")

@@ -15,6 +15,8 @@ import pytest
 
 from friction_arm import cli
 from friction_arm.model import ArmParams, Gains
+from friction_arm.model.effects import Effects
+from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
 
 ROW1 = ["--gains", "-0.26", "-0.06", "2.3077", "1.4793"]
@@ -44,7 +46,8 @@ def test_simulate_row1_writes_json_and_plot(run, tmp_path):
     assert summary["limit_cycle"]["period"] == pytest.approx(2.2292, rel=5e-3)
     assert summary["steady_state_error"] is None
     assert summary["events"] > 100 and summary["t_end"] == 40.0 and summary["tol"] == 1e-9
-    direct = simulate(ArmParams(), Gains((-0.26, -0.06), (2.3077, 1.4793)), [3.1, 0, 3, 0], 40.0)
+    direct = simulate(ModelSpec(gains=Gains((-0.26, -0.06), (2.3077, 1.4793))), [3.1, 0, 3, 0],
+                      40.0)
     np.testing.assert_allclose(summary["final_state"], direct.final_state, rtol=1e-5, atol=1e-6)
     assert summary["events"] == len(direct.events)
     assert out_png.read_bytes()[:8] == PNG
@@ -122,3 +125,40 @@ def test_console_script_in_a_subprocess(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "switching events" in result.stdout
     assert len(json.loads(out_json.read_text())["final_state"]) == 4
+
+
+def test_model_file_reaches_simulate_cycle_and_equilibria(run, tmp_path):
+    """--model FILE: the file's arm and effects act in the verbs, and its gains serve when none
+    are given; the JSON numbers are those of the same ModelSpec in Python."""
+    heavy = ModelSpec(gains=Gains((-0.26, -0.06), (2.3077, 1.4793)),
+                      effects=Effects(gravity=0.05))
+    model = heavy.to_yaml(tmp_path / "heavy.yaml")
+    code, out, err = run("simulate", "--model", model, "--t-end", 10, "--json",
+                         tmp_path / "s.json")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "s.json").read_text())
+    direct = simulate(heavy, [3.1, 0, 3, 0], 10.0)
+    np.testing.assert_allclose(summary["final_state"], direct.final_state, rtol=1e-6, atol=1e-7)
+    plain = simulate(heavy.replace(gravity=0.0), [3.1, 0, 3, 0], 10.0)
+    assert abs(plain.final_state[0] - direct.final_state[0]) > 1e-3      # gravity acted
+    assert summary["model"]["effects"] == {"gravity": 0.05}
+    code, out, err = run("cycle", "--model", model, "--json", tmp_path / "c.json")
+    assert code == 0, err
+    from friction_arm.analysis.shooting import find_cycle
+    assert json.loads((tmp_path / "c.json").read_text())["amplitude"] == pytest.approx(
+        find_cycle(heavy).amplitude, rel=1e-9)
+    code, out, err = run("equilibria", "--model", model)
+    assert code == 2 and "derived for the loop without effects; gravity on" in err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("effects: {torque_delay: 2}", "torque_delay act on the sampled loop only"),
+    ("model: {Fs: 0.3}", "need Fs >= Fc"),
+    ("effects: {backlash: 1}", "unknown effect(s): backlash"),
+])
+def test_bad_model_file_is_one_line(run, tmp_path, text, message):
+    (tmp_path / "m.yaml").write_text(text)
+    code, out, err = run("cycle", "--model", tmp_path / "m.yaml", *ROW1, "--json",
+                         tmp_path / "c.json")
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "c.json").exists()

@@ -5,6 +5,7 @@ import pytest
 
 from friction_arm.analysis.equilibria import (equilibrium_set, rest_line, steady_state_bound,
                                               stick_condition)
+from friction_arm.model.spec import ModelSpec
 from friction_arm.model import ArmParams, Gains, ModelError, loop
 from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
 from friction_arm.sim.hybrid import simulate
@@ -16,14 +17,14 @@ LARGE = Gains((-3.016, -0.449), (21.2677, 101.8901))
 
 @pytest.fixture(scope="module", params=[ROW1, LARGE], ids=["row1", "large"])
 def case(request):
-    return request.param, equilibrium_set(P, request.param)
+    return request.param, equilibrium_set(ModelSpec(gains=request.param))
 
 
 def _field(gains, xi):
-    p = loop.loop_parameters(P, gains)
+    p = ModelSpec(gains=gains).kernel_parameters
     out = np.empty(4)
     mode = loop.mode_at(xi, p)
-    loop.rhs(mode, xi, p, out)
+    loop.rhs(mode, xi, p, out, True)
     return mode, out
 
 
@@ -77,36 +78,37 @@ def test_stability_labels(case):
 
 
 def test_reference_bound():
-    assert steady_state_bound(P, LARGE) == pytest.approx(2.6e-6, rel=0.01)
-    assert steady_state_bound(P, LARGE) == pytest.approx(abs(rest_line(P, LARGE).x1_slope) * P.eta)
+    assert steady_state_bound(ModelSpec(gains=LARGE)) == pytest.approx(2.6e-6, rel=0.01)
+    assert steady_state_bound(ModelSpec(gains=LARGE)) == pytest.approx(abs(rest_line(P, LARGE).x1_slope) * P.eta)
 
 
 def test_end_labels_by_simulation():
     """Past the repelling end the state leaves the segment; past the attracting end it comes back."""
-    eqset = equilibrium_set(P, LARGE)
+    eqset = equilibrium_set(ModelSpec(gains=LARGE))
     seg = eqset.others[-1]                          # xhat2 > 0
-    past_inner = simulate(P, LARGE, eqset.line.state(seg.xhat2_lo * 0.99), 10.0)
+    past_inner = simulate(ModelSpec(gains=LARGE), eqset.line.state(seg.xhat2_lo * 0.99), 10.0)
     assert abs(past_inner.final_state[0]) <= eqset.bound          # went to the origin segment
-    past_outer = simulate(P, LARGE, eqset.line.state(seg.xhat2_hi * 1.01), 10.0)
+    past_outer = simulate(ModelSpec(gains=LARGE), eqset.line.state(seg.xhat2_hi * 1.01), 10.0)
     xhat2 = past_outer.final_state[3]
     assert seg.xhat2_lo < xhat2 <= seg.xhat2_hi                   # back on the same segment
     assert past_outer.final_state[0] == pytest.approx(eqset.line.x1_slope * xhat2, rel=1e-6)
 
 
 def test_interior_points_are_stable_not_attracting():
-    eqset = equilibrium_set(P, LARGE)
+    eqset = equilibrium_set(ModelSpec(gains=LARGE))
     seg = eqset.others[-1]
     xi = eqset.line.state(0.5 * (seg.xhat2_lo + seg.xhat2_hi))
-    kicked = simulate(P, LARGE, xi + np.array([0.0, 0.0, 1e-4, -1e-4]), 10.0).final_state
+    kicked = simulate(ModelSpec(gains=LARGE), xi + np.array([0.0, 0.0, 1e-4, -1e-4]), 10.0).final_state
     assert abs(kicked[1]) <= P.eta and abs(kicked[3] - xi[3]) < 1e-2     # stays close, rests
     assert kicked[0] == pytest.approx(eqset.line.x1_slope * kicked[3], rel=1e-6)
 
 
 def test_degenerate_gains_are_rejected():
-    # J l2 / l1 + D = 0: the arm would stick on the whole line
+    # J l2 / l1 + D = 0 would make the arm stick on the whole line; it is the observer
+    # polynomial's a0 = (l1 / J)(J l2 / l1 + D) = 0, a pole at the origin, refused up front
     l1 = 2.0
-    with pytest.raises(ModelError, match="unbounded"):
-        equilibrium_set(P, Gains((-0.26, -0.06), (l1, -P.D * l1 / P.J)))
+    with pytest.raises(ModelError, match="unstable observer poles"):
+        equilibrium_set(ModelSpec(gains=Gains((-0.26, -0.06), (l1, -P.D * l1 / P.J))))
     with pytest.raises(ModelError, match="l1 != 0"):
         rest_line(P, Gains((-0.26, -0.06), (0.0, 1.0)))
 
@@ -114,7 +116,7 @@ def test_degenerate_gains_are_rejected():
 def test_negative_l1_extends_the_origin_segment_into_slip():
     """With l1 < 0 (slow observer) k < 0: the compensation slips on the origin segment too."""
     gains = Gains((-0.26, -0.06), (-1.0, 5.0))
-    eqset = equilibrium_set(P, gains)
+    eqset = equilibrium_set(ModelSpec(gains=gains))
     assert eqset.line.k < 0
     assert eqset.origin.xhat2_hi > P.eta
     assert eqset.origin.stability == "stable"

@@ -12,7 +12,7 @@ import yaml
 
 from conftest import CONFIG, rclpy_available
 from friction_arm.cli import CommandError
-from friction_arm.commands.experiment import load_config
+from friction_arm.experiment.config import load_config
 
 GOOD = {"duration": 2.0, "controller_poles": [-2.519, 1.911], "observer_poles": [-2.519, 1.198]}
 
@@ -54,7 +54,7 @@ def test_shipped_configs_cover_the_study():
     ({"observer_poles": [1.0, 2.0, 3.0]}, "two finite numbers"),
     ({"clock": "fast"}, "clock must be lockstep or realtime"),
     ({"model": {"J": -1}}, "J must be positive"),
-    ({"effects": {"backlash": 1.0}}, "unknown plant effect(s): backlash"),
+    ({"effects": {"backlash": 1.0}}, "unknown effect(s): backlash"),
     ({"schedule": [{"at": 1.0, "N": [0.1, 0.0]}]}, "unstable controller poles"),
     ({"schedule": [{"at": 5.0, "N": [-1.0, -0.1]}]}, "is not before the end"),
     ({"schedule": [{"at": 1.0, "gains": 1}]}, "unknown key(s) gains"),
@@ -101,13 +101,13 @@ def test_analyze_bag_on_a_written_bag(tmp_path):
     import numpy as np
 
     from friction_arm.bags import write_experiment
-    from friction_arm.model import ArmParams
     from friction_arm.model.controller import ControllerSettings, DiscreteController
+    from friction_arm.model.spec import ModelSpec
     from friction_arm.sim.sampled import PlantStepper
 
     settings = ControllerSettings()                   # row 1
     ctrl = DiscreteController(settings, (-0.0830576, 0.1778842))
-    arm = PlantStepper(ArmParams(), (-0.0702169, 0.4313351))
+    arm = PlantStepper(ModelSpec(), (-0.0702169, 0.4313351))
     n = 35000
     t = np.arange(n) / 5000.0
     x1, u = np.empty(n), np.empty(n)

@@ -105,8 +105,8 @@ def test_gains_validation():
 def test_switch_friction_is_odd_and_continuous_in_velocity():
     p = P.as_array()
     for v, w in [(0.3, 0.1), (1e-6, 0.2), (1e-6, 0.9), (2e-5, -0.4), (0.0, 0.5005)]:
-        assert friction.switch_friction(-v, -w, p) == -friction.switch_friction(v, w, p)
-    assert friction.stribeck(0.0, p) == pytest.approx(P.Fs)
-    assert friction.stribeck(10.0, p) == pytest.approx(P.Fc)
-    assert friction.switch_friction(5e-6, 0.3, p) == 0.3            # stick: f = u
-    assert friction.switch_friction(5e-6, 0.9, p) == P.Fs           # breaking away
+        assert friction.switch_friction(-v, -w, p, 0) == -friction.switch_friction(v, w, p, 0)
+    assert friction.stribeck(0.0, p, 0) == pytest.approx(P.Fs)
+    assert friction.stribeck(10.0, p, 0) == pytest.approx(P.Fc)
+    assert friction.switch_friction(5e-6, 0.3, p, 0) == 0.3            # stick: f = u
+    assert friction.switch_friction(5e-6, 0.9, p, 0) == P.Fs           # breaking away

@@ -90,7 +90,7 @@ def test_limit_cycle_matches_shooting(switch_bag):
     bag, _, _ = switch_bag
     first = read_bag(bag).segments()[0]
     settings = first.settings
-    predicted = find_cycle(settings.params, settings.gains)
+    predicted = find_cycle(settings.spec)
     measured = limit_cycle((first.t, first.x1), tail=0.8)
     assert measured is not None, "no settled cycle in the recorded segment"
     assert measured["amplitude"] == pytest.approx(predicted.amplitude, rel=0.02)
@@ -333,7 +333,7 @@ def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from friction_arm import bags
+    from friction_arm.bags import contract
     from friction_arm.nodes.common import DATA_QOS
 
     torques = []
@@ -344,7 +344,7 @@ def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
     ros.until(lambda: pub.get_subscription_count() > 0, 60.0, "the controller")
     ros.spin(0.5)
     for k in range(20):
-        pub.publish(bags.encode_joint_state(k * 1_000_000, 0.2))
+        pub.publish(contract.encode_joint_state(k * 1_000_000, 0.2))
         ros.spin(0.001)
     ros.until(lambda: len(torques) >= 20, 10.0, "20 torques")
     assert all(abs(u) > 0.1 for u in torques[:20])        # x1 = 0.2 rad: a real command
@@ -379,7 +379,7 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from friction_arm import bags
+    from friction_arm.bags import contract
     from friction_arm.nodes.common import DATA_QOS
 
     lost, late = 50, 120
@@ -390,7 +390,7 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
         return 1e-4 * (k + 1)
 
     def on_sample(data):
-        stamp, _, _, _, effort = bags.decode_joint_state(data)
+        stamp, _, _, _, effort = contract.decode_joint_state(data)
         k = round(stamp * SAMPLE_RATE * 1e-9)
         first = all(k != j for j, _ in seen)
         seen.append((k, effort[0]))
@@ -398,7 +398,7 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
             return                              # this answer is lost
         if k == late and first:
             time.sleep(1.5)                     # and this one comes late
-        pub.publish(bags.encode_float64(answer(k)))
+        pub.publish(contract.encode_float64(answer(k)))
 
     ros.node.create_subscription(JointState, "/arm/joint_states", on_sample, DATA_QOS, raw=True)
     plant = nodes.start("plant", "duration:=0.06", "wait_subscribers:=1")

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from friction_arm.model.spec import ModelSpec
 from friction_arm.model import ArmParams, ModelError
 from friction_arm.model.effects import Effects
 from friction_arm.sim.sampled import PlantStepper
@@ -16,7 +17,7 @@ DT = 2e-4
 
 
 def run(effects, u, steps, x0=(0.0, 0.0)):
-    s = PlantStepper(P, x0, effects=effects)
+    s = PlantStepper(ModelSpec(arm=P, effects=effects or Effects()), x0)
     return np.array([s.step(u, DT) for _ in range(steps)])
 
 
@@ -24,7 +25,7 @@ def test_no_effects_is_the_plain_plant():
     a = run(None, 0.8, 500)
     b = run(Effects(), 0.8, 500)
     assert np.array_equal(a, b)
-    assert Effects().active() == [] and not Effects().in_kernel
+    assert Effects().active() == [] and not Effects().active_of_kind("flow")
 
 
 def test_offset_adds_to_the_torque():
@@ -62,7 +63,7 @@ def test_negative_coulomb_level():
 @pytest.mark.parametrize("bad, message", [
     ({"torque_delay": -1}, "torque_delay"), ({"torque_delay": 1.5}, "integer"),
     ({"encoder_noise": -1e-5}, "encoder_noise"), ({"cogging_amplitude": 0.1}, "cogging_period"),
-    ({"gravity": float("nan")}, "finite"), ({"friction": 1}, "unknown plant effect")])
+    ({"gravity": float("nan")}, "finite"), ({"friction": 1}, "unknown effect")])
 def test_bad_effects(bad, message):
     with pytest.raises(ModelError, match=message):
         Effects.from_mapping(bad)

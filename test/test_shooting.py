@@ -9,6 +9,7 @@ from friction_arm.analysis.reference import TABLE3, reproduce_table3
 from friction_arm.analysis.shooting import (ShootingError, find_cycle, finite_difference_flow,
                                             search_guess)
 from friction_arm.cli import main
+from friction_arm.model.spec import ModelSpec
 from friction_arm.model import ArmParams, Gains, gains_from_poles, radius_gains
 from friction_arm.sim import integrator
 from friction_arm.sim.hybrid import flow, simulate
@@ -42,34 +43,34 @@ def test_table3_within_0p3_percent_and_stable(table):
 ])
 def test_monodromy_matches_finite_differences_only_with_saltation(gains, start, stick_phases,
                                                                  symmetric):
-    guess = None if start is None else search_guess(P, gains, [start])
-    cycle = find_cycle(P, gains, guess)
+    guess = None if start is None else search_guess(ModelSpec(gains=gains), [start])
+    cycle = find_cycle(ModelSpec(gains=gains), guess)
     assert cycle.stick_phases == stick_phases
     assert cycle.symmetric is symmetric
-    fd = finite_difference_flow(P, gains, cycle.state, cycle.period, 1e-12, step=1e-6).jacobian
+    fd = finite_difference_flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12, step=1e-6).jacobian
     scale = np.abs(fd).max()
-    with_jumps = flow(P, gains, cycle.state, cycle.period, 1e-12).jacobian
-    without = flow(P, gains, cycle.state, cycle.period, 1e-12,
+    with_jumps = flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12).jacobian
+    without = flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12,
                    variational=integrator.WITHOUT_SALTATION).jacobian
     assert np.abs(with_jumps - fd).max() / scale < 1e-6
     assert np.abs(without - fd).max() / scale > 0.1   # leaving the jumps out is wrong
 
 
 def test_stick_phase_contracts_one_direction():
-    cycle = find_cycle(P, radius_gains(4.0))
+    cycle = find_cycle(ModelSpec(gains=radius_gains(4.0)))
     assert abs(cycle.floquet_multipliers[-1]) < 1e-6
 
 
 def test_unstable_cycle_found_from_guess_and_left_by_simulation():
     gains = radius_gains(17.0)
-    stable = find_cycle(P, gains)                      # branch E
-    unstable = find_cycle(P, gains, (0.7 * stable.state, stable.period))   # branch F
+    stable = find_cycle(ModelSpec(gains=gains))                      # branch E
+    unstable = find_cycle(ModelSpec(gains=gains), (0.7 * stable.state, stable.period))   # branch F
     assert stable.stable and stable.symmetric and stable.stick_phases == 0
     assert not unstable.stable and unstable.symmetric
     assert unstable.amplitude < 0.8 * stable.amplitude
     assert max(abs(unstable.floquet_multipliers[1:])) > 1.5
     # a simulation started on it (to the shooting accuracy) leaves it within a few periods
-    traj = simulate(P, gains, unstable.state * (1 + 1e-7), 30 * unstable.period)
+    traj = simulate(ModelSpec(gains=gains), unstable.state * (1 + 1e-7), 30 * unstable.period)
     tail = traj.t > 20 * unstable.period
     peak = traj.xi[tail, 0].max()
     assert abs(peak - unstable.amplitude) > 0.1 * unstable.amplitude
@@ -77,23 +78,23 @@ def test_unstable_cycle_found_from_guess_and_left_by_simulation():
 
 def test_past_the_fold_there_is_no_cycle_to_find():
     with pytest.raises(ShootingError, match="settles at rest"):
-        find_cycle(P, radius_gains(19.0))
+        find_cycle(ModelSpec(gains=radius_gains(19.0)))
 
 
 def test_large_gains_hide_a_cycle_that_the_study_start_misses():
     """From the study's start the large gains settle; from a small push they cycle."""
     with pytest.raises(ShootingError):
-        search_guess(P, LARGE, [(3.1, 0.0, 3.0, 0.0)])
-    cycle = find_cycle(P, LARGE)
+        search_guess(ModelSpec(gains=LARGE), [(3.1, 0.0, 3.0, 0.0)])
+    cycle = find_cycle(ModelSpec(gains=LARGE))
     assert cycle.stable and cycle.symmetric
     assert cycle.amplitude == pytest.approx(0.0297, rel=0.01)
 
 
 def test_bad_guess_says_why():
     with pytest.raises(ShootingError):
-        find_cycle(P, ROW1, ([np.nan, 0, 0, 0], 1.0))
+        find_cycle(ModelSpec(gains=ROW1), ([np.nan, 0, 0, 0], 1.0))
     with pytest.raises(ShootingError, match="rest|diverged|singular"):
-        find_cycle(P, LARGE, ([1e-7, 0, 0, 0], 1.0))
+        find_cycle(ModelSpec(gains=LARGE), ([1e-7, 0, 0, 0], 1.0))
 
 
 def test_cycle_verb_json_and_plot(tmp_path):

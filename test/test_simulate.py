@@ -11,6 +11,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from friction_arm.analysis import response
 from friction_arm.analysis.equilibria import steady_state_bound
+from friction_arm.model.spec import ModelSpec
 from friction_arm.model import ArmParams, Gains, gains_from_poles, loop
 from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
 from friction_arm.sim.hybrid import concatenate, simulate
@@ -26,12 +27,12 @@ BAND_MODES = (STICK, BREAK_NEG, BREAK_POS)     # arm branches inside |x2| <= eta
 
 @pytest.fixture(scope="module")
 def row1():
-    return simulate(P, ROW1, XI0, 40.0, TOL)
+    return simulate(ModelSpec(gains=ROW1), XI0, 40.0, TOL)
 
 
 @pytest.fixture(scope="module")
 def large():
-    return simulate(P, LARGE, XI0, 20.0, TOL)
+    return simulate(ModelSpec(gains=LARGE), XI0, 20.0, TOL)
 
 
 def _benchmark():
@@ -64,17 +65,17 @@ def test_first_reference_row_by_simulation(row1):
 ])
 def test_last_two_reference_rows_coexist_with_the_equilibrium_set(observer, amplitude, period):
     gains = gains_from_poles((-7.0, 3.0), observer, P)
-    cycle = response.limit_cycle(simulate(P, gains, NEAR_CYCLE, 20.0, TOL))
+    cycle = response.limit_cycle(simulate(ModelSpec(gains=gains), NEAR_CYCLE, 20.0, TOL))
     assert cycle["amplitude"] == pytest.approx(amplitude, rel=5e-3)
     assert cycle["period"] == pytest.approx(period, rel=5e-3)
     # from the standard start the same gains come to rest on the equilibrium set
-    rest = simulate(P, gains, XI0, 20.0, TOL)
+    rest = simulate(ModelSpec(gains=gains), XI0, 20.0, TOL)
     assert response.limit_cycle(rest) is None
-    assert response.steady_state_error(rest) <= steady_state_bound(P, gains)
+    assert response.steady_state_error(rest) <= steady_state_bound(ModelSpec(gains=gains))
 
 
 def test_large_gains_settle_inside_the_bound(large):
-    bound = steady_state_bound(P, LARGE)
+    bound = steady_state_bound(ModelSpec(gains=LARGE))
     assert bound == pytest.approx(2.6e-6, rel=0.01)
     assert response.limit_cycle(large) is None
     error = response.steady_state_error(large)
@@ -86,13 +87,13 @@ def test_large_gains_settle_inside_the_bound(large):
 # ---- properties of the exact simulation --------------------------------------------------
 
 def test_events_lie_on_their_switching_surface(row1):
-    p = loop.loop_parameters(P, ROW1)
+    p = ModelSpec(gains=ROW1).kernel_parameters
     g = np.empty(loop.N_GUARDS)
     assert len(row1.events) > 100
     for t, k, before in zip(row1.events.t, row1.events.surface, row1.events.before):
         i = np.searchsorted(row1.t, t)
         assert row1.t[i] == t                       # event states are recorded
-        loop.guards(before, row1.xi[i], p, g)
+        loop.guards(before, row1.xi[i], p, g, True)
         assert abs(g[k]) <= TOL
 
 
@@ -102,14 +103,14 @@ def test_turning_points_are_zero_crossings_of_x2(row1):
 
 
 def test_odd_symmetry(row1):
-    mirror = simulate(P, ROW1, -XI0, 40.0, TOL)
+    mirror = simulate(ModelSpec(gains=ROW1), -XI0, 40.0, TOL)
     assert mirror.t.size == row1.t.size
     np.testing.assert_allclose(mirror.xi, -row1.xi, rtol=0, atol=1e-12)
     np.testing.assert_allclose(mirror.events.t, row1.events.t, rtol=0, atol=1e-12)
 
 
 def test_stick_phases_stay_in_the_band(row1):
-    p = loop.loop_parameters(P, ROW1)
+    p = ModelSpec(gains=ROW1).kernel_parameters
     modes = _modes_at(row1, loop.mode_at(XI0, p), row1.t)
     in_band = np.isin(modes // loop.N_BRANCHES, BAND_MODES)
     entering = np.isin(row1.events.after // loop.N_BRANCHES, BAND_MODES)
@@ -119,11 +120,11 @@ def test_stick_phases_stay_in_the_band(row1):
 
 def test_recorded_steps_satisfy_the_ode(row1):
     """Each recorded step, re-integrated in its mode by DOP853 at 1e-12, lands on the next one."""
-    p = loop.loop_parameters(P, ROW1)
+    p = ModelSpec(gains=ROW1).kernel_parameters
     out = np.empty(4)
 
     def field(t, y, mode):
-        loop.rhs(mode, y, p, out)
+        loop.rhs(mode, y, p, out, True)
         return out.copy()
 
     ends = set(row1.events.t.tolist())
@@ -141,7 +142,7 @@ def test_recorded_steps_satisfy_the_ode(row1):
 
 def test_agrees_with_restarted_solve_ivp():
     bench = _benchmark()
-    ours = simulate(P, ROW1, XI0, 6.0, TOL)
+    ours = simulate(ModelSpec(gains=ROW1), XI0, 6.0, TOL)
     ref = bench.baseline(P, ROW1, XI0, 6.0, TOL)
     assert ours.events.surface.tolist() == ref.event_surface.tolist()
     np.testing.assert_allclose(ours.events.t, ref.event_t, rtol=0, atol=1e-6)
@@ -151,7 +152,7 @@ def test_agrees_with_restarted_solve_ivp():
 def test_continuation_in_chunks_matches_one_run(row1):
     parts, state, mode = [], XI0, None
     for t0, t1 in zip(np.arange(0.0, 40.0, 5.0), np.arange(5.0, 40.1, 5.0)):
-        parts.append(simulate(P, ROW1, state, t1, TOL, t0=t0, mode=mode))
+        parts.append(simulate(ModelSpec(gains=ROW1), state, t1, TOL, t0=t0, mode=mode))
         state, mode = parts[-1].final_state, parts[-1].mode
     joined = concatenate(parts)
     assert np.all(np.diff(joined.t) > 0)
@@ -212,6 +213,6 @@ def test_hysteresis_ignores_steps_smaller_than_tol():
 
 def test_two_surfaces_crossed_at_one_instant_are_taken_in_turn():
     """With x = xhat, x2 and xhat2 leave the band at the same instant: no endless switching."""
-    traj = simulate(P, LARGE, [3.0, 0.0, 3.0, 0.0], 10.0)
+    traj = simulate(ModelSpec(gains=LARGE), [3.0, 0.0, 3.0, 0.0], 10.0)
     assert len(traj.events) < 50
-    assert abs(traj.final_state[0]) <= steady_state_bound(P, LARGE)
+    assert abs(traj.final_state[0]) <= steady_state_bound(ModelSpec(gains=LARGE))

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from friction_arm import bags
+from friction_arm.bags import contract
 from friction_arm.nodes import wire
 
-STORE = bags.typestore()
+STORE = contract.typestore()
 Header = STORE.types["std_msgs/msg/Header"]
 Time = STORE.types["builtin_interfaces/msg/Time"]
 JointState = STORE.types["sensor_msgs/msg/JointState"]

@@ -24,7 +24,8 @@ g(xhat2) sign(xhat2) with g the Stribeck curve, and further segments appear
 where the Stribeck dip pulls c back under Fs. Since |g| <= Fs,
 |c| >= |k| |xhat2| - Fs > Fs once |xhat2| > 2 Fs / |k|: the search range
 [0, 2 Fs/|k|] of xhat2 therefore contains the whole set (k = 0 would make
-the set unbounded and is rejected).
+it unbounded, but k = 0 is an observer pole at the origin, which ModelSpec
+refuses).
 
 Stability. Every point of the set is an equilibrium; with the arm stuck the
 observer is linear (u - fhat = ubar), dxhat/dt = (A - L C + B N) xhat + L x1,
@@ -52,6 +53,7 @@ from scipy.optimize import brentq
 
 from ..model import friction
 from ..model.params import ArmParams, Gains, ModelError
+from ..model.spec import ModelSpec
 
 GRID_POINTS = 4000          # sample points per smooth piece when bracketing roots
 ROOT_XTOL = 1e-15           # absolute xhat2 tolerance of brentq [rad/s]
@@ -127,13 +129,13 @@ def rest_line(params: ArmParams, gains: Gains) -> Line:
 def stick_condition(xhat2: float, line: Line, params: ArmParams) -> float:
     """c(xhat2) = u on the rest line [N m]; the arm sticks where |c| <= Fs."""
     ubar = line.k * xhat2
-    return ubar + friction.switch_friction(xhat2, ubar, params.as_array())
+    return ubar + friction.switch_friction(xhat2, ubar, params.as_array(), 0)
 
 
 def _branch_condition(mode: int, xhat2: float, line: Line, p: np.ndarray) -> float:
     """c(xhat2) with the compensation held in one smooth branch."""
     ubar = line.k * xhat2
-    return ubar + friction.branch(mode, xhat2, ubar, p)
+    return ubar + friction.branch(mode, xhat2, ubar, p, 0)
 
 
 def _smooth_pieces(line: Line, params: ArmParams, limit: float):
@@ -147,7 +149,7 @@ def _smooth_pieces(line: Line, params: ArmParams, limit: float):
     pieces = []
     for lo, hi in zip(cuts[:-1], cuts[1:]):
         mid = 0.5 * (lo + hi)
-        pieces.append((lo, hi, friction.mode_of(mid, line.k * mid, p)))
+        pieces.append((lo, hi, friction.mode_of(mid, line.k * mid, p, 0)))
     pieces.append((eta, limit, friction.SLIP_POS))
     return pieces
 
@@ -204,11 +206,24 @@ def _segment(lo: float, hi: float, line: Line, params: ArmParams) -> Segment:
                    "stable" if ends == ("attracting", "attracting") else "unstable")
 
 
-def equilibrium_set(params: ArmParams, gains: Gains) -> EquilibriumSet:
-    """The equilibrium set for the given arm and gains, split into segments."""
+def _nominal(spec: ModelSpec) -> tuple[ArmParams, Gains]:
+    """(arm, gains) of a loop the derivation above covers; ModelError naming what it does not."""
+    unsupported = spec.effects.active()
+    if unsupported:
+        raise ModelError(f"the equilibrium set is derived for the loop without effects; "
+                         f"{', '.join(unsupported)} on")
+    if spec.controller_model != spec.arm:
+        raise ModelError("the equilibrium set is derived for a controller designed with the "
+                         "arm's own parameters")
+    if spec.compensation != "switch":
+        raise ModelError("the equilibrium set is derived for the switch-law compensation")
+    return spec.arm, spec.gains
+
+
+def equilibrium_set(spec: ModelSpec) -> EquilibriumSet:
+    """The equilibrium set of the loop ``spec``, split into segments."""
+    params, gains = _nominal(spec)
     line = rest_line(params, gains)
-    if line.k == 0.0:
-        raise ModelError("J l2/l1 + D = 0: the arm sticks on the whole rest line (unbounded set)")
     limit = 2.0 * params.Fs / abs(line.k)
     positive = []
     for lo, hi, mode in _smooth_pieces(line, params, limit):
@@ -223,6 +238,6 @@ def equilibrium_set(params: ArmParams, gains: Gains) -> EquilibriumSet:
                           limit)
 
 
-def steady_state_bound(params: ArmParams, gains: Gains) -> float:
+def steady_state_bound(spec: ModelSpec) -> float:
     """max |x1| [rad] over the equilibrium segment around the origin."""
-    return equilibrium_set(params, gains).bound
+    return equilibrium_set(spec).bound

@@ -7,7 +7,7 @@ placements (amplitude = peak of x1 [rad], period [s]), all stable.
 from __future__ import annotations
 
 from ..model.gains import gains_from_poles
-from ..model.params import ArmParams
+from ..model.spec import ModelSpec
 from .shooting import find_cycle
 
 TABLE3 = (
@@ -26,8 +26,9 @@ def relative_error(value: float, reference: float) -> float:
     return abs(value - reference) / abs(reference)
 
 
-def reproduce_table3(params: ArmParams = ArmParams(), **shooting) -> list[dict]:
-    """Each reference row computed by shooting, with the study's numbers beside it.
+def reproduce_table3(model: ModelSpec = ModelSpec(), **shooting) -> list[dict]:
+    """Each reference row computed by shooting on ``model`` with the row's gains (poles
+    placed with its controller model), with the study's numbers beside it.
 
     Keys per row: controller_poles, observer_poles, amplitude, period, stable,
     floquet_multipliers ([re, im], the trivial one first), symmetric,
@@ -36,8 +37,9 @@ def reproduce_table3(params: ArmParams = ArmParams(), **shooting) -> list[dict]:
     """
     rows = []
     for ref in TABLE3:
-        gains = gains_from_poles(ref["controller_poles"], ref["observer_poles"], params)
-        cycle = find_cycle(params, gains, **shooting).as_dict()
+        gains = gains_from_poles(ref["controller_poles"], ref["observer_poles"],
+                                 model.controller_model)
+        cycle = find_cycle(model.with_gains(gains), **shooting).as_dict()
         rows.append({
             "controller_poles": list(ref["controller_poles"]),
             "observer_poles": list(ref["observer_poles"]),

@@ -1,6 +1,8 @@
 """Limit cycles by single shooting, with Floquet multipliers.
 
-A cycle is a solution (xi0, T) of phi_T(xi0) = xi0. Newton's method on
+A cycle of the loop ``spec`` (a :class:`~friction_arm.model.spec.ModelSpec`)
+is a solution (xi0, T) of phi_T(xi0) = xi0. Newton's method on the bordered
+system (:func:`bordered`, :func:`newton_step`)
 
     [ M - I     f(phi_T(xi0)) ] [dxi]   [ xi0 - phi_T(xi0) ]
     [ f(xi0)^T        0       ] [dT ] = [        0         ]
@@ -10,7 +12,10 @@ jumps at every switch (:func:`friction_arm.sim.hybrid.flow`). The last row is
 the phase condition: each correction is orthogonal to the flow, i.e. xi0 moves
 on the hyperplane through the current point normal to f. At convergence M is
 the monodromy matrix; its eigenvalues are the Floquet multipliers, one of
-which is the trivial 1 (eigenvector f(xi0)).
+which is the trivial 1 (eigenvector f(xi0)). Continuation adds a parameter
+to the unknowns: :func:`parameter_derivative` gives d phi_T / d lambda for a
+named parameter lambda of the spec, and :func:`bordered` builds the larger
+system from the same blocks.
 """
 
 from __future__ import annotations
@@ -20,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import friction, loop
-from ..model.params import ArmParams, Gains
+from ..model.spec import ModelSpec
 from ..sim import integrator
-from ..sim.hybrid import DEFAULT_TOL, Events, Flow, SimulationError, flow, simulate
+from ..sim.hybrid import (DEFAULT_TOL, Events, Flow, SimulationError, flow, loop_parameters,
+                          simulate)
 
 NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
 MAX_ITERATIONS = 40
@@ -38,6 +44,7 @@ GUESS_TOL = 1e-8         # loose enough to be quick, tight against the band eta 
 GUESS_TIME = 30.0        # s of simulated time per start, at most
 GUESS_CHUNK = 10.0       # s simulated between looks at the response
 SETTLED_SPREAD = 0.02    # successive maxima this close (share of the swing): settled
+PARAMETER_STEP = 1e-6    # relative step of the parameter finite differences
 
 
 class ShootingError(RuntimeError):
@@ -82,17 +89,76 @@ class Cycle:
         }
 
 
-def _field(p, mode, xi) -> np.ndarray:
-    out = np.empty(4)
-    loop.rhs(mode, xi, p, out)
+def loop_field(spec: ModelSpec, xi, mode: int | None = None) -> np.ndarray:
+    """The loop's vector field f(xi), shape (n,), in ``mode`` (default: the mode at xi)."""
+    p = loop_parameters(spec)
+    xi = np.asarray(xi, dtype=float)
+    out = np.empty(xi.size)
+    loop.rhs(loop.mode_at(xi, p) if mode is None else mode, xi, p, out, True)
     return out
+
+
+def bordered(matrix, columns=(), rows=(), corner=None) -> np.ndarray:
+    """The bordered matrix [[matrix, columns], [rows, corner]].
+
+    matrix (n, n); columns: k arrays (n,) appended as columns; rows: k arrays
+    (n + k,) or (n,) (then padded with zeros, or with ``corner`` (k, k))
+    appended as rows. Shooting borders M - I with f(phi_T) and the phase
+    condition; continuation adds d phi / d lambda and the arclength row.
+    """
+    n, k = len(matrix), len(columns)
+    out = np.zeros((n + k, n + k))
+    out[:n, :n] = matrix
+    for j, column in enumerate(columns):
+        out[:n, n + j] = column
+    for i, row in enumerate(rows):
+        out[n + i, :len(row)] = row
+    if corner is not None:
+        out[n:, n:] = corner
+    return out
+
+
+def newton_step(monodromy, f_end, f_start, residual) -> tuple[np.ndarray, float]:
+    """(dxi (n,), dT) of one shooting Newton step.
+
+    Solves [[M - I, f_end], [f_start^T, 0]] [dxi, dT] = [-residual, 0] with
+    M the Jacobian of the flow map (n, n), f_end = f(phi_T(xi)),
+    f_start = f(xi) and residual = phi_T(xi) - xi; ShootingError if singular.
+    """
+    n = len(residual)
+    system = bordered(monodromy - np.eye(n), [f_end], [f_start])
+    rhs = np.zeros(n + 1)
+    rhs[:n] = residual
+    try:
+        step = np.linalg.solve(system, -rhs)
+    except np.linalg.LinAlgError:
+        raise ShootingError("singular shooting matrix (the guess is not near an isolated "
+                            "cycle)") from None
+    return step[:n], float(step[n])
+
+
+def parameter_derivative(spec: ModelSpec, name: str, xi, T: float, tol: float = DEFAULT_TOL,
+                         mode: int | None = None, rel_step: float = PARAMETER_STEP):
+    """d phi_T(xi) / d lambda, shape (n,), for the named parameter lambda of ``spec``.
+
+    Central differences with the step rel_step times the parameter's scale
+    (:meth:`ModelSpec.parameter_scale`); valid while both perturbed flows cross
+    the same switching surfaces in the same order.
+    """
+    h = rel_step * spec.parameter_scale(name)
+    value = spec.value(name)
+    ends = []
+    for sign in (1.0, -1.0):
+        varied = spec.replace(**{name: value + sign * h})
+        ends.append(flow(varied, xi, T, tol, mode, variational=integrator.STATE_ONLY).xi)
+    return (ends[0] - ends[1]) / (2.0 * h)
 
 
 def _scaled(vector, xi) -> float:
     return float(np.linalg.norm(vector) / max(1.0, np.linalg.norm(xi)))
 
 
-def guess_from_simulation(params: ArmParams, gains: Gains, xi0=STUDY_START,
+def guess_from_simulation(spec: ModelSpec, xi0=STUDY_START,
                           t_end: float = GUESS_TIME, tol: float = GUESS_TOL):
     """(xi0, T) on an oscillation that a simulation settles on, or None if it comes to rest.
 
@@ -102,9 +168,9 @@ def guess_from_simulation(params: ArmParams, gains: Gains, xi0=STUDY_START,
     """
     t, xi, mode = 0.0, xi0, None
     while t < t_end:
-        part = simulate(params, gains, xi, min(t + GUESS_CHUNK, t_end), tol, t0=t, mode=mode)
+        part = simulate(spec, xi, min(t + GUESS_CHUNK, t_end), tol, t0=t, mode=mode)
         x1 = part.extrema_xi[:, 0]
-        if x1.size < 4 or np.ptp(x1[-4:]) < 1e3 * params.eta:
+        if x1.size < 4 or np.ptp(x1[-4:]) < 1e3 * spec.arm.eta:
             return None                      # at rest, or nearly
         maxima = np.flatnonzero(x1 > np.mean(x1[-4:]))
         if maxima.size >= 3 and np.ptp(x1[maxima[-3:]]) <= SETTLED_SPREAD * np.ptp(x1[-4:]):
@@ -114,10 +180,10 @@ def guess_from_simulation(params: ArmParams, gains: Gains, xi0=STUDY_START,
     return None
 
 
-def search_guess(params: ArmParams, gains: Gains, starts=SEARCH_STARTS):
+def search_guess(spec: ModelSpec, starts=SEARCH_STARTS):
     """The first oscillation that a simulation from one of ``starts`` settles on."""
     for xi0 in starts:
-        guess = guess_from_simulation(params, gains, xi0)
+        guess = guess_from_simulation(spec, xi0)
         if guess is not None:
             return guess
     raise ShootingError(f"every simulation from {len(starts)} starts settles at rest: "
@@ -133,30 +199,23 @@ def _smooth_point(traj, t_a: float, t_b: float) -> np.ndarray:
     return traj.xi[int(np.argmin(np.abs(traj.t - middle)))].copy()
 
 
-def _newton(params, gains, xi, T, tol, variational):
+def _newton(spec, xi, T, tol, variational):
     """Newton iterations on (xi, T); returns (xi, T, flow at the solution, iterations, residual)."""
-    p = loop.loop_parameters(params, gains)
+    p = loop_parameters(spec)
     residual = np.inf
     T_guess = T
     for iteration in range(1, MAX_ITERATIONS + 1):
         mode = loop.mode_at(xi, p)
-        f0 = _field(p, mode, xi)
+        f0 = loop_field(spec, xi, mode)
         if _scaled(f0, xi) < 1e3 * tol:
             raise ShootingError("Newton converged to a point of rest, not a cycle")
-        fl = _jacobian_flow(params, gains, xi, T, tol, mode, variational)
+        fl = _jacobian_flow(spec, xi, T, tol, mode, variational)
         r = fl.xi - xi
         residual = _scaled(r, xi)
         if residual < NEWTON_TOL:
             return xi, T, fl, iteration - 1, residual
-        system = np.zeros((5, 5))
-        system[:4, :4] = fl.jacobian - np.eye(4)
-        system[:4, 4] = _field(p, fl.mode, fl.xi)
-        system[4, :4] = f0
-        try:
-            step = np.linalg.solve(system, np.concatenate((-r, [0.0])))
-        except np.linalg.LinAlgError:
-            raise ShootingError("singular shooting matrix (the guess is not near an isolated cycle)") from None
-        xi, T = xi + step[:4], T + step[4]
+        dxi, dT = newton_step(fl.jacobian, loop_field(spec, fl.xi, fl.mode), f0, r)
+        xi, T = xi + dxi, T + dT
         if not (np.all(np.isfinite(xi)) and np.isfinite(T)) or T <= MIN_PERIOD_FRACTION * T_guess:
             raise ShootingError(f"Newton diverged (period {T:.4g} s from a guess of {T_guess:.4g} s) "
                                 f"after {iteration} iterations")
@@ -164,17 +223,17 @@ def _newton(params, gains, xi, T, tol, variational):
                         f"(residual {residual:.2e} > {NEWTON_TOL:.0e})")
 
 
-def _jacobian_flow(params, gains, xi, T, tol, mode, variational):
-    """flow() with the variational Jacobian, or ``variational(params, gains, xi, T, tol, mode)``."""
+def _jacobian_flow(spec, xi, T, tol, mode, variational):
+    """flow() with the variational Jacobian, or ``variational(spec, xi, T, tol, mode)``."""
     try:
         if variational is None:
-            return flow(params, gains, xi, T, tol, mode)
-        return variational(params, gains, xi, T, tol, mode)
+            return flow(spec, xi, T, tol, mode)
+        return variational(spec, xi, T, tol, mode)
     except SimulationError as err:
         raise ShootingError(f"the flow map failed: {err}") from None
 
 
-def finite_difference_flow(params: ArmParams, gains: Gains, xi, T: float,
+def finite_difference_flow(spec: ModelSpec, xi, T: float,
                            tol: float = DEFAULT_TOL, mode: int | None = None,
                            step: float = 1e-5) -> Flow:
     """:func:`flow` with the Jacobian from central differences of the flow map.
@@ -184,13 +243,13 @@ def finite_difference_flow(params: ArmParams, gains: Gains, xi, T: float,
     the baseline they are measured against. Valid while the perturbed
     trajectories cross the same switching surfaces in the same order.
     """
-    base = flow(params, gains, xi, T, tol, mode, variational=integrator.STATE_ONLY)
+    base = flow(spec, xi, T, tol, mode, variational=integrator.STATE_ONLY)
     columns = []
-    for j in range(4):
-        e = np.zeros(4)
+    for j in range(xi.size):
+        e = np.zeros(xi.size)
         e[j] = step * max(1.0, abs(xi[j]))
-        plus = flow(params, gains, xi + e, T, tol, variational=integrator.STATE_ONLY).xi
-        minus = flow(params, gains, xi - e, T, tol, variational=integrator.STATE_ONLY).xi
+        plus = flow(spec, xi + e, T, tol, variational=integrator.STATE_ONLY).xi
+        minus = flow(spec, xi - e, T, tol, variational=integrator.STATE_ONLY).xi
         columns.append((plus - minus) / (2 * e[j]))
     return Flow(base.xi, np.column_stack(columns), base.mode, base.events, base.extrema_t,
                 base.extrema_xi)
@@ -227,7 +286,7 @@ def _stick_phases(events: Events) -> int:
     return int(np.sum((arm_after == friction.STICK) & (arm_before != friction.STICK)))
 
 
-def find_cycle(params: ArmParams, gains: Gains, guess=None, tol: float = DEFAULT_TOL,
+def find_cycle(spec: ModelSpec, guess=None, tol: float = DEFAULT_TOL,
                variational=None) -> Cycle:
     """The limit cycle near ``guess`` = (xi0 (4,), T [s]), else near a simulated one.
 
@@ -237,13 +296,12 @@ def find_cycle(params: ArmParams, gains: Gains, guess=None, tol: float = DEFAULT
     :func:`finite_difference_flow`). Raises ShootingError when no cycle is found.
     """
     if guess is None:
-        guess = search_guess(params, gains)
+        guess = search_guess(spec)
     xi, T = np.asarray(guess[0], dtype=float), float(guess[1])
     if xi.shape != (4,) or not np.all(np.isfinite(xi)) or not (np.isfinite(T) and T > 0):
         raise ShootingError("a guess is four finite numbers X1 X2 XH1 XH2 and a positive period")
-    xi, T, fl, iterations, residual = _newton(params, gains, xi, T, tol, variational)
-    p = loop.loop_parameters(params, gains)
-    multipliers = floquet_multipliers(fl.jacobian, _field(p, loop.mode_at(xi, p), xi))
+    xi, T, fl, iterations, residual = _newton(spec, xi, T, tol, variational)
+    multipliers = floquet_multipliers(fl.jacobian, loop_field(spec, xi))
     # x1 peaks where x2 crosses zero (inside the band too), or at the start
     amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf)))
     return Cycle(

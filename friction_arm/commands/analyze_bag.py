@@ -1,12 +1,12 @@
 """``friction-arm analyze-bag DIR [--json FILE] [--plot FILE.png]``: a recorded experiment.
 
-Per gain segment (one per ``/arm/controller/config`` message, see
-:mod:`friction_arm.bags`): the limit cycle measured from the encoder samples
-(peak of x1 and period, :func:`friction_arm.analysis.response.limit_cycle` on
-the segment's settled tail) next to the shooting method's prediction for the
-segment's gains and model, their relative differences, and the steady-state
-error when the arm came to rest. ``--plot`` draws the recorded response
-(angle, estimate, torque) with the segments and predicted peaks marked.
+The analysis (:func:`friction_arm.analysis.bag_analysis.analyze`), per gain
+segment: the limit cycle measured from the encoder samples next to the
+shooting method's prediction for the segment's gains and model, their
+relative differences, and the steady-state error when the arm came to rest;
+printed as a table, ``--json`` writes it. ``--plot`` draws the recorded
+response (angle, estimate, torque) with the segments and predicted peaks
+marked.
 """
 
 from __future__ import annotations
@@ -17,86 +17,13 @@ from pathlib import Path
 from ..cli import CommandError, write_json
 
 
-def _cycle_prediction(settings) -> dict:
-    if settings.compensation != "switch":
-        return {"cycle": None, "reason": "shooting models the switch compensation only"}
-    from ..analysis.shooting import ShootingError, find_cycle
-
-    try:
-        cycle = find_cycle(settings.params, settings.gains)
-    except ShootingError as err:
-        return {"cycle": False, "reason": str(err)}
-    return {"cycle": True, **cycle.as_dict()}
-
-
-def analyze(path, tail: float | None = None, predict: bool = True) -> dict:
-    """The analysis of bag ``path`` as a JSON-ready dict (raises BagError).
-
-    ``tail``: fraction of each segment taken as settled; None: half of it, or
-    2.5 predicted periods if that is more.
-    """
-    from ..analysis.response import limit_cycle, steady_state_error
-    from ..bags import read_bag
-    from ..model.params import ModelError
-
-    data = read_bag(path)
-    resolution = _resolution(data.x1)
-    rows = []
-    for seg in data.segments():
-        row = {"segment": seg.index, "t_start": seg.t_start, "t_end": seg.t_end,
-               "samples": int(seg.t.size), "gains": seg.config.get("gains"),
-               "compensation": seg.config.get("compensation")}
-        try:
-            settings = seg.settings
-            row["controller_poles"] = list(settings.controller_poles)
-            row["observer_poles"] = list(settings.observer_poles)
-        except ModelError as err:
-            settings = None
-            row["config_error"] = str(err)
-        prediction = _cycle_prediction(settings) if predict and settings is not None else None
-        seg_tail = tail
-        if tail is None:           # auto: half the segment, but at least 2.5 predicted periods
-            seg_tail = 0.5
-            if prediction and prediction.get("cycle") and seg.duration > 0:
-                seg_tail = min(1.0, max(0.5, 2.5 * prediction["period"] / seg.duration))
-        row["tail"] = seg_tail
-        measured = sse = None
-        if seg.t.size >= 3:
-            measured = limit_cycle((seg.t, seg.x1), tail=seg_tail, tol=resolution)
-            sse = steady_state_error((seg.t, seg.x1), tail=seg_tail, tol=resolution)
-        row["measured"] = measured
-        row["steady_state_error"] = sse
-        settled = seg.x1[seg.t >= seg.t_end - seg_tail * seg.duration]
-        row["peak_abs_x1_tail"] = float(abs(settled).max()) if settled.size else None
-        if prediction is not None:
-            row["predicted"] = prediction
-            if measured and prediction.get("cycle"):
-                row["relative_error"] = {
-                    key: abs(measured[key] - prediction[key]) / abs(prediction[key])
-                    for key in ("amplitude", "period")}
-        rows.append(row)
-    return {"bag": str(path), "storage": data.storage, "complete": data.complete,
-            "note": data.note, "counts": data.counts, "duplicates": data.duplicates,
-            "encoder_resolution": resolution, "segments": rows}
-
-
-def _resolution(x1) -> float:
-    """The encoder quantum the samples show (3.84e-5 rad when it cannot be told)."""
-    import numpy as np
-
-    steps = np.abs(np.diff(np.unique(np.round(x1, 12))))
-    steps = steps[steps > 1e-12]
-    if steps.size == 0:
-        return 3.84e-5
-    q = float(steps.min())
-    return q if q > 1e-9 else 3.84e-5
-
-
 def _fmt(value, spec=".5g") -> str:
     return "-" if value is None else format(value, spec)
 
 
 def format_report(report: dict) -> str:
+    """The report (the dict of :meth:`~friction_arm.analysis.bag_analysis.BagAnalysis.as_dict`) as a
+    table, one row per segment."""
     lines = [f"bag {report['bag']} ({report['storage']}"
              f"{'' if report['complete'] else ', unfinished'}): " +
              ", ".join(f"{t} {n}" for t, n in report["counts"].items())]
@@ -124,11 +51,12 @@ def format_report(report: dict) -> str:
 
 
 def plot_bag(path, report: dict, out) -> Path:
-    """The recorded response of bag ``path`` with the report's segments (see plots.plot_recorded)."""
+    """The recorded response of bag ``path`` with the report's segments (plots.plot_recorded)."""
     from ..bags import read_bag
     from ..plots import plot_recorded
 
-    return plot_recorded(read_bag(path), report, out, title=f"recorded response: {Path(path).name}")
+    return plot_recorded(read_bag(path), report, out,
+                         title=f"recorded response: {Path(path).name}")
 
 
 def register(subparsers) -> None:
@@ -149,6 +77,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ..analysis.bag_analysis import analyze
     from ..bags import BagError
 
     if args.tail is not None and not (math.isfinite(args.tail) and 0 < args.tail <= 1):
@@ -158,7 +87,7 @@ def run(args) -> int:
         if target and not Path(target).absolute().parent.is_dir():
             raise CommandError(f"--{option} {target}: folder does not exist")
     try:
-        report = analyze(args.bag, tail=args.tail, predict=not args.no_shooting)
+        report = analyze(args.bag, tail=args.tail, predict=not args.no_shooting).as_dict()
         print(format_report(report))
         if args.json:
             write_json(args.json, report)

@@ -1,8 +1,6 @@
 """``friction-arm cycle``: one limit cycle by shooting, with its Floquet multipliers."""
 
-from ..cli import CommandError, add_gain_options, gains_from_args, write_json
-from ..model.gains import controller_poles, observer_poles
-from ..model.params import ArmParams
+from ..cli import CommandError, add_model_options, spec_from_args, write_json
 
 
 def register(subparsers) -> None:
@@ -10,7 +8,7 @@ def register(subparsers) -> None:
         "cycle", help="find a limit cycle by shooting and judge its stability",
         description="Solve phi_T(xi) = xi by Newton shooting with the saltation-aware monodromy "
                     "matrix; report period, peak of x1, Floquet multipliers and stability.")
-    add_gain_options(parser)
+    add_model_options(parser)
     parser.add_argument("--guess", nargs=5, type=float, metavar=("X1", "X2", "XH1", "XH2", "T"),
                         help="a point near the cycle and its period (default: from simulations)")
     parser.add_argument("--tol", type=float, default=1e-9, help="integration tolerance (1e-9)")
@@ -23,20 +21,20 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..analysis.shooting import ShootingError, find_cycle
 
-    params = ArmParams()
-    gains = gains_from_args(args, params)
+    spec = spec_from_args(args)
     guess = None if args.guess is None else (args.guess[:4], args.guess[4])
     try:
-        cycle = find_cycle(params, gains, guess, tol=args.tol)
+        cycle = find_cycle(spec, guess, tol=args.tol)
     except ShootingError as err:
         raise CommandError(f"no limit cycle found: {err}") from None
     result = cycle.as_dict()
-    result["gains"] = {"N": list(gains.N), "L": list(gains.L)}
-    result["controller_poles"] = list(controller_poles(gains.N, params))
-    result["observer_poles"] = list(observer_poles(gains.L, params))
+    result["gains"] = {"N": list(spec.gains.N), "L": list(spec.gains.L)}
+    result["controller_poles"] = list(spec.controller_poles)
+    result["observer_poles"] = list(spec.observer_poles)
+    result["model"] = spec.as_mapping()
     if args.plot:
         from ..plots import plot_cycle
-        plot_cycle(params, gains, cycle, args.plot)
+        plot_cycle(spec, cycle, args.plot)
     if args.json:
         write_json(args.json, result)
     mus = ", ".join(f"{abs(m):.4g}" for m in cycle.floquet_multipliers[1:])

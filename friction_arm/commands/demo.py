@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..cli import CommandError, write_json
-from ..model.params import LARGE_GAINS, ROW1_GAINS, ArmParams
+from ..model.params import LARGE_GAINS, ROW1_GAINS
+from ..model.spec import ModelSpec
 from .simulate import check_time_and_tol
 
 XI0 = (3.1, 0.0, 3.0, 0.0)
@@ -27,7 +28,7 @@ T_END = 40.0
 class Context:
     out: Path
     tol: float
-    params: ArmParams = ArmParams()
+    model: ModelSpec = ModelSpec()        # the study's arm; each section sets its gains
 
 
 @dataclass
@@ -52,10 +53,11 @@ def limit_cycle_section(ctx: Context) -> Section:
     from ..sim.hybrid import simulate
 
     title = "(a) row 1 gains N=[-0.26,-0.06], L=[2.3077,1.4793]"
-    traj = simulate(ctx.params, ROW1_GAINS, XI0, T_END, ctx.tol)
+    spec = ctx.model.with_gains(ROW1_GAINS)
+    traj = simulate(spec, XI0, T_END, ctx.tol)
     cycle = limit_cycle(traj)
-    figure = plot_response(traj, ctx.out / "a-limit-cycle.png", title=title, params=ctx.params,
-                           gains=ROW1_GAINS, cycle=cycle)
+    figure = plot_response(traj, ctx.out / "a-limit-cycle.png", title=title, spec=spec,
+                           cycle=cycle)
     rows = [_row("peak x1", cycle and cycle["amplitude"], TABLE3[0]["amplitude"], "rad"),
             _row("period", cycle and cycle["period"], TABLE3[0]["period"], "s")]
     return Section(title, rows, [figure], [{"traj": traj, "title": title, "cycle": cycle}])
@@ -69,13 +71,14 @@ def large_gains_section(ctx: Context) -> Section:
     from ..sim.hybrid import simulate
 
     title = "(b) large gains N=[-3.016,-0.449], L=[21.2677,101.8901]"
-    traj = simulate(ctx.params, LARGE_GAINS, XI0, T_END, ctx.tol)
+    spec = ctx.model.with_gains(LARGE_GAINS)
+    traj = simulate(spec, XI0, T_END, ctx.tol)
     cycle = limit_cycle(traj)
     error = steady_state_error(traj)
-    eqset = equilibrium_set(ctx.params, LARGE_GAINS)
-    figures = [plot_response(traj, ctx.out / "b-large-gains.png", title=title, params=ctx.params,
-                             gains=LARGE_GAINS, cycle=cycle),
-               plot_equilibria(eqset, ctx.params, ctx.out / "b-equilibria.png",
+    eqset = equilibrium_set(spec)
+    figures = [plot_response(traj, ctx.out / "b-large-gains.png", title=title, spec=spec,
+                             cycle=cycle),
+               plot_equilibria(eqset, spec.arm, ctx.out / "b-equilibria.png",
                                title="equilibrium set for the large gains")]
     rows = [_row("limit cycle", "none" if cycle is None else "found", "none"),
             _row("steady-state error", error, 1.57e-6, "rad"),
@@ -96,17 +99,17 @@ def table3_section(ctx: Context) -> Section:
 
     title = "(c) Table 3 by shooting (monodromy with saltation matrices)"
     rows = []
-    for k, row in enumerate(reproduce_table3(ctx.params, tol=ctx.tol), start=1):
+    for k, row in enumerate(reproduce_table3(ctx.model, tol=ctx.tol), start=1):
         poles = (f"{row['controller_poles'][0]:g}+-{row['controller_poles'][1]:g}i / "
                  f"{row['observer_poles'][0]:g}+-{row['observer_poles'][1]:g}i")
         mu = max(abs(complex(*m)) for m in row["floquet_multipliers"][1:])
         rows += [_row(f"{k}: peak x1 ({poles})", row["amplitude"], row["reference"]["amplitude"], "rad"),
                  _row(f"{k}: period", row["period"], row["reference"]["period"], "s"),
                  _row(f"{k}: stable (max |mu| {mu:.3f})", "yes" if row["stable"] else "no", "yes")]
-    first = gains_from_poles(TABLE3[0]["controller_poles"], TABLE3[0]["observer_poles"],
-                             ctx.params)
-    figure = plot_cycle(ctx.params, first, find_cycle(ctx.params, first, tol=ctx.tol),
-                        ctx.out / "c-cycle-row1.png", title="Table 3, row 1: the cycle by shooting")
+    first = ctx.model.with_gains(gains_from_poles(
+        TABLE3[0]["controller_poles"], TABLE3[0]["observer_poles"], ctx.model.controller_model))
+    figure = plot_cycle(first, find_cycle(first, tol=ctx.tol), ctx.out / "c-cycle-row1.png",
+                        title="Table 3, row 1: the cycle by shooting")
     return Section(title, rows, [figure])
 
 
@@ -116,9 +119,10 @@ def hidden_cycle_section(ctx: Context) -> Section:
     from ..plots import plot_cycle
 
     title = "(d) large gains from x(0) = [0.05, 0], xhat(0) = [0, 0]: a coexisting cycle"
-    cycle = find_cycle(ctx.params, LARGE_GAINS, tol=ctx.tol)
+    spec = ctx.model.with_gains(LARGE_GAINS)
+    cycle = find_cycle(spec, tol=ctx.tol)
     mu = max(abs(m) for m in cycle.floquet_multipliers[1:])
-    figure = plot_cycle(ctx.params, LARGE_GAINS, cycle, ctx.out / "d-hidden-cycle.png",
+    figure = plot_cycle(spec, cycle, ctx.out / "d-hidden-cycle.png",
                         title="large gains: a stable cycle the study's start does not reach")
     rows = [_row("peak x1", cycle.amplitude, None, "rad"),
             _row("period", cycle.period, None, "s"),
@@ -130,8 +134,10 @@ def experiment_section(ctx: Context) -> Section:
     """(e) The loop as ROS 2 nodes: row 1 on its cycle, large gains at 7 s, one bag analysed."""
     import shutil
 
-    from .analyze_bag import analyze, plot_bag
-    from .experiment import load_config, run_experiment, shipped_config
+    from ..analysis.bag_analysis import analyze
+    from ..experiment.config import load_config, shipped_config
+    from ..experiment.runner import run_experiment
+    from .analyze_bag import plot_bag
 
     title = ("(e) ROS 2 nodes in lockstep at 5 kHz (config small_to_large.yaml): row 1, then "
              "gains past the fold set at 7 s through the parameter service")
@@ -139,7 +145,7 @@ def experiment_section(ctx: Context) -> Section:
     if bag.exists():
         shutil.rmtree(bag)          # the demo's own bag from an earlier run
     run_experiment(load_config(shipped_config("small_to_large.yaml")), bag, quiet=True)
-    report = analyze(bag)
+    report = analyze(bag).as_dict()
     figure = plot_bag(bag, report, ctx.out / "e-experiment.png")
     rows = []
     for seg in report["segments"]:
@@ -214,7 +220,7 @@ def run(args) -> int:
     from ..plots import plot_side_by_side
 
     ctx = Context(Path(args.out), args.tol)
-    check_time_and_tol(T_END, args.tol, ctx.params)
+    check_time_and_tol(T_END, args.tol, ctx.model.arm)
     _output_folder(ctx.out)
     start = time.perf_counter()
     sections = []

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from ..cli import add_gain_options, gains_from_args, write_json
-from ..model.gains import controller_poles, observer_poles
-from ..model.params import ArmParams
+from ..cli import add_model_options, spec_from_args, write_json
 from .simulate import check_distinct, check_output_path
 
 
@@ -14,7 +12,7 @@ def register(subparsers) -> None:
         description="Rest states of the loop (x2 = 0, arm stuck): a line parametrised by the "
                     "estimated velocity xhat2, cut to the segments where |u| <= Fs; the segment "
                     "around the origin bounds the steady-state error.")
-    add_gain_options(parser)
+    add_model_options(parser)
     parser.add_argument("--json", metavar="FILE", help="write the segments and the bound as JSON")
     parser.add_argument("--plot", metavar="FILE.png", help="plot the stick condition and segments")
     parser.set_defaults(func=run)
@@ -38,23 +36,23 @@ def describe(eqset) -> str:
 def run(args) -> int:
     from ..analysis.equilibria import equilibrium_set
 
-    params = ArmParams()
-    gains = gains_from_args(args, params)
+    spec = spec_from_args(args)
+    gains = spec.gains
     json_path = check_output_path(args.json)
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
 
-    eqset = equilibrium_set(params, gains)
+    eqset = equilibrium_set(spec)
     print(describe(eqset))
     if plot_path is not None:
         from ..plots import plot_equilibria
-        plot_equilibria(eqset, params, plot_path, title=f"equilibrium set, N = {list(gains.N)}, "
+        plot_equilibria(eqset, spec.arm, plot_path, title=f"equilibrium set, N = {list(gains.N)}, "
                                                         f"L = {list(gains.L)}")
         print(f"wrote {plot_path}")
     if json_path is not None:
         write_json(json_path, {"gains": {"N": list(gains.N), "L": list(gains.L)},
-                               "controller_poles": list(controller_poles(gains.N, params)),
-                               "observer_poles": list(observer_poles(gains.L, params)),
+                               "controller_poles": list(spec.controller_poles),
+                               "observer_poles": list(spec.observer_poles),
                                **eqset.as_dict()})
         print(f"wrote {json_path}")
     return 0

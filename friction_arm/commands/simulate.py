@@ -14,9 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import CommandError, add_gain_options, gains_from_args, write_json
+from ..cli import CommandError, add_model_options, spec_from_args, write_json
 from ..model import loop
-from ..model.gains import controller_poles, observer_poles
 from ..model.params import ArmParams
 
 CHUNK = 1.0     # simulated seconds per progress update
@@ -28,7 +27,7 @@ def register(subparsers) -> None:
         description="Event-driven simulation of arm, friction compensation and observer from "
                     "x(0), xhat(0); reports the final state, the switching events, the settled "
                     "limit cycle (peak of x1 and period) or the steady-state error.")
-    add_gain_options(parser)
+    add_model_options(parser)
     parser.add_argument("--x0", nargs=2, type=float, default=[3.1, 0.0], metavar=("X1", "X2"),
                         help="initial arm angle [rad] and velocity [rad/s] (3.1 0)")
     parser.add_argument("--xhat0", nargs=2, type=float, default=[3.0, 0.0],
@@ -90,7 +89,7 @@ def check_time_and_tol(t_end: float, tol: float, params: ArmParams) -> None:
 
 # ---- the verb ----------------------------------------------------------------
 
-def simulate_with_progress(params, gains, xi0, t_end: float, tol: float,
+def simulate_with_progress(spec, xi0, t_end: float, tol: float,
                            progress: bool = True):
     """hybrid.simulate over [0, t_end] in CHUNK pieces, with a tqdm bar on stderr.
 
@@ -109,7 +108,7 @@ def simulate_with_progress(params, gains, xi0, t_end: float, tol: float,
                          "[{elapsed}<{remaining}]") as bar:
         while t < t_end:
             t_next = min(t + CHUNK, t_end)
-            part = simulate(params, gains, state, t_next, tol, t0=t, mode=mode)
+            part = simulate(spec, state, t_next, tol, t0=t, mode=mode)
             parts.append(part)
             state, mode = part.final_state, part.mode
             bar.update(t_next - t)
@@ -117,15 +116,16 @@ def simulate_with_progress(params, gains, xi0, t_end: float, tol: float,
     return concatenate(parts)
 
 
-def summarise(params, gains, xi0, t_end, tol, traj, wall_time=None) -> dict:
+def summarise(spec, xi0, t_end, tol, traj, wall_time=None) -> dict:
     """The JSON summary of one simulation (measurements from analysis.response)."""
     from ..analysis.response import limit_cycle, steady_state_error
 
     return {
-        "gains": {"N": list(gains.N), "L": list(gains.L)},
-        "controller_poles": list(controller_poles(gains.N, params)),
-        "observer_poles": list(observer_poles(gains.L, params)),
-        "params": params.as_dict(),
+        "gains": {"N": list(spec.gains.N), "L": list(spec.gains.L)},
+        "controller_poles": list(spec.controller_poles),
+        "observer_poles": list(spec.observer_poles),
+        "params": spec.arm.as_dict(),
+        "model": spec.as_mapping(),
         "initial_state": xi0.tolist(),
         "t_end": t_end,
         "tol": tol,
@@ -160,24 +160,22 @@ def describe(summary: dict) -> str:
 
 
 def run(args) -> int:
-    params = ArmParams()
-    gains = gains_from_args(args, params)
+    spec = spec_from_args(args)
     xi0 = check_initial_state(args.x0, args.xhat0)
-    check_time_and_tol(args.t_end, args.tol, params)
+    check_time_and_tol(args.t_end, args.tol, spec.arm)
     json_path = check_output_path(args.json)
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
 
     start = time.perf_counter()
-    traj = simulate_with_progress(params, gains, xi0, args.t_end, args.tol,
+    traj = simulate_with_progress(spec, xi0, args.t_end, args.tol,
                                   progress=not args.no_progress)
-    summary = summarise(params, gains, xi0, args.t_end, args.tol, traj,
-                        time.perf_counter() - start)
+    summary = summarise(spec, xi0, args.t_end, args.tol, traj, time.perf_counter() - start)
     print(describe(summary))
     if plot_path is not None:
         from ..plots import plot_response
         c, o = summary["controller_poles"], summary["observer_poles"]
-        plot_response(traj, plot_path, params=params, gains=gains, cycle=summary["limit_cycle"],
+        plot_response(traj, plot_path, spec=spec, cycle=summary["limit_cycle"],
                       title=f"controller poles {c[0]:.4g} +- {abs(c[1]):.4g}i, observer poles "
                             f"{o[0]:.4g} +- {abs(o[1]):.4g}i")
         print(f"wrote {plot_path}")

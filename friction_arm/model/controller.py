@@ -35,8 +35,8 @@ from scipy.linalg import expm
 from . import friction
 from .gains import check_stable, controller_gain, controller_poles, observer_gain, observer_poles
 from .params import ROW1_GAINS, ArmParams, Gains, ModelError
+from .spec import COMPENSATION_LAWS, ModelSpec
 
-COMPENSATION_LAWS = ("switch", "none")
 DEFAULT_SAMPLE_RATE = 5000.0
 # Keys accepted by ControllerSettings.updated (the controller node's runtime parameters).
 GAIN_KEYS = ("controller_poles", "observer_poles", "N", "L")
@@ -93,6 +93,12 @@ class ControllerSettings:
     @property
     def controller_poles(self) -> tuple[float, float]:
         return controller_poles(self.gains.N, self.params)
+
+    @property
+    def spec(self) -> ModelSpec:
+        """The continuous-time loop of these settings with an arm that is the controller's own
+        model, as a ModelSpec (the torque limit and the sampling are not part of it)."""
+        return ModelSpec(arm=self.params, gains=self.gains, compensation=self.compensation)
 
     @property
     def observer_poles(self) -> tuple[float, float]:
@@ -211,7 +217,7 @@ class DiscreteController:
     def torque(self) -> tuple[float, float]:
         """(u, fhat) for the current estimate, u clipped to the torque limit."""
         ubar = self._n1 * self.xhat1 + self._n2 * self.xhat2
-        fhat = float(friction.switch_friction(self.xhat2, ubar, self._p)) if self._compensate else 0.0
+        fhat = float(friction.switch_friction(self.xhat2, ubar, self._p, 0)) if self._compensate else 0.0
         u = ubar + fhat
         if u > self._limit:
             u = self._limit

@@ -1,13 +1,13 @@
-"""Physical effects of the true arm beyond the model: all off by default.
+"""Physical effects of the true arm beyond the switch model: the one place they live.
 
-The plant node can add them to the arm it simulates, so that a bag shows the
-kind of mismatch between rig and model that the gap workflow has to find.
-How each one enters:
+Each effect is one field of :class:`Effects` (off at its default) and, if it
+acts inside a sample, its slot in the kernels' parameter vector and its term
+in the kernel functions below. Everything that integrates the arm uses these
+functions: the plant node's exact sampled arm, the closed-loop simulator and
+the shooting method. How each one enters:
 
 - ``torque_offset`` [N m]: added to every commanded torque (an amplifier
   offset, or a constant load). The arm sees u + offset.
-- ``torque_delay`` [samples]: the actuator applies the command of that many
-  samples ago (transport delay).
 - ``gravity`` [N m]: an unbalanced arm, torque -gravity * sin(x1) (x1 = 0
   hanging down).
 - ``cogging_amplitude`` [N m], ``cogging_period`` [rad]: the motor's cogging,
@@ -15,38 +15,57 @@ How each one enters:
 - ``coulomb_negative`` [N m]: asymmetric friction; the Coulomb level for
   negative velocity is Fc + coulomb_negative (the Stribeck curve keeps its
   static level Fs and its shape).
+- ``torque_delay`` [samples]: the actuator applies the command of that many
+  samples ago (transport delay).
 - ``encoder_noise`` [rad]: white Gaussian noise (standard deviation) on the
   measured angle before quantisation, drawn from a generator seeded with
   ``seed`` so that runs repeat.
 
-Offset, delay and noise act at the sample level (the plant node applies
-them). Gravity, cogging and the asymmetry act inside a sample and so are part
-of the exact hybrid integration: they are extra entries of the plant kernel's
-parameter array (:func:`kernel_entries`, read by :mod:`friction_arm.model.plant`),
-all zero when off, which leaves the kernel's results unchanged. Encoder
+The first four act in the flow (kind ``"flow"``): they are part of the exact
+hybrid integration, in the plant and in the closed loop alike. Delay and
+noise act on the sampled loop only (kind ``"sample"``): the plant node
+applies them, and the continuous-time loop cannot represent them. Encoder
 quantisation is not an effect: the plant node's ``encoder_resolution`` does it.
+
+Kernel functions read ``p``, the vector of :mod:`friction_arm.model.layout`;
+with every slot zero they return exactly zero, so results without effects
+are bit for bit those of the switch model alone.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
+from numba import njit
 
+from . import friction
+from .layout import ARM, EFFECT_SLOTS, EFFECTS
 from .params import ArmParams, ModelError, from_mapping
+
+# slots of the effects that act in the flow
+OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG = range(EFFECTS, EFFECTS + 5)
+assert FC_NEG < EFFECTS + EFFECT_SLOTS
+
+
+def _effect(default, kind: str, unit: str, what: str):
+    return field(default=default, metadata={"kind": kind, "unit": unit, "what": what})
 
 
 @dataclass(frozen=True)
 class Effects:
-    torque_offset: float = 0.0
-    torque_delay: int = 0
-    gravity: float = 0.0
-    cogging_amplitude: float = 0.0
-    cogging_period: float = 0.0
-    coulomb_negative: float = 0.0
-    encoder_noise: float = 0.0
-    seed: int = 0
+    """The physical effects of the true arm (see the module docstring); all off by default."""
+
+    torque_offset: float = _effect(0.0, "flow", "N m", "constant torque added to the command")
+    torque_delay: int = _effect(0, "sample", "samples", "samples between command and actuator")
+    gravity: float = _effect(0.0, "flow", "N m", "unbalance torque -gravity sin(x1)")
+    cogging_amplitude: float = _effect(0.0, "flow", "N m", "cogging torque amplitude")
+    cogging_period: float = _effect(0.0, "flow", "rad", "angle of one cogging period")
+    coulomb_negative: float = _effect(0.0, "flow", "N m",
+                                      "extra Coulomb level for negative velocity")
+    encoder_noise: float = _effect(0.0, "sample", "rad", "standard deviation of encoder noise")
+    seed: int = _effect(0, "sample", "", "seed of the encoder noise")
 
     def __post_init__(self):
         for f in fields(self):
@@ -76,7 +95,7 @@ class Effects:
     @classmethod
     def from_mapping(cls, mapping) -> "Effects":
         """From a dict such as the ``effects`` block of a config; unknown keys fail."""
-        return from_mapping(cls, mapping, "effects", "plant effect(s)")
+        return from_mapping(cls, mapping, "effects", "effect(s)")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -87,6 +106,11 @@ class Effects:
         return [f.name for f in fields(self)
                 if f.name != "seed" and getattr(self, f.name) != getattr(off, f.name)]
 
+    def active_of_kind(self, kind: str) -> list[str]:
+        """Names of the effects that are on and act in the ``"flow"`` or per ``"sample"``."""
+        kinds = {f.name: f.metadata["kind"] for f in fields(self)}
+        return [name for name in self.active() if kinds[name] == kind]
+
     def check(self, params: ArmParams) -> None:
         """Raise ModelError if the effects do not fit the arm ``params``."""
         fc = params.Fc + self.coulomb_negative
@@ -95,14 +119,55 @@ class Effects:
                              f"Coulomb level {fc:g}; it must lie in (0, Fs = {params.Fs:g}]")
 
     def kernel_entries(self) -> np.ndarray:
-        """[gravity, cogging amplitude, cogging wavenumber 2 pi/period, coulomb_negative]."""
+        """The effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
         k = 2.0 * math.pi / self.cogging_period if self.cogging_period > 0 else 0.0
-        return np.array([self.gravity, self.cogging_amplitude, k, self.coulomb_negative])
-
-    @property
-    def in_kernel(self) -> bool:
-        """Whether any effect acts inside a sample (needs the extended plant kernel)."""
-        return bool(np.any(self.kernel_entries()[[0, 1, 3]] != 0))
+        out = np.zeros(EFFECT_SLOTS)
+        out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG]) - EFFECTS] = (
+            self.torque_offset, self.gravity, self.cogging_amplitude, k, self.coulomb_negative)
+        return out
 
 
 NO_EFFECTS = Effects()
+
+
+@njit(cache=True, inline="always")
+def torque(x1, u, p):
+    """w [N m]: the command u plus the torques of the effects at angle x1 [rad]."""
+    w = u
+    if p[OFFSET] != 0.0:
+        w += p[OFFSET]
+    if p[GRAVITY] != 0.0:
+        w -= p[GRAVITY] * math.sin(x1)
+    if p[COG_AMP] != 0.0:
+        w += p[COG_AMP] * math.sin(p[COG_K] * x1)
+    return w
+
+
+@njit(cache=True, inline="always")
+def torque_slope(x1, p):
+    """dw/dx1 [N m/rad] of :func:`torque`."""
+    return -p[GRAVITY] * math.cos(x1) + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x1)
+
+
+@njit(cache=True, inline="always")
+def moves_with_angle(p) -> bool:
+    """Whether any effect torque depends on the angle."""
+    return p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0
+
+
+@njit(cache=True, inline="always")
+def friction_change(mode, x2, p):
+    """(extra friction [N m], its slope d/dx2) of the arm in friction branch ``mode``.
+
+    The asymmetric Coulomb level: Fc + coulomb_negative for negative velocity.
+    """
+    if mode != friction.SLIP_NEG or p[FC_NEG] == 0.0:
+        return 0.0, 0.0
+    e = math.exp(-(x2 / p[ARM + friction.VS]) ** 2)
+    return -p[FC_NEG] * (1.0 - e), -p[FC_NEG] * 2.0 * x2 / p[ARM + friction.VS] ** 2 * e
+
+
+@njit(cache=True, inline="always")
+def changes_friction(p) -> bool:
+    """Whether any effect changes the arm's friction law."""
+    return p[FC_NEG] != 0.0

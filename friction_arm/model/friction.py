@@ -3,8 +3,10 @@
 The same law serves the arm and the compensation: the arm's friction is
 ``switch_friction(x2, u)``, the controller's estimate ``switch_friction(xhat2, ubar)``
 (the switch model with ubar in the role of u). All functions are compiled scalar
-kernels that plain Python may call too. ``p`` is ``ArmParams.as_array()``:
-[J, D, Fc, Fs, vs, eta].
+kernels that plain Python may call too. ``p`` is a kernel parameter vector
+and ``b`` the start of the block [J, D, Fc, Fs, vs, eta] the law reads in it
+(:mod:`friction_arm.model.layout`: ``ARM`` for the true arm, ``DESIGN`` for
+the controller's model; ``ArmParams.as_array()`` with b = 0 on its own).
 
 The law has five smooth branches, the *modes* of one friction element:
 
@@ -23,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-J, D, FC, FS, VS, ETA = range(6)
+J, D, FC, FS, VS, ETA = range(6)      # offsets inside a parameter block
 SLIP_NEG, STICK, SLIP_POS, BREAK_NEG, BREAK_POS = range(5)
 N_MODES = 5
 N_GUARDS = 4
@@ -40,70 +42,71 @@ REQUIRED_SIGN = np.array([
 
 
 @njit(cache=True, inline="always")
-def stribeck(v, p):
+def stribeck(v, p, b):
     """g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s]."""
-    return p[FC] + (p[FS] - p[FC]) * math.exp(-(v / p[VS]) ** 2)
+    return p[b + FC] + (p[b + FS] - p[b + FC]) * math.exp(-(v / p[b + VS]) ** 2)
 
 
 @njit(cache=True, inline="always")
-def stribeck_slope(v, p):
+def stribeck_slope(v, p, b):
     """dg/dv [N m s/rad]."""
-    return -2.0 * v / p[VS] ** 2 * (p[FS] - p[FC]) * math.exp(-(v / p[VS]) ** 2)
+    return (-2.0 * v / p[b + VS] ** 2 * (p[b + FS] - p[b + FC])
+            * math.exp(-(v / p[b + VS]) ** 2))
 
 
 @njit(cache=True)
-def mode_of(v, w, p):
+def mode_of(v, w, p, b):
     """The branch of the law at velocity v and input torque w (boundaries count as inside the band)."""
-    if v > p[ETA]:
+    if v > p[b + ETA]:
         return SLIP_POS
-    if v < -p[ETA]:
+    if v < -p[b + ETA]:
         return SLIP_NEG
-    if w > p[FS]:
+    if w > p[b + FS]:
         return BREAK_POS
-    if w < -p[FS]:
+    if w < -p[b + FS]:
         return BREAK_NEG
     return STICK
 
 
 @njit(cache=True, inline="always")
-def branch(mode, v, w, p):
+def branch(mode, v, w, p, b):
     """Friction torque [N m] of one branch, extended smoothly beyond its region."""
     if mode == SLIP_POS:
-        return stribeck(v, p)
+        return stribeck(v, p, b)
     if mode == SLIP_NEG:
-        return -stribeck(v, p)
+        return -stribeck(v, p, b)
     if mode == STICK:
         return w
     if mode == BREAK_POS:
-        return p[FS]
-    return -p[FS]
+        return p[b + FS]
+    return -p[b + FS]
 
 
 @njit(cache=True, inline="always")
-def branch_slopes(mode, v, p):
+def branch_slopes(mode, v, p, b):
     """(df/dv, df/dw) of one branch."""
     if mode == SLIP_POS:
-        return stribeck_slope(v, p), 0.0
+        return stribeck_slope(v, p, b), 0.0
     if mode == SLIP_NEG:
-        return -stribeck_slope(v, p), 0.0
+        return -stribeck_slope(v, p, b), 0.0
     if mode == STICK:
         return 0.0, 1.0
     return 0.0, 0.0
 
 
 @njit(cache=True)
-def switch_friction(v, w, p):
+def switch_friction(v, w, p, b):
     """The switch model f(v, w) [N m]: the branch that the state selects."""
-    return branch(mode_of(v, w, p), v, w, p)
+    return branch(mode_of(v, w, p, b), v, w, p, b)
 
 
 @njit(cache=True, inline="always")
-def guard_values(v, w, p, out, start=0):
+def guard_values(v, w, p, b, out, start):
     """Write the four switching functions at (v, w) into out[start:start + 4]."""
-    out[start] = v - p[ETA]
-    out[start + 1] = v + p[ETA]
-    out[start + 2] = w - p[FS]
-    out[start + 3] = w + p[FS]
+    out[start] = v - p[b + ETA]
+    out[start + 1] = v + p[b + ETA]
+    out[start + 2] = w - p[b + FS]
+    out[start + 3] = w + p[b + FS]
 
 
 @njit(cache=True)

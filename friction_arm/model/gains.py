@@ -29,15 +29,61 @@ def _char_poly(pair) -> tuple[float, float]:
 
 def controller_gain(pair, params: ArmParams) -> tuple[float, float]:
     """N = [n1, n2] placing the eigenvalues of A + B N at ``pair``."""
-    a1, a0 = _char_poly(pair)
-    return -params.J * a0, params.D - params.J * a1
+    return controller_gain_of_poly(*_char_poly(pair), params)
 
 
 def observer_gain(pair, params: ArmParams) -> tuple[float, float]:
     """L = [l1, l2] placing the eigenvalues of A - L C at ``pair``."""
-    a1, a0 = _char_poly(pair)
+    return observer_gain_of_poly(*_char_poly(pair), params)
+
+
+def controller_gain_of_poly(a1: float, a0: float, params: ArmParams) -> tuple[float, float]:
+    """N giving A + B N the characteristic polynomial s^2 + a1 s + a0."""
+    return -params.J * a0, params.D - params.J * a1
+
+
+def observer_gain_of_poly(a1: float, a0: float, params: ArmParams) -> tuple[float, float]:
+    """L giving A - L C the characteristic polynomial s^2 + a1 s + a0."""
     l1 = a1 - params.D / params.J
     return l1, a0 - l1 * params.D / params.J
+
+
+def controller_poly(N, params: ArmParams) -> tuple[float, float]:
+    """(a1, a0) of the characteristic polynomial of A + B N."""
+    n1, n2 = N
+    return (params.D - n2) / params.J, -n1 / params.J
+
+
+def observer_poly(L, params: ArmParams) -> tuple[float, float]:
+    """(a1, a0) of the characteristic polynomial of A - L C."""
+    l1, l2 = L
+    return l1 + params.D / params.J, l2 + l1 * params.D / params.J
+
+
+def scaled_gains(gains: Gains, params: ArmParams, controller: float,
+                 observer: float) -> Gains:
+    """Gains whose controller and observer poles are those of ``gains`` times the factors.
+
+    Scaling both poles of a pair by s maps s^2 + a1 s + a0 to s^2 + s a1 s + s^2 a0;
+    the pole angles (and real pairs' ratio) stay.
+    """
+    c1, c0 = controller_poly(gains.N, params)
+    o1, o0 = observer_poly(gains.L, params)
+    return Gains(N=controller_gain_of_poly(controller * c1, controller ** 2 * c0, params),
+                 L=observer_gain_of_poly(observer * o1, observer ** 2 * o0, params))
+
+
+def pole_radius(gains: Gains, params: ArmParams) -> tuple[float, float]:
+    """(r, alpha): the controller poles' radius sqrt(a0) [1/s] and the observer's over it.
+
+    For a complex pair r is the poles' modulus; on the study's family
+    (:func:`radius_gains`) these are its r and alpha.
+    """
+    c0, o0 = controller_poly(gains.N, params)[1], observer_poly(gains.L, params)[1]
+    if c0 <= 0 or o0 <= 0:
+        raise ModelError("pole radius needs stable controller and observer poles")
+    r = math.sqrt(c0)
+    return r, math.sqrt(o0) / r
 
 
 def gains_from_poles(controller_pair, observer_pair, params: ArmParams = ArmParams()) -> Gains:
@@ -60,14 +106,12 @@ def _pair(a1: float, a0: float) -> tuple[float, float]:
 
 def controller_poles(N, params: ArmParams = ArmParams()) -> tuple[float, float]:
     """Eigenvalues of A + B N as (re, im)."""
-    n1, n2 = N
-    return _pair((params.D - n2) / params.J, -n1 / params.J)
+    return _pair(*controller_poly(N, params))
 
 
 def observer_poles(L, params: ArmParams = ArmParams()) -> tuple[float, float]:
     """Eigenvalues of A - L C as (re, im)."""
-    l1, l2 = L
-    return _pair(l1 + params.D / params.J, l2 + l1 * params.D / params.J)
+    return _pair(*observer_poly(L, params))
 
 
 def eigenvalues(pair) -> np.ndarray:

@@ -1,24 +1,31 @@
 """The observer-based closed loop: the one place its vector field lives.
 
 State xi = [x1, x2, xhat1, xhat2] (rad, rad/s, rad, rad/s), shape (4,).
-``p`` is ``loop_parameters(params, gains)``: [J, D, Fc, Fs, vs, eta, n1, n2, l1, l2].
+``p`` is the vector of :mod:`friction_arm.model.layout`: the true arm and its
+effects, the controller's model (DESIGN), whether it compensates, the gains.
 
-    ubar = N xhat,  fhat = f_switch(xhat2, ubar),  u = ubar + fhat
-    dx1 = x2,  J dx2 = u - D x2 - f_switch(x2, u)
+    ubar = N xhat,  fhat = f_switch(xhat2, ubar) (design model; 0 without compensation)
+    u = ubar + fhat,  w = u + effect torques(x1)
+    dx1 = x2,  dx2 = acceleration of the arm under w     (model.plant)
     dxhat = (A - L C) xhat + B ubar + L x1           (since u - fhat = ubar)
 
-A mode is ``N_BRANCHES * plant + comp``: the friction branch of the arm and
-that of the compensation. The eight switching functions are the arm's four
-(v = x2, w = u) followed by the compensation's four (v = xhat2, w = ubar).
+A and B of the observer are the design model's. A mode is ``N_BRANCHES *
+plant + comp``: the friction branch of the arm and that of the compensation.
+The eight switching functions are the arm's four (v = x2, w) followed by the
+compensation's four (v = xhat2, w = ubar).
+
+As a system for :func:`friction_arm.sim.integrator.integrate` this module
+provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN (the hot
+ones with ``with_effects``, see :mod:`friction_arm.model.plant`).
 """
 
 import numpy as np
 from numba import njit
 
-from . import friction, plant
+from . import effects, friction, plant
 from .friction import D, J, N_GUARDS as _G
+from .layout import ARM, COMPENSATE, DESIGN, L1, L2, N1, N2
 
-N1, N2, L1, L2 = 6, 7, 8, 9
 N_STATES = 4
 N_BRANCHES = friction.N_MODES
 N_MODES = N_BRANCHES * N_BRANCHES
@@ -27,11 +34,6 @@ REQUIRED_SIGN = np.array(
     [np.concatenate((friction.REQUIRED_SIGN[m // N_BRANCHES], friction.REQUIRED_SIGN[m % N_BRANCHES]))
      for m in range(N_MODES)], dtype=np.int8)
 NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
-
-
-def loop_parameters(params, gains) -> np.ndarray:
-    """Kernel parameter array for ArmParams ``params`` and Gains ``gains``."""
-    return np.concatenate((params.as_array(), gains.as_array()))
 
 
 def mode_name(mode: int) -> str:
@@ -53,29 +55,30 @@ def nominal_control(xi, p):
 def torque(comp, xi, p):
     """u = ubar + fhat [N m] with the compensation in branch ``comp``."""
     ubar = nominal_control(xi, p)
-    return ubar + friction.branch(comp, xi[3], ubar, p)
+    return ubar + p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
 
 
 @njit(cache=True, inline="always")
 def torque_slopes(comp, xi, p):
     """(du/dxhat1, du/dxhat2) in branch ``comp``; u does not depend on x1, x2."""
-    df_dv, df_dw = friction.branch_slopes(comp, xi[3], p)
-    return p[N1] * (1.0 + df_dw), p[N2] * (1.0 + df_dw) + df_dv
+    df_dv, df_dw = friction.branch_slopes(comp, xi[3], p, DESIGN)
+    c = p[COMPENSATE]
+    return p[N1] * (1.0 + c * df_dw), p[N2] * (1.0 + c * df_dw) + c * df_dv
 
 
 @njit(cache=True, inline="always")
-def rhs(mode, xi, p, out):
+def rhs(mode, xi, p, out, with_effects):
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
-    u = torque(comp, xi, p)
+    w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
     err = xi[0] - xi[2]
     out[0] = xi[1]
-    out[1] = plant.acceleration(arm, xi[1], u, p)
+    out[1] = plant.acceleration(arm, xi[1], w, p, with_effects)
     out[2] = xi[3] + p[L1] * err
-    out[3] = (nominal_control(xi, p) - p[D] * xi[3]) / p[J] + p[L2] * err
+    out[3] = (nominal_control(xi, p) - p[DESIGN + D] * xi[3]) / p[DESIGN + J] + p[L2] * err
 
 
 @njit(cache=True, inline="always")
-def tangent(mode, y, p, out):
+def tangent(mode, y, p, out, with_effects):
     """The variational equation dPhi/dt = Df(xi) Phi in ``mode``.
 
     y = [xi, vec(Phi)] with Phi (4, 4) row-major after the state; writes
@@ -83,29 +86,37 @@ def tangent(mode, y, p, out):
     its zeros left out:
 
         row x1:    Phi[x2]
-        row x2:    da/dx2 Phi[x2] + da/du (du/dxhat1 Phi[xhat1] + du/dxhat2 Phi[xhat2])
+        row x2:    da/dx2 Phi[x2] + da/dw (du/dxhat1 Phi[xhat1] + du/dxhat2 Phi[xhat2]
+                   + dw/dx1 Phi[x1])   (dw/dx1: the effect torques, often zero)
         row xhat1: l1 (Phi[x1] - Phi[xhat1]) + Phi[xhat2]
         row xhat2: l2 Phi[x1] + (n1/J - l2) Phi[xhat1] + (n2 - D)/J Phi[xhat2]
+
+    (J and D of the last row are the design model's.)
     """
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
     du1, du2 = torque_slopes(comp, y, p)
-    da_dx2, da_du = plant.acceleration_slopes(arm, y[1], p)
+    da_dx2, da_du = plant.acceleration_slopes(arm, y[1], p, with_effects)
     u1, u2 = da_du * du1, da_du * du2              # d accel / d xhat1, d xhat2
-    o1 = p[N1] / p[J] - p[L2]
-    o2 = (p[N2] - p[D]) / p[J]
+    o1 = p[N1] / p[DESIGN + J] - p[L2]
+    o2 = (p[N2] - p[DESIGN + D]) / p[DESIGN + J]
     for j in range(4):
         phi0, phi1, phi2, phi3 = y[4 + j], y[8 + j], y[12 + j], y[16 + j]
         out[4 + j] = phi1
         out[8 + j] = da_dx2 * phi1 + u1 * phi2 + u2 * phi3
         out[12 + j] = p[L1] * (phi0 - phi2) + phi3
         out[16 + j] = p[L2] * phi0 + o1 * phi2 + o2 * phi3
+    if with_effects and effects.moves_with_angle(p):
+        u0 = da_du * effects.torque_slope(y[0], p)   # d accel / d x1
+        for j in range(4):
+            out[8 + j] += u0 * y[4 + j]
 
 
 @njit(cache=True, inline="always")
-def guards(mode, xi, p, out):
+def guards(mode, xi, p, out, with_effects):
     comp = mode % N_BRANCHES
-    friction.guard_values(xi[1], torque(comp, xi, p), p, out, 0)
-    friction.guard_values(xi[3], nominal_control(xi, p), p, out, _G)
+    w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
+    friction.guard_values(xi[1], w, p, ARM, out, 0)
+    friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, out, _G)
 
 
 @njit(cache=True)
@@ -116,6 +127,8 @@ def guard_grad(mode, xi, p, k, out):
         out[1] = 1.0
     elif k < 4:
         out[2], out[3] = torque_slopes(mode % N_BRANCHES, xi, p)
+        if effects.moves_with_angle(p):
+            out[0] = effects.torque_slope(xi[0], p)
     elif k < 6:
         out[3] = 1.0
     else:
@@ -133,9 +146,10 @@ def classify(xi, p, k, sign, prev, near):
     """
     keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     g = np.empty(_G)
-    friction.guard_values(xi[3], nominal_control(xi, p), p, g)
+    friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, g, 0)
     comp = friction.mode_from_signs(friction.sides(g, k - _G, sign, keep[_G:], near))
-    friction.guard_values(xi[1], torque(comp, xi, p), p, g)
+    friction.guard_values(xi[1], plant.torque_on_arm(xi[0], torque(comp, xi, p), p, True), p,
+                          ARM, g, 0)
     arm = friction.mode_from_signs(friction.sides(g, k if k < _G else -1, sign, keep[:_G], near))
     return N_BRANCHES * arm + comp
 
@@ -144,3 +158,10 @@ def classify(xi, p, k, sign, prev, near):
 def mode_at(xi, p):
     """Mode of a state seen afresh (boundaries count as inside the bands)."""
     return classify(xi, p, -1, 0.0, -1, 0.0)
+
+
+@njit(cache=True)
+def command(xi, p):
+    """u [N m] at xi with the compensation in the branch the state selects."""
+    ubar = nominal_control(xi, p)
+    return ubar + p[COMPENSATE] * friction.switch_friction(xi[3], ubar, p, DESIGN)

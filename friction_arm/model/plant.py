@@ -1,30 +1,29 @@
-"""The arm on its own: J dx2/dt = u - D x2 - f(x2, u), dx1/dt = x2.
+"""The arm: J dx2/dt = w - D x2 - f(x2, w), dx1/dt = x2, with w = u + effect torques.
 
-State x = [x1 (rad), x2 (rad/s)], shape (2,). Used with the torque u held
-constant (one controller sample), ``p`` is ``plant_parameters(params, u)``:
-[J, D, Fc, Fs, vs, eta, u, gravity, cogging amplitude, cogging wavenumber,
-coulomb_negative]. The mode is the friction branch of
-:mod:`friction_arm.model.friction`.
+State x = [x1 (rad), x2 (rad/s)], shape (2,). The arm's dynamics live here
+once: the closed loop (:mod:`friction_arm.model.loop`) calls
+:func:`torque_on_arm`, :func:`acceleration` and :func:`acceleration_slopes`
+for its first two states. ``p`` is the vector of
+:mod:`friction_arm.model.layout`; the arm reads its block ``ARM`` and the
+effects (:mod:`friction_arm.model.effects`), and, used alone with the torque
+u held over one controller sample, reads u at ``U``. The mode is the
+friction branch of :mod:`friction_arm.model.friction`.
 
-The last four entries are the optional physical effects of the true arm
-(:mod:`friction_arm.model.effects`), all zero unless given: a torque
--gravity sin(x1) + amplitude sin(wavenumber x1) adds to u (so the torque w
-that the friction law sees depends on x1), and for negative velocity the
-Coulomb level is Fc + coulomb_negative. With them zero every function below
-computes exactly what it did without them.
+As a system for :func:`friction_arm.sim.integrator.integrate` this module
+provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN. The
+hot ones (rhs, tangent, guards) take ``with_effects``, a compile-time
+constant of the integrator's dispatch: False leaves the effect terms out of
+the compiled code (the slots are all zero then anyway), which keeps the
+nominal loop as fast as it was without effects.
 """
-
-import math
 
 import numpy as np
 from numba import njit
 
-from . import friction
+from . import effects, friction
 from .friction import D, J
+from .layout import ARM, U
 
-U = 6
-GRAVITY, COG_AMP, COG_K, FC_NEG = 7, 8, 9, 10      # effects (zero: off)
-N_PARAMS = 11
 N_STATES = 2
 N_MODES = friction.N_MODES
 N_GUARDS = friction.N_GUARDS
@@ -32,78 +31,54 @@ REQUIRED_SIGN = friction.REQUIRED_SIGN
 NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 
-def plant_parameters(params, u: float, effects=None) -> np.ndarray:
-    """Kernel parameter array for ArmParams ``params``, held torque u [N m] and
-    optional Effects ``effects`` (their kernel entries; zeros without)."""
-    extra = effects.kernel_entries() if effects is not None else np.zeros(N_PARAMS - U - 1)
-    return np.concatenate((params.as_array(), [float(u)], extra))
+@njit(cache=True, inline="always")
+def torque_on_arm(x1, u, p, with_effects):
+    """w [N m]: the command u plus the effect torques at angle x1 (u alone without effects)."""
+    return effects.torque(x1, u, p) if with_effects else u
 
 
 @njit(cache=True, inline="always")
-def arm_torque(x, p):
-    """w = u plus the position-dependent effect torques [N m]."""
-    w = p[U]
-    if p[GRAVITY] != 0.0:
-        w -= p[GRAVITY] * math.sin(x[0])
-    if p[COG_AMP] != 0.0:
-        w += p[COG_AMP] * math.sin(p[COG_K] * x[0])
-    return w
+def acceleration(mode, x2, w, p, with_effects):
+    """dx2/dt [rad/s^2] in friction branch ``mode`` under the torque w on the arm."""
+    a = (w - p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]
+    if with_effects and effects.changes_friction(p):
+        a -= effects.friction_change(mode, x2, p)[0] / p[ARM + J]
+    return a
 
 
 @njit(cache=True, inline="always")
-def arm_torque_slope(x, p):
-    """dw/dx1."""
-    return -p[GRAVITY] * math.cos(x[0]) + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x[0])
+def acceleration_slopes(mode, x2, p, with_effects):
+    """(d accel/d x2, d accel/d w) in branch ``mode``."""
+    df_dv, df_dw = friction.branch_slopes(mode, x2, p, ARM)
+    da_dx2 = -(p[ARM + D] + df_dv) / p[ARM + J]
+    if with_effects and effects.changes_friction(p):
+        da_dx2 -= effects.friction_change(mode, x2, p)[1] / p[ARM + J]
+    return da_dx2, (1.0 - df_dw) / p[ARM + J]
 
 
 @njit(cache=True, inline="always")
-def asymmetry(mode, x2, p):
-    """(extra friction, its slope d/dx2) of a negative-side Coulomb level Fc + coulomb_negative."""
-    if mode != friction.SLIP_NEG or p[FC_NEG] == 0.0:
-        return 0.0, 0.0
-    e = math.exp(-(x2 / p[friction.VS]) ** 2)
-    return -p[FC_NEG] * (1.0 - e), -p[FC_NEG] * 2.0 * x2 / p[friction.VS] ** 2 * e
-
-
-@njit(cache=True, inline="always")
-def acceleration(mode, x2, u, p):
-    """dx2/dt [rad/s^2] in friction branch ``mode`` under torque u."""
-    return (u - p[D] * x2 - friction.branch(mode, x2, u, p)) / p[J]
-
-
-@njit(cache=True, inline="always")
-def acceleration_slopes(mode, x2, p):
-    """(d accel/d x2, d accel/d u) in branch ``mode``."""
-    df_dv, df_dw = friction.branch_slopes(mode, x2, p)
-    return -(p[D] + df_dv) / p[J], (1.0 - df_dw) / p[J]
-
-
-@njit(cache=True, inline="always")
-def rhs(mode, x, p, out):
+def rhs(mode, x, p, out, with_effects):
     out[0] = x[1]
-    out[1] = acceleration(mode, x[1], arm_torque(x, p), p)
-    if p[FC_NEG] != 0.0:
-        out[1] -= asymmetry(mode, x[1], p)[0] / p[J]
+    out[1] = acceleration(mode, x[1], torque_on_arm(x[0], p[U], p, with_effects), p,
+                          with_effects)
 
 
 @njit(cache=True, inline="always")
-def tangent(mode, y, p, out):
+def tangent(mode, y, p, out, with_effects):
     """dPhi/dt = Df(x) Phi for y = [x, vec(Phi)] (Phi (2, 2) row-major); writes out[2:6]."""
-    da_dx2, da_dw = acceleration_slopes(mode, y[1], p)
-    if p[FC_NEG] != 0.0:
-        da_dx2 -= asymmetry(mode, y[1], p)[1] / p[J]
+    da_dx2, da_dw = acceleration_slopes(mode, y[1], p, with_effects)
     for j in range(2):
         out[2 + j] = y[4 + j]
         out[4 + j] = da_dx2 * y[4 + j]
-    if p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0:
-        da_dx1 = da_dw * arm_torque_slope(y, p)
+    if with_effects and effects.moves_with_angle(p):
+        da_dx1 = da_dw * effects.torque_slope(y[0], p)
         for j in range(2):
             out[4 + j] += da_dx1 * y[2 + j]
 
 
 @njit(cache=True, inline="always")
-def guards(mode, x, p, out):
-    friction.guard_values(x[1], arm_torque(x, p), p, out)
+def guards(mode, x, p, out, with_effects):
+    friction.guard_values(x[1], torque_on_arm(x[0], p[U], p, with_effects), p, ARM, out, 0)
 
 
 @njit(cache=True)
@@ -111,8 +86,8 @@ def guard_grad(mode, x, p, k, out):
     out[:] = 0.0
     if k < 2:
         out[1] = 1.0
-    elif p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0:
-        out[0] = arm_torque_slope(x, p)
+    elif effects.moves_with_angle(p):
+        out[0] = effects.torque_slope(x[0], p)
 
 
 @njit(cache=True)
@@ -123,7 +98,7 @@ def classify(x, p, k, sign, prev, near):
     required; see :func:`friction.sides`.
     """
     g = np.empty(N_GUARDS)
-    friction.guard_values(x[1], arm_torque(x, p), p, g)
+    friction.guard_values(x[1], torque_on_arm(x[0], p[U], p, True), p, ARM, g, 0)
     keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     return friction.mode_from_signs(friction.sides(g, k, sign, keep, near))
 

@@ -39,6 +39,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
 from ..model.params import ArmParams, Gains
+from ..model.spec import ModelSpec
 from ..sim.warmup import warm_up
 from . import common
 
@@ -49,11 +50,10 @@ def analyse(model: dict, n, l, tol: float) -> dict:
     """Worker: the shooting result for one gain set (plain types, JSON-ready)."""
     from ..analysis.shooting import ShootingError, find_cycle
 
-    params = ArmParams.from_mapping(model)
-    gains = Gains(N=n, L=l)
+    spec = ModelSpec(arm=ArmParams.from_mapping(model), gains=Gains(N=n, L=l))
     t0 = time.perf_counter()
     try:
-        cycle = find_cycle(params, gains, tol=tol)
+        cycle = find_cycle(spec, tol=tol)
     except ShootingError as err:
         return {"cycle": False, "reason": str(err), "elapsed": time.perf_counter() - t0}
     out = {"cycle": True, **cycle.as_dict()}

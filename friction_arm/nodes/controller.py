@@ -36,7 +36,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
-from .. import bags
+from ..bags import contract
 from ..model.controller import (GAIN_KEYS, MODEL_KEYS, RUNTIME_KEYS, ControllerSettings,
                                 DiscreteController)
 from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
@@ -89,10 +89,10 @@ class ControllerNode(Node):
         self.half_sample_ns = round(0.5e9 / self.settings.sample_rate)
         self.lockstep = bool(self.get_parameter("use_sim_time").value)
 
-        self.torque_pub = self.create_publisher(Float64, bags.TORQUE, common.DATA_QOS)
-        self.estimate_pub = self.create_publisher(JointState, bags.ESTIMATE, common.DATA_QOS)
-        self.config_pub = self.create_publisher(String, bags.CONFIG, common.CONFIG_QOS)
-        self.inbox = common.Inbox(self, JointState, bags.JOINT_STATES, self._on_sample,
+        self.torque_pub = self.create_publisher(Float64, contract.TORQUE, common.DATA_QOS)
+        self.estimate_pub = self.create_publisher(JointState, contract.ESTIMATE, common.DATA_QOS)
+        self.config_pub = self.create_publisher(String, contract.CONFIG, common.CONFIG_QOS)
+        self.inbox = common.Inbox(self, JointState, contract.JOINT_STATES, self._on_sample,
                                   lockstep=self.lockstep,
                                   busy_poll=bool(self.get_parameter("busy_poll").value))
         self.pending = None

@@ -43,9 +43,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from .. import bags
+from ..bags import contract
 from ..model.effects import Effects
 from ..model.params import ModelError
+from ..model.spec import ModelSpec
 from ..sim.sampled import PlantStepper
 from ..sim.warmup import warm_up
 from . import common, wire
@@ -125,17 +126,16 @@ class PlantNode(Node):
         self.effects = Effects.from_mapping(
             {name: self.get_parameter(f"effects.{name}").value
              for name in Effects().as_dict()})
-        self.effects.check(self.params)
         warm_up()                                # compile or load the kernels before the loop
-        self.stepper = PlantStepper(self.params, x0, effects=self.effects)
+        self.stepper = PlantStepper(ModelSpec(arm=self.params, effects=self.effects), x0)
         self.delay = deque([0.0] * self.effects.torque_delay)
         self.rng = np.random.default_rng(self.effects.seed)
         self.start_ns = round(float(self.get_parameter("start_time").value) * 1e9)
 
-        self.pub = self.create_publisher(JointState, bags.JOINT_STATES, common.DATA_QOS)
+        self.pub = self.create_publisher(JointState, contract.JOINT_STATES, common.DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
                           if self.mode == "lockstep" else None)
-        self.inbox = common.Inbox(self, Float64, bags.TORQUE, self._on_torque,
+        self.inbox = common.Inbox(self, Float64, contract.TORQUE, self._on_torque,
                                   lockstep=self.mode == "lockstep", busy_poll=self.busy_poll)
         self.add_on_set_parameters_callback(self._on_set)
         self.executor_ = common.events_executor(self)

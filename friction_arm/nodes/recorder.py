@@ -35,7 +35,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_parameter_events
 
-from .. import bags
+from ..bags import contract
+from ..bags.writer import BagWriter
 from . import common
 
 
@@ -49,8 +50,8 @@ def _msg_class(msgtype: str):
 
 STAMPED = {"sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray",
            "std_msgs/msg/Header"}
-DEFAULT_TOPICS = list(bags.CONTRACT_TOPICS)
-GAP_CHECKED = {bags.JOINT_STATES, bags.TORQUE, bags.ESTIMATE}   # topics with one writer
+DEFAULT_TOPICS = list(contract.CONTRACT_TOPICS)
+GAP_CHECKED = {contract.JOINT_STATES, contract.TORQUE, contract.ESTIMATE}  # topics with one writer
 
 
 class RecorderNode(Node):
@@ -83,7 +84,7 @@ class RecorderNode(Node):
                                                    self.get_parameter("flush_period").value)
         self.drain_time = float(self.get_parameter("drain_time").value)
         self.max_drain = float(self.get_parameter("max_drain").value)
-        types = dict(bags.CONTRACT_TOPICS)
+        types = dict(contract.CONTRACT_TOPICS)
         for item in common.optional_array(self, "types") or []:
             topic, _, msgtype = str(item).partition("=")
             if not msgtype:
@@ -94,8 +95,8 @@ class RecorderNode(Node):
         if unknown:
             raise ValueError(f"type of {', '.join(unknown)} unknown: give it in 'types'")
         try:
-            self.writer = bags.BagWriter(path, self.get_parameter("storage").value)
-        except bags.BagError as err:
+            self.writer = BagWriter(path, self.get_parameter("storage").value)
+        except contract.BagError as err:
             raise ValueError(str(err)) from None
         self.path = self.writer.path
         # the data subscriptions live on a hidden node that no executor spins: they are taken
@@ -106,7 +107,7 @@ class RecorderNode(Node):
         self.sync_until = time.monotonic() + float(self.get_parameter("sync_timeout").value)
         for topic in topics:
             self.writer.add_topic(topic, types[topic])
-            if topic == bags.JOINT_STATES and self.get_parameter("sync_start").value:
+            if topic == contract.JOINT_STATES and self.get_parameter("sync_start").value:
                 self.deferred.append(topic)
             else:
                 self.subscribe(topic)
@@ -125,8 +126,8 @@ class RecorderNode(Node):
 
     def subscribe(self, topic: str) -> None:
         msgtype = self.types[topic]
-        qos = (qos_profile_parameter_events if topic == bags.PARAMETER_EVENTS
-               else common.CONFIG_QOS if topic == bags.CONFIG else common.DATA_QOS)
+        qos = (qos_profile_parameter_events if topic == contract.PARAMETER_EVENTS
+               else common.CONFIG_QOS if topic == contract.CONFIG else common.DATA_QOS)
         sub = self.tap.create_subscription(_msg_class(msgtype), topic, common.never, qos,
                                            raw=True)
         self.subs.append((topic, msgtype in STAMPED, sub))
@@ -139,7 +140,8 @@ class RecorderNode(Node):
         first samples goes by before the recorder hears it.
         """
         waiting = [sub for topic, _, sub in self.subs
-                   if topic in (bags.TORQUE, bags.ESTIMATE) and sub.get_publisher_count() < 1]
+                   if topic in (contract.TORQUE, contract.ESTIMATE)
+                   and sub.get_publisher_count() < 1]
         timed_out = time.monotonic() > self.sync_until
         if not waiting or timed_out:
             if timed_out and waiting:
@@ -177,8 +179,8 @@ class RecorderNode(Node):
         write = self.writer.write_raw
         for _, topic, stamped, data, seq in ready:
             if stamped:
-                t_ns = bags.stamp_ns(data)
-                if topic == bags.JOINT_STATES:
+                t_ns = contract.stamp_ns(data)
+                if topic == contract.JOINT_STATES:
                     self.sample_ns = t_ns
             elif self.sample_ns is None:           # before the first sample: wait for its time
                 self.early.append((topic, data))

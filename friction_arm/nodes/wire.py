@@ -1,8 +1,8 @@
 """The loop's own messages on the wire, packed and unpacked fast.
 
 The plant and the controller exchange three messages per sample, 5000 times
-a second. rosbags' typestore (:mod:`friction_arm.bags`, the serializer of
-everything else) takes 4-22 us per message here, about 70 us per sample in
+a second. rosbags' typestore (:mod:`friction_arm.bags.contract`, the serializer
+of everything else) takes 4-22 us per message here, about 70 us per sample in
 all, and with it the lockstep loop ran 2000-6600 samples/s instead of
 7000-8300 (``benchmarks/loop_rate.py``). So the few fixed layouts that the
 nodes themselves send are packed with :mod:`struct` (little-endian XCDR1, as
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import struct
 
-from .. import bags
+from ..bags import contract
 
 _CDR_LE = b"\x00\x01\x00\x00"
 # header (stamp, frame_id ""), name ["arm"], then the three float64 sequences
@@ -61,8 +61,8 @@ def read_sample(data) -> tuple[int, float]:
         fields = _SAMPLE.unpack(data)
         if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:12:2] == (1, 0):
             return fields[1] * 1_000_000_000 + fields[2], fields[9]
-    stamp, names, position, _, _ = bags.decode_joint_state(data)
-    i = names.index(bags.JOINT_NAME) if bags.JOINT_NAME in names else 0
+    stamp, names, position, _, _ = contract.decode_joint_state(data)
+    i = names.index(contract.JOINT_NAME) if contract.JOINT_NAME in names else 0
     if len(position) <= i:
         raise ValueError("sample without a position")
     return stamp, position[i]
@@ -72,5 +72,5 @@ def read_torque(data) -> float:
     """The value of a serialized std_msgs/Float64 (ValueError if it is none)."""
     if len(data) == _FLOAT64.size and data[:4] == _CDR_LE:
         return _FLOAT64.unpack(data)[1]
-    return bags.decode_float64(data)
+    return contract.decode_float64(data)
 

@@ -1,4 +1,10 @@
-"""Exact simulation of the closed loop, switch by switch."""
+"""Exact simulation of the closed loop, switch by switch.
+
+Every function takes the loop as a :class:`~friction_arm.model.spec.ModelSpec`:
+the arm with its effects, the gains, the compensation and the controller's
+model. Effects that act only on a sampled loop (a torque delay, encoder
+noise) have no continuous-time form and are refused with a ModelError.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import loop
-from ..model.params import ArmParams, Gains, ModelError
+from ..model.params import ModelError
+from ..model.spec import ModelSpec
 from . import integrator
 
 DEFAULT_TOL = 1e-9
@@ -83,6 +90,17 @@ def _check_state(xi0) -> np.ndarray:
     return xi0
 
 
+def loop_parameters(spec: ModelSpec) -> np.ndarray:
+    """The kernel vector of ``spec`` for the closed loop; ModelError if it has sampled-loop
+    effects, which the continuous-time loop cannot represent."""
+    if not isinstance(spec, ModelSpec):
+        raise ModelError(f"the loop is described by a ModelSpec, got {type(spec).__name__}")
+    if spec.sampled_effects:
+        raise ModelError(f"effect(s) {', '.join(spec.sampled_effects)} act on the sampled loop "
+                         f"only; the continuous-time loop cannot represent them")
+    return spec.kernel_parameters
+
+
 def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
     if not (np.isfinite(t_end) and t_end >= t0):
         raise ModelError(f"end time must be a finite number >= the start time {t0:g} s, got {t_end}")
@@ -93,14 +111,17 @@ def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
     out = integrator.integrate(integrator.LOOP, xi0, mode, float(t0), float(t_end), p,
                                loop.REQUIRED_SIGN, tol, tol, variational, record,
                                MAX_EVENTS, 1)
-    status = out[0]
-    if status != integrator.OK:
-        raise SimulationError(f"simulation stopped at t = {out[1]:.6g} s: "
-                              f"{integrator.STATUS_MESSAGES[status]}")
+    if not out.ok:
+        raise SimulationError(f"simulation stopped at t = {out.t:.6g} s: {out.message}")
     return out
 
 
-def simulate(params: ArmParams, gains: Gains, xi0, t_end: float,
+def _events(out: integrator.Integration) -> Events:
+    info = out.event_info
+    return Events(out.event_t, info[:, 0], info[:, 1], info[:, 2])
+
+
+def simulate(spec: ModelSpec, xi0, t_end: float,
              tol: float = DEFAULT_TOL, *, t0: float = 0.0,
              mode: int | None = None) -> Trajectory:
     """Simulate the loop from xi0 = [x1, x2, xhat1, xhat2] over [t0, t_end] s.
@@ -112,11 +133,9 @@ def simulate(params: ArmParams, gains: Gains, xi0, t_end: float,
     anew could pick the wrong side); :func:`concatenate` joins the pieces.
     """
     xi0 = _check_state(xi0)
-    p = loop.loop_parameters(params, gains)
-    _, _, _, mode, ts, xs, ev_t, ev_i, mk_t, mk_x, n_steps = _run(
-        p, xi0, t_end, tol, integrator.STATE_ONLY, True, mode, t0)
-    events = Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2])
-    return Trajectory(ts, xs, events, mk_t, mk_x, int(mode), int(n_steps))
+    out = _run(loop_parameters(spec), xi0, t_end, tol, integrator.STATE_ONLY, True, mode, t0)
+    return Trajectory(out.ts, out.xs, _events(out), out.marker_t, out.marker_x, int(out.mode),
+                      int(out.n_steps))
 
 
 def concatenate(parts) -> Trajectory:
@@ -135,7 +154,7 @@ def concatenate(parts) -> Trajectory:
                       parts[-1].mode, sum(part.n_steps for part in parts))
 
 
-def flow(params: ArmParams, gains: Gains, xi0, T: float, tol: float = DEFAULT_TOL,
+def flow(spec: ModelSpec, xi0, T: float, tol: float = DEFAULT_TOL,
          mode: int | None = None, variational: int = integrator.WITH_JACOBIAN) -> Flow:
     """The flow map xi0 -> xi(T) and its Jacobian.
 
@@ -146,8 +165,8 @@ def flow(params: ArmParams, gains: Gains, xi0, T: float, tol: float = DEFAULT_TO
     it is classified).
     """
     xi0 = _check_state(xi0)
-    p = loop.loop_parameters(params, gains)
-    _, _, y, mode_end, _, _, ev_t, ev_i, mk_t, mk_x, _ = _run(p, xi0, T, tol, variational, False, mode)
-    jacobian = y[4:].reshape(4, 4).copy() if variational != integrator.STATE_ONLY else None
-    return Flow(y[:4].copy(), jacobian, int(mode_end),
-                Events(ev_t, ev_i[:, 0], ev_i[:, 1], ev_i[:, 2]), mk_t, mk_x)
+    out = _run(loop_parameters(spec), xi0, T, tol, variational, False, mode)
+    n = loop.N_STATES
+    jacobian = out.y[n:].reshape(n, n).copy() if variational != integrator.STATE_ONLY else None
+    return Flow(out.y[:n].copy(), jacobian, int(out.mode), _events(out), out.marker_t,
+                out.marker_x)

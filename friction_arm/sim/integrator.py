@@ -11,19 +11,56 @@ the n states) is integrated alongside and jumps by the saltation matrix
 
     S = I + (F+ - F-) n^T / (n^T F-)
 
-at every switch. Systems are selected by number (``LOOP``, ``PLANT``) rather
-than passed as functions, so that numba can cache the compiled kernel.
+at every switch. The tableau is scipy's: :class:`scipy.integrate.RK45`
+(coefficients only).
 
-The tableau is scipy's: :class:`scipy.integrate.RK45` (coefficients only).
+What a system provides
+----------------------
+A system is a module of numba functions (``nopython``, ``cache=True``) that
+all read the same parameter vector ``p`` (:mod:`friction_arm.model.layout`).
+With n states, G switching functions and M modes, it provides:
+
+1. ``N_STATES`` (n) and ``REQUIRED_SIGN``, an int8 array (M, G): the sign
+   that switching function k must keep in mode m (+1 or -1), 0 where mode m
+   does not watch it. Leaving the required sign is an event.
+2. ``rhs(mode, x, p, out)``: the vector field of ``mode`` at x, written into
+   out[:n]. It must read x[:n] only and write out[:n] only (the integrator
+   passes longer arrays, without slicing, on its hot path), and it must be
+   smooth in x within the mode and defined a little beyond its region.
+3. ``tangent(mode, y, p, out)``: the variational equation: y = [x, vec(Phi)]
+   with Phi (n, n) row-major; writes vec(Df(x) Phi) into out[n:n + n*n]
+   (Df the Jacobian of ``rhs`` in that mode) and leaves out[:n] alone.
+4. ``guards(mode, x, p, out)``: the G switching functions at x into out[:G].
+   They may depend on the mode (through the field's branch).
+5. ``guard_grad(mode, x, p, k, out)``: the gradient of switching function k
+   with respect to x in ``mode``, into out[:n] (for the saltation matrix).
+6. ``classify(x, p, k, sign, prev, near)``: the mode at x just after function
+   k (k < 0: none) was crossed to ``sign``; functions within ``near`` of zero
+   keep the side mode ``prev`` required (prev < 0: none). It must return a
+   mode whose required signs hold at x, or ``prev`` itself when none does
+   (the integrator then stops with STUCK_AT_SWITCH).
+
+numba caches only kernels that name their callees statically, so systems
+are not passed as functions: each has a number here (``LOOP``, ``PLANT``;
+and ``LOOP_WITH_EFFECTS``, the loop's kernel with the effect terms, which
+:func:`integrate` picks when an effect slot is on) and the ``_rhs`` ... ``_classify`` dispatchers below
+are the one place that maps a number to its module. A new system is a
+module with the six items above and its lines in each dispatcher. The hot
+three (2-4) take a last argument ``with_effects``, a constant here.
 """
+
+from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 from scipy.integrate import RK45
 
-from ..model import loop, plant
+from ..model import layout, loop, plant
 
 LOOP, PLANT = 0, 1
+LOOP_WITH_EFFECTS = 2   # the loop's kernel with the effect terms (integrate picks it)
 # what is integrated besides the state: nothing, Phi with saltation jumps, or
 # Phi without them (wrong at switches; kept to show why the jumps matter)
 STATE_ONLY, WITH_JACOBIAN, WITHOUT_SALTATION = 0, 1, 2
@@ -47,43 +84,62 @@ _ERR_EXP = -1.0 / (RK45.error_estimator_order + 1)
 _MAX_SAME_INSTANT = 16
 
 
+def system_number(system: int, p) -> int:
+    """The kernel for ``system`` (LOOP or PLANT) with parameters ``p``: LOOP_WITH_EFFECTS for
+    the loop when an effect slot of ``p`` is on."""
+    if system == LOOP and p[layout.EFFECTS:layout.EFFECTS + layout.EFFECT_SLOTS].any():
+        return LOOP_WITH_EFFECTS
+    return system
+
+
+# The hot dispatchers pass with_effects as a constant, so that the nominal loop's kernel
+# carries no effect code at all: a test on a parameter in memory there costs about 20 % of
+# a field evaluation, and every variant inlined here makes the compiled step larger and
+# slower, so the arm alone (one controller sample per call, where Python's overhead
+# dominates) has one variant, with the effects.
 @njit(cache=True, inline="always")
 def _rhs(system, mode, x, p, out):
     if system == LOOP:
-        loop.rhs(mode, x, p, out)
+        loop.rhs(mode, x, p, out, False)
+    elif system == LOOP_WITH_EFFECTS:
+        loop.rhs(mode, x, p, out, True)
     else:
-        plant.rhs(mode, x, p, out)
+        plant.rhs(mode, x, p, out, True)
 
 
 @njit(cache=True, inline="always")
 def _tangent(system, mode, y, p, out):
     if system == LOOP:
-        loop.tangent(mode, y, p, out)
+        loop.tangent(mode, y, p, out, False)
+    elif system == LOOP_WITH_EFFECTS:
+        loop.tangent(mode, y, p, out, True)
     else:
-        plant.tangent(mode, y, p, out)
+        plant.tangent(mode, y, p, out, True)
 
 
 @njit(cache=True, inline="always")
 def _guards(system, mode, x, p, out):
     if system == LOOP:
-        loop.guards(mode, x, p, out)
+        loop.guards(mode, x, p, out, False)
+    elif system == LOOP_WITH_EFFECTS:
+        loop.guards(mode, x, p, out, True)
     else:
-        plant.guards(mode, x, p, out)
+        plant.guards(mode, x, p, out, True)
 
 
 @njit(cache=True)
 def _guard_grad(system, mode, x, p, k, out):
-    if system == LOOP:
-        loop.guard_grad(mode, x, p, k, out)
-    else:
+    if system == PLANT:
         plant.guard_grad(mode, x, p, k, out)
+    else:
+        loop.guard_grad(mode, x, p, k, out)
 
 
 @njit(cache=True)
 def _classify(system, x, p, k, sign, prev, near):
-    if system == LOOP:
-        return loop.classify(x, p, k, sign, prev, near)
-    return plant.classify(x, p, k, sign, prev, near)
+    if system == PLANT:
+        return plant.classify(x, p, k, sign, prev, near)
+    return loop.classify(x, p, k, sign, prev, near)
 
 
 @njit(cache=True, inline="always")
@@ -293,20 +349,60 @@ def _apply_saltation(system, mode_old, mode_new, k, y, p, n):
             y[n + i * n + j] += (f_plus[i] - f_minus[i]) * row / denom
 
 
-@njit(cache=True)
-def integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational,
-              record, max_events, marker):
-    """Integrate from (t0, x0) in ``mode0`` to t_end.
+@dataclass(frozen=True)
+class Integration:
+    """What :func:`integrate` returns.
 
-    ``variational`` is STATE_ONLY, WITH_JACOBIAN or WITHOUT_SALTATION (an int);
-    the error is controlled on the n states only, Phi follows on the same steps.
-
-    Returns (status, t, y, mode, ts, xs, ev_t, ev_k, ev_from, ev_to, mk_t, mk_x,
-    n_steps): y is [x, vec(Phi)] at the final time; ts, xs the accepted step
-    points and event points (when ``record``); ev_* the switching events
-    (time, switching function, mode before, mode after); mk_* the zero
-    crossings of component ``marker`` (none if marker < 0).
+    status: OK or the reason it stopped (STATUS_MESSAGES); t: the time reached
+    [s]; y: [x, vec(Phi)] there ((n,) or (n + n*n,)); mode: the mode there;
+    ts (k,), xs (k, n): the accepted step points and event points (when
+    recorded); event_t (e,) and event_info (e, 3): the switching events,
+    their time and (switching function, mode before, mode after);
+    marker_t (z,), marker_x (z, n): the zero crossings of the marker
+    component; n_steps: accepted steps.
     """
+
+    status: int
+    t: float
+    y: np.ndarray
+    mode: int
+    ts: np.ndarray
+    xs: np.ndarray
+    event_t: np.ndarray
+    event_info: np.ndarray
+    marker_t: np.ndarray
+    marker_x: np.ndarray
+    n_steps: int
+
+    @property
+    def ok(self) -> bool:
+        return self.status == OK
+
+    @property
+    def message(self) -> str:
+        return STATUS_MESSAGES[self.status]
+
+
+def integrate(system: int, x0, mode0: int, t0: float, t_end: float, p, required, rtol: float,
+              atol: float, variational: int = STATE_ONLY, record: bool = False,
+              max_events: int = 1_000_000, marker: int = -1) -> Integration:
+    """Integrate ``system`` (LOOP or PLANT) from (t0, x0 (n,)) in ``mode0`` to t_end [s].
+
+    ``p`` is the parameter vector, ``required`` the system's REQUIRED_SIGN;
+    ``variational`` is STATE_ONLY, WITH_JACOBIAN or WITHOUT_SALTATION; the
+    error is controlled on the n states only, Phi follows on the same steps.
+    ``record``: keep the step points; ``max_events``: stop after that many
+    switches; ``marker``: the component whose zero crossings are located
+    (none if < 0).
+    """
+    return Integration(*_integrate(system_number(system, p), x0, mode0, t0, t_end, p, required,
+                                   rtol, atol, variational, record, max_events, marker))
+
+
+@njit(cache=True)
+def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational,
+               record, max_events, marker):
+    """The compiled integration behind :func:`integrate`; returns its fields as a tuple."""
     n = x0.size
     m = n + n * n if variational else n
     y = np.empty(m)

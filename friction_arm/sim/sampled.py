@@ -4,36 +4,35 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import plant
-from ..model.params import ArmParams, ModelError
+from ..model import layout, plant
+from ..model.params import ModelError
+from ..model.spec import ModelSpec
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
 
 
 class PlantStepper:
-    """Exact hybrid integration of the arm between samples.
+    """Exact hybrid integration of the arm of ``spec`` (its parameters and effects) between
+    samples.
 
     ``x`` is [x1 (rad), x2 (rad/s)]; ``step(u, dt)`` advances it by dt seconds
-    under the constant torque u [N m] and returns the new state. The friction
-    branch is carried from sample to sample, so a slip phase that meets the
-    band edge exactly at a sample boundary is not mistaken for stick.
+    under the constant command u [N m] and returns the new state. The effects
+    that act in the flow (model.effects) act here exactly as in the closed
+    loop; those that act per sample (delay, noise) are the caller's (the plant
+    node's). The friction branch is carried from sample to sample, so a slip
+    phase that meets the band edge exactly at a sample boundary is not
+    mistaken for stick.
     """
 
-    def __init__(self, params: ArmParams, x0=(0.0, 0.0), tol: float = DEFAULT_TOL,
-                 effects=None):
+    def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (2,) or not np.all(np.isfinite(x0)):
             raise ModelError(f"plant state must be two finite numbers [x1, x2], got {x0.tolist()}")
-        self.params = params
+        self.spec = spec
         self.tol = tol
         self.x = x0.copy()
         self.t = 0.0
-        # effects: optional Effects of the true arm (model/effects.py); their in-sample
-        # part (gravity, cogging, asymmetric Coulomb level) enters the kernel's parameters,
-        # the offset adds to every torque
-        self.effects = effects
-        self._offset = float(effects.torque_offset) if effects is not None else 0.0
-        self._p = plant.plant_parameters(params, 0.0, effects)
+        self._p = layout.pack(spec)
         self._mode = -1
         self.n_events = 0
 
@@ -45,20 +44,19 @@ class PlantStepper:
         return plant.classify(self.x, self._p, -1, 0.0, self._mode, self.tol)
 
     def step(self, u: float, dt: float) -> np.ndarray:
-        """Advance by dt [s] under torque u [N m]; returns a copy of [x1, x2]."""
+        """Advance by dt [s] under command u [N m]; returns a copy of [x1, x2]."""
         if not np.isfinite(u):
             raise ModelError(f"torque must be finite, got {u}")
         if not dt > 0:
             raise ModelError(f"sample time must be positive, got {dt}")
-        self._p[plant.U] = u + self._offset if self._offset else u
+        self._p[layout.U] = u
         out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
                                    self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
                                    integrator.STATE_ONLY, False, 10_000, -1)
-        if out[0] != integrator.OK:
-            raise SimulationError(f"plant step at t = {self.t:.6g} s failed: "
-                                  f"{integrator.STATUS_MESSAGES[out[0]]}")
-        self.x = out[2][:2].copy()
-        self._mode = int(out[3])
-        self.n_events += out[6].size
+        if not out.ok:
+            raise SimulationError(f"plant step at t = {self.t:.6g} s failed: {out.message}")
+        self.x = out.y[:2].copy()
+        self._mode = int(out.mode)
+        self.n_events += out.event_t.size
         self.t += dt
         return self.x.copy()

@@ -17,11 +17,11 @@ import functools
 def warm_up() -> None:
     """Compile or load every numba kernel of the package (once per process)."""
     from ..model import friction
-    from ..model.params import ROW1_GAINS, ArmParams
+    from ..model.spec import ModelSpec
     from .hybrid import flow
     from .sampled import PlantStepper
 
-    params = ArmParams()
-    PlantStepper(params).step(0.1, 1e-4)
-    friction.switch_friction(0.0, 0.0, params.as_array())
-    flow(params, ROW1_GAINS, [0.1, 0.0, 0.0, 0.0], 1e-3)
+    spec = ModelSpec()
+    PlantStepper(spec).step(0.1, 1e-4)
+    friction.switch_friction(0.0, 0.0, spec.arm.as_array(), 0)
+    flow(spec, [0.1, 0.0, 0.0, 0.0], 1e-3)

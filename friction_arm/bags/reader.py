@@ -1,31 +1,18 @@
-"""Experiment bags (shared/reference/bag-contract.md): write and read them with rosbags.
+"""Reading experiment bags: :func:`read_bag` and the :class:`ExperimentBag` it gives.
 
-Writing: :class:`BagWriter` wraps ``rosbags.rosbag2.Writer`` (rosbag2 version 9,
-MCAP by default, SQLite3 on request). It writes serialized messages as they
-are (the recorder's ``raw=True`` subscriptions) or builds the contract
-messages from numbers (``joint_state``, ``torque``, ``estimate``, ``config``).
-:meth:`BagWriter.flush` makes everything written so far durable against the
-writing process being killed: for MCAP it closes the pending chunk and
-flushes the file, for SQLite3 it commits. The recorder calls it every half
-second.
-
-Reading: :func:`read_bag` gives an :class:`ExperimentBag` of numpy arrays and
-its :meth:`~ExperimentBag.segments`, one per ``/arm/controller/config``
+:func:`read_bag` gives an :class:`ExperimentBag` of numpy arrays and its
+:meth:`~ExperimentBag.segments`, one per ``/arm/controller/config``
 message. A bag whose writer was killed has no ``metadata.yaml`` and, for
 MCAP, no summary or footer: it is *unfinished*, and is read from its
 storage file up to the last complete record (``ExperimentBag.complete`` is
 False and ``note`` says what was recovered). A finished bag that cannot be
 read to its end is *truncated*; that, a missing topic or a folder that is no
-bag raise :class:`BagError` with a one-line message.
-
-The helpers at the top serialize and deserialize the contract's message
-types with rosbags' typestore; the nodes use them too, for the raw
-messages they publish and take.
+bag raise :class:`~friction_arm.bags.contract.BagError` with a one-line
+message.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 from dataclasses import dataclass, field
@@ -35,215 +22,10 @@ from typing import Iterable, Iterator
 import numpy as np
 import yaml
 
-JOINT_STATES = "/arm/joint_states"
-TORQUE = "/arm/torque_command"
-ESTIMATE = "/arm/state_estimate"
-CONFIG = "/arm/controller/config"
-PARAMETER_EVENTS = "/parameter_events"
-CONTRACT_TOPICS = {
-    JOINT_STATES: "sensor_msgs/msg/JointState",
-    TORQUE: "std_msgs/msg/Float64",
-    ESTIMATE: "sensor_msgs/msg/JointState",
-    CONFIG: "std_msgs/msg/String",
-    PARAMETER_EVENTS: "rcl_interfaces/msg/ParameterEvent",
-}
-REQUIRED_TOPICS = (JOINT_STATES, TORQUE, CONFIG)
-JOINT_NAME = "arm"
+from .contract import (CONFIG, ESTIMATE, JOINT_NAME, JOINT_STATES, PARAMETER_EVENTS,
+                       REQUIRED_TOPICS, TORQUE, BagError, decode_float64, decode_joint_state,
+                       decode_string)
 
-
-class BagError(RuntimeError):
-    """A bag that cannot be read or written; the message is one line."""
-
-
-# --------------------------------------------------------------------------- messages
-
-@functools.cache
-def typestore():
-    """rosbags' ROS 2 Jazzy types: the one CDR (de)serializer of the bags and the nodes."""
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-def _deserialize(data, msgtype: str):
-    """rosbags' deserialization of ``data``; ValueError (one line) if it is not a ``msgtype``."""
-    from rosbags.serde import SerdeError
-
-    try:
-        return typestore().deserialize_cdr(data, msgtype)
-    except SerdeError as err:
-        raise ValueError(f"not a {msgtype}: {err}") from None
-
-
-def _message(msgtype: str, **fields):
-    return typestore().types[msgtype](**fields)
-
-
-def _time(t_ns: int):
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    return _message("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
-
-
-def _values(value: float | None) -> np.ndarray:
-    return np.array(() if value is None else (value,), dtype=np.float64)
-
-
-def encode_joint_state(t_ns: int, position: float, effort: float | None = None,
-                       velocity: float | None = None) -> bytes:
-    """Serialized sensor_msgs/JointState stamped t_ns [ns], name ["arm"], one value per field given."""
-    header = _message("std_msgs/msg/Header", stamp=_time(t_ns), frame_id="")
-    msg = _message("sensor_msgs/msg/JointState", header=header, name=[JOINT_NAME],
-                   position=_values(position), velocity=_values(velocity),
-                   effort=_values(effort))
-    return bytes(typestore().serialize_cdr(msg, "sensor_msgs/msg/JointState"))
-
-
-def encode_float64(value: float) -> bytes:
-    """Serialized std_msgs/Float64."""
-    msg = _message("std_msgs/msg/Float64", data=float(value))
-    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/Float64"))
-
-
-def encode_string(text: str) -> bytes:
-    """Serialized std_msgs/String."""
-    msg = _message("std_msgs/msg/String", data=text)
-    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/String"))
-
-
-def decode_joint_state(data):
-    """(stamp_ns, names, position, velocity, effort) of a serialized JointState."""
-    msg = _deserialize(data, "sensor_msgs/msg/JointState")
-    stamp = msg.header.stamp
-    return (stamp.sec * 1_000_000_000 + stamp.nanosec, tuple(msg.name),
-            tuple(msg.position.tolist()), tuple(msg.velocity.tolist()), tuple(msg.effort.tolist()))
-
-
-def decode_float64(data) -> float:
-    """The value of a serialized std_msgs/Float64."""
-    return float(_deserialize(data, "std_msgs/msg/Float64").data)
-
-
-def decode_string(data) -> str:
-    """The text of a serialized std_msgs/String."""
-    return _deserialize(data, "std_msgs/msg/String").data
-
-
-def stamp_ns(data) -> int:
-    """header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
-
-    Only the header is deserialized (rosbags' deserializer of std_msgs/Header
-    run on the start of the payload, after the 4-byte CDR encapsulation).
-    """
-    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
-        raise ValueError("not a CDR payload")
-    header = typestore().get_msgdef("std_msgs/msg/Header")
-    read = header.deserialize_cdr_le if data[1] else header.deserialize_cdr_be
-    try:
-        stamp = read(memoryview(data)[4:], 0, header.cls, typestore())[0].stamp
-    except (struct.error, UnicodeDecodeError) as err:
-        raise ValueError(f"no std_msgs/msg/Header at the start: {err}") from None
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-# --------------------------------------------------------------------------- writing
-
-class BagWriter:
-    """A rosbag2 bag being written (a context manager; see the module docstring).
-
-    ``storage`` is "mcap" or "sqlite3". ``write_raw(topic, t_ns, data)`` writes
-    one serialized message; topics are added on first use (the contract
-    topics know their types, others need ``add_topic``).
-    """
-
-    def __init__(self, path, storage: str = "mcap"):
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
-        plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-        if storage not in plugins:
-            raise BagError(f"storage must be mcap or sqlite3, got {storage!r}")
-        self.path = Path(path)
-        if self.path.exists():
-            raise BagError(f"{self.path} exists already; a bag is always written to a new folder")
-        if not self.path.absolute().parent.is_dir():
-            raise BagError(f"cannot create bag {self.path}: folder "
-                           f"{self.path.absolute().parent} does not exist")
-        self.storage_name = storage
-        self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
-        self._writer.open()
-        self._typestore = typestore()
-        self._connections = {}
-        self.counts: dict[str, int] = {}
-        self.closed = False
-
-    def add_topic(self, topic: str, msgtype: str | None = None):
-        """Register ``topic`` (type from the contract unless given); returns its connection."""
-        if topic in self._connections:
-            return self._connections[topic]
-        msgtype = msgtype or CONTRACT_TOPICS.get(topic)
-        if msgtype is None:
-            raise BagError(f"type of topic {topic} unknown: give it")
-        try:
-            conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
-        except Exception as err:  # noqa: BLE001 - rosbags raises several kinds
-            raise BagError(f"cannot add topic {topic} ({msgtype}): {err}") from None
-        self._connections[topic] = conn
-        self.counts[topic] = 0
-        return conn
-
-    def write_raw(self, topic: str, t_ns: int, data) -> None:
-        conn = self._connections.get(topic) or self.add_topic(topic)
-        self._writer.write(conn, int(t_ns), data)
-        self.counts[topic] += 1
-
-    def flush(self) -> None:
-        """Make every message written so far survive a kill of this process."""
-        storage = self._writer.storage
-        if storage is None:
-            return
-        if self.storage_name == "mcap":
-            if storage.chunk.bio.tell():
-                storage.close_chunk()
-            storage.bio.flush()
-        else:
-            storage.conn.commit()
-
-    def close(self) -> None:
-        if not self.closed:
-            self.closed = True
-            self._writer.close()
-
-    def abort(self) -> None:
-        if not self.closed:
-            self.closed = True
-            self._writer.abort()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-        return False
-
-    # contract messages from numbers
-    def joint_state(self, t: float, position: float, effort: float | None = None) -> None:
-        t_ns = round(t * 1e9)
-        self.write_raw(JOINT_STATES, t_ns, encode_joint_state(t_ns, position, effort))
-
-    def torque(self, t: float, u: float) -> None:
-        self.write_raw(TORQUE, round(t * 1e9), encode_float64(u))
-
-    def estimate(self, t: float, xhat1: float, xhat2: float | None = None) -> None:
-        t_ns = round(t * 1e9)
-        self.write_raw(ESTIMATE, t_ns, encode_joint_state(t_ns, xhat1, velocity=xhat2))
-
-    def config(self, t: float, doc: dict) -> None:
-        self.write_raw(CONFIG, round(t * 1e9), encode_string(yaml.safe_dump(doc, sort_keys=False)))
-
-
-# --------------------------------------------------------------------------- reading
 
 @dataclass
 class ConfigMessage:
@@ -296,7 +78,7 @@ class Segment(Recording):
     @property
     def settings(self):
         """The config as ControllerSettings (ModelError if it is not a valid one)."""
-        from .model.controller import ControllerSettings
+        from ..model.controller import ControllerSettings
         return ControllerSettings.from_config(self.config)
 
     @property
@@ -379,7 +161,7 @@ def _iter_unfinished_mcap(path: Path):
 
 
 def _messages(path: Path, state: dict):
-    """(topic, msgtype, log time ns, data) of every message; sets storage/complete/note in state."""
+    """(topic, msgtype, log time [ns], data) of every message; sets storage, complete in state."""
     if not path.exists():
         raise BagError(f"no bag at {path}: no such file or folder")
     if not path.is_dir():
@@ -416,7 +198,10 @@ def _reading_error(path: Path, err: Exception) -> BagError:
 
 
 def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
-    """Read an experiment bag (see the module docstring); ``require``: topics that must have messages."""
+    """Read an experiment bag (see the module docstring).
+
+    ``require``: topics that must have messages (BagError if one has none).
+    """
     path = Path(path)
     state: dict = {}
     js_t, js_x, js_e = [], [], []
@@ -497,22 +282,3 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
         torque=np.array(u, dtype=float)[uorder], estimate_t=et[eorder] * 1e-9,
         estimate=est_arr, configs=configs, counts=counts, parameter_events=n_events,
         duplicates=duplicates, extra=extra)
-
-
-def write_experiment(path, t, x1, torque=None, configs=(), storage: str = "mcap",
-                     effort=None, estimate=None) -> Path:
-    """Write arrays as an experiment bag: a helper for tests and for tools that simulate.
-
-    t, x1: samples [s], [rad]; torque: u per sample; configs: (t, doc) pairs;
-    effort: torque applied per sample; estimate: (n, 2) [xhat1, xhat2].
-    """
-    with BagWriter(path, storage) as bag:
-        for t_cfg, doc in configs:
-            bag.config(t_cfg, doc)
-        for k, tk in enumerate(np.asarray(t, dtype=float)):
-            bag.joint_state(tk, float(x1[k]), None if effort is None else float(effort[k]))
-            if torque is not None:
-                bag.torque(tk, float(torque[k]))
-            if estimate is not None:
-                bag.estimate(tk, float(estimate[k][0]), float(estimate[k][1]))
-    return Path(path)

@@ -1,0 +1,215 @@
+"""A recorded experiment, gain segment by gain segment, next to the shooting method.
+
+Per segment of a bag (one per ``/arm/controller/config`` message, see
+:mod:`friction_arm.bags`): the limit cycle measured from the encoder samples
+(peak of x1 and period, :func:`friction_arm.analysis.response.limit_cycle` on
+the segment's settled tail), the shooting method's prediction for the
+segment's gains and model, their relative differences, and the steady-state
+error when the arm came to rest. :func:`analyze` gives a :class:`BagAnalysis`;
+its ``as_dict()`` is what ``friction-arm analyze-bag --json`` writes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from ..bags import read_bag
+from ..model.params import ModelError
+from .response import ENCODER_RESOLUTION, limit_cycle, steady_state_error
+
+if TYPE_CHECKING:
+    from ..bags import Segment
+    from ..model.controller import ControllerSettings
+    from .shooting import Cycle
+
+_JSON_CYCLE = {"cycle": True, "no-cycle": False, "not-modelled": None}   # predicted.cycle
+
+
+@dataclass(frozen=True)
+class MeasuredCycle:
+    """A limit cycle measured in a record: ``amplitude`` peak of x1 [rad], ``period`` [s]."""
+
+    amplitude: float
+    period: float
+
+    def relative_error(self, cycle: Cycle) -> dict:
+        """|measured - predicted| / |predicted| of the amplitude and the period of ``cycle``."""
+        return {key: abs(getattr(self, key) - getattr(cycle, key)) / abs(getattr(cycle, key))
+                for key in ("amplitude", "period")}
+
+    def as_dict(self) -> dict:
+        return {"amplitude": self.amplitude, "period": self.period}
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The shooting method's answer for a segment's settings.
+
+    ``status``: "cycle" (``cycle`` is the shooting Cycle), "no-cycle"
+    (shooting found none; ``reason`` says why) or "not-modelled" (the
+    settings are outside what shooting models; ``reason`` says what).
+    """
+
+    status: Literal["cycle", "no-cycle", "not-modelled"]
+    reason: str | None = None
+    cycle: Cycle | None = None
+
+    def as_dict(self) -> dict:
+        """{"cycle": True, **cycle.as_dict()}, else {"cycle": False (no cycle) or None (not
+        modelled), "reason": ...}."""
+        if self.cycle is not None:
+            return {"cycle": True, **self.cycle.as_dict()}
+        return {"cycle": _JSON_CYCLE[self.status], "reason": self.reason}
+
+
+@dataclass(frozen=True)
+class SegmentAnalysis:
+    """One gain segment of a bag: what was measured and what shooting predicts.
+
+    ``index``: the segment's place in the bag; [t_start, t_end) [s];
+    ``samples``: encoder samples in it; ``gains``, ``compensation``: as its
+    config message says; controller_poles, observer_poles (re, im) [1/s] of
+    its settings, or ``config_error`` when the config is no valid settings;
+    ``tail``: the fraction of the segment taken as settled; ``measured``: the
+    limit cycle in the tail (None: none); ``steady_state_error`` [rad]: |x1|
+    at the end if x1 settled in the tail (else None); ``peak_abs_x1_tail``
+    [rad]; ``prediction``: shooting's (None: not asked for, or no settings);
+    ``relative_error``: of the measured cycle against the predicted one, by
+    quantity (None unless both exist).
+    """
+
+    index: int
+    t_start: float
+    t_end: float
+    samples: int
+    gains: dict | None
+    compensation: str | None
+    controller_poles: tuple[float, float] | None
+    observer_poles: tuple[float, float] | None
+    config_error: str | None
+    tail: float
+    measured: MeasuredCycle | None
+    steady_state_error: float | None
+    peak_abs_x1_tail: float | None
+    prediction: Prediction | None
+    relative_error: dict | None
+
+    def as_dict(self) -> dict:
+        """JSON-ready; keys without a value are left out (poles, config_error, predicted,
+        relative_error)."""
+        out = {"segment": self.index, "t_start": self.t_start, "t_end": self.t_end,
+               "samples": self.samples, "gains": self.gains, "compensation": self.compensation}
+        if self.config_error is None:
+            out["controller_poles"] = list(self.controller_poles)
+            out["observer_poles"] = list(self.observer_poles)
+        else:
+            out["config_error"] = self.config_error
+        out.update(tail=self.tail,
+                   measured=None if self.measured is None else self.measured.as_dict(),
+                   steady_state_error=self.steady_state_error,
+                   peak_abs_x1_tail=self.peak_abs_x1_tail)
+        if self.prediction is not None:
+            out["predicted"] = self.prediction.as_dict()
+        if self.relative_error is not None:
+            out["relative_error"] = self.relative_error
+        return out
+
+
+@dataclass(frozen=True)
+class BagAnalysis:
+    """A bag's analysis: what the bag is, and its segments (:class:`SegmentAnalysis`).
+
+    ``bag``: the path as given; ``storage``: "mcap" or "sqlite3";
+    ``complete``: False for an unfinished bag, which ``note`` describes;
+    ``counts``: messages per topic; ``duplicates``: samples dropped for a
+    repeated stamp; ``encoder_resolution`` [rad]: the quantum the samples show.
+    """
+
+    bag: str
+    storage: str
+    complete: bool
+    note: str | None
+    counts: dict
+    duplicates: int
+    encoder_resolution: float
+    segments: tuple[SegmentAnalysis, ...]
+
+    def as_dict(self) -> dict:
+        """JSON-ready: what ``friction-arm analyze-bag --json`` writes."""
+        return {"bag": self.bag, "storage": self.storage, "complete": self.complete,
+                "note": self.note, "counts": self.counts, "duplicates": self.duplicates,
+                "encoder_resolution": self.encoder_resolution,
+                "segments": [segment.as_dict() for segment in self.segments]}
+
+
+def analyze(path, tail: float | None = None, predict: bool = True) -> BagAnalysis:
+    """The analysis of bag ``path`` (BagError if it cannot be read).
+
+    ``tail``: fraction of each segment taken as settled; None: half of it, or
+    2.5 predicted periods if that is more. ``predict``: run the shooting
+    method for each segment's settings.
+    """
+    data = read_bag(path)
+    resolution = _resolution(data.x1)
+    return BagAnalysis(
+        bag=str(path), storage=data.storage, complete=data.complete, note=data.note,
+        counts=data.counts, duplicates=data.duplicates, encoder_resolution=resolution,
+        segments=tuple(_segment(seg, resolution, tail, predict) for seg in data.segments()))
+
+
+def _segment(seg: Segment, resolution: float, tail: float | None,
+             predict: bool) -> SegmentAnalysis:
+    try:
+        settings = seg.settings
+        poles, config_error = (settings.controller_poles, settings.observer_poles), None
+    except ModelError as err:
+        settings, poles, config_error = None, (None, None), str(err)
+    prediction = _predict(settings) if predict and settings is not None else None
+    if tail is None:            # auto: half the segment, but at least 2.5 predicted periods
+        tail = 0.5
+        if prediction is not None and prediction.cycle is not None and seg.duration > 0:
+            tail = min(1.0, max(0.5, 2.5 * prediction.cycle.period / seg.duration))
+    measured = sse = None
+    if seg.t.size >= 3:
+        found = limit_cycle((seg.t, seg.x1), tail=tail, tol=resolution)
+        measured = MeasuredCycle(**found) if found else None
+        sse = steady_state_error((seg.t, seg.x1), tail=tail, tol=resolution)
+    settled = seg.x1[seg.t >= seg.t_end - tail * seg.duration]
+    relative_error = None
+    if measured is not None and prediction is not None and prediction.cycle is not None:
+        relative_error = measured.relative_error(prediction.cycle)
+    return SegmentAnalysis(
+        index=seg.index, t_start=seg.t_start, t_end=seg.t_end, samples=int(seg.t.size),
+        gains=seg.config.get("gains"), compensation=seg.config.get("compensation"),
+        controller_poles=poles[0], observer_poles=poles[1], config_error=config_error,
+        tail=tail, measured=measured, steady_state_error=sse,
+        peak_abs_x1_tail=float(abs(settled).max()) if settled.size else None,
+        prediction=prediction, relative_error=relative_error)
+
+
+def _predict(settings: ControllerSettings) -> Prediction:
+    """The shooting method's prediction for a segment's settings (the arm taken to be the
+    controller's model)."""
+    if math.isfinite(settings.torque_limit):
+        return Prediction("not-modelled", "the shooting method does not model a torque limit")
+    from .shooting import ShootingError, find_cycle
+
+    try:
+        cycle = find_cycle(settings.spec)
+    except ShootingError as err:
+        return Prediction("no-cycle", str(err))
+    return Prediction("cycle", cycle=cycle)
+
+
+def _resolution(x1) -> float:
+    """The encoder quantum [rad] the samples show (ENCODER_RESOLUTION when it cannot be told)."""
+    steps = np.abs(np.diff(np.unique(np.round(x1, 12))))
+    steps = steps[steps > 1e-12]
+    if steps.size == 0:
+        return ENCODER_RESOLUTION
+    q = float(steps.min())
+    return q if q > 1e-9 else ENCODER_RESOLUTION

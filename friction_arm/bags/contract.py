@@ -1,0 +1,124 @@
+"""The bag contract (shared/reference/bag-contract.md): topics, types and their messages.
+
+The topic names and message types of an experiment, and the serialization
+and deserialization of the contract's message types with rosbags'
+typestore. The bag writer and reader use them, and so do the nodes, for
+the raw messages they publish and take.
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+
+import numpy as np
+
+JOINT_STATES = "/arm/joint_states"
+TORQUE = "/arm/torque_command"
+ESTIMATE = "/arm/state_estimate"
+CONFIG = "/arm/controller/config"
+PARAMETER_EVENTS = "/parameter_events"
+CONTRACT_TOPICS = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    TORQUE: "std_msgs/msg/Float64",
+    ESTIMATE: "sensor_msgs/msg/JointState",
+    CONFIG: "std_msgs/msg/String",
+    PARAMETER_EVENTS: "rcl_interfaces/msg/ParameterEvent",
+}
+REQUIRED_TOPICS = (JOINT_STATES, TORQUE, CONFIG)
+JOINT_NAME = "arm"
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be read or written; the message is one line."""
+
+
+@functools.cache
+def typestore():
+    """rosbags' ROS 2 Jazzy types: the one CDR (de)serializer of the bags and the nodes."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _deserialize(data, msgtype: str):
+    """rosbags' deserialization of ``data``; ValueError (one line) if it is not a ``msgtype``."""
+    from rosbags.serde import SerdeError
+
+    try:
+        return typestore().deserialize_cdr(data, msgtype)
+    except SerdeError as err:
+        raise ValueError(f"not a {msgtype}: {err}") from None
+
+
+def _message(msgtype: str, **fields):
+    return typestore().types[msgtype](**fields)
+
+
+def _time(t_ns: int):
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return _message("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+
+
+def _values(value: float | None) -> np.ndarray:
+    return np.array(() if value is None else (value,), dtype=np.float64)
+
+
+def encode_joint_state(t_ns: int, position: float, effort: float | None = None,
+                       velocity: float | None = None) -> bytes:
+    """Serialized sensor_msgs/JointState stamped t_ns [ns], name ["arm"].
+
+    One value per field given: position [rad], effort [N m], velocity [rad/s].
+    """
+    header = _message("std_msgs/msg/Header", stamp=_time(t_ns), frame_id="")
+    msg = _message("sensor_msgs/msg/JointState", header=header, name=[JOINT_NAME],
+                   position=_values(position), velocity=_values(velocity),
+                   effort=_values(effort))
+    return bytes(typestore().serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+
+def encode_float64(value: float) -> bytes:
+    """Serialized std_msgs/Float64."""
+    msg = _message("std_msgs/msg/Float64", data=float(value))
+    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/Float64"))
+
+
+def encode_string(text: str) -> bytes:
+    """Serialized std_msgs/String."""
+    msg = _message("std_msgs/msg/String", data=text)
+    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/String"))
+
+
+def decode_joint_state(data):
+    """(stamp_ns, names, position, velocity, effort) of a serialized JointState."""
+    msg = _deserialize(data, "sensor_msgs/msg/JointState")
+    stamp = msg.header.stamp
+    return (stamp.sec * 1_000_000_000 + stamp.nanosec, tuple(msg.name),
+            tuple(msg.position.tolist()), tuple(msg.velocity.tolist()), tuple(msg.effort.tolist()))
+
+
+def decode_float64(data) -> float:
+    """The value of a serialized std_msgs/Float64."""
+    return float(_deserialize(data, "std_msgs/msg/Float64").data)
+
+
+def decode_string(data) -> str:
+    """The text of a serialized std_msgs/String."""
+    return _deserialize(data, "std_msgs/msg/String").data
+
+
+def stamp_ns(data) -> int:
+    """header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
+
+    Only the header is deserialized (rosbags' deserializer of std_msgs/Header
+    run on the start of the payload, after the 4-byte CDR encapsulation).
+    """
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError("not a CDR payload")
+    header = typestore().get_msgdef("std_msgs/msg/Header")
+    read = header.deserialize_cdr_le if data[1] else header.deserialize_cdr_be
+    try:
+        stamp = read(memoryview(data)[4:], 0, header.cls, typestore())[0].stamp
+    except (struct.error, UnicodeDecodeError) as err:
+        raise ValueError(f"no std_msgs/msg/Header at the start: {err}") from None
+    return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -1,0 +1,206 @@
+"""Experiment configs: the format, :func:`load_config` and the shipped configs.
+
+Config (YAML; unknown keys are errors):
+
+    duration: 12.0                  # s of (simulated, in lockstep) time, > 0
+    clock: lockstep                 # or realtime
+    sample_rate: 5000.0             # Hz
+    encoder_resolution: 3.84e-5     # rad, 0: off
+    initial_state: [3.1, 0.0]       # x(0) of the arm
+    initial_estimate: [3.0, 0.0]    # xhat(0) of the observer
+    controller_poles: [-2.519, 1.911]   # or N: [n1, n2]
+    observer_poles: [-2.519, 1.198]     # or L: [l1, l2]
+    compensation: switch            # or none
+    torque_limit: .inf              # N m
+    model: {J: 0.026, ...}          # the controller's model (and the arm's, unless plant_model)
+    plant_model: {...}              # the true arm, when it differs
+    effects: {torque_offset: 0.0, ...}  # physical effects of the true arm (model/effects.py)
+    storage: mcap                   # or sqlite3
+    analyzer: false                 # also start the analyzer node
+    schedule:                       # runtime changes, in time order
+      - at: 8.0
+        controller_poles: [-9.5, 16.4545]
+        observer_poles: [-11.4, 19.7454]
+
+Every change is checked before anything starts (it must give a stable loop);
+a bad config is a :class:`~friction_arm.cli.CommandError` of one line (the
+command ends with exit code 2, and no bag).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from ..cli import CommandError
+from ..model.controller import ControllerSettings
+from ..model.effects import Effects
+from ..model.params import ArmParams, ModelError
+
+CONTROLLER_KEYS = ("controller_poles", "observer_poles", "N", "L", "compensation",
+                   "torque_limit")
+TOP_KEYS = {"description", "duration", "clock", "sample_rate", "encoder_resolution",
+            "initial_state", "initial_estimate", "model", "plant_model", "effects", "storage",
+            "analyzer", "schedule", *CONTROLLER_KEYS}
+
+
+@dataclass
+class ExperimentConfig:
+    """A validated experiment: settings at the start and the scheduled changes.
+
+    duration [s] of run time; clock "lockstep" or "realtime"; sample_rate
+    [Hz]; encoder_resolution [rad] (0: off); initial_state x(0) of the arm and
+    initial_estimate xhat(0) of the observer [rad, rad/s]; settings: the
+    controller's at the start; plant_model, effects: the true arm; schedule:
+    (at [s], {parameter: value}, settings after) in time order; source: the
+    config file.
+    """
+
+    duration: float
+    clock: str = "lockstep"
+    sample_rate: float = 5000.0
+    encoder_resolution: float = 3.84e-5
+    initial_state: tuple = (3.1, 0.0)
+    initial_estimate: tuple = (3.0, 0.0)
+    settings: ControllerSettings = field(default_factory=ControllerSettings)
+    plant_model: ArmParams = field(default_factory=ArmParams)
+    effects: Effects = field(default_factory=Effects)
+    storage: str = "mcap"
+    analyzer: bool = False
+    schedule: list = field(default_factory=list)
+    description: str = ""
+    source: str = ""
+
+
+def _pair(name, value):
+    try:
+        items = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise CommandError(f"{name} must be two numbers, got {value!r}") from None
+    if len(items) != 2 or not all(math.isfinite(v) for v in items):
+        raise CommandError(f"{name} must be two finite numbers, got {value!r}")
+    return tuple(items)
+
+
+def _number(name, value, positive=True, allow_zero=False):
+    if isinstance(value, bool):
+        raise CommandError(f"{name} must be a number, got {value!r}")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise CommandError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value) or (positive and (value < 0 or (value == 0 and not allow_zero))):
+        need = "a non-negative" if allow_zero else "a positive"
+        raise CommandError(f"{name} must be {need} finite number, got {value}")
+    return value
+
+
+def _changes(entry: dict, where: str) -> dict:
+    """Controller parameter changes of a config block (model: {...} becomes model.X)."""
+    changes = {}
+    for key, value in entry.items():
+        if key == "model":
+            if not isinstance(value, dict):
+                raise CommandError(f"{where}: model must be a mapping")
+            for name, v in value.items():
+                changes[f"model.{name}"] = v
+        elif key in CONTROLLER_KEYS:
+            if key in ("controller_poles", "observer_poles", "N", "L"):
+                changes[key] = list(_pair(f"{where}: {key}", value))
+            elif key == "torque_limit":
+                changes[key] = _number(f"{where}: torque_limit", value)
+            else:
+                changes[key] = value
+    return changes
+
+
+def load_config(path) -> ExperimentConfig:
+    """Read and check an experiment config; CommandError (one line) if anything is wrong."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as err:
+        raise CommandError(f"cannot read config {path}: {err.strerror}") from None
+    except yaml.YAMLError as err:
+        raise CommandError(f"config {path} is not YAML: {str(err).splitlines()[0]}") from None
+    if not isinstance(doc, dict):
+        raise CommandError(f"config {path} must be a YAML mapping")
+    unknown = sorted(set(doc) - TOP_KEYS)
+    if unknown:
+        raise CommandError(f"config {path}: unknown key(s) {', '.join(unknown)} "
+                           f"(known: {', '.join(sorted(TOP_KEYS))})")
+    if "duration" not in doc:
+        raise CommandError(f"config {path}: duration missing (s of run time)")
+    cfg = ExperimentConfig(duration=_number("duration", doc["duration"]), source=str(path))
+    cfg.description = str(doc.get("description", ""))
+    cfg.clock = doc.get("clock", "lockstep")
+    if cfg.clock not in ("lockstep", "realtime"):
+        raise CommandError(f"clock must be lockstep or realtime, got {cfg.clock!r}")
+    cfg.sample_rate = _number("sample_rate", doc.get("sample_rate", 5000.0))
+    cfg.encoder_resolution = _number("encoder_resolution", doc.get("encoder_resolution", 3.84e-5),
+                                     allow_zero=True)
+    cfg.initial_state = _pair("initial_state", doc.get("initial_state", (3.1, 0.0)))
+    cfg.initial_estimate = _pair("initial_estimate", doc.get("initial_estimate", (3.0, 0.0)))
+    cfg.storage = doc.get("storage", "mcap")
+    if cfg.storage not in ("mcap", "sqlite3"):
+        raise CommandError(f"storage must be mcap or sqlite3, got {cfg.storage!r}")
+    cfg.analyzer = bool(doc.get("analyzer", False))
+    try:
+        model = ArmParams.from_mapping(doc.get("model"))
+        cfg.plant_model = (ArmParams.from_mapping(doc["plant_model"]) if "plant_model" in doc
+                           else model)
+        cfg.effects = Effects.from_mapping(doc.get("effects"))
+        cfg.effects.check(cfg.plant_model)
+        start = _changes({k: doc[k] for k in CONTROLLER_KEYS if k in doc}, "config")
+        if not any(k in start for k in ("controller_poles", "N")) or \
+                not any(k in start for k in ("observer_poles", "L")):
+            raise CommandError(f"config {path}: give the gains: controller_poles or N, and "
+                               f"observer_poles or L")
+        cfg.settings = ControllerSettings(params=model, sample_rate=cfg.sample_rate).updated(start)
+    except ModelError as err:
+        raise CommandError(f"config {path}: {err}") from None
+    schedule = doc.get("schedule") or []
+    if not isinstance(schedule, list):
+        raise CommandError(f"config {path}: schedule must be a list of changes")
+    settings, last = cfg.settings, -math.inf
+    allowed = {"at", "model", *CONTROLLER_KEYS}
+    for i, entry in enumerate(schedule):
+        where = f"schedule[{i}]"
+        if not isinstance(entry, dict) or "at" not in entry:
+            raise CommandError(f"config {path}: {where} must be a mapping with at: TIME")
+        unknown = sorted(set(entry) - allowed)
+        if unknown:
+            raise CommandError(f"config {path}: {where}: unknown key(s) {', '.join(unknown)}")
+        at = _number(f"{where}: at", entry["at"], allow_zero=True)
+        if at <= last:
+            raise CommandError(f"config {path}: {where}: times must increase ({at} after {last})")
+        if at >= cfg.duration:
+            raise CommandError(f"config {path}: {where}: at {at} s is not before the end "
+                               f"({cfg.duration} s)")
+        changes = _changes({k: v for k, v in entry.items() if k != "at"}, where)
+        if not changes:
+            raise CommandError(f"config {path}: {where} changes nothing")
+        try:
+            settings = settings.updated(changes)
+        except ModelError as err:
+            raise CommandError(f"config {path}: {where}: {err}") from None
+        cfg.schedule.append((at, changes, settings))
+        last = at
+    return cfg
+
+
+def shipped_config(name) -> Path:
+    """A config of the package's config/ folder, installed (share/friction_arm/config) or in
+    the source tree; ``name`` itself when that is an existing file."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    for folder in (Path(sys.prefix) / "share" / "friction_arm" / "config",
+                   Path(__file__).resolve().parents[2] / "config"):
+        if (folder / path.name).is_file():
+            return folder / path.name
+    raise CommandError(f"no config {name}: not a file, nor one of the package's configs")

@@ -1,0 +1,255 @@
+"""One model of the loop that can be passed around and varied: :class:`ModelSpec`.
+
+A ModelSpec is an immutable, picklable value holding everything the
+simulator, the shooting method, continuation and the plant node need:
+
+- ``arm``: the true arm's parameters (:class:`~friction_arm.model.params.ArmParams`);
+- ``effects``: physical effects acting on it (:class:`~friction_arm.model.effects.Effects`);
+- ``gains``: controller gain N and observer gain L;
+- ``compensation``: ``"switch"`` (friction compensation on the estimate) or ``"none"``;
+- ``design``: the model the controller was designed with (its compensation and
+  observer), None when it is the arm's own parameters.
+
+Parameters are reached by name (:meth:`ModelSpec.value`) and varied by name
+(:meth:`ModelSpec.replace`):
+
+    J, D, Fc, Fs, vs, eta      the arm (and the controller's model with it, unless
+                               ``design`` is set)
+    design.J ... design.eta    the controller's model alone
+    n1, n2, l1, l2             single gains
+    r, alpha                   pole radius: r = sqrt(a0) of the controller poles
+                               (their modulus), alpha = the observer's over r;
+                               varying them scales the poles, keeping their angles
+    torque_offset, gravity, ...  an effect's parameter (model.effects)
+
+The YAML form (``--model FILE``) is a mapping with ``model:`` (arm
+parameters) and ``effects:``, and optionally ``gains: {N, L}``,
+``compensation:`` and ``design:``; :func:`load_model` reads it and
+:meth:`ModelSpec.to_yaml` writes it. Every invalid value fails with a
+ModelError of one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import layout
+from .effects import Effects
+from .gains import check_stable, controller_poles, observer_poles, pole_radius, scaled_gains
+from .params import ROW1_GAINS, ArmParams, Gains, ModelError
+
+COMPENSATION_LAWS = ("switch", "none")
+ARM_NAMES = tuple(f.name for f in fields(ArmParams))
+GAIN_NAMES = ("n1", "n2", "l1", "l2")
+POLE_NAMES = ("r", "alpha")
+EFFECT_NAMES = tuple(f.name for f in fields(Effects))
+DESIGN_PREFIX = "design."
+PARAMETER_NAMES = (ARM_NAMES + tuple(DESIGN_PREFIX + n for n in ARM_NAMES) + GAIN_NAMES
+                   + POLE_NAMES + EFFECT_NAMES)
+FILE_KEYS = ("model", "effects", "gains", "compensation", "design")
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """The arm, its effects, the gains and the compensation (see the module docstring)."""
+
+    arm: ArmParams = field(default_factory=ArmParams)
+    effects: Effects = field(default_factory=Effects)
+    gains: Gains = ROW1_GAINS
+    compensation: str = "switch"
+    design: ArmParams | None = None
+
+    def __post_init__(self):
+        for name, kind in (("arm", ArmParams), ("effects", Effects), ("gains", Gains)):
+            if not isinstance(getattr(self, name), kind):
+                raise ModelError(f"{name} must be {kind.__name__}, got "
+                                 f"{type(getattr(self, name)).__name__}")
+        if self.design is not None and not isinstance(self.design, ArmParams):
+            raise ModelError(f"design must be ArmParams or None, got {type(self.design).__name__}")
+        if self.compensation not in COMPENSATION_LAWS:
+            raise ModelError(f"compensation must be one of {', '.join(COMPENSATION_LAWS)}, "
+                             f"got {self.compensation!r}")
+        self.effects.check(self.arm)
+        check_stable(self.gains, self.controller_model)
+
+    # ---------------------------------------------------------------- views
+    @property
+    def controller_model(self) -> ArmParams:
+        """The parameters the controller was designed with (compensation and observer)."""
+        return self.arm if self.design is None else self.design
+
+    @property
+    def controller_poles(self) -> tuple[float, float]:
+        """(re, im) of the controller pole pair re +- im i."""
+        return controller_poles(self.gains.N, self.controller_model)
+
+    @property
+    def observer_poles(self) -> tuple[float, float]:
+        """(re, im) of the observer pole pair."""
+        return observer_poles(self.gains.L, self.controller_model)
+
+    @functools.cached_property
+    def kernel_parameters(self) -> np.ndarray:
+        """The compiled kernels' parameter vector (model.layout), computed once; do not modify."""
+        return layout.pack(self)
+
+    @functools.cached_property
+    def sampled_effects(self) -> tuple[str, ...]:
+        """Names of the effects that are on and act on the sampled loop only (model.effects)."""
+        return tuple(self.effects.active_of_kind("sample"))
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        for cached in ("kernel_parameters", "sampled_effects"):   # recomputed where used
+            state.pop(cached, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+    # ---------------------------------------------------------------- names
+    def value(self, name: str) -> float:
+        """The value of the named parameter (see the module docstring for the names)."""
+        if name in ARM_NAMES:
+            return getattr(self.arm, name)
+        if name.startswith(DESIGN_PREFIX) and name[len(DESIGN_PREFIX):] in ARM_NAMES:
+            return getattr(self.controller_model, name[len(DESIGN_PREFIX):])
+        if name in GAIN_NAMES:
+            return float(self.gains.as_array()[GAIN_NAMES.index(name)])
+        if name in POLE_NAMES:
+            return pole_radius(self.gains, self.controller_model)[POLE_NAMES.index(name)]
+        if name in EFFECT_NAMES:
+            return getattr(self.effects, name)
+        raise ModelError(_unknown(name))
+
+    def replace(self, **changes) -> "ModelSpec":
+        """This model with the named parameters changed (validated; see the module docstring).
+
+        Arm, design, gain and effect parameters are set first, then ``r`` and
+        ``alpha`` scale the poles of the resulting gains.
+        """
+        unknown = [name for name in changes if name not in PARAMETER_NAMES]
+        if unknown:
+            raise ModelError(_unknown(unknown[0]))
+        arm = {n: changes[n] for n in ARM_NAMES if n in changes}
+        design = {n: changes[DESIGN_PREFIX + n] for n in ARM_NAMES if DESIGN_PREFIX + n in changes}
+        gains = self.gains.as_array()
+        for i, n in enumerate(GAIN_NAMES):
+            if n in changes:
+                gains[i] = changes[n]
+        effects = {n: changes[n] for n in EFFECT_NAMES if n in changes}
+        new_arm = dataclasses.replace(self.arm, **arm) if arm else self.arm
+        new_design = self.design
+        if design:
+            base = self.design if self.design is not None else self.arm
+            new_design = dataclasses.replace(base, **design)
+        spec = ModelSpec(arm=new_arm,
+                         effects=dataclasses.replace(self.effects, **effects) if effects
+                         else self.effects,
+                         gains=Gains.from_array(gains), compensation=self.compensation,
+                         design=new_design)
+        if "r" in changes or "alpha" in changes:
+            model = spec.controller_model
+            r, alpha = pole_radius(spec.gains, model)
+            new_r = _positive("r", changes.get("r", r))
+            new_alpha = _positive("alpha", changes.get("alpha", alpha))
+            spec = dataclasses.replace(spec, gains=scaled_gains(
+                spec.gains, model, new_r / r, new_r * new_alpha / (r * alpha)))
+        return spec
+
+    def with_gains(self, gains: Gains) -> "ModelSpec":
+        """This model with other gains (validated)."""
+        return dataclasses.replace(self, gains=gains)
+
+    def parameter_scale(self, name: str) -> float:
+        """A typical size of the named parameter (for finite-difference steps): its magnitude,
+        or the study's value of an arm parameter, or 1 when it is zero."""
+        value = abs(self.value(name))
+        if value > 0:
+            return value
+        base = name[len(DESIGN_PREFIX):] if name.startswith(DESIGN_PREFIX) else name
+        return getattr(ArmParams(), base) if base in ARM_NAMES else 1.0
+
+    # ---------------------------------------------------------------- YAML
+    def as_mapping(self) -> dict:
+        """The YAML document of this model (plain types; effects only where on)."""
+        doc = {"model": self.arm.as_dict(),
+               "effects": {n: getattr(self.effects, n) for n in self.effects.active()},
+               "gains": {"N": list(self.gains.N), "L": list(self.gains.L)},
+               "compensation": self.compensation}
+        if self.design is not None:
+            doc["design"] = self.design.as_dict()
+        return doc
+
+    @classmethod
+    def from_mapping(cls, doc, where: str = "model") -> "ModelSpec":
+        """From a document such as :meth:`as_mapping` writes; ModelError names what is wrong."""
+        if not isinstance(doc, dict):
+            raise ModelError(f"{where} must be a YAML mapping with model: and effects:")
+        unknown = sorted(set(doc) - set(FILE_KEYS))
+        if unknown:
+            raise ModelError(f"{where}: unknown key(s) {', '.join(unknown)} "
+                             f"(known: {', '.join(FILE_KEYS)})")
+        try:
+            gains = doc.get("gains")
+            if gains is not None:
+                if not isinstance(gains, dict) or set(gains) != {"N", "L"}:
+                    raise ModelError("gains must be a mapping {N: [n1, n2], L: [l1, l2]}")
+                gains = Gains(N=gains["N"], L=gains["L"])
+            design = doc.get("design")
+            return cls(arm=ArmParams.from_mapping(doc.get("model")),
+                       effects=Effects.from_mapping(doc.get("effects")),
+                       gains=gains if gains is not None else ROW1_GAINS,
+                       compensation=doc.get("compensation", "switch"),
+                       design=None if design is None else ArmParams.from_mapping(design))
+        except TypeError as err:
+            raise ModelError(f"{where}: {err}") from None
+        except ModelError as err:
+            raise ModelError(f"{where}: {err}") from None
+
+    def to_yaml(self, path) -> Path:
+        """Write :meth:`as_mapping` to ``path`` atomically; returns the path."""
+        from ..cli import atomic_output
+
+        with atomic_output(path) as tmp:
+            Path(tmp).write_text(yaml.safe_dump(self.as_mapping(), sort_keys=False))
+        return Path(path)
+
+
+def read_model_file(path) -> tuple[ModelSpec, dict]:
+    """(ModelSpec, the document as read) of a YAML model file; ModelError (one line) if it
+    is not one."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as err:
+        raise ModelError(f"cannot read model file {path}: {err.strerror}") from None
+    except yaml.YAMLError as err:
+        raise ModelError(f"model file {path} is not YAML: {str(err).splitlines()[0]}") from None
+    return ModelSpec.from_mapping(doc, where=f"model file {path}"), doc
+
+
+def load_model(path) -> ModelSpec:
+    """The ModelSpec of a YAML model file (ModelError with one line if it is not one)."""
+    return read_model_file(path)[0]
+
+
+def _positive(name: str, value) -> float:
+    value = float(value)
+    if not value > 0 or not np.isfinite(value):
+        raise ModelError(f"{name} must be a positive number, got {value}")
+    return value
+
+
+def _unknown(name: str) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, PARAMETER_NAMES, n=1, cutoff=0.5)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    return f"unknown model parameter {name!r}{hint}; known: {', '.join(PARAMETER_NAMES)}"
