@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
-from friction_arm.model.spec import ModelSpec
+from conftest import rclpy_available
 from friction_arm.model import ArmParams, ModelError
 from friction_arm.model.effects import Effects
+from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.sampled import PlantStepper
 
 P = ArmParams()
@@ -99,3 +101,38 @@ def test_plant_node_applies_effects(tmp_path, nodes):
     np.testing.assert_allclose(data.effort[4:], data.torque[:n - 4] + 0.05, atol=1e-12)
     np.testing.assert_allclose(data.effort[1:4], 0.05, atol=1e-12)
     assert "effects on: torque_offset, torque_delay, encoder_noise" in nodes.log("plant")
+
+
+@pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+def test_plant_node_applies_an_effect_as_the_sampled_model_does(tmp_path):
+    """A lockstep experiment whose arm has a Stribeck exponent of 1.5: the recorded encoder
+    angle follows the sampled loop of the same ModelSpec (plant stepper and discrete
+    controller in this process) to a few encoder counts, and not the nominal arm's."""
+    from conftest import next_domain
+    from friction_arm.bags import read_bag
+    from friction_arm.experiment.config import load_config
+    from friction_arm.experiment.runner import run_experiment
+    from friction_arm.model.controller import DiscreteController
+
+    config = tmp_path / "c.yaml"
+    config.write_text(yaml.safe_dump({
+        "duration": 1.5, "controller_poles": [-2.519, 1.911], "observer_poles": [-2.519, 1.198],
+        "initial_state": [0.3, 0.0], "initial_estimate": [0.3, 0.0],
+        "effects": {"stribeck_exponent": 1.5}}))
+    cfg = load_config(config)
+    run_experiment(cfg, tmp_path / "bag", domain_id=next_domain(), quiet=True)
+    bag = read_bag(tmp_path / "bag")
+
+    def replay(effects):
+        stepper = PlantStepper(ModelSpec(effects=effects), cfg.initial_state)
+        controller = DiscreteController(cfg.settings, cfg.initial_estimate)
+        out = []
+        for _ in range(bag.t.size):
+            y = round(stepper.x[0] / cfg.encoder_resolution) * cfg.encoder_resolution
+            out.append(y)
+            stepper.step(controller.update(y)[0], 1.0 / cfg.sample_rate)
+        return np.array(out)
+
+    counts = cfg.encoder_resolution
+    assert np.abs(bag.x1 - replay(cfg.effects)).max() <= 3 * counts
+    assert np.abs(bag.x1 - replay(Effects())).max() > 30 * counts

@@ -118,7 +118,8 @@ def _sampled_x1(spec, xi0, t_end, rate):
 
 @pytest.mark.parametrize("effects", [
     Effects(gravity=0.05), Effects(cogging_amplitude=0.03, cogging_period=0.1),
-    Effects(coulomb_negative=0.05), Effects(torque_offset=0.02)], ids=lambda e: e.active()[0])
+    Effects(coulomb_negative=0.05), Effects(torque_offset=0.02),
+    Effects(stribeck_exponent=1.5)], ids=lambda e: e.active()[0])
 def test_each_flow_effect_acts_alike_in_the_loop_and_the_sampled_plant(effects):
     """What an effect changes in x1 over 0.9 s of large motion, in the exact closed loop and in
     the sampled loop at 20 kHz (plant node's stepper, controller node's discretisation),
@@ -201,3 +202,20 @@ def test_gains_must_be_gains():
     with pytest.raises(ModelError, match="gains must be Gains"):
         ModelSpec(gains=(1, 2, 3, 4))
     assert Gains.from_array(ModelSpec().gains.as_array()) == ROW1_GAINS
+
+
+def test_an_effect_acts_in_simulation_and_shooting_with_its_jumps():
+    """The Stribeck exponent (added as one entry in model/effects.py) changes row 1's cycle,
+    which simulation reaches and shooting finds, with a monodromy matrix that finite
+    differences confirm (its variational part is not error-controlled, hence tol 1e-12)."""
+    spec = ROW1.replace(stribeck_exponent=1.5)
+    cycle = find_cycle(spec)
+    nominal = find_cycle(ROW1)
+    assert abs(cycle.amplitude - nominal.amplitude) > 1e-3 and cycle.stable
+    traj = simulate(spec, [3.1, 0.0, 3.0, 0.0], 40.0)
+    from friction_arm.analysis.response import limit_cycle
+    assert limit_cycle(traj)["amplitude"] == pytest.approx(cycle.amplitude, rel=1e-4)
+    exact = shooting.flow(spec, cycle.state, cycle.period, 1e-12).jacobian
+    fd = shooting.finite_difference_flow(spec, cycle.state, cycle.period, 1e-12,
+                                         step=1e-6).jacobian
+    assert np.abs(exact - fd).max() <= 1e-6 * np.abs(fd).max()

@@ -15,13 +15,15 @@ the shooting method. How each one enters:
 - ``coulomb_negative`` [N m]: asymmetric friction; the Coulomb level for
   negative velocity is Fc + coulomb_negative (the Stribeck curve keeps its
   static level Fs and its shape).
+- ``stribeck_exponent`` [-]: the shape of the arm's Stribeck curve,
+  g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta); the switch model has delta = 2.
 - ``torque_delay`` [samples]: the actuator applies the command of that many
   samples ago (transport delay).
 - ``encoder_noise`` [rad]: white Gaussian noise (standard deviation) on the
   measured angle before quantisation, drawn from a generator seeded with
   ``seed`` so that runs repeat.
 
-The first four act in the flow (kind ``"flow"``): they are part of the exact
+The first five act in the flow (kind ``"flow"``): they are part of the exact
 hybrid integration, in the plant and in the closed loop alike. Delay and
 noise act on the sampled loop only (kind ``"sample"``): the plant node
 applies them, and the continuous-time loop cannot represent them. Encoder
@@ -45,8 +47,8 @@ from .layout import ARM, EFFECT_SLOTS, EFFECTS
 from .params import ArmParams, ModelError, from_mapping
 
 # slots of the effects that act in the flow
-OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG = range(EFFECTS, EFFECTS + 5)
-assert FC_NEG < EFFECTS + EFFECT_SLOTS
+OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA = range(EFFECTS, EFFECTS + 6)
+assert DELTA < EFFECTS + EFFECT_SLOTS
 
 
 def _effect(default, kind: str, unit: str, what: str):
@@ -64,6 +66,7 @@ class Effects:
     cogging_period: float = _effect(0.0, "flow", "rad", "angle of one cogging period")
     coulomb_negative: float = _effect(0.0, "flow", "N m",
                                       "extra Coulomb level for negative velocity")
+    stribeck_exponent: float = _effect(2.0, "flow", "", "shape exponent of the Stribeck curve")
     encoder_noise: float = _effect(0.0, "sample", "rad", "standard deviation of encoder noise")
     seed: int = _effect(0, "sample", "", "seed of the encoder noise")
 
@@ -91,6 +94,8 @@ class Effects:
             raise ModelError(f"cogging_period must be >= 0, got {self.cogging_period}")
         if self.cogging_amplitude != 0 and self.cogging_period == 0:
             raise ModelError("cogging_amplitude needs a positive cogging_period [rad]")
+        if not self.stribeck_exponent > 0:
+            raise ModelError(f"stribeck_exponent must be positive, got {self.stribeck_exponent}")
 
     @classmethod
     def from_mapping(cls, mapping) -> "Effects":
@@ -122,8 +127,9 @@ class Effects:
         """The effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
         k = 2.0 * math.pi / self.cogging_period if self.cogging_period > 0 else 0.0
         out = np.zeros(EFFECT_SLOTS)
-        out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG]) - EFFECTS] = (
-            self.torque_offset, self.gravity, self.cogging_amplitude, k, self.coulomb_negative)
+        out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA]) - EFFECTS] = (
+            self.torque_offset, self.gravity, self.cogging_amplitude, k, self.coulomb_negative,
+            self.stribeck_exponent - 2.0)
         return out
 
 
@@ -159,15 +165,28 @@ def moves_with_angle(p) -> bool:
 def friction_change(mode, x2, p):
     """(extra friction [N m], its slope d/dx2) of the arm in friction branch ``mode``.
 
-    The asymmetric Coulomb level: Fc + coulomb_negative for negative velocity.
+    The arm slips with s (fc + (Fs - fc) exp(-|v/vs|^delta)), s = sign(v): the
+    asymmetric Coulomb level fc = Fc + coulomb_negative for negative velocity,
+    and the Stribeck exponent delta (slot: delta - 2), each added as its
+    difference to the switch law's curve.
     """
-    if mode != friction.SLIP_NEG or p[FC_NEG] == 0.0:
-        return 0.0, 0.0
-    e = math.exp(-(x2 / p[ARM + friction.VS]) ** 2)
-    return -p[FC_NEG] * (1.0 - e), -p[FC_NEG] * 2.0 * x2 / p[ARM + friction.VS] ** 2 * e
+    extra = slope = 0.0
+    vs = p[ARM + friction.VS]
+    if mode == friction.SLIP_NEG and p[FC_NEG] != 0.0:
+        e = math.exp(-(x2 / vs) ** 2)
+        extra, slope = -p[FC_NEG] * (1.0 - e), -p[FC_NEG] * 2.0 * x2 / vs ** 2 * e
+    if p[DELTA] != 0.0 and (mode == friction.SLIP_POS or mode == friction.SLIP_NEG):
+        s = 1.0 if mode == friction.SLIP_POS else -1.0
+        fc = p[ARM + friction.FC] + (p[FC_NEG] if s < 0 else 0.0)
+        a, delta = abs(x2) / vs, 2.0 + p[DELTA]
+        e_delta, e_2 = math.exp(-a ** delta), math.exp(-a * a)
+        extra += s * (p[ARM + friction.FS] - fc) * (e_delta - e_2)
+        slope += (p[ARM + friction.FS] - fc) * (2.0 * a * e_2
+                                                 - delta * a ** (delta - 1.0) * e_delta) / vs
+    return extra, slope
 
 
 @njit(cache=True, inline="always")
 def changes_friction(p) -> bool:
     """Whether any effect changes the arm's friction law."""
-    return p[FC_NEG] != 0.0
+    return p[FC_NEG] != 0.0 or p[DELTA] != 0.0
