@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from friction_arm import cli
-from friction_arm.model import ArmParams, Gains
+from friction_arm.model import Gains
 from friction_arm.model.effects import Effects
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate

@@ -34,12 +34,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from ..cli import CommandError
 from ..model.controller import ControllerSettings
 from ..model.effects import Effects
-from ..model.params import ArmParams, ModelError
+from ..model.params import ArmParams, ModelError, read_yaml
 
 CONTROLLER_KEYS = ("controller_poles", "observer_poles", "N", "L", "compensation",
                    "torque_limit")
@@ -122,11 +120,9 @@ def load_config(path) -> ExperimentConfig:
     """Read and check an experiment config; CommandError (one line) if anything is wrong."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as err:
-        raise CommandError(f"cannot read config {path}: {err.strerror}") from None
-    except yaml.YAMLError as err:
-        raise CommandError(f"config {path} is not YAML: {str(err).splitlines()[0]}") from None
+        doc = read_yaml(path, "config")
+    except ModelError as err:
+        raise CommandError(str(err)) from None
     if not isinstance(doc, dict):
         raise CommandError(f"config {path} must be a YAML mapping")
     unknown = sorted(set(doc) - TOP_KEYS)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -24,6 +25,19 @@ def _finite(name: str, value) -> float:
     if not math.isfinite(value):
         raise ModelError(f"{name} must be finite, got {value}")
     return value
+
+
+def read_yaml(path, what: str):
+    """The YAML document in file ``path``; ModelError of one line naming ``what`` it should be
+    (e.g. "config", "model file") when it cannot be read or is not YAML."""
+    import yaml
+
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except OSError as err:
+        raise ModelError(f"cannot read {what} {path}: {err.strerror}") from None
+    except yaml.YAMLError as err:
+        raise ModelError(f"{what} {path} is not YAML: {str(err).splitlines()[0]}") from None
 
 
 def from_mapping(cls, mapping, block: str, what: str):

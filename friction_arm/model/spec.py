@@ -42,7 +42,7 @@ import yaml
 from . import layout
 from .effects import Effects
 from .gains import check_stable, controller_poles, observer_poles, pole_radius, scaled_gains
-from .params import ROW1_GAINS, ArmParams, Gains, ModelError
+from .params import ROW1_GAINS, ArmParams, Gains, ModelError, read_yaml
 
 COMPENSATION_LAWS = ("switch", "none")
 ARM_NAMES = tuple(f.name for f in fields(ArmParams))
@@ -225,13 +225,7 @@ class ModelSpec:
 def read_model_file(path) -> tuple[ModelSpec, dict]:
     """(ModelSpec, the document as read) of a YAML model file; ModelError (one line) if it
     is not one."""
-    path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as err:
-        raise ModelError(f"cannot read model file {path}: {err.strerror}") from None
-    except yaml.YAMLError as err:
-        raise ModelError(f"model file {path} is not YAML: {str(err).splitlines()[0]}") from None
+    doc = read_yaml(path, "model file")
     return ModelSpec.from_mapping(doc, where=f"model file {path}"), doc
 
 
