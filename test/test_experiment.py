@@ -127,6 +127,50 @@ def test_analyze_bag_on_a_written_bag(tmp_path):
     assert "0.208" in result.stdout
 
 
+def test_analyze_bag_times_from_the_first_sample(tmp_path, monkeypatch, capsys):
+    """A realtime bag is stamped in seconds since 1970: table, JSON and plot count from its
+    first sample, and the JSON's t0 is that sample's absolute time."""
+    import numpy as np
+
+    from friction_arm import cli as cli_main, plots
+    from friction_arm.bags import write_experiment
+    from friction_arm.model.controller import ControllerSettings
+    from friction_arm.model.params import LARGE_GAINS
+
+    epoch = 1.7e9 + 0.25                       # the first sample's stamp [s]
+    t = epoch + np.arange(1000) / 1000.0
+    x1 = 0.1 * np.sin(2 * np.pi * (t - epoch))
+    small = ControllerSettings(sample_rate=1000.0)
+    large = ControllerSettings(gains=LARGE_GAINS, sample_rate=1000.0)
+    bag = write_experiment(tmp_path / "bag", t, x1, torque=-x1, estimate=np.c_[x1, 0 * x1],
+                           configs=[(epoch, small.as_config()),
+                                    (epoch + 0.5, large.as_config())])
+    figures, save = [], plots.save_figure
+    monkeypatch.setattr(plots, "save_figure",
+                        lambda fig, path: figures.append(fig) or save(fig, path))
+    out = tmp_path / "report.json"
+    code = cli_main.main(["analyze-bag", str(bag), "--no-shooting", "--json", str(out),
+                          "--plot", str(tmp_path / "bag.png")])
+    printed = capsys.readouterr().out
+    assert code == 0
+    report = json.loads(out.read_text())
+    assert report["t0"] == pytest.approx(epoch, abs=1e-6)
+    assert [(seg["t_start"], seg["t_end"]) for seg in report["segments"]] == [(0.0, 0.5),
+                                                                              (0.5, 0.999)]
+    rows = [line.split() for line in printed.splitlines() if line.lstrip()[:2] in ("0 ", "1 ")]
+    assert [row[1] for row in rows] == ["0.000-0.500", "0.500-0.999"]
+    assert f"t0 = {epoch:.3f} s" in printed and "1700000000.250-" not in printed
+    fig, = figures
+    angle, torque = fig.axes
+    x1_line, estimate_line, *marks = angle.get_lines()
+    for line in (x1_line, estimate_line, torque.get_lines()[0]):
+        assert line.get_xdata()[0] == pytest.approx(0.0, abs=1e-6)
+        assert line.get_xdata()[-1] == pytest.approx(0.999, abs=1e-6)
+    starts = sorted({mark.get_xdata()[0] for mark in marks})
+    assert starts == pytest.approx([0.0, 0.5], abs=1e-6)
+    assert torque.get_xlabel() == "time from the first sample [s]"
+
+
 @pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
 def test_analyze_bag_on_the_experiment(switch_bag, tmp_path):
     bag, _, _ = switch_bag

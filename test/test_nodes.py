@@ -214,7 +214,7 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     ros.node.create_subscription(DiagnosticArray, "/diagnostics",
                                  lambda m: diagnostics.append(m), 10)
     nodes.start("controller")
-    nodes.start("analyzer")
+    nodes.start("analyzer", "controller_node:=controller")     # a declared override starts it
     client = parameter_client(ros, "controller")
     service = ros.node.create_client(Trigger, "/analyzer/analyze")
     ros.until(service.service_is_ready, 60.0, "the analyzer")
@@ -411,3 +411,55 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
     efforts = dict(seen)
     for k in range(1, 301):
         assert efforts[k] == pytest.approx(answer(k - 1), abs=1e-15), k
+
+
+# --------------------------------------------------------------------------- parameters
+
+def run_node(name, *ros_args, cwd, domain):
+    """Node ``name`` run to its end with ``ros_args``: the CompletedProcess (stdout and stderr
+    apart); subprocess.TimeoutExpired if it keeps running."""
+    import subprocess
+    import sys
+
+    from friction_arm.experiment.processes import ros_environment
+
+    return subprocess.run([sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args",
+                           *ros_args], capture_output=True, text=True, timeout=60, cwd=cwd,
+                          env=ros_environment(domain), stdin=subprocess.DEVNULL)
+
+
+@pytest.mark.parametrize("name, node_class, given, meant", [
+    ("plant", "PlantNode", "clock:=realtime", "clock_mode"),
+    ("controller", "ControllerNode", "controller_pole:=[-7.0,3.0]", "controller_poles"),
+    ("analyzer", "AnalyzerNode", "controler_node:=controller", "controller_node"),
+    ("recorder", "RecorderNode", "storage_plugin:=sqlite3", "storage"),
+])
+def test_unknown_parameter_is_refused(ros_domain, tmp_path, name, node_class, given, meant):
+    """A mistyped -p override ends the node before it does anything: exit code 2 and one
+    line on stderr naming the parameter and the one meant (the recorder creates no bag)."""
+    wrong = given.split(":=")[0]
+    result = run_node(name, "-p", given, "-p", "use_sim_time:=false", cwd=tmp_path,
+                      domain=ros_domain)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr == (f"{node_class}: error: unknown parameter '{wrong}' "
+                             f"(did you mean {meant}?)\n")
+    assert result.stdout == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_parameter_in_a_params_file_is_refused(ros_domain, tmp_path):
+    """--params-file: the node's own section counts (another node's does not); several unknown
+    names in one line, the declared ones listed when a name is like none of them."""
+    import yaml
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({
+        "controller": {"ros__parameters": {"sample_rat": 1000.0, "xyz": 1, "use_sim_time": True,
+                                           "compensation": "none"}},
+        "plant": {"ros__parameters": {"clock": "realtime"}}}))
+    result = run_node("controller", "--params-file", str(params), cwd=tmp_path,
+                      domain=ros_domain)
+    assert result.returncode == 2, result.stderr
+    line, = result.stderr.splitlines()
+    assert line.startswith("ControllerNode: error: unknown parameters 'sample_rat' (did you mean "
+                           "sample_rate?), 'xyz'; known: L, N, busy_poll, compensation, ")

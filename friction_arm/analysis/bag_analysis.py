@@ -7,6 +7,9 @@ the segment's settled tail), the shooting method's prediction for the
 segment's gains and model, their relative differences, and the steady-state
 error when the arm came to rest. :func:`analyze` gives a :class:`BagAnalysis`;
 its ``as_dict()`` is what ``friction-arm analyze-bag --json`` writes.
+
+Segment times count from the bag's first sample (``BagAnalysis.t0``, its
+absolute stamp): a realtime bag is stamped in seconds since 1970.
 """
 
 from __future__ import annotations
@@ -70,7 +73,8 @@ class Prediction:
 class SegmentAnalysis:
     """One gain segment of a bag: what was measured and what shooting predicts.
 
-    ``index``: the segment's place in the bag; [t_start, t_end) [s];
+    ``index``: the segment's place in the bag; [t_start, t_end) [s] from the
+    bag's first sample, to the microsecond;
     ``samples``: encoder samples in it; ``gains``, ``compensation``: as its
     config message says; controller_poles, observer_poles (re, im) [1/s] of
     its settings, or ``config_error`` when the config is no valid settings;
@@ -126,7 +130,9 @@ class BagAnalysis:
     ``bag``: the path as given; ``storage``: "mcap" or "sqlite3";
     ``complete``: False for an unfinished bag, which ``note`` describes;
     ``counts``: messages per topic; ``duplicates``: samples dropped for a
-    repeated stamp; ``encoder_resolution`` [rad]: the quantum the samples show.
+    repeated stamp; ``encoder_resolution`` [rad]: the quantum the samples show;
+    ``t0`` [s]: the stamp of the first sample (simulated time, or seconds since
+    1970 on a wall clock), from which the segments' times count.
     """
 
     bag: str
@@ -136,13 +142,14 @@ class BagAnalysis:
     counts: dict
     duplicates: int
     encoder_resolution: float
+    t0: float
     segments: tuple[SegmentAnalysis, ...]
 
     def as_dict(self) -> dict:
         """JSON-ready: what ``friction-arm analyze-bag --json`` writes."""
         return {"bag": self.bag, "storage": self.storage, "complete": self.complete,
                 "note": self.note, "counts": self.counts, "duplicates": self.duplicates,
-                "encoder_resolution": self.encoder_resolution,
+                "encoder_resolution": self.encoder_resolution, "t0": self.t0,
                 "segments": [segment.as_dict() for segment in self.segments]}
 
 
@@ -158,11 +165,19 @@ def analyze(path, tail: float | None = None, predict: bool = True) -> BagAnalysi
     return BagAnalysis(
         bag=str(path), storage=data.storage, complete=data.complete, note=data.note,
         counts=data.counts, duplicates=data.duplicates, encoder_resolution=resolution,
-        segments=tuple(_segment(seg, resolution, tail, predict) for seg in data.segments()))
+        t0=data.t0,
+        segments=tuple(_segment(seg, resolution, tail, predict, data.t0)
+                       for seg in data.segments()))
 
 
-def _segment(seg: Segment, resolution: float, tail: float | None,
-             predict: bool) -> SegmentAnalysis:
+def _since(t: float, t0: float) -> float:
+    """t - t0 [s], rounded to the microsecond (a float of seconds since 1970 is not finer)."""
+    return round(t - t0, 6)
+
+
+def _segment(seg: Segment, resolution: float, tail: float | None, predict: bool,
+             t0: float) -> SegmentAnalysis:
+    """The analysis of one segment; its times from ``t0`` [s]."""
     try:
         settings = seg.settings
         poles, config_error = (settings.controller_poles, settings.observer_poles), None
@@ -183,7 +198,8 @@ def _segment(seg: Segment, resolution: float, tail: float | None,
     if measured is not None and prediction is not None and prediction.cycle is not None:
         relative_error = measured.relative_error(prediction.cycle)
     return SegmentAnalysis(
-        index=seg.index, t_start=seg.t_start, t_end=seg.t_end, samples=int(seg.t.size),
+        index=seg.index, t_start=_since(seg.t_start, t0), t_end=_since(seg.t_end, t0),
+        samples=int(seg.t.size),
         gains=seg.config.get("gains"), compensation=seg.config.get("compensation"),
         controller_poles=poles[0], observer_poles=poles[1], config_error=config_error,
         tail=tail, measured=measured, steady_state_error=sse,

@@ -1,4 +1,4 @@
-"""The bag contract (shared/reference/bag-contract.md): topics, types and their messages.
+"""The bag contract (docs/bag-contract.md): topics, types and their messages.
 
 The topic names and message types of an experiment, and the serialization
 and deserialization of the contract's message types with rosbags'

@@ -91,7 +91,8 @@ class ExperimentBag(Recording):
     """The contract topics of a bag: the recording, and what the bag says about it.
 
     configs: the /arm/controller/config messages in time order; counts:
-    messages per topic as stored; parameter_events: their number.
+    messages per topic as stored; parameter_events: their number. Times are
+    as stamped; :attr:`t0` is the first sample's.
     """
 
     path: Path
@@ -103,6 +104,14 @@ class ExperimentBag(Recording):
     parameter_events: int
     duplicates: int = 0
     extra: dict = field(default_factory=dict)
+
+    @property
+    def t0(self) -> float:
+        """Time [s] of the first sample as stamped (simulated time, or seconds since 1970 on a
+        wall clock); without samples the first config message's, else 0."""
+        if self.t.size:
+            return float(self.t[0])
+        return self.configs[0].t if self.configs else 0.0
 
     def segments(self) -> list[Segment]:
         """One segment per config message (the first also covers samples before it)."""
@@ -272,9 +281,10 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     configs.sort(key=lambda c: c.t)
     note = None
     if not state.get("complete", True):
-        end = f"{t[-1] * 1e-9:.6g} s" if t.size else "its start"
+        samples = (f"samples up to {(t[-1] - t[0]) * 1e-9:.6g} s after the first" if t.size
+                   else "no samples")
         note = (f"unfinished bag (its writer did not close it): read {sum(counts.values())} "
-                f"messages, samples up to t = {end}")
+                f"messages, {samples}")
     return ExperimentBag(
         path=path, storage=state.get("storage", "?"), complete=state.get("complete", True),
         note=note, t=t[keep] * 1e-9, x1=np.array(js_x, dtype=float)[order][keep],

@@ -6,7 +6,8 @@ shooting method's prediction for the segment's gains and model, their
 relative differences, and the steady-state error when the arm came to rest;
 printed as a table, ``--json`` writes it. ``--plot`` draws the recorded
 response (angle, estimate, torque) with the segments and predicted peaks
-marked.
+marked. Times in all three count from the bag's first sample; the JSON's
+``t0`` is its absolute time [s].
 """
 
 from __future__ import annotations
@@ -23,12 +24,13 @@ def _fmt(value, spec=".5g") -> str:
 
 def format_report(report: dict) -> str:
     """The report (the dict of :meth:`~friction_arm.analysis.bag_analysis.BagAnalysis.as_dict`) as a
-    table, one row per segment."""
+    table, one row per segment, times from the first sample."""
     lines = [f"bag {report['bag']} ({report['storage']}"
              f"{'' if report['complete'] else ', unfinished'}): " +
              ", ".join(f"{t} {n}" for t, n in report["counts"].items())]
     if report["note"]:
         lines.append(f"  note: {report['note']}")
+    lines.append(f"  t [s] from the first sample, at t0 = {report['t0']:.3f} s")
     head = (f"{'seg':>3} {'t [s]':>15} {'controller poles':>18} {'observer poles':>18} "
             f"{'peak':>9} {'(shoot)':>9} {'period':>8} {'(shoot)':>8} {'d peak':>7} "
             f"{'d per.':>7} {'ss error':>9}")

@@ -14,7 +14,8 @@ its parameter service, finds the limit cycle of the loop with those gains
 
 or ``"cycle": false`` with ``"reason"`` when shooting finds none (the large
 gains). ``success`` is false only when the analysis could not be done (no
-controller, compensation off). Each answer is also published on
+controller). The loop is the controller's: its gains, its model as the arm's,
+and its compensation (switch law or none). Each answer is also published on
 ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``): level WARN when a
 stable limit cycle exists, OK when none was found.
 
@@ -46,11 +47,10 @@ from . import common
 READ = ["N", "L", "compensation"] + [f"model.{k}" for k in ArmParams().as_dict()]
 
 
-def analyse(model: dict, n, l, tol: float) -> dict:
-    """Worker: the shooting result for one gain set (plain types, JSON-ready)."""
+def analyse(spec: ModelSpec, tol: float) -> dict:
+    """Worker: the shooting result for one loop (plain types, JSON-ready)."""
     from ..analysis.shooting import ShootingError, find_cycle
 
-    spec = ModelSpec(arm=ArmParams.from_mapping(model), gains=Gains(N=n, L=l))
     t0 = time.perf_counter()
     try:
         cycle = find_cycle(spec, tol=tol)
@@ -69,6 +69,7 @@ class AnalyzerNode(Node):
         self.declare_parameter("controller_node", "controller", d("node whose gains to analyse"))
         self.declare_parameter("timeout", 5.0, d("s to wait for the controller's parameters"))
         self.declare_parameter("tol", 1e-9, d("integration tolerance of the shooting method"))
+        common.refuse_unknown_parameters(self)
         self.pool = ProcessPoolExecutor(max_workers=1,
                                         mp_context=multiprocessing.get_context("spawn"))
         self.pool.submit(warm_up)
@@ -116,34 +117,26 @@ class AnalyzerNode(Node):
             response.success = False
             response.message = json.dumps({"error": str(err)})
             return response
-        from ..model.gains import controller_poles, observer_poles
-
-        params = ArmParams.from_mapping(live["model"])
+        spec = ModelSpec(arm=ArmParams.from_mapping(live["model"]),
+                         gains=Gains(N=live["N"], L=live["L"]),
+                         compensation=live["compensation"])
         result = {"gains": {"N": live["N"], "L": live["L"]},
-                  "controller_poles": list(controller_poles(live["N"], params)),
-                  "observer_poles": list(observer_poles(live["L"], params)),
+                  "controller_poles": list(spec.controller_poles),
+                  "observer_poles": list(spec.observer_poles),
                   "compensation": live["compensation"], "model": live["model"]}
-        if live["compensation"] != "switch":
-            response.success = False
-            result["error"] = ("the shooting method models the switch compensation; "
-                               f"the controller runs with compensation {live['compensation']}")
-            response.message = json.dumps(result)
-            return response
-        key = (tuple(live["N"]), tuple(live["L"]), tuple(sorted(live["model"].items())))
         with self.lock:
-            cached = self.cache.get(key)
+            cached = self.cache.get(spec)
         if cached is None:
             tol = float(self.get_parameter("tol").value)
             try:
-                cached = self.pool.submit(analyse, live["model"], live["N"], live["L"],
-                                          tol).result()
+                cached = self.pool.submit(analyse, spec, tol).result()
             except Exception as err:  # noqa: BLE001
                 response.success = False
                 result["error"] = f"analysis failed: {err}"
                 response.message = json.dumps(result)
                 return response
             with self.lock:
-                self.cache[key] = cached
+                self.cache[spec] = cached
         result.update(cached)
         result["elapsed"] = time.perf_counter() - t0
         response.success = True

@@ -5,10 +5,16 @@ handlers, SIGINT and SIGTERM setting a flag that the node's loop checks, so
 that each node can finish what it is doing (the recorder closes its bag,
 publishers wait until subscribers have what was sent) before it exits. The
 loops call ``spin_once`` with a short timeout rather than ``spin()``.
+
+An override (``-p name:=value`` or ``--params-file``) of a parameter the
+node does not declare is an error (:func:`refuse_unknown_parameters`): rclpy
+would keep it silently, and the node would run with the default of the
+parameter that was meant.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import signal
@@ -84,8 +90,9 @@ def install_stop_handlers() -> Stop:
 def run(node_class, args=None) -> int:
     """Create ``node_class(stop)``, call its ``run()``, clean up; returns the exit code.
 
-    A ValueError (ModelError, bad parameters) raised while the node starts
-    ends it with one line on stderr and exit code 2.
+    A ValueError (ModelError, bad parameters, an unknown parameter: see
+    :func:`refuse_unknown_parameters`) raised while the node starts ends it
+    with one line on stderr and exit code 2.
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.signals import SignalHandlerOptions
@@ -96,6 +103,7 @@ def run(node_class, args=None) -> int:
     code = 0
     try:
         node = node_class(stop)
+        refuse_unknown_parameters(node)   # the node checked already; this catches one that did not
         code = node.run() or 0
     except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as err:
         name = node_class.__name__
@@ -207,6 +215,29 @@ class Inbox:
 
 def never(_data) -> None:
     """Callback of tapped subscriptions: they are taken, never spun."""
+
+
+def refuse_unknown_parameters(node: Node) -> None:
+    """ValueError (one line) if ``node`` was given overrides of parameters it does not declare.
+
+    Overrides come from ``-p name:=value`` and ``--params-file``; rclpy keeps
+    those it has no declaration for without a word (in
+    ``node._parameter_overrides``; rclpy 7.1 has no public accessor). A node
+    calls this once it has declared all its parameters and before it acts on
+    any; those rclpy declares itself (``use_sim_time``, ...) count as
+    declared. The message names each unknown parameter with the closest
+    declared one (difflib), e.g. ``unknown parameter 'clock' (did you mean
+    clock_mode?)``, and lists the declared ones when one has none close to it.
+    """
+    declared = node.list_parameters([], 0).names        # depth 0: every declared name
+    unknown = sorted(set(node._parameter_overrides) - set(declared))
+    if not unknown:
+        return
+    close = {name: difflib.get_close_matches(name, declared, n=1, cutoff=0.5) for name in unknown}
+    names = ", ".join(f"{name!r}" + (f" (did you mean {match[0]}?)" if match else "")
+                      for name, match in close.items())
+    known = "" if all(close.values()) else f"; known: {', '.join(sorted(declared))}"
+    raise ValueError(f"unknown parameter{'s' if len(unknown) > 1 else ''} {names}{known}")
 
 
 def descriptor(text: str, read_only: bool = False, **kw) -> ParameterDescriptor:

@@ -70,6 +70,7 @@ class ControllerNode(Node):
                                  True))
         self.declare_parameter("encoder_timeout", 0.5, d("s without samples before the "
                                                          "controller holds zero torque"))
+        common.refuse_unknown_parameters(self)
 
         given = {name: common.optional_array(self, name) for name in GAIN_KEYS}
         given = {k: v for k, v in given.items() if v is not None}

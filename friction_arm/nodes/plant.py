@@ -97,6 +97,7 @@ class PlantNode(Node):
             self.declare_parameter(f"effects.{name}", value,
                                    d(f"optional physical effect {name} (see model/effects.py)",
                                      True))
+        common.refuse_unknown_parameters(self)
 
         self.params = common.model_from(self)
         x0 = list(self.get_parameter("initial_state").value)

@@ -78,6 +78,7 @@ class RecorderNode(Node):
                                  "publishers are matched (see sync())", True))
         self.declare_parameter("sync_timeout", 10.0, d("s to wait for them at most", True))
         self.declare_parameter("max_drain", 30.0, d("on stop: s at most spent draining", True))
+        common.refuse_unknown_parameters(self)           # before the bag folder is created
 
         path = self.get_parameter("bag").value or datetime.now().strftime("arm_%Y%m%d_%H%M%S")
         self.flush_period = common.finite_positive("flush_period",
