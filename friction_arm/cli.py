@@ -25,6 +25,7 @@ VERBS = {  # verb: (module in friction_arm.commands, summary)
     "equilibria": ("equilibria", "the equilibrium set and the steady-state error bound"),
     "cycle": ("cycle", "find a limit cycle by shooting and judge its stability"),
     "reproduce": ("reproduce", "recompute a reference result of the study"),
+    "bifurcation": ("bifurcation", "the bifurcation diagram of the limit cycles over a parameter"),
     "experiment": ("experiment", "run the ROS 2 nodes on a schedule and record one bag"),
     "analyze-bag": ("analyze_bag", "measured limit cycles of a bag next to the shooting prediction"),
     "param": ("param", "get, set or list a running node's parameters"),
@@ -81,7 +82,7 @@ def spec_from_args(args):
     from .model.spec import ModelSpec, read_model_file
 
     spec, doc = read_model_file(args.model) if args.model else (ModelSpec(), {})
-    default = spec.gains if "gains" in doc else None
+    default = spec.gains if doc.get("gains") is not None else None
     return spec.with_gains(gains_from_args(args, spec.controller_model, default))
 
 

@@ -219,3 +219,38 @@ def test_an_effect_acts_in_simulation_and_shooting_with_its_jumps():
     fd = shooting.finite_difference_flow(spec, cycle.state, cycle.period, 1e-12,
                                          step=1e-6).jacobian
     assert np.abs(exact - fd).max() <= 1e-6 * np.abs(fd).max()
+
+
+def test_replace_is_order_independent_and_checks_types():
+    """design.* starts from the arm as changed in the same call; wrong types are ModelErrors."""
+    at_once = ROW1.replace(J=0.03, **{"design.D": 0.08})
+    in_turns = ROW1.replace(J=0.03).replace(**{"design.D": 0.08})
+    assert at_once == in_turns and at_once.controller_model.J == 0.03
+    for bad in ({"r": "abc"}, {"r": None}, {"n1": "abc"}, {"alpha": float("inf")}):
+        with pytest.raises(ModelError, match="must be"):
+            ROW1.replace(**bad)
+
+
+def test_yaml_keeps_the_noise_seed_and_names_the_design_block(tmp_path):
+    noisy = ROW1.replace(encoder_noise=1e-4, seed=7)
+    assert load_model(noisy.to_yaml(tmp_path / "m.yaml")) == noisy
+    (tmp_path / "d.yaml").write_text("design: {foo: 1}\n")
+    with pytest.raises(ModelError, match="unknown design parameter"):
+        load_model(tmp_path / "d.yaml")
+    (tmp_path / "k.yaml").write_text("1: 2\n")
+    with pytest.raises(ModelError, match="unknown key"):
+        load_model(tmp_path / "k.yaml")
+    (tmp_path / "b.yaml").write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(ModelError, match="not YAML text"):
+        load_model(tmp_path / "b.yaml")
+
+
+def test_an_inaccurate_monodromy_is_refused():
+    """A steep Stribeck curve at the default tolerance: the trivial multiplier is off by
+    more than TRIVIAL_TOL, so shooting says so instead of judging stability; at a tighter
+    tolerance it finds the cycle."""
+    spec = ROW1.replace(stribeck_exponent=0.5)
+    with pytest.raises(ShootingError, match="not accurate at tolerance"):
+        find_cycle(spec)
+    cycle = find_cycle(spec, tol=1e-12)
+    assert abs(abs(cycle.floquet_multipliers[0]) - 1.0) < 1e-4

@@ -31,8 +31,10 @@ from ..sim.hybrid import (DEFAULT_TOL, Events, Flow, SimulationError, flow, loop
                           simulate)
 
 NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
+TRIVIAL_TOL = 1e-3       # |mu_trivial| - 1 beyond this: the monodromy matrix is not trusted
 MAX_ITERATIONS = 40
 MIN_PERIOD_FRACTION = 0.05  # a period shrinking below this share of the guess is divergence
+MAX_PERIOD_FACTOR = 5.0     # ... or growing beyond this multiple of it (and slow to integrate)
 SYMMETRY_TOL = 1e-6      # on |phi_{T/2}(xi0) + xi0| / max(1, |xi0|)
 STUDY_START = (3.1, 0.0, 3.0, 0.0)
 # starts tried in turn when no guess is given: the study's, then the arm
@@ -216,7 +218,8 @@ def _newton(spec, xi, T, tol, variational):
             return xi, T, fl, iteration - 1, residual
         dxi, dT = newton_step(fl.jacobian, loop_field(spec, fl.xi, fl.mode), f0, r)
         xi, T = xi + dxi, T + dT
-        if not (np.all(np.isfinite(xi)) and np.isfinite(T)) or T <= MIN_PERIOD_FRACTION * T_guess:
+        if (not (np.all(np.isfinite(xi)) and np.isfinite(T))
+                or not MIN_PERIOD_FRACTION * T_guess < T < MAX_PERIOD_FACTOR * T_guess):
             raise ShootingError(f"Newton diverged (period {T:.4g} s from a guess of {T_guess:.4g} s) "
                                 f"after {iteration} iterations")
     raise ShootingError(f"no convergence in {MAX_ITERATIONS} Newton iterations "
@@ -302,6 +305,11 @@ def find_cycle(spec: ModelSpec, guess=None, tol: float = DEFAULT_TOL,
         raise ShootingError("a guess is four finite numbers X1 X2 XH1 XH2 and a positive period")
     xi, T, fl, iterations, residual = _newton(spec, xi, T, tol, variational)
     multipliers = floquet_multipliers(fl.jacobian, loop_field(spec, xi))
+    if abs(abs(multipliers[0]) - 1.0) > TRIVIAL_TOL:
+        # the fundamental matrix follows the state's steps without error control of its own
+        raise ShootingError(f"the monodromy matrix is not accurate at tolerance {tol:g}: its "
+                            f"trivial multiplier is {abs(multipliers[0]):.6f}, not 1 (give a "
+                            f"smaller tolerance)")
     # x1 peaks where x2 crosses zero (inside the band too), or at the start
     amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf)))
     return Cycle(

@@ -124,7 +124,6 @@ def summarise(spec, xi0, t_end, tol, traj, wall_time=None) -> dict:
         "gains": {"N": list(spec.gains.N), "L": list(spec.gains.L)},
         "controller_poles": list(spec.controller_poles),
         "observer_poles": list(spec.observer_poles),
-        "params": spec.arm.as_dict(),
         "model": spec.as_mapping(),
         "initial_state": xi0.tolist(),
         "t_end": t_end,

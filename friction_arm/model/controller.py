@@ -1,6 +1,6 @@
 """The observer-based controller in discrete time: the numerical core of the controller node.
 
-Continuous law (set point at the origin, see the reference model):
+Continuous law (set point at the origin, docs/model.md):
 
     ubar = N xhat,   u = ubar + fhat(xhat2, ubar)   (fhat = 0 without compensation)
     dxhat/dt = (A - L C) xhat + B (u - fhat) + L y

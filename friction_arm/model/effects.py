@@ -133,9 +133,6 @@ class Effects:
         return out
 
 
-NO_EFFECTS = Effects()
-
-
 @njit(cache=True, inline="always")
 def torque(x1, u, p):
     """w [N m]: the command u plus the torques of the effects at angle x1 [rad]."""

@@ -37,13 +37,12 @@ N1, N2, L1, L2 = range(U + 1, U + 5)
 SIZE = L2 + 1
 
 
-def pack(spec, u: float = 0.0) -> np.ndarray:
-    """The parameter vector (SIZE,) of ModelSpec ``spec``, with held torque u [N m]."""
+def pack(spec) -> np.ndarray:
+    """The parameter vector (SIZE,) of ModelSpec ``spec`` (the held torque U zero)."""
     p = np.zeros(SIZE)
     p[ARM:ARM + BLOCK] = spec.arm.as_array()
     p[EFFECTS:EFFECTS + EFFECT_SLOTS] = spec.effects.kernel_entries()
     p[DESIGN:DESIGN + BLOCK] = spec.controller_model.as_array()
     p[COMPENSATE] = 1.0 if spec.compensation == "switch" else 0.0
-    p[U] = u
     p[N1:L2 + 1] = spec.gains.as_array()
     return p

@@ -17,7 +17,8 @@ class ModelError(ValueError):
     """A parameter or gain set that cannot describe the arm or a stable loop."""
 
 
-def _finite(name: str, value) -> float:
+def finite(name: str, value) -> float:
+    """``value`` as a float, or ModelError naming ``name`` if it is no finite number."""
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -36,6 +37,8 @@ def read_yaml(path, what: str):
         return yaml.safe_load(Path(path).read_text())
     except OSError as err:
         raise ModelError(f"cannot read {what} {path}: {err.strerror}") from None
+    except UnicodeDecodeError:
+        raise ModelError(f"{what} {path} is not YAML text (not UTF-8)") from None
     except yaml.YAMLError as err:
         raise ModelError(f"{what} {path} is not YAML: {str(err).splitlines()[0]}") from None
 
@@ -51,7 +54,7 @@ def from_mapping(cls, mapping, block: str, what: str):
     if not isinstance(mapping, dict):
         raise ModelError(f"{block} must be a mapping, got {type(mapping).__name__}")
     known = {f.name for f in fields(cls)}
-    unknown = sorted(set(mapping) - known)
+    unknown = sorted(map(str, set(mapping) - known))
     if unknown:
         raise ModelError(f"unknown {what}: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
     return cls(**mapping)
@@ -75,7 +78,7 @@ class ArmParams:
 
     def __post_init__(self):
         for f in fields(self):
-            object.__setattr__(self, f.name, _finite(f.name, getattr(self, f.name)))
+            object.__setattr__(self, f.name, finite(f.name, getattr(self, f.name)))
         if self.J <= 0:
             raise ModelError(f"J must be positive, got {self.J}")
         if self.D < 0:
@@ -88,9 +91,10 @@ class ArmParams:
             raise ModelError(f"eta must be positive, got {self.eta}")
 
     @classmethod
-    def from_mapping(cls, mapping) -> "ArmParams":
-        """Build from a dict such as the ``model`` block of a config; unknown keys fail."""
-        return from_mapping(cls, mapping, "model", "model parameter(s)")
+    def from_mapping(cls, mapping, block: str = "model") -> "ArmParams":
+        """Build from a dict such as the ``model`` block of a config (named ``block`` in
+        errors); unknown keys fail."""
+        return from_mapping(cls, mapping, block, f"{block} parameter(s)")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -117,7 +121,7 @@ class Gains:
             if len(items) != 2:
                 raise ModelError(f"{name} must have 2 entries, got {len(items)}")
             object.__setattr__(
-                self, name, tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+                self, name, tuple(finite(f"{name}[{i}]", v) for i, v in enumerate(items))
             )
 
     @classmethod

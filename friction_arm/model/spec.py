@@ -42,7 +42,7 @@ import yaml
 from . import layout
 from .effects import Effects
 from .gains import check_stable, controller_poles, observer_poles, pole_radius, scaled_gains
-from .params import ROW1_GAINS, ArmParams, Gains, ModelError, read_yaml
+from .params import ROW1_GAINS, ArmParams, Gains, ModelError, finite, read_yaml
 
 COMPENSATION_LAWS = ("switch", "none")
 ARM_NAMES = tuple(f.name for f in fields(ArmParams))
@@ -142,12 +142,12 @@ class ModelSpec:
         gains = self.gains.as_array()
         for i, n in enumerate(GAIN_NAMES):
             if n in changes:
-                gains[i] = changes[n]
+                gains[i] = finite(n, changes[n])
         effects = {n: changes[n] for n in EFFECT_NAMES if n in changes}
         new_arm = dataclasses.replace(self.arm, **arm) if arm else self.arm
         new_design = self.design
         if design:
-            base = self.design if self.design is not None else self.arm
+            base = self.design if self.design is not None else new_arm
             new_design = dataclasses.replace(base, **design)
         spec = ModelSpec(arm=new_arm,
                          effects=dataclasses.replace(self.effects, **effects) if effects
@@ -180,7 +180,8 @@ class ModelSpec:
     def as_mapping(self) -> dict:
         """The YAML document of this model (plain types; effects only where on)."""
         doc = {"model": self.arm.as_dict(),
-               "effects": {n: getattr(self.effects, n) for n in self.effects.active()},
+               "effects": {n: getattr(self.effects, n) for n in self.effects.active()
+                           + (["seed"] if self.effects.seed else [])},
                "gains": {"N": list(self.gains.N), "L": list(self.gains.L)},
                "compensation": self.compensation}
         if self.design is not None:
@@ -192,7 +193,7 @@ class ModelSpec:
         """From a document such as :meth:`as_mapping` writes; ModelError names what is wrong."""
         if not isinstance(doc, dict):
             raise ModelError(f"{where} must be a YAML mapping with model: and effects:")
-        unknown = sorted(set(doc) - set(FILE_KEYS))
+        unknown = sorted(map(str, set(doc) - set(FILE_KEYS)))
         if unknown:
             raise ModelError(f"{where}: unknown key(s) {', '.join(unknown)} "
                              f"(known: {', '.join(FILE_KEYS)})")
@@ -207,7 +208,8 @@ class ModelSpec:
                        effects=Effects.from_mapping(doc.get("effects")),
                        gains=gains if gains is not None else ROW1_GAINS,
                        compensation=doc.get("compensation", "switch"),
-                       design=None if design is None else ArmParams.from_mapping(design))
+                       design=None if design is None
+                       else ArmParams.from_mapping(design, block="design"))
         except TypeError as err:
             raise ModelError(f"{where}: {err}") from None
         except ModelError as err:
@@ -235,8 +237,8 @@ def load_model(path) -> ModelSpec:
 
 
 def _positive(name: str, value) -> float:
-    value = float(value)
-    if not value > 0 or not np.isfinite(value):
+    value = finite(name, value)
+    if not value > 0:
         raise ModelError(f"{name} must be a positive number, got {value}")
     return value
 

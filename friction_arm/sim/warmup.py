@@ -3,9 +3,9 @@
 numba compiles a kernel on its first call and caches the machine code on
 disk beside the sources; a process that calls :func:`warm_up` first loads
 (or, on a fresh install, compiles) every kernel the package runs: the plant
-stepper (plant node), the friction law (controller node) and the closed
-loop's flow map with its Jacobian (simulation, shooting, the analyzer node,
-sweep workers). Later calls in the same process cost nothing.
+stepper (plant node), the friction law (the controller's compensation) and
+the closed loop's flow map with its Jacobian (simulation, shooting,
+continuation, the analyzer node, sweep workers). Later calls in the same process cost nothing.
 """
 
 from __future__ import annotations
