@@ -13,6 +13,7 @@ imported on first use (so that ``import friction_arm`` stays cheap):
     simulate                         exact event-driven simulation
     find_cycle                       a limit cycle by shooting, with Floquet multipliers
     equilibrium_set                  the equilibrium set and the steady-state bound
+    bifurcation_diagram              every branch of cycles over a parameter range
     limit_cycle, steady_state_error  measurements of a simulated or recorded response
 """
 
@@ -28,6 +29,7 @@ _API = {
     "simulate": "sim.hybrid", "SimulationError": "sim.hybrid",
     "find_cycle": "analysis.shooting", "ShootingError": "analysis.shooting",
     "equilibrium_set": "analysis.equilibria",
+    "bifurcation_diagram": ("analysis.bifurcation", "diagram"),
     "limit_cycle": "analysis.response", "steady_state_error": "analysis.response",
 }
 __all__ = sorted(_API)
@@ -35,7 +37,8 @@ __all__ = sorted(_API)
 
 def __getattr__(name):
     if name in _API:
-        return getattr(importlib.import_module(f"{__name__}.{_API[name]}"), name)
+        module, attribute = _API[name] if isinstance(_API[name], tuple) else (_API[name], name)
+        return getattr(importlib.import_module(f"{__name__}.{module}"), attribute)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

@@ -261,16 +261,19 @@ def plot_cycle(spec, cycle, path, title: str | None = None) -> Path:
 def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
     """A recorded experiment: angle (with the estimate) and torque over time.
 
-    ``data`` is a :class:`friction_arm.bags.ExperimentBag`, ``report`` the
-    analysis of :func:`friction_arm.commands.analyze_bag.analyze`; segment starts
+    ``data`` is a :class:`friction_arm.bags.ExperimentBag`, ``report`` its
+    analysis (:func:`friction_arm.analysis.bag_analysis.analyze`, as a dict); segment starts
     are marked, and the shooting prediction of the peak where there is a cycle.
+    Time runs from the bag's first sample (``data.t0``), as the report's does.
     """
+    t0 = data.t0
     fig = Figure(figsize=(10, 6.5), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    ax1.plot(data.t, data.x1, lw=0.8, label="x1 (encoder)")
+    ax1.plot(data.t - t0, data.x1, lw=0.8, label="x1 (encoder)")
     if data.estimate_t.size:
-        ax1.plot(data.estimate_t, data.estimate[:, 0], lw=0.6, alpha=0.7, label="xhat1 (observer)")
-    ax2.plot(data.torque_t, data.torque, lw=0.6, color="C2", label="u (torque command)")
+        ax1.plot(data.estimate_t - t0, data.estimate[:, 0], lw=0.6, alpha=0.7,
+                 label="xhat1 (observer)")
+    ax2.plot(data.torque_t - t0, data.torque, lw=0.6, color="C2", label="u (torque command)")
     for row in report["segments"]:
         for ax in (ax1, ax2):
             ax.axvline(row["t_start"], color="0.5", lw=0.8, ls=":")
@@ -287,9 +290,60 @@ def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
                          va="top", fontsize=8)
     ax1.set_ylabel("angle [rad]")
     ax2.set_ylabel("torque [N m]")
-    ax2.set_xlabel("time [s]")
+    ax2.set_xlabel("time from the first sample [s]")
     ax1.legend(loc="lower right", fontsize=8)
     ax2.legend(loc="lower right", fontsize=8)
     if title:
         ax1.set_title(title)
+    return save_figure(fig, path)
+
+
+BIFURCATION_MARKERS = {"fold": "s", "symmetry-breaking": "D", "period-doubling": "v",
+                       "discontinuous": "X", "torus": "o"}
+
+
+def plot_bifurcation(result, path, title: str | None = None) -> Path:
+    """The bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter,
+    stable branches solid, unstable dashed, labelled; bifurcations marked by type; the
+    equilibrium sets' extent in x1 shaded (stable: the origin's, unstable: the outer ones)."""
+    fig = Figure(figsize=(11, 6.2), layout="constrained")
+    ax = fig.add_subplot()
+    colours = {}
+    palette = [f"C{i}" for i in range(10)]
+    for branch in result.branches:
+        v = np.array([p.value for p in branch.points])
+        peak = np.array([p.peak for p in branch.points])
+        stable = branch.points[0].stable
+        colour = colours.setdefault(branch.label, palette[len(colours) % len(palette)])
+        ax.plot(v, peak, "-" if stable else "--", color=colour, lw=2.0 if stable else 1.3)
+        middle = len(v) // 2
+        ax.annotate(branch.label, (v[middle], peak[middle]), textcoords="offset points",
+                    xytext=(4, 4), color=colour, fontsize=9, fontweight="bold")
+    for kind, marker in BIFURCATION_MARKERS.items():
+        found = [b for b in result.bifurcations if b.kind == kind]
+        if found:
+            ax.plot([b.value for b in found], [b.peak for b in found], marker, color="black",
+                    ms=7, ls="none", label=kind, zorder=4)
+    for stable, colour, label in ((True, "tab:green", "stable equilibria (x1 extent)"),
+                                  (False, "tab:grey", "unstable equilibria (x1 extent)")):
+        # the origin's segment from 0 to its extent, the outer ones (x1 > 0 side) over theirs
+        rows = [e for e in result.equilibria if e["stable"] == stable and e["extent"][1] > 0]
+        for r_value in sorted({e["r"] for e in rows}):
+            for e in (e for e in rows if e["r"] == r_value):
+                lo = 1e-12 if e["around_origin"] else max(e["extent"][0], 1e-12)
+                ax.vlines(r_value, lo, e["extent"][1], color=colour, alpha=0.35, lw=4)
+        if rows:
+            ax.plot([], [], "s", color=colour, alpha=0.35, label=label)
+    ax.plot([], [], "-", color="black", label="stable cycles")
+    ax.plot([], [], "--", color="black", label="unstable cycles")
+    ax.set_xlabel(result.parameter)
+    ax.set_ylabel("peak of x1 on the cycle [rad]")
+    ax.set_yscale("log")
+    origin = [e["extent"][1] for e in result.equilibria if e["around_origin"]]
+    if origin:
+        ax.set_ylim(bottom=0.3 * min(origin))
+    ax.set_xlim(result.lo, result.hi)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title or f"limit cycles and equilibria over {result.parameter}")
     return save_figure(fig, path)

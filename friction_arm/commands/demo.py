@@ -162,9 +162,28 @@ def experiment_section(ctx: Context) -> Section:
     return Section(title, rows, [figure, bag])
 
 
+def bifurcation_section(ctx: Context) -> Section:
+    """(f) The bifurcation diagram of the r family (alpha 1.2, 2.5 <= r <= 19)."""
+    from ..analysis.bifurcation import diagram
+    from ..model.gains import radius_gains
+    from ..plots import plot_bifurcation
+
+    title = "(f) bifurcation diagram over the pole radius r (alpha = 1.2, 2.5 <= r <= 19)"
+    result = diagram(ctx.model.with_gains(radius_gains(6.9)), "r", 2.5, 19.0, tol=ctx.tol)
+    figure = plot_bifurcation(result, ctx.out / "f-bifurcation.png",
+                              title="limit cycles over the pole radius r (alpha = 1.2)")
+    fold = max((b for b in result.bifurcations if b.kind == "fold"), key=lambda b: b.value)
+    rows = [_row("branches traced", len(result.branches), None),
+            _row("stable branches", sum(b.points[0].stable for b in result.branches), None)]
+    rows += [_row(f"{b.kind} ({', '.join(b.branches)})", b.value, None)
+             for b in result.bifurcations if b.kind in ("fold", "symmetry-breaking")]
+    rows.append(_row("largest r with a cycle (the last fold)", fold.value, None))
+    return Section(title, rows, [figure])
+
+
 # Sections in print order.
 SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section,
-            experiment_section]
+            experiment_section, bifurcation_section]
 
 
 def register(subparsers) -> None:

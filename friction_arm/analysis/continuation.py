@@ -1,0 +1,381 @@
+"""Pseudo-arclength continuation of limit cycles in one named parameter, shooting as corrector.
+
+A branch is a curve of solutions z = (xi (4,), T [s], lambda) of
+
+    full map:  phi_T(xi; lambda) - xi = 0             (any cycle)
+    half map:  phi_{T/2}(xi; lambda) + xi = 0          (a symmetric cycle, xi(t + T/2) = -xi(t))
+
+with the phase condition f(xi_prev) . (xi - xi_prev) = 0 (the new point lies on
+the plane through the previous one normal to the flow) and the arclength
+condition tau . (z - z_pred) / w = 0, where tau is the unit tangent at the
+previous point in scaled unknowns, z_pred = z_prev + ds w tau its prediction
+and w scales the unknowns (the state by the cycle's amplitude, T by the
+period, lambda by its own size) so that ds is a relative step. Newton's method
+solves the bordered system (:func:`friction_arm.analysis.shooting.bordered`)
+
+    [ A            dphi/dT   dphi/dlambda ] [dxi    ]     [ residual ]
+    [ f(xi_prev)^T    0           0       ] [dT     ] = - [ phase    ]
+    [               tau^T / w             ] [dlambda]     [ arclength]
+
+with A = M - I (full map) or M_half + I (half map); M includes the saltation
+jumps at every switching event, and d phi / d lambda comes from
+:func:`~friction_arm.analysis.shooting.parameter_derivative`.
+
+Every point records its Floquet multipliers and, on a symmetric branch, the
+multipliers of the half map P = -phi_{T/2}, whose fixed points are the
+symmetric cycles (the full multipliers are their squares). A corrected point
+is accepted only when it lies within one step of its prediction, its tangent
+turns by less than MAX_TURN and its peak and period stay close to the
+previous point's: no silent jump to another branch.
+
+Changes along a branch are found between consecutive points and located by
+bisection in arclength to LOCATE_TOL in the parameter:
+
+- fold: the parameter's component of the tangent changes sign;
+- a multiplier crosses the unit circle (the count outside changes): through
+  +1 a fold, through -1 symmetry-breaking (half map of a symmetric branch)
+  or period doubling (full map), a complex pair a torus;
+- the switching sequence changes (a stick phase appears or vanishes, a
+  grazing): together with a multiplier jumping across the unit circle this
+  is a discontinuous bifurcation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..model.loop import N_BRANCHES
+from ..model.params import ModelError
+from ..model.spec import ModelSpec
+from ..sim.hybrid import DEFAULT_TOL, SimulationError, flow
+from .shooting import (NEWTON_TOL, Cycle, ShootingError, _is_symmetric, _stick_phases,
+                       bordered, floquet_multipliers, loop_field, parameter_derivative)
+
+MAX_CORRECTIONS = 7
+STEP_GROWTH, STEP_SHRINK = 1.3, 0.5
+FAST_CONVERGENCE = 3       # Newton iterations at most for the step to grow
+DIVERGED = 3.0            # a Newton iterate this many steps from its prediction has diverged
+MAX_TURN = 0.8             # cosine: tangents of consecutive points at least this aligned
+MAX_RELATIVE_JUMP = 0.2    # peak or period changing more than this share: a jump
+LOCATE_TOL = 1e-3          # bifurcations are located to this in the parameter
+UNIT_CIRCLE_TOL = 1e-6     # |mu| within this of 1 counts as on the circle (the trivial one)
+
+
+@dataclass(frozen=True)
+class BranchPoint:
+    """One cycle on a branch.
+
+    value: the parameter; state (4,), period [s], peak and trough: max and min
+    of x1 over the cycle [rad]; floquet_multipliers (4,) complex (trivial
+    first); half_multipliers (3,): the half map's nontrivial ones (symmetric
+    branches, else None); stable; symmetric; stick_phases per period;
+    signature: ((switching surface, arm mode after, compensation mode after),
+    crossings per period) pairs, which change at a discontinuous bifurcation; tangent (6,): unit, scaled; arclength: s
+    along the traced curve (scaled units).
+    """
+
+    value: float
+    state: np.ndarray
+    period: float
+    peak: float
+    trough: float
+    floquet_multipliers: np.ndarray
+    half_multipliers: np.ndarray | None
+    stable: bool
+    symmetric: bool
+    stick_phases: int
+    signature: tuple
+    tangent: np.ndarray
+    arclength: float = 0.0
+
+    @property
+    def z(self) -> np.ndarray:
+        return np.concatenate((self.state, [self.period, self.value]))
+
+    @property
+    def critical(self) -> np.ndarray:
+        """The multipliers whose crossings the branch watches: the half map's on a symmetric
+        branch, else the nontrivial full ones."""
+        return self.half_multipliers if self.half_multipliers is not None \
+            else self.floquet_multipliers[1:]
+
+    @property
+    def unstable_count(self) -> int:
+        return int(np.sum(np.abs(self.critical) > 1.0))
+
+    def mirrored(self) -> "BranchPoint":
+        """The mirror image -xi(t) of this cycle (the loop is odd-symmetric)."""
+        return replace(self, state=-self.state, peak=-self.trough, trough=-self.peak)
+
+    def as_dict(self) -> dict:
+        """JSON-ready; the parameter's value under "r", whatever the parameter."""
+        return {"r": self.value, "peak": self.peak, "period": self.period,
+                "stable": self.stable, "symmetric": self.symmetric,
+                "stick_phases": self.stick_phases,
+                "floquet_multipliers": [[float(m.real), float(m.imag)]
+                                        for m in self.floquet_multipliers]}
+
+
+@dataclass(frozen=True)
+class Change:
+    """A change located between points ``index - 1`` and ``index`` of a branch (the two
+    points within LOCATE_TOL on either side of it, ``before`` and ``after``, are on the
+    branch: at index - 1 and index, when they are not its regular points).
+
+    kind: "fold", "symmetry-breaking", "period-doubling", "torus",
+    "discontinuous" or "switching" (the switching sequence changed with no
+    multiplier crossing); at: the located point; before, after: points
+    on either side within LOCATE_TOL.
+    """
+
+    kind: str
+    index: int
+    at: BranchPoint
+    before: BranchPoint
+    after: BranchPoint
+
+
+@dataclass
+class Branch:
+    """Points in arclength order, the changes located along them, and how the curve ended."""
+
+    parameter: str
+    half_map: bool
+    points: list = field(default_factory=list)
+    changes: list = field(default_factory=list)
+    ends: str = ""
+
+
+class Tracer:
+    """Continuation of cycles of ``spec`` in the parameter ``name`` at tolerance ``tol``."""
+
+    def __init__(self, spec: ModelSpec, name: str, tol: float = DEFAULT_TOL):
+        self.spec, self.name, self.tol = spec, name, tol
+        spec.value(name)                       # an unknown name fails here
+
+    # ------------------------------------------------------------------ the equations
+    def _at(self, value: float) -> ModelSpec:
+        return self.spec.replace(**{self.name: float(value)})
+
+    def _system(self, z, half: bool):
+        """(residual (4,), Jacobian (4, 6), flow, spec) of the full or half map at z."""
+        span = z[4] / 2 if half else z[4]
+        try:
+            spec = self._at(z[5])
+            fl = flow(spec, z[:4], span, self.tol)
+            dlam = parameter_derivative(spec, self.name, z[:4], span, self.tol)
+        except (SimulationError, ModelError) as err:
+            raise ShootingError(f"no flow map there: {err}") from None
+        sign = 1.0 if half else -1.0
+        jac = np.empty((4, 6))
+        jac[:, :4] = fl.jacobian + sign * np.eye(4)
+        jac[:, 4] = loop_field(spec, fl.xi, fl.mode) * (span / z[4])
+        jac[:, 5] = dlam
+        return fl.xi + sign * z[:4], jac, fl, spec
+
+    @staticmethod
+    def _scale(peak: float, trough: float, period: float, value: float) -> np.ndarray:
+        amplitude = max(peak - trough, 1e-6)
+        return np.concatenate((np.full(4, amplitude), [period, max(abs(value), 1e-9)]))
+
+    def _point(self, z, jac, fl, spec, half: bool, previous_tangent=None,
+               arclength: float = 0.0) -> BranchPoint:
+        """The BranchPoint at a solution z, from the converged Jacobian and flow."""
+        xi, T = z[:4], z[4]
+        f0 = loop_field(spec, xi)
+        if half:
+            values = floquet_multipliers(-fl.jacobian, f0)
+            half_multipliers = values[1:]
+            multipliers = values ** 2
+            x1 = np.concatenate(([xi[0]], fl.extrema_xi[:, 0]))
+            peak, trough = float(max(x1.max(), -x1.min())), float(min(x1.min(), -x1.max()))
+            signature = _signature(fl.events, 2)
+            sticks, symmetric = 2 * _stick_phases(fl.events), True
+        else:
+            multipliers = floquet_multipliers(fl.jacobian, f0)
+            half_multipliers = None
+            x1 = np.concatenate(([xi[0]], fl.extrema_xi[:, 0]))
+            peak, trough = float(x1.max()), float(x1.min())
+            signature = _signature(fl.events, 1)
+            sticks, symmetric = _stick_phases(fl.events), _is_symmetric(fl, T)
+        w = self._scale(peak, trough, T, z[5])
+        rows = np.vstack((jac, np.concatenate((f0, [0.0, 0.0]))))
+        null = np.linalg.svd(rows * w)[2][-1]
+        if previous_tangent is not None:
+            null = null if null @ previous_tangent >= 0 else -null
+        return BranchPoint(
+            value=float(z[5]), state=np.array(xi, dtype=float), period=float(T), peak=peak,
+            trough=trough, floquet_multipliers=multipliers, half_multipliers=half_multipliers,
+            stable=bool(np.all(np.abs(multipliers[1:]) < 1.0)), symmetric=symmetric,
+            stick_phases=int(sticks), signature=signature,
+            tangent=null / np.linalg.norm(null), arclength=arclength)
+
+    # ------------------------------------------------------------------ one point
+    def first_point(self, cycle: Cycle, half: bool | None = None) -> tuple[BranchPoint, bool]:
+        """(BranchPoint, half map?) of a cycle of ``spec`` found by shooting."""
+        half = cycle.symmetric if half is None else half
+        z = np.concatenate((cycle.state, [cycle.period, self.spec.value(self.name)]))
+        _, jac, fl, spec = self._system(z, half)
+        return self._point(z, jac, fl, spec, half), half
+
+    def correct(self, prev: BranchPoint, ds: float, half: bool) -> tuple[BranchPoint, int]:
+        """(the point at scaled arclength ds from ``prev`` along its tangent, Newton
+        iterations); ShootingError if Newton fails or the point is not the branch's next."""
+        w = self._scale(prev.peak, prev.trough, prev.period, prev.value)
+        tau = prev.tangent
+        z_pred = prev.z + ds * tau * w
+        z = z_pred.copy()
+        f_prev = loop_field(self._at(prev.value), prev.state)
+        for iteration in range(1, MAX_CORRECTIONS + 1):
+            residual, jac, fl, spec = self._system(z, half)
+            phase = f_prev @ (z[:4] - prev.state)
+            arclength = tau @ ((z - z_pred) / w)
+            if (np.linalg.norm(residual) / max(1.0, np.linalg.norm(z[:4])) < NEWTON_TOL
+                    and abs(arclength) < 1e-9):
+                break
+            system = bordered(jac[:, :4], [jac[:, 4], jac[:, 5]],
+                              [np.concatenate((f_prev, [0.0, 0.0])), tau / w])
+            try:
+                step = np.linalg.solve(system, -np.concatenate((residual, [phase, arclength])))
+            except np.linalg.LinAlgError:
+                raise ShootingError("singular continuation system") from None
+            z = z + step
+            if not (np.all(np.isfinite(z)) and z[4] > 0
+                    and np.linalg.norm((z - z_pred) / w) <= DIVERGED * abs(ds)):
+                raise ShootingError("the correction diverged")
+        else:
+            raise ShootingError(f"no convergence in {MAX_CORRECTIONS} corrections")
+        if np.linalg.norm((z - z_pred) / w) > abs(ds):
+            raise ShootingError("the corrected point is farther from its prediction than a step")
+        point = self._point(z, jac, fl, spec, half, tau, prev.arclength + ds)
+        if point.tangent @ tau < MAX_TURN:
+            raise ShootingError("the branch turns too sharply for this step")
+        if (abs(point.period - prev.period) > MAX_RELATIVE_JUMP * prev.period
+                or abs(point.peak - prev.peak) > MAX_RELATIVE_JUMP * (prev.peak - prev.trough)):
+            raise ShootingError("peak or period jumped")
+        return point, iteration - 1
+
+    # ------------------------------------------------------------------ changes
+    @staticmethod
+    def _crossing(a: BranchPoint, b: BranchPoint, half: bool) -> str | None:
+        """The kind of multiplier crossing between a and b, or None."""
+        if a.unstable_count == b.unstable_count:
+            return None
+        outside = b if b.unstable_count > a.unstable_count else a
+        inside = a if outside is b else b
+        # the multiplier that crossed: outside the circle in one, nearest to the circle
+        candidates = [m for m in outside.critical if abs(m) > 1.0]
+        crossed = min(candidates, key=lambda m: min(abs(abs(m) - abs(n)) for n in inside.critical))
+        if abs(crossed.imag) > 1e-9 * abs(crossed):
+            return "torus"
+        if crossed.real > 0:
+            return "fold"
+        return "symmetry-breaking" if half else "period-doubling"
+
+    def _kind(self, a: BranchPoint, b: BranchPoint, half: bool) -> str | None:
+        """What changes between consecutive points a and b (None: nothing)."""
+        crossing = self._crossing(a, b, half)
+        if a.signature != b.signature:
+            return "discontinuous" if crossing is not None else "switching"
+        if np.sign(a.tangent[5]) != np.sign(b.tangent[5]):
+            return "fold"
+        return crossing
+
+    def locate(self, a: BranchPoint, b: BranchPoint, kind: str, half: bool) -> Change:
+        """Bisect in arclength between consecutive points a and b, where ``kind`` changes, until
+        they are LOCATE_TOL apart in the parameter; the Change at the midpoint."""
+        lo, hi = a, b
+        while abs(hi.value - lo.value) > LOCATE_TOL:
+            try:
+                mid = self.correct(lo, 0.5 * (hi.arclength - lo.arclength), half)[0]
+            except ShootingError:
+                break
+            if self._kind(lo, mid, half) is not None:
+                hi = mid
+            else:
+                lo = mid
+            if abs(hi.arclength - lo.arclength) < 1e-12:
+                break
+        at = lo if kind == "fold" and abs(lo.tangent[5]) < abs(hi.tangent[5]) else hi
+        return Change(kind, 0, at, lo, hi)
+
+    # ------------------------------------------------------------------ a branch
+    def trace(self, first: BranchPoint, half: bool, lo: float, hi: float, *, direction=1.0,
+              ds: float = 0.02, ds_min: float = 1e-5, ds_max: float = 0.08,
+              max_points: int = 3000, progress=None, stop=None) -> Branch:
+        """Continue from ``first`` towards increasing (direction > 0) or decreasing parameter
+        while lo <= value <= hi; changes are located as they are passed.
+
+        The branch ends when it leaves [lo, hi] ("left the range"), when Newton
+        fails with a step below ds_min ("Newton failed ..."), when ``stop(point)``
+        returns a reason, or after max_points. ``progress(point)`` is called
+        after every accepted point.
+        """
+        if np.sign(first.tangent[5] or 1.0) != np.sign(direction):
+            first = replace(first, tangent=-first.tangent)
+        branch = Branch(self.name, half, [first])
+        while len(branch.points) < max_points:
+            prev = branch.points[-1]
+            try:
+                point, iterations = self.correct(prev, ds, half)
+            except ShootingError as err:
+                ds *= STEP_SHRINK
+                if ds < ds_min:
+                    branch.ends = (f"Newton failed at {self.name} = {prev.value:.6g} "
+                                   f"({err})")
+                    return branch
+                continue
+            kind = self._kind(prev, point, half)
+            if kind is not None:
+                change = self.locate(prev, point, kind, half)
+                # the points on either side of the change join the branch, so that what
+                # changes there changes within LOCATE_TOL
+                branch.points += [p for p in (change.before, change.after)
+                                  if p is not prev and p is not point]
+                branch.changes.append(replace(change, index=len(branch.points)))
+            branch.points.append(point)
+            if progress is not None:
+                progress(point)
+            if not lo <= point.value <= hi:
+                branch.ends = "left the range"
+                return branch
+            reason = stop(point) if stop is not None else None
+            if reason:
+                branch.ends = reason
+                return branch
+            if iterations <= FAST_CONVERGENCE:
+                ds = min(ds * STEP_GROWTH, ds_max)
+        branch.ends = f"stopped after {max_points} points"
+        return branch
+
+
+def _signature(events, repeat: int) -> tuple:
+    """((surface, arm mode, compensation mode after), count per period) of the switches on
+    a stretch that ``repeat`` times makes one period."""
+    keys = zip(events.surface.tolist(), (events.after // N_BRANCHES).tolist(),
+               (events.after % N_BRANCHES).tolist())
+    counts = {}
+    for key in keys:
+        counts[key] = counts.get(key, 0) + repeat
+    return tuple(sorted(counts.items()))
+
+
+def critical_vector(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL):
+    """The eigenvector (4,) of the half map P = -phi_{T/2} at ``point`` whose multiplier is
+    nearest to -1: the direction in which a symmetric cycle breaks its symmetry."""
+    fl = flow(spec, point.state, point.period / 2, tol)
+    values, vectors = np.linalg.eig(-fl.jacobian)
+    k = int(np.argmin(np.abs(values + 1.0)))
+    v = np.real(vectors[:, k])
+    return v / np.linalg.norm(v)
+
+
+def isclose_cycles(a: BranchPoint, b: BranchPoint, rel: float = 1e-3) -> bool:
+    """Whether two points are the same cycle: same parameter, period, peak and trough."""
+    scale = max(a.peak - a.trough, 1e-9)
+    return (math.isclose(a.value, b.value, rel_tol=rel, abs_tol=1e-9)
+            and math.isclose(a.period, b.period, rel_tol=rel)
+            and abs(a.peak - b.peak) <= rel * scale and abs(a.trough - b.trough) <= rel * scale)

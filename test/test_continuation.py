@@ -1,0 +1,196 @@
+"""Continuation of cycles and the bifurcation diagram of the study's r family (alpha 1.2).
+
+What the tool finds is checked by other methods: shooting at fixed r from the branch's
+points, simulation from many starts, and the multipliers on both sides of each
+bifurcation.
+"""
+
+import numpy as np
+import pytest
+
+from friction_arm.analysis.bifurcation import diagram
+from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
+from friction_arm.analysis.response import limit_cycle
+from friction_arm.analysis.shooting import ShootingError, find_cycle, guess_from_simulation
+from friction_arm.model.gains import radius_gains
+from friction_arm.model.spec import ModelSpec
+from friction_arm.sim.hybrid import simulate
+
+FAMILY = ModelSpec(gains=radius_gains(6.9))
+LO, HI = 2.5, 19.0
+
+
+@pytest.fixture(scope="module")
+def result():
+    return diagram(FAMILY, "r", LO, HI)
+
+
+def at(r: float) -> ModelSpec:
+    return FAMILY.replace(r=r)
+
+
+def branches_at(result, r, stable=True):
+    """The branches whose parameter range covers r, with the given stability."""
+    return [b for b in result.branches if b.points[0].stable == stable
+            and min(p.value for p in b.points) < r < max(p.value for p in b.points)]
+
+
+def point_at(branch, r):
+    return min(branch.points, key=lambda p: abs(p.value - r))
+
+
+def test_fold_of_the_stable_symmetric_branch(result):
+    """III: the stable symmetric cycles without sticking fold with unstable symmetric ones;
+    shooting from the branch finds the stable cycle just below the fold and none just above;
+    no cycle is on the diagram beyond it."""
+    fold, = [b for b in result.bifurcations if b.kind == "fold" and b.value > 10]
+    assert 17.6 < fold.value < 17.9
+    E = [b for b in result.branches if b.label in fold.branches and b.points[0].stable][0]
+    assert E.points[0].symmetric and {p.stick_phases for p in E.points} == {0}
+    near = [point_at(E, fold.value - d) for d in (0.05, 0.003)]
+    farther, below = (find_cycle(at(p.value), (p.state, p.period)) for p in near)
+    guess = (below.state, below.period)
+    assert below.stable and below.symmetric
+    mu = [max(abs(c.floquet_multipliers[1:])) for c in (farther, below)]
+    assert 0.8 < mu[1] < 1.0 and mu[0] < mu[1]          # a multiplier rising towards +1
+    with pytest.raises(ShootingError):
+        find_cycle(at(fold.value + 0.02), guess)
+    assert max(p.value for b in result.branches for p in b.points) <= fold.value + LOCATE_TOL
+
+
+def test_symmetry_breaking_of_the_stable_symmetric_branch(result):
+    """II: the stable symmetric branch without sticking ends (downwards in r) where a half-map
+    multiplier crosses -1, and two stable asymmetric mirror branches end on it there."""
+    found = [b for b in result.bifurcations if b.kind == "symmetry-breaking" and 5 < b.value < 6]
+    assert len(found) == 1
+    ii = found[0]
+    labels = {b.label: b for b in result.branches}
+    meeting = [labels[x] for x in ii.branches]
+    asymmetric = [b for b in meeting if not b.points[0].symmetric]
+    assert len(asymmetric) == 2 and all(b.points[0].stable for b in asymmetric)
+    a, b = asymmetric
+    pa, pb = point_at(a, 5.0), point_at(b, 5.0)
+    assert pa.peak == pytest.approx(-pb.trough, rel=1e-9)      # mirror images
+    # the multipliers on both sides, by shooting at fixed r from the diagram's points
+    symmetric = [x for x in meeting if x.points[0].symmetric and x.points[0].stable][0]
+    p = point_at(symmetric, ii.value + 0.05)
+    above = find_cycle(at(ii.value + 0.03), (p.state, p.period))
+    assert above.stable and above.symmetric
+    q = point_at(a, ii.value - 0.05)
+    below = find_cycle(at(ii.value - 0.05), (q.state, q.period))
+    assert below.stable and not below.symmetric
+
+
+def test_stable_symmetric_branch_with_two_stick_phases_at_small_r(result):
+    """A: stable symmetric cycles with two stick phases from the range's start up to a
+    symmetry-breaking bifurcation near r = 3.85, past which the symmetric branch is
+    unstable (checked by shooting on either side)."""
+    first = [b for b in result.branches if min(p.value for p in b.points) < LO + 0.2
+             and b.points[0].symmetric and b.points[0].stable]
+    assert len(first) == 1
+    A = first[0]
+    assert {p.stick_phases for p in A.points} == {2}
+    end = max(p.value for p in A.points)
+    assert any(b.kind == "symmetry-breaking" and abs(b.value - end) < 2 * LOCATE_TOL
+               for b in result.bifurcations)
+    p = point_at(A, end)
+    stable_side = find_cycle(at(end - 0.02), (p.state, p.period))
+    unstable_side = find_cycle(at(end + 0.02), (p.state, p.period))
+    assert stable_side.stable and stable_side.symmetric
+    assert not unstable_side.stable and unstable_side.symmetric
+
+
+@pytest.mark.parametrize("r", [4.3, 8.0, 12.0, 16.0])
+def test_stable_branches_against_simulation(result, r):
+    """Each stable branch at r, simulated from a point of the branch perturbed by 1 %, settles
+    on a cycle of the same peak (to 0.5 %)."""
+    for branch in branches_at(result, r):
+        p = point_at(branch, r)
+        spec = at(p.value)
+        traj = simulate(spec, p.state * 1.01, 60 * p.period)
+        measured = limit_cycle(traj, tail=0.2)
+        assert measured is not None
+        assert measured["amplitude"] == pytest.approx(p.peak, rel=5e-3)
+
+
+# mirrored pairs of starts (the loop is odd: a start and its mirror reach mirror cycles)
+STARTS = [(s * x, 0.0, 0.0, 0.0) for x in (0.01, 0.05, 0.1, 0.2, 0.3, 0.45) for s in (1, -1)] + \
+    [(0.0, s * v, 0.0, 0.0) for v in (0.3, 1.0, 2.0) for s in (1, -1)] + \
+    [(3.1, 0.0, 3.0, 0.0), (-3.1, 0.0, -3.0, 0.0)]
+
+
+@pytest.mark.parametrize("r", [3.5, 4.3, 5.0, 10.0, 18.5])
+def test_number_of_stable_cycles_matches_simulation(result, r):
+    """Between bifurcations, the stable cycles that simulations from 20 starts settle on
+    (told apart by peak, trough and period) are as many as the diagram's stable branches."""
+    spec = at(r)
+    seen = []
+    for start in STARTS:
+        guess = guess_from_simulation(spec, start)
+        if guess is None:
+            continue
+        try:
+            cycle = find_cycle(spec, guess)
+        except ShootingError:
+            continue
+        x1 = simulate(spec, cycle.state, cycle.period).xi[:, 0]
+        key = (round(x1.max(), 3), round(x1.min(), 3), round(cycle.period, 3))
+        if cycle.stable and key not in seen:
+            seen.append(key)
+    assert len(seen) == len(branches_at(result, r))
+
+
+def test_each_bifurcation_type_on_its_multipliers(result):
+    """On the two located points on either side of every change, the multipliers say what
+    the type says: a fold flips the parameter's direction, symmetry-breaking moves a
+    half-map multiplier across -1, a discontinuous change alters the switching sequence."""
+    curves = result.curves
+    kinds = set()
+    for curve in curves:
+        for change in curve.changes:
+            a, b = change.before, change.after
+            assert abs(a.value - b.value) <= LOCATE_TOL * 1.01 or change.kind == "fold"
+            kinds.add(change.kind)
+            if change.kind == "fold":
+                assert np.sign(a.tangent[5]) != np.sign(b.tangent[5])
+            elif change.kind == "symmetry-breaking":
+                near = [m for m in np.concatenate((a.half_multipliers, b.half_multipliers))
+                        if m.real < 0 and abs(m.imag) < 1e-9]
+                assert min(abs(abs(m) - 1.0) for m in near) < 0.05
+                assert a.unstable_count != b.unstable_count
+            elif change.kind == "discontinuous":
+                assert a.signature != b.signature and a.unstable_count != b.unstable_count
+    assert {"fold", "symmetry-breaking"} <= kinds
+
+
+def test_tracer_rejects_unknown_parameters():
+    with pytest.raises(Exception, match="unknown model parameter"):
+        Tracer(FAMILY, "radius")
+
+
+def test_branch_switching_at_symmetry_breaking():
+    """Over 5 <= r <= 19 the simulations seed only symmetric cycles; the asymmetric pair below
+    II comes from branch switching along the half map's critical eigenvector, mirrored."""
+    upper = diagram(FAMILY, "r", 5.0, 19.0)
+    asymmetric = [b for b in upper.branches if not b.points[0].symmetric]
+    assert len(asymmetric) == 2 and all(b.points[0].stable for b in asymmetric)
+    a, b = asymmetric
+    assert point_at(a, 5.2).peak == pytest.approx(-point_at(b, 5.2).trough, rel=1e-9)
+    q = point_at(a, 5.2)
+    shot = find_cycle(at(q.value), (q.state, q.period))
+    assert not shot.symmetric and shot.amplitude == pytest.approx(q.peak, rel=1e-6)
+
+
+def test_continuation_in_alpha_holds_r():
+    """--parameter alpha: the observer's poles move, the controller's stay; a traced point
+    agrees with shooting at its alpha."""
+    spec = ModelSpec(gains=radius_gains(10.0, 1.2))
+    tracer = Tracer(spec, "alpha")
+    first, half = tracer.first_point(find_cycle(spec))
+    branch = tracer.trace(first, half, 1.1, 1.6, direction=1.0)
+    assert branch.ends == "left the range" and branch.points[-1].value > 1.6
+    p = point_at(branch, 1.4)
+    varied = spec.replace(alpha=p.value)
+    assert varied.value("r") == pytest.approx(10.0, rel=1e-12)
+    shot = find_cycle(varied, (p.state, p.period))
+    assert shot.period == pytest.approx(p.period, rel=1e-7)
