@@ -11,8 +11,11 @@ equilibrium sets, with the bifurcations between them found, located and classifi
    returns onto itself or Newton fails; folds are passed by arclength.
 3. Branch switching. At every symmetry-breaking point of a symmetric curve
    the asymmetric cycles are sought along the critical eigenvector of the
-   half map on both sides of the point and traced; each asymmetric curve has
-   a mirror image (-xi), added as a curve of its own.
+   half map on both sides of the point, and at every discontinuous point new
+   cycles along the eigenvectors of the monodromy matrix on either side of
+   it; what is found is traced. Each asymmetric curve has a mirror image
+   (-xi), added as a curve of its own. Folds need no switching: arclength
+   continuation passes them onto the other branch.
 4. Branches and bifurcations. Curves are cut into branches wherever the
    cycle's stability or symmetry changes (the number of stick phases may
    change along a branch, at a "switching" point); branches
@@ -35,7 +38,8 @@ import numpy as np
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL
-from .continuation import Branch, BranchPoint, Change, Tracer, critical_vector
+from .continuation import (Branch, BranchPoint, Change, Tracer, critical_vector,
+                           monodromy_directions)
 from .equilibria import equilibrium_set
 from .shooting import SEARCH_STARTS, ShootingError, find_cycle, guess_from_simulation
 
@@ -45,7 +49,9 @@ SEED_STARTS = SEARCH_STARTS + ((0.1, 0.0, 0.0, 0.0), (0.01, 0.0, 0.0, 0.0),
 SAME_CYCLE = 0.02          # relative: a seed this close to a traced curve lies on it
 SYMMETRIC_AT = 1e-2       # |peak + trough| this share of the swing: an asymmetric cycle meets
                            # the symmetric ones
-SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a symmetry-breaking
+SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a change
+SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle's swing
+MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
 EQUILIBRIUM_POINTS = 60
 BIFURCATION_KINDS = ("fold", "symmetry-breaking", "period-doubling", "discontinuous", "torus")
 
@@ -187,27 +193,28 @@ class _Builder:
         self.curves.append(curve)
         return curve
 
-    def switch(self, curve: Branch, change: Change) -> list[Branch]:
-        """The asymmetric curves through a symmetry-breaking point of a symmetric curve."""
+    def switch(self, change: Change, directions, asymmetric_only: bool) -> list[Branch]:
+        """New curves near a located change: cycles shot from its point displaced along each of
+        ``directions`` ((4,) unit vectors), just below and just above it in the parameter,
+        traced (and mirrored when asymmetric); ``asymmetric_only``: symmetric ones are not
+        new (at a symmetry-breaking point)."""
         at = change.at
-        tracer = self._tracer(at.value)
-        v = critical_vector(at, tracer.spec, self.tol)
         out = []
         for offset in SWITCH_OFFSETS:
             for side in (-1.0, 1.0):
-                value = at.value * (1.0 + side * offset)
-                spec = tracer.spec.replace(**{self.name: value})
-                for eps in (1e-2, 3e-2):
-                    guess = (at.state + eps * (at.peak - at.trough) * v, at.period)
-                    try:
-                        cycle = find_cycle(spec, guess, tol=self.tol)
-                        point, half = self._tracer(value).first_point(cycle, half=False)
-                    except (ShootingError, ModelError):
-                        continue
-                    if point.symmetric or self.known(point) or self.known(point.mirrored()):
-                        continue
-                    new = self.trace_both_ways(self._tracer(value), point, False)
-                    out += [new, self.mirror(new)]
+                tracer = self._tracer(at.value * (1.0 + side * offset))
+                for v in directions:
+                    for eps in SWITCH_STEPS:
+                        guess = (at.state + eps * (at.peak - at.trough) * v, at.period)
+                        try:
+                            cycle = find_cycle(tracer.spec, guess, tol=self.tol)
+                            point, half = tracer.first_point(cycle)
+                        except (ShootingError, ModelError):
+                            continue
+                        if (asymmetric_only and point.symmetric) or self.known(point):
+                            continue
+                        new = self.trace_both_ways(tracer, point, half)
+                        out += [new] if half else [new, self.mirror(new)]
             if out:
                 return out
         return out
@@ -296,10 +303,15 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
             if not half:
                 builder.mirror(curve)
     for curve in list(builder.curves):
-        if curve.half_map:
-            for change in curve.changes:
-                if change.kind == "symmetry-breaking":
-                    builder.switch(curve, change)
+        for change in curve.changes:
+            if change.kind == "symmetry-breaking" and curve.half_map:
+                vector = critical_vector(change.at, builder._tracer(change.at.value).spec, tol)
+                builder.switch(change, [vector], asymmetric_only=True)
+            elif change.kind == "discontinuous":
+                spec_at = builder._tracer(change.at.value).spec
+                builder.switch(change, monodromy_directions(change.after, spec_at, tol)
+                               + monodromy_directions(change.before, spec_at, tol),
+                               asymmetric_only=False)
     result = Diagram(name, lo, hi, curves=builder.curves)
     pieces = _segments(builder.curves)
     labels = _label(builder.curves, pieces)
@@ -316,19 +328,18 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
 
 def _bifurcations(curves, pieces, labels) -> list[Bifurcation]:
     """The located changes that are bifurcations, each with the labels of the branches that
-    meet there: the pieces of its own curve on either side, and the pieces of other curves
-    that end or begin at it."""
+    meet there: the pieces holding its located point, and those that end or begin at it."""
     found = []
-    for k, curve in enumerate(curves):
+    for curve in curves:
         for change in curve.changes:
             at = change.at
             if change.kind not in BIFURCATION_KINDS or any(
                     b.kind == change.kind and _close(at, b.point, 1e-3) for b in found):
                 continue
-            meet = {labels[j] for j, (kk, i0, i1) in enumerate(pieces)
-                    if (kk == k and i0 <= change.index and change.index - 1 <= i1)
-                    or (kk != k and (_close(curves[kk].points[i0], at, 2e-2)
-                                     or _close(curves[kk].points[i1], at, 2e-2)))}
+            meet = {labels[j] for j, (k, i0, i1) in enumerate(pieces)
+                    if any(p is at for p in curves[k].points[i0:i1 + 1])
+                    or _close(curves[k].points[i0], at, MEETS)
+                    or _close(curves[k].points[i1], at, MEETS)}
             found.append(_Found(change.kind, at, tuple(sorted(meet, key=lambda x: (len(x), x)))))
     return [Bifurcation(f.kind, f.point.value, f.point.peak, f.branches)
             for f in sorted(found, key=lambda f: f.point.value)]

@@ -42,7 +42,6 @@ bisection in arclength to LOCATE_TOL in the parameter:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -121,9 +120,9 @@ class BranchPoint:
 
 @dataclass(frozen=True)
 class Change:
-    """A change located between points ``index - 1`` and ``index`` of a branch (the two
-    points within LOCATE_TOL on either side of it, ``before`` and ``after``, are on the
-    branch: at index - 1 and index, when they are not its regular points).
+    """A change located between points ``index - 1`` and ``index`` of a branch: the two
+    points within LOCATE_TOL on either side of it, ``before`` and ``after`` in the
+    direction it was traced, are on the branch.
 
     kind: "fold", "symmetry-breaking", "period-doubling", "torus",
     "discontinuous" or "switching" (the switching sequence changed with no
@@ -335,7 +334,8 @@ class Tracer:
                 # changes there changes within LOCATE_TOL
                 branch.points += [p for p in (change.before, change.after)
                                   if p is not prev and p is not point]
-                branch.changes.append(replace(change, index=len(branch.points)))
+                after = len(branch.points) if change.after is point else len(branch.points) - 1
+                branch.changes.append(replace(change, index=after))
             branch.points.append(point)
             if progress is not None:
                 progress(point)
@@ -373,9 +373,17 @@ def critical_vector(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TO
     return v / np.linalg.norm(v)
 
 
-def isclose_cycles(a: BranchPoint, b: BranchPoint, rel: float = 1e-3) -> bool:
-    """Whether two points are the same cycle: same parameter, period, peak and trough."""
-    scale = max(a.peak - a.trough, 1e-9)
-    return (math.isclose(a.value, b.value, rel_tol=rel, abs_tol=1e-9)
-            and math.isclose(a.period, b.period, rel_tol=rel)
-            and abs(a.peak - b.peak) <= rel * scale and abs(a.trough - b.trough) <= rel * scale)
+def monodromy_directions(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL):
+    """The real parts of the monodromy matrix's nontrivial eigenvectors at ``point``, unit
+    (4,) each: the directions in which cycles near a non-smooth change may be found."""
+    fl = flow(spec, point.state, point.period, tol)
+    values, vectors = np.linalg.eig(fl.jacobian)
+    f = loop_field(spec, point.state)
+    trivial = int(np.argmax(np.abs(f @ vectors) / np.linalg.norm(vectors, axis=0)))
+    out = []
+    for k in range(values.size):
+        v = np.real(vectors[:, k])
+        if k != trivial and np.linalg.norm(v) > 0:
+            out.append(v / np.linalg.norm(v))
+    return out
+
