@@ -98,7 +98,7 @@ def loop_parameters(spec: ModelSpec) -> np.ndarray:
     if spec.sampled_effects:
         raise ModelError(f"effect(s) {', '.join(spec.sampled_effects)} act on the sampled loop "
                          f"only; the continuous-time loop cannot represent them")
-    return spec.kernel_parameters.copy()         # the spec's own vector stays as it is
+    return spec.kernel_parameters      # the spec's own vector: the kernels only read it
 
 
 def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
