@@ -162,3 +162,31 @@ def test_bad_model_file_is_one_line(run, tmp_path, text, message):
                          tmp_path / "c.json")
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "c.json").exists()
+
+
+def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
+    out_json, out_png = tmp_path / "bif.json", tmp_path / "bif.png"
+    code, out, err = run("bifurcation", "--r-min", 14, "--r-max", 19, "--no-progress",
+                         "--json", out_json, "--plot", out_png)
+    assert code == 0, err
+    doc = json.loads(out_json.read_text())
+    assert doc["parameter"] == "r" and doc["range"] == [14.0, 19.0]
+    fold, = [b for b in doc["bifurcations"] if b["type"] == "fold"]
+    assert 17.6 < fold["r"] < 17.9 and len(fold["branches"]) == 2
+    point = doc["branches"][0]["points"][0]
+    assert set(point) == {"r", "peak", "period", "stable", "symmetric", "stick_phases",
+                          "floquet_multipliers"}
+    assert all(b["ends"] for b in doc["branches"]) and doc["equilibria"]
+    assert {"r", "extent", "stable"} <= set(doc["equilibria"][0])
+    assert out_png.read_bytes()[:8] == PNG and "fold" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--parameter", "zeta"], "unknown model parameter 'zeta' (did you mean eta?)"),
+    (["--r-min", "5", "--r-max", "3"], "need --r-min < --r-max"),
+    (["--alpha", "-1"], "--alpha must be positive"),
+])
+def test_bifurcation_bad_input_is_one_line(run, tmp_path, argv, message):
+    code, out, err = run("bifurcation", *argv, "--json", tmp_path / "b.json")
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "b.json").exists()

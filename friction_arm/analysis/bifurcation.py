@@ -144,7 +144,8 @@ class _Builder:
     def seeds(self) -> list[tuple[float, BranchPoint, bool, Tracer]]:
         """(value, first point, half map?, tracer) of every distinct cycle the simulations find."""
         found = []
-        for value in np.geomspace(self.lo, self.hi, SEED_COUNT + 2)[1:-1]:
+        spaced = np.geomspace if self.lo > 0 else np.linspace
+        for value in spaced(self.lo, self.hi, SEED_COUNT + 2)[1:-1]:
             tracer = self._tracer(value)
             spec = tracer.spec
             for start in SEED_STARTS:
@@ -293,8 +294,8 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
             progress=None) -> Diagram:
     """The bifurcation diagram of ``spec`` in parameter ``name`` over [lo, hi] (see the module
     docstring); ``progress(point)`` is called for every continuation point."""
-    if not 0 < lo < hi:
-        raise ModelError(f"need 0 < lo < hi for the parameter range, got [{lo}, {hi}]")
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ModelError(f"need a finite range lo < hi for the parameter, got [{lo}, {hi}]")
     spec.value(name)
     builder = _Builder(spec, name, lo, hi, tol, progress)
     for value, point, half, tracer in builder.seeds():

@@ -29,8 +29,8 @@ def register(subparsers) -> None:
     parser.add_argument("--alpha", type=float, default=1.2,
                         help="observer poles over controller poles in the r family (1.2)")
     parser.add_argument("--r", type=float, default=None,
-                        help="the r family's radius when another parameter varies (default: "
-                             "the range's middle for r itself)")
+                        help="the r family's radius when another parameter varies (default "
+                             "6.9; for r itself the range's middle)")
     parser.add_argument("--r-min", type=float, default=2.5, help="start of the range (2.5)")
     parser.add_argument("--r-max", type=float, default=19.0, help="end of the range (19)")
     parser.add_argument("--tol", type=float, default=1e-9, help="integration tolerance (1e-9)")
@@ -51,7 +51,8 @@ def base_model(args):
     if not (math.isfinite(args.alpha) and args.alpha > 0):
         raise CommandError(f"--alpha must be positive, got {args.alpha:g}")
     spec = read_model_file(args.model)[0] if args.model else ModelSpec()
-    r = args.r if args.r is not None else math.sqrt(args.r_min * args.r_max)
+    r = args.r if args.r is not None else (
+        math.sqrt(args.r_min * args.r_max) if args.parameter == "r" else 6.9)
     return spec.with_gains(radius_gains(r, args.alpha, spec.controller_model))
 
 
@@ -80,8 +81,8 @@ def run(args) -> int:
 
     from ..analysis.bifurcation import diagram
 
-    if not (math.isfinite(args.r_min) and math.isfinite(args.r_max) and 0 < args.r_min < args.r_max):
-        raise CommandError(f"need 0 < --r-min < --r-max, got {args.r_min:g} and {args.r_max:g}")
+    if not (math.isfinite(args.r_min) and math.isfinite(args.r_max) and args.r_min < args.r_max):
+        raise CommandError(f"need --r-min < --r-max, got {args.r_min:g} and {args.r_max:g}")
     json_path = check_output_path(args.json)
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
