@@ -146,9 +146,13 @@ def test_bag_reads_back_every_message(switch_bag):
 
 
 def test_lockstep_rate_is_reported(switch_bag):
-    _, summary, wall = switch_bag
+    bag, summary, wall = switch_bag
     print(f"\nshared experiment: 10 s simulated in {wall:.1f} s wall")
     assert wall < 240
+    # samples at the controller's sample_rate: judged so, no error, no zero-torque hold
+    log = (bag.parent / "logs" / "controller.log").read_text()
+    assert "samples arrive at 5000 Hz, as sample_rate 5000 Hz says" in log
+    assert "[ERROR]" not in log and "until they agree" not in log
 
 
 # --------------------------------------------------------------------------- parameters
@@ -344,7 +348,7 @@ def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
     ros.until(lambda: pub.get_subscription_count() > 0, 60.0, "the controller")
     ros.spin(0.5)
     for k in range(20):
-        pub.publish(contract.encode_joint_state(k * 1_000_000, 0.2))
+        pub.publish(contract.encode_joint_state(k * 200_000, 0.2))     # at its 5 kHz
         ros.spin(0.001)
     ros.until(lambda: len(torques) >= 20, 10.0, "20 torques")
     assert all(abs(u) > 0.1 for u in torques[:20])        # x1 = 0.2 rad: a real command
@@ -357,12 +361,15 @@ def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
 def test_plant_realtime_mode(nodes, ros, tmp_path):
     """Realtime at 1 kHz: samples on the wall clock, torques applied as they arrive."""
     stats = tmp_path / "stats.json"
-    nodes.start("controller")
+    nodes.start("controller", "sample_rate:=1000.0")
     plant = nodes.start("plant", "clock_mode:=realtime", "sample_rate:=1000.0",
                         "duration:=2.0", f"stats_file:={stats}")
     nodes.procs["controller"].poll()
     plant.wait(120)
     assert plant.returncode == 0, nodes.log("plant")
+    log = nodes.log("controller")
+    assert "samples arrive at 1000 Hz, as sample_rate 1000 Hz says" in log
+    assert "[ERROR]" not in log and "until they agree" not in log
     report = json.loads(stats.read_text())
     assert report["samples"] == 2000
     assert report["wall_time"] == pytest.approx(2.0, abs=0.2)
@@ -370,6 +377,57 @@ def test_plant_realtime_mode(nodes, ros, tmp_path):
     # latency is a speed figure: benchmarks/loop_rate.py measures it; here it must only exist
     assert 0.0 < report["latency_us"]["p50"] <= report["latency_us"]["p99"]
     assert math.isfinite(report["latency_us"]["p99"])
+
+
+def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
+    """Plant at 1 kHz, controller at its default 5 kHz (lockstep, started by hand): the median
+    of the first 10 sample spacings gives 1000 Hz, so from the 11th sample on the controller
+    answers 0 N m, says so on its log (error) and on /diagnostics (ERROR, both rates, repeated
+    while it lasts), and the plant runs on to its end."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from friction_arm.bags import contract
+    from friction_arm.nodes.common import DATA_QOS
+
+    torques, efforts, statuses = [], {}, []
+    ros.node.create_subscription(Float64, "/arm/torque_command",
+                                 lambda m: torques.append(m.data), DATA_QOS)
+
+    def on_sample(data):
+        stamp, _, _, _, effort = contract.decode_joint_state(data)
+        efforts[round(stamp * 1e-6)] = effort[0]          # sample k at k ms
+
+    ros.node.create_subscription(JointState, "/arm/joint_states", on_sample, DATA_QOS, raw=True)
+    ros.node.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda m: statuses.extend(s for s in m.status if s.name == "friction_arm: sample rate"),
+        10)
+    nodes.start("controller", "use_sim_time:=true")
+    plant = nodes.start("plant", "sample_rate:=1000.0", "duration:=0.3", "wait_subscribers:=2")
+    ros.until(lambda: plant.poll() is not None, 120.0, "the plant to finish")
+    assert plant.returncode == 0, nodes.log("plant")
+    ros.until(lambda: len(statuses) >= 2 and len(efforts) == 301, 10.0,
+              "the ERROR status twice and every sample")
+    error = statuses[0]
+    assert error.level == DiagnosticStatus.ERROR and error.hardware_id == "arm"
+    assert "1000 Hz" in error.message and "5000 Hz" in error.message
+    assert {v.key: v.value for v in error.values} == {
+        "measured_rate": "1000", "sample_rate": "5000", "holding_zero_torque": "True"}
+    assert all(s.level == DiagnosticStatus.ERROR for s in statuses)
+    assert ("[ERROR]" in nodes.log("controller") and "samples arrive at 1000 Hz, but "
+            "sample_rate (the observer's step) is 5000 Hz: holding zero torque until they agree"
+            in nodes.log("controller"))
+    # the effort of sample k is the torque that answered sample k - 1: samples 0..9 got the
+    # control law (x1 = 3.1 rad: a large command), every sample from the 11th on 0 N m
+    assert all(abs(efforts[k]) > 0.1 for k in range(1, 11))
+    assert all(efforts[k] == 0.0 for k in range(11, 301))
+    first_zero = torques.index(0.0)
+    assert 0 < first_zero <= 10 + nodes.log("plant").count("sending it again")
+    assert all(abs(u) > 0.1 for u in torques[:first_zero])
+    assert torques[first_zero:] == [0.0] * (len(torques) - first_zero)
+    assert len(torques) - first_zero >= 290
 
 
 def test_lockstep_survives_lost_and_late_torques(nodes, ros):

@@ -16,6 +16,12 @@ commanded (u clipped, minus the compensation), which keeps it consistent with
 the arm it models. u[k] uses the estimate xhat[k] predicted from the samples
 up to y[k-1]; the measurement y[k] updates the prediction for the next sample.
 
+The discretisation is right only for samples that come at ``sample_rate``:
+:class:`RateCheck` judges the spacing of the sample stamps against it (the
+median of every RATE_WINDOW spacings, within RATE_TOL), and
+``DiscreteController.update(y, hold=True)`` commands zero torque while they
+disagree.
+
 :class:`ControllerSettings` is the validated set of everything a user may
 change at runtime (model, gains in either form, compensation, torque limit);
 :meth:`ControllerSettings.updated` is the one place where a runtime change is
@@ -26,6 +32,7 @@ resolved. The controller node and the experiment command both use it.
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -43,6 +50,8 @@ GAIN_KEYS = ("controller_poles", "observer_poles", "N", "L")
 MODEL_KEYS = tuple(f"model.{name}" for name in ArmParams.__dataclass_fields__)
 RUNTIME_KEYS = GAIN_KEYS + ("compensation", "torque_limit") + MODEL_KEYS
 AGREE_TOL = 1e-6      # relative: poles and gains given together must describe the same gains
+RATE_TOL = 0.01       # relative: a measured sample rate this close to sample_rate agrees with it
+RATE_WINDOW = 10      # sample spacings per judgement of the rate (their median)
 
 
 def _pair(name: str, value) -> tuple[float, float]:
@@ -225,9 +234,16 @@ class DiscreteController:
             u = -self._limit
         return u, fhat
 
-    def update(self, y: float) -> tuple[float, float, float]:
+    def update(self, y: float, hold: bool = False) -> tuple[float, float, float]:
+        """(u [N m], xhat1 [rad], xhat2 [rad/s]) of this sample; then the estimate takes y [rad].
+
+        ``hold``: command 0 N m instead of the law's torque; the observer
+        sees that zero torque (minus the compensation), as it sees a clipped one.
+        """
         x1, x2 = self.xhat1, self.xhat2
         u, fhat = self.torque()
+        if hold:
+            u = 0.0
         w = u - fhat
         p = self._phi
         self.xhat1 = p[0] * x1 + p[1] * x2 + self._gu[0] * w + self._gy[0] * y
@@ -239,4 +255,43 @@ class DiscreteController:
         self.xhat1, self.xhat2 = _pair("estimate", xhat)
 
 
-__all__ = ["COMPENSATION_LAWS", "ControllerSettings", "DiscreteController", "discretise"]
+class RateCheck:
+    """Whether the samples come at ``sample_rate`` [Hz], the rate the observer is discretised for.
+
+    :meth:`spacing` takes the spacing of each two successive sample stamps
+    [ns]. Every ``window`` spacings, the rate their median gives
+    (``measured`` [Hz]) is judged: it agrees when it is within ``tol``
+    (relative) of ``sample_rate``. The median ignores a few odd spacings (a
+    lost sample, a late stamp); a window costs one list append per sample
+    and one median of ``window`` numbers. ``agrees`` is None before the
+    first verdict, then the last one. It survives :meth:`restart` (a new
+    run: the spacings so far are dropped), so that rates once found to
+    disagree count as disagreeing until a window at the right rate is seen.
+    """
+
+    def __init__(self, sample_rate: float, window: int = RATE_WINDOW, tol: float = RATE_TOL):
+        self.sample_rate, self.window, self.tol = float(sample_rate), int(window), float(tol)
+        self.measured = None
+        self.agrees = None
+        self._spacings = []
+
+    def spacing(self, ns: int) -> bool:
+        """Take one spacing [ns] (> 0); True when it ends a window whose verdict is a new one."""
+        spacings = self._spacings
+        spacings.append(ns)
+        if len(spacings) < self.window:
+            return False
+        self.measured = 1e9 / statistics.median(spacings)
+        spacings.clear()
+        agrees = abs(self.measured - self.sample_rate) <= self.tol * self.sample_rate
+        changed = agrees is not self.agrees
+        self.agrees = agrees
+        return changed
+
+    def restart(self) -> None:
+        """Drop the spacings of the window begun (the sample stamps start again)."""
+        self._spacings.clear()
+
+
+__all__ = ["COMPENSATION_LAWS", "ControllerSettings", "DiscreteController", "RateCheck",
+           "discretise"]

@@ -33,7 +33,7 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
@@ -76,7 +76,7 @@ class AnalyzerNode(Node):
         self.cache = {}
         self.lock = threading.Lock()
         self.clients_ = {}
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS, 10)
         self.srv = self.create_service(Trigger, "~/analyze", self._on_analyze,
                                        callback_group=ReentrantCallbackGroup())
         from rclpy.executors import MultiThreadedExecutor
@@ -145,21 +145,17 @@ class AnalyzerNode(Node):
         return response
 
     def publish_diagnostics(self, result: dict) -> None:
-        status = DiagnosticStatus(name="friction_arm: limit cycle", hardware_id="arm")
         if result.get("cycle"):
-            status.level = DiagnosticStatus.WARN if result.get("stable") else DiagnosticStatus.OK
-            status.message = (f"{'stable' if result.get('stable') else 'unstable'} limit cycle: "
-                              f"peak {result['amplitude']:.4g} rad, period {result['period']:.4g} s")
+            level = DiagnosticStatus.WARN if result.get("stable") else DiagnosticStatus.OK
+            message = (f"{'stable' if result.get('stable') else 'unstable'} limit cycle: "
+                       f"peak {result['amplitude']:.4g} rad, period {result['period']:.4g} s")
         else:
-            status.level = DiagnosticStatus.OK
-            status.message = "no limit cycle found"
+            level, message = DiagnosticStatus.OK, "no limit cycle found"
         keys = ("amplitude", "period", "stable", "symmetric", "stick_phases", "reason")
-        status.values = [KeyValue(key="N", value=json.dumps(result["gains"]["N"])),
-                         KeyValue(key="L", value=json.dumps(result["gains"]["L"]))]
-        status.values += [KeyValue(key=k, value=str(result[k])) for k in keys if k in result]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        values = {"N": json.dumps(result["gains"]["N"]), "L": json.dumps(result["gains"]["L"]),
+                  **{k: result[k] for k in keys if k in result}}
+        self.diag_pub.publish(common.diagnostic(self, "friction_arm: limit cycle", level, message,
+                                                values))
 
     def run(self) -> int:
         while not self.stop:

@@ -23,6 +23,7 @@ import threading
 import time
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -31,6 +32,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from ..model.params import ArmParams
 
 CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
 # Samples and torques: reliable, and deep enough that a subscriber lagging by a
 # couple of seconds at 5 kHz (the recorder under load) loses nothing.
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
@@ -286,6 +288,16 @@ def finite_positive(name: str, value, allow_inf: bool = False) -> float:
     if math.isnan(value) or value <= 0 or (math.isinf(value) and not allow_inf):
         raise ValueError(f"{name} must be a positive number, got {value}")
     return value
+
+
+def diagnostic(node: Node, name: str, level: bytes, message: str, values: dict) -> DiagnosticArray:
+    """A DiagnosticArray of one status of the arm (``hardware_id`` "arm"), stamped now by
+    ``node``'s clock; ``level`` a DiagnosticStatus level, ``values`` {key: value} (as str)."""
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id="arm",
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = node.get_clock().now().to_msg()
+    return msg
 
 
 def ns_to_stamp(t_ns: int):

@@ -23,6 +23,27 @@ If no sample arrives for ``encoder_timeout`` seconds (wall clock) after the
 first one, the controller warns and holds zero torque: in realtime mode it
 publishes 0 N m; in lockstep mode (``use_sim_time``) the plant is waiting
 for it anyway and nothing is published unasked, so the loop stays in step.
+
+The samples must come at ``sample_rate``, the rate the observer is
+discretised for. The controller measures their rate from the header stamps
+(:class:`friction_arm.model.controller.RateCheck`: the median of every 10
+spacings, so from the 11th sample on, and for as long as samples come).
+When it differs from ``sample_rate`` by more than 1 %, the controller says
+so at once, on its log (error) and on ``/diagnostics``
+(``diagnostic_msgs/DiagnosticArray``, status "friction_arm: sample rate",
+level ERROR, both rates in the message and in ``measured_rate`` and
+``sample_rate``; repeated every second while it lasts), and it holds zero
+torque: it answers every sample with 0 N m (the plant in lockstep keeps its
+step) and the observer goes on with that zero torque. It does not
+re-discretise for the measured rate: a rate that disagrees means a plant
+or a launch configured wrong, which someone must see and fix, and a
+controller that adapted by itself would run a loop that nobody designed,
+that its own ``sample_rate`` and the published config (and so the bag and
+its analysis) misstate, and that changes with every jitter of the measured
+rate; zero torque is the safe state it already holds when samples stop.
+When a window of 10 spacings agrees again (or agrees from the start),
+the status goes to OK and control goes on. A new run (sample time going
+back) keeps the verdict until its own first window is judged.
 """
 
 from __future__ import annotations
@@ -31,6 +52,7 @@ import math
 import time
 
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -38,13 +60,15 @@ from std_msgs.msg import Float64, String
 
 from ..bags import contract
 from ..model.controller import (GAIN_KEYS, MODEL_KEYS, RUNTIME_KEYS, ControllerSettings,
-                                DiscreteController)
+                                DiscreteController, RateCheck)
 from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
 from ..model.params import ModelError
 from . import common, wire
 
 POLE_FORMS = (("controller_poles", "N", controller_gain, controller_poles),
               ("observer_poles", "L", observer_gain, observer_poles))
+RATE_STATUS = "friction_arm: sample rate"     # its name on /diagnostics
+RATE_REPEAT = 1.0         # s (wall) between repeats of the ERROR status while it lasts
 
 
 class ControllerNode(Node):
@@ -93,6 +117,10 @@ class ControllerNode(Node):
         self.torque_pub = self.create_publisher(Float64, contract.TORQUE, common.DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, contract.ESTIMATE, common.DATA_QOS)
         self.config_pub = self.create_publisher(String, contract.CONFIG, common.CONFIG_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS, 10)
+        self.rate = RateCheck(self.settings.sample_rate)
+        self.hold = False               # the samples' rate disagrees: zero torque
+        self.rate_repeat_at = math.inf
         self.inbox = common.Inbox(self, JointState, contract.JOINT_STATES, self._on_sample,
                                   lockstep=self.lockstep,
                                   busy_poll=bool(self.get_parameter("busy_poll").value))
@@ -218,14 +246,43 @@ class ControllerNode(Node):
                 f"sample time went back from {self.last_ns * 1e-9:.6g} s to {stamp * 1e-9:.6g} s:"
                 f" a new run, the observer starts again from initial_estimate")
             self.core.reset(self.initial_estimate)
+            self.rate.restart()
+        elif self.last_ns is not None and self.rate.spacing(stamp - self.last_ns):
+            self.rate_judged()
         if not math.isfinite(x1):
             self.get_logger().warning("sample without a finite position: ignored")
             return
-        u, xhat1, xhat2 = self.core.update(x1)
+        u, xhat1, xhat2 = self.core.update(x1, self.hold)
         reply = wire.torque(u)
         self.torque_pub.publish(reply)
         self.estimate_pub.publish(wire.estimate(stamp, xhat1, xhat2))
         self.last_ns, self.last_reply = stamp, reply
+
+    def rate_judged(self) -> None:
+        """A new verdict on the samples' rate: hold zero torque (ERROR) or go on (OK)."""
+        held, self.hold = self.hold, not self.rate.agrees
+        if self.hold:
+            self.get_logger().error(self.rate_message())
+        else:
+            self.get_logger().info(self.rate_message() + (": control goes on" if held else ""))
+        self.publish_rate_status()
+
+    def rate_message(self) -> str:
+        """The verdict in words, naming both rates [Hz]."""
+        r = self.rate
+        if self.hold:
+            return (f"samples arrive at {r.measured:.6g} Hz, but sample_rate (the observer's "
+                    f"step) is {r.sample_rate:g} Hz: holding zero torque until they agree")
+        return f"samples arrive at {r.measured:.6g} Hz, as sample_rate {r.sample_rate:g} Hz says"
+
+    def publish_rate_status(self) -> None:
+        """The rate verdict on /diagnostics (ERROR while holding zero torque, else OK)."""
+        level = DiagnosticStatus.ERROR if self.hold else DiagnosticStatus.OK
+        values = {"measured_rate": f"{self.rate.measured:.6g}",
+                  "sample_rate": f"{self.rate.sample_rate:g}", "holding_zero_torque": self.hold}
+        self.diag_pub.publish(common.diagnostic(self, RATE_STATUS, level, self.rate_message(),
+                                                values))
+        self.rate_repeat_at = time.monotonic() + RATE_REPEAT if self.hold else math.inf
 
     def check_encoder(self) -> None:
         if self.last_wall is None or self.silent:
@@ -245,6 +302,8 @@ class ControllerNode(Node):
         while not self.stop:
             self.inbox.serve(self.executor_, common.SPIN_TIMEOUT)
             self.check_encoder()
+            if self.hold and time.monotonic() >= self.rate_repeat_at:
+                self.publish_rate_status()
         return 0
 
     def close(self) -> None:

@@ -1,8 +1,10 @@
 """One warm-up of the compiled kernels, for every process that runs them.
 
 numba compiles a kernel on its first call and caches the machine code on
-disk beside the sources; a process that calls :func:`warm_up` first loads
-(or, on a fresh install, compiles) every kernel the package runs: the plant
+disk, in a folder keyed on the kernel sources (NUMBA_CACHE_DIR, set by
+``import friction_arm``); a process that calls :func:`warm_up` first loads
+(or, on a fresh install or after a change to ``model/`` or ``sim/``,
+compiles) every kernel the package runs: the plant
 stepper (plant node), the friction law (the controller's compensation) and
 the closed loop's flow map with its Jacobian (simulation, shooting,
 continuation, the analyzer node, sweep workers). Later calls in the same process cost nothing.
