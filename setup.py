@@ -4,43 +4,43 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = "friction_arm"
-NODES = ["plant", "controller", "analyzer", "recorder"]
+PACKAGE = 'friction_arm'
+NODES = ['plant', 'controller', 'analyzer', 'recorder']
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
-    packages=find_packages(exclude=["test", "test.*"]),
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
     data_files=[
-        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
     ],
-    python_requires=">=3.11",
+    python_requires='>=3.11',
     install_requires=[
-        "numpy>=1.26",
-        "scipy>=1.11",
-        "numba>=0.59",
-        "matplotlib>=3.8",
-        "tqdm>=4.66",
-        "PyYAML>=6.0",
-        "rosbags>=0.11",
-        "mcap>=1.1",
+        'numpy>=1.26',
+        'scipy>=1.11',
+        'numba>=0.59',
+        'matplotlib>=3.8',
+        'tqdm>=4.66',
+        'PyYAML>=6.0',
+        'rosbags>=0.11',
+        'mcap>=1.1',
     ],
     extras_require={
         # Under a ROS 2 install rclpy and the messages come from the distribution;
         # on a bare machine they come from the ros-jazzy-* wheels.
-        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest>=7", "pytest-timeout>=2"],
+        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
+        'test': ['pytest>=7', 'pytest-timeout>=2'],
     },
     zip_safe=True,
-    maintainer="friction_arm developers",
-    maintainer_email="friction-arm@example.org",
-    description="Observer-based control of a rotating arm with friction: simulation, "
-                "limit cycles by shooting, and ROS 2 nodes",
-    license="Apache-2.0",
+    maintainer='friction_arm developers',
+    maintainer_email='friction-arm@example.org',
+    description='Observer-based control of a rotating arm with friction: simulation, '
+                'limit cycles by shooting, and ROS 2 nodes',
+    license='Apache-2.0',
     entry_points={
-        "console_scripts": [f"{PACKAGE.replace('_', '-')}=friction_arm.cli:main"]
-        + [f"{node}=friction_arm.nodes.{node}:main" for node in NODES],
+        'console_scripts': [f"{PACKAGE.replace('_', '-')}=friction_arm.cli:main"]
+        + [f'{node}=friction_arm.nodes.{node}:main' for node in NODES],
     },
 )

@@ -13,9 +13,9 @@ which costs about as much per point but fails at folds.
 import sys
 import time
 
-import friction_arm.analysis.continuation as continuation
 from friction_arm.analysis.bifurcation import diagram
-from friction_arm.analysis.shooting import ShootingError, find_cycle
+import friction_arm.analysis.continuation as continuation
+from friction_arm.analysis.shooting import find_cycle, ShootingError
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.warmup import warm_up
@@ -39,14 +39,14 @@ def main() -> int:
     continuation.Tracer._system = timed_system
     points = []
     start = time.perf_counter()
-    result = diagram(family, "r", 2.5, 19.0, progress=points.append)
+    result = diagram(family, 'r', 2.5, 19.0, progress=points.append)
     wall = time.perf_counter() - start
     continuation.Tracer._system = system
-    print(f"whole diagram: {wall:.2f} s (target < {TARGET:g} s); {len(result.branches)} branches, "
-          f"{len(result.bifurcations)} bifurcations, {len(points)} continuation points")
-    print(f"per continuation step: {wall / len(points) * 1e3:.2f} ms; per shooting solve "
-          f"(flow + monodromy + d phi/d r): {sum(solves) / len(solves) * 1e3:.3f} ms "
-          f"({len(solves)} solves)")
+    print(f'whole diagram: {wall:.2f} s (target < {TARGET:g} s); {len(result.branches)} branches, '
+          f'{len(result.bifurcations)} bifurcations, {len(points)} continuation points')
+    print(f'per continuation step: {wall / len(points) * 1e3:.2f} ms; per shooting solve '
+          f'(flow + monodromy + d phi/d r): {sum(solves) / len(solves) * 1e3:.3f} ms '
+          f'({len(solves)} solves)')
     # baseline: natural-parameter continuation over the same values, curve by curve: shoot
     # at each point's parameter from the cycle before it (it cannot pass a fold)
     start, solved, failed = time.perf_counter(), 0, 0
@@ -58,11 +58,11 @@ def main() -> int:
             except ShootingError:
                 failed += 1
     natural = time.perf_counter() - start
-    print(f"baseline, natural continuation at the same {solved + failed} values: {natural:.2f} s, "
-          f"{failed} of them failed; pseudo-arclength (with seeding, switching and locating) "
-          f"/ natural = {wall / natural:.2f}")
+    print(f'baseline, natural continuation at the same {solved + failed} values: {natural:.2f} s, '
+          f'{failed} of them failed; pseudo-arclength (with seeding, switching and locating) '
+          f'/ natural = {wall / natural:.2f}')
     return 0 if wall < TARGET else 1
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -13,12 +13,11 @@ numba's cache is warm, and the ratio of the shooting times, target >= 5.
 import sys
 import time
 
-import numpy as np
-
-from friction_arm.analysis.reference import TABLE3, reproduce_table3
+from friction_arm.analysis.reference import reproduce_table3, TABLE3
 from friction_arm.analysis.shooting import find_cycle, finite_difference_flow, search_guess
 from friction_arm.model import gains_from_poles
 from friction_arm.model.spec import ModelSpec
+import numpy as np
 
 
 def best_time(fn, repeats=5):
@@ -33,7 +32,7 @@ def best_time(fn, repeats=5):
 def main() -> int:
     model = ModelSpec()
     reproduce_table3(model)   # warm up numba's cache and every code path
-    rows = [model.with_gains(gains_from_poles(r["controller_poles"], r["observer_poles"],
+    rows = [model.with_gains(gains_from_poles(r['controller_poles'], r['observer_poles'],
                                               model.arm)) for r in TABLE3]
     t_table, table = best_time(lambda: reproduce_table3(model))
     t_table_fd, _ = best_time(lambda: reproduce_table3(model, variational=finite_difference_flow))
@@ -53,18 +52,18 @@ def main() -> int:
     for k, (a, b) in enumerate(zip(with_var, with_fd)):
         diff = np.abs(np.sort(np.abs(a.floquet_multipliers)) - np.sort(np.abs(b.floquet_multipliers))).max()
         worst = max(worst, abs(a.amplitude - b.amplitude) / a.amplitude, abs(a.period - b.period) / a.period)
-        print(f"{k + 1:>3} {a.amplitude:>10.5f} {a.period:>8.5f} "
-              f"{a.newton_iterations:>9d}/{b.newton_iterations:<9d} {diff:>14.2e}")
-    print(f"whole table (guess search + shooting + multipliers): {t_table * 1e3:.1f} ms "
-          f"(target < 1000 ms); with finite differences {t_table_fd * 1e3:.1f} ms: "
-          f"ratio {t_table_fd / t_table:.1f}x")
-    print(f"shooting alone from the same guesses: variational monodromy {t_var * 1e3:.1f} ms, "
-          f"finite-difference Jacobian {t_fd * 1e3:.1f} ms: ratio {t_fd / t_var:.1f}x (target >= 5x)")
-    ok = t_table < 1.0 and worst < 1e-6 and all(r["stable"] for r in table)
+        print(f'{k + 1:>3} {a.amplitude:>10.5f} {a.period:>8.5f} '
+              f'{a.newton_iterations:>9d}/{b.newton_iterations:<9d} {diff:>14.2e}')
+    print(f'whole table (guess search + shooting + multipliers): {t_table * 1e3:.1f} ms '
+          f'(target < 1000 ms); with finite differences {t_table_fd * 1e3:.1f} ms: '
+          f'ratio {t_table_fd / t_table:.1f}x')
+    print(f'shooting alone from the same guesses: variational monodromy {t_var * 1e3:.1f} ms, '
+          f'finite-difference Jacobian {t_fd * 1e3:.1f} ms: ratio {t_fd / t_var:.1f}x (target >= 5x)')
+    ok = t_table < 1.0 and worst < 1e-6 and all(r['stable'] for r in table)
     if not ok:
-        print("FAILED: table too slow, or the two solvers disagree", file=sys.stderr)
+        print('FAILED: table too slow, or the two solvers disagree', file=sys.stderr)
     return 0 if ok else 1
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -15,21 +15,21 @@ relative; the exit code is 1 if they do not.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import math
 import sys
 import time
-from dataclasses import dataclass
 
-import numpy as np
-from scipy.integrate import solve_ivp
-
-from friction_arm.analysis.response import (TurningPoints, cycle_from_turning_points,
-                                            limit_cycle, tail_start)
+from friction_arm.analysis.response import (
+    cycle_from_turning_points, limit_cycle, tail_start, TurningPoints
+)
 from friction_arm.model import ArmParams, Gains, loop
-from friction_arm.model.params import ROW1_GAINS
 from friction_arm.model.friction import BREAK_POS, SLIP_NEG, SLIP_POS, STICK
+from friction_arm.model.params import ROW1_GAINS
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
+import numpy as np
+from scipy.integrate import solve_ivp
 
 GAINS = ROW1_GAINS
 XI0 = (3.1, 0.0, 3.0, 0.0)
@@ -113,10 +113,10 @@ def baseline(params: ArmParams, gains: Gains, xi0, t_end: float, tol: float) -> 
     while t < t_end:
         watched = [(k, int(r)) for k, r in enumerate(loop.REQUIRED_SIGN[mode]) if r != 0]
         events = [_leaving(model, mode, k, r) for k, r in watched] + [_x2_zero]
-        sol = solve_ivp(model.rhs, (t, t_end), y, method="RK45", rtol=tol, atol=tol,
+        sol = solve_ivp(model.rhs, (t, t_end), y, method='RK45', rtol=tol, atol=tol,
                         events=events, args=(mode,))
         if sol.status < 0:
-            raise RuntimeError(f"solve_ivp failed at t = {t}: {sol.message}")
+            raise RuntimeError(f'solve_ivp failed at t = {t}: {sol.message}')
         for te, ye in zip(sol.t_events[-1], sol.y_events[-1]):
             tp_t.append(te)
             tp_x.append(ye[0])
@@ -145,7 +145,7 @@ def _best_time(function, repeat: int):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5, help="timed runs of the compiled simulator (5); the baseline runs 3 times")
+    parser.add_argument('--repeat', type=int, default=5, help='timed runs of the compiled simulator (5); the baseline runs 3 times')
     args = parser.parse_args(argv)
     params = ArmParams()
     spec = ModelSpec(arm=params, gains=GAINS)
@@ -156,24 +156,24 @@ def main(argv=None) -> int:
     slow_time, base = _best_time(lambda: baseline(params, GAINS, XI0, T_END, TOL), 3)
     slow = cycle_from_turning_points(base.turning_points, tail_start(traj.t), T_END)
     if fast is None or slow is None:
-        print(f"no limit cycle measured (compiled: {fast}, baseline: {slow})")
+        print(f'no limit cycle measured (compiled: {fast}, baseline: {slow})')
         return 1
 
-    rel = {key: abs(fast[key] - slow[key]) / abs(slow[key]) for key in ("amplitude", "period")}
+    rel = {key: abs(fast[key] - slow[key]) / abs(slow[key]) for key in ('amplitude', 'period')}
     ratio = slow_time / fast_time
-    print(f"40 s of the first reference row at tol {TOL:g}, from {list(XI0)}")
+    print(f'40 s of the first reference row at tol {TOL:g}, from {list(XI0)}')
     print(f"{'':<28} {'wall time [s]':>14} {'events':>7} {'peak x1 [rad]':>15} {'period [s]':>12}")
     print(f"{'compiled (friction_arm)':<28} {fast_time:>14.4f} {len(traj.events):>7} "
           f"{fast['amplitude']:>15.9f} {fast['period']:>12.9f}")
     print(f"{'solve_ivp RK45, restarted':<28} {slow_time:>14.4f} {base.event_t.size:>7} "
           f"{slow['amplitude']:>15.9f} {slow['period']:>12.9f}")
-    print(f"speed-up {ratio:.0f}x (target >= {TARGET_RATIO:.0f}x"
+    print(f'speed-up {ratio:.0f}x (target >= {TARGET_RATIO:.0f}x'
           f"{'' if ratio >= TARGET_RATIO else ', NOT MET'}); relative difference: peak "
           f"{rel['amplitude']:.1e}, period {rel['period']:.1e} (must be <= {AGREEMENT:g})")
     agree = all(value <= AGREEMENT for value in rel.values())
-    print("agreement: ok" if agree else "agreement: FAILED")
+    print('agreement: ok' if agree else 'agreement: FAILED')
     return 0 if agree else 1
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

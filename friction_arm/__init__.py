@@ -38,10 +38,10 @@ import importlib
 import os
 import sys
 
-__version__ = "0.1.0"
+__version__ = '0.1.0'
 
-KERNEL_PACKAGES = ("model", "sim")     # every module numba compiles (njit) is in these
-_OWN_CACHE_DIR = "FRICTION_ARM_NUMBA_CACHE_DIR"   # the NUMBA_CACHE_DIR this package set
+KERNEL_PACKAGES = ('model', 'sim')     # every module numba compiles (njit) is in these
+_OWN_CACHE_DIR = 'FRICTION_ARM_NUMBA_CACHE_DIR'   # the NUMBA_CACHE_DIR this package set
 
 
 def kernel_sources() -> list[str]:
@@ -50,8 +50,8 @@ def kernel_sources() -> list[str]:
     paths = []
     for package in KERNEL_PACKAGES:
         for folder, dirs, files in os.walk(os.path.join(root, package)):
-            dirs[:] = [d for d in dirs if d != "__pycache__"]
-            paths += [os.path.join(folder, name) for name in files if name.endswith(".py")]
+            dirs[:] = [d for d in dirs if d != '__pycache__']
+            paths += [os.path.join(folder, name) for name in files if name.endswith('.py')]
     return sorted(paths)
 
 
@@ -60,28 +60,28 @@ def kernel_hash() -> str:
     root = os.path.dirname(os.path.abspath(__file__))
     digest = hashlib.sha256()
     for path in kernel_sources():
-        digest.update(os.path.relpath(path, root).encode() + b"\0")
-        with open(path, "rb") as source:
-            digest.update(source.read() + b"\0")
+        digest.update(os.path.relpath(path, root).encode() + b'\0')
+        with open(path, 'rb') as source:
+            digest.update(source.read() + b'\0')
     return digest.hexdigest()[:16]
 
 
 def _cache_bases():
     """Where the kernel cache may go, in order of preference (tempfile only if needed)."""
-    yield os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
-    yield os.path.join(os.environ.get("XDG_CACHE_HOME")
-                       or os.path.join(os.path.expanduser("~"), ".cache"), "friction_arm")
+    yield os.path.join(os.path.dirname(os.path.abspath(__file__)), '__pycache__')
+    yield os.path.join(os.environ.get('XDG_CACHE_HOME')
+                       or os.path.join(os.path.expanduser('~'), '.cache'), 'friction_arm')
     import tempfile
 
-    user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
-    yield os.path.join(tempfile.gettempdir(), f"friction_arm-{user}")
+    user = os.getuid() if hasattr(os, 'getuid') else os.environ.get('USERNAME', 'user')
+    yield os.path.join(tempfile.gettempdir(), f'friction_arm-{user}')
 
 
 def _usable(folder: str) -> bool:
     """Whether ``folder`` exists (created if need be), is writable and is this user's own."""
     try:
         os.makedirs(folder, mode=0o700, exist_ok=True)
-        owned = not hasattr(os, "getuid") or os.stat(folder).st_uid == os.getuid()
+        owned = not hasattr(os, 'getuid') or os.stat(folder).st_uid == os.getuid()
     except OSError:
         return False
     return owned and os.access(folder, os.W_OK | os.X_OK)
@@ -90,31 +90,31 @@ def _usable(folder: str) -> bool:
 def _key_numba_cache() -> None:
     """Set NUMBA_CACHE_DIR to the first usable ``<base>/numba-<kernel_hash()>`` (see above),
     unless the user set it."""
-    given = os.environ.get("NUMBA_CACHE_DIR")
+    given = os.environ.get('NUMBA_CACHE_DIR')
     if given and given != os.environ.get(_OWN_CACHE_DIR):
         return
-    name = f"numba-{kernel_hash()}"
+    name = f'numba-{kernel_hash()}'
     folder = next((os.path.join(base, name) for base in _cache_bases()
                    if _usable(os.path.join(base, name))), None)
     if folder is None:
         return                           # nowhere to write: numba will not cache either
-    os.environ["NUMBA_CACHE_DIR"] = os.environ[_OWN_CACHE_DIR] = folder
-    if "numba.core.config" in sys.modules:  # numba came first: make it read the variable again
-        sys.modules["numba.core.config"].reload_config()
+    os.environ['NUMBA_CACHE_DIR'] = os.environ[_OWN_CACHE_DIR] = folder
+    if 'numba.core.config' in sys.modules:  # numba came first: make it read the variable again
+        sys.modules['numba.core.config'].reload_config()
 
 
 _key_numba_cache()
 
 _API = {
-    "ModelSpec": "model.spec", "load_model": "model.spec",
-    "ArmParams": "model.params", "Gains": "model.params", "ModelError": "model.params",
-    "Effects": "model.effects",
-    "gains_from_poles": "model.gains", "radius_gains": "model.gains",
-    "simulate": "sim.hybrid", "SimulationError": "sim.hybrid",
-    "find_cycle": "analysis.shooting", "ShootingError": "analysis.shooting",
-    "equilibrium_set": "analysis.equilibria",
-    "bifurcation_diagram": ("analysis.bifurcation", "diagram"),
-    "limit_cycle": "analysis.response", "steady_state_error": "analysis.response",
+    'ModelSpec': 'model.spec', 'load_model': 'model.spec',
+    'ArmParams': 'model.params', 'Gains': 'model.params', 'ModelError': 'model.params',
+    'Effects': 'model.effects',
+    'gains_from_poles': 'model.gains', 'radius_gains': 'model.gains',
+    'simulate': 'sim.hybrid', 'SimulationError': 'sim.hybrid',
+    'find_cycle': 'analysis.shooting', 'ShootingError': 'analysis.shooting',
+    'equilibrium_set': 'analysis.equilibria',
+    'bifurcation_diagram': ('analysis.bifurcation', 'diagram'),
+    'limit_cycle': 'analysis.response', 'steady_state_error': 'analysis.response',
 }
 __all__ = sorted(_API)
 
@@ -122,8 +122,8 @@ __all__ = sorted(_API)
 def __getattr__(name):
     if name in _API:
         module, attribute = _API[name] if isinstance(_API[name], tuple) else (_API[name], name)
-        return getattr(importlib.import_module(f"{__name__}.{module}"), attribute)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        return getattr(importlib.import_module(f'{__name__}.{module}'), attribute)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
 def __dir__():

@@ -21,15 +21,15 @@ from .model import gains as gainlib
 from .model.params import ArmParams, Gains, ModelError
 
 VERBS = {  # verb: (module in friction_arm.commands, summary)
-    "simulate": ("simulate", "simulate the loop exactly, switch by switch"),
-    "equilibria": ("equilibria", "the equilibrium set and the steady-state error bound"),
-    "cycle": ("cycle", "find a limit cycle by shooting and judge its stability"),
-    "reproduce": ("reproduce", "recompute a reference result of the study"),
-    "bifurcation": ("bifurcation", "the bifurcation diagram of the limit cycles over a parameter"),
-    "experiment": ("experiment", "run the ROS 2 nodes on a schedule and record one bag"),
-    "analyze-bag": ("analyze_bag", "measured limit cycles of a bag next to the shooting prediction"),
-    "param": ("param", "get, set or list a running node's parameters"),
-    "demo": ("demo", "the study's main results, printed and plotted"),
+    'simulate': ('simulate', 'simulate the loop exactly, switch by switch'),
+    'equilibria': ('equilibria', 'the equilibrium set and the steady-state error bound'),
+    'cycle': ('cycle', 'find a limit cycle by shooting and judge its stability'),
+    'reproduce': ('reproduce', 'recompute a reference result of the study'),
+    'bifurcation': ('bifurcation', 'the bifurcation diagram of the limit cycles over a parameter'),
+    'experiment': ('experiment', 'run the ROS 2 nodes on a schedule and record one bag'),
+    'analyze-bag': ('analyze_bag', 'measured limit cycles of a bag next to the shooting prediction'),
+    'param': ('param', "get, set or list a running node's parameters"),
+    'demo': ('demo', "the study's main results, printed and plotted"),
 }
 EXIT_USAGE = 2
 
@@ -40,13 +40,13 @@ class CommandError(RuntimeError):
 
 def add_gain_options(parser: argparse.ArgumentParser) -> None:
     """--gains N1 N2 L1 L2, or --controller-poles RE IM --observer-poles RE IM."""
-    group = parser.add_argument_group("gains (one form)")
-    group.add_argument("--gains", nargs=4, type=float, metavar=("N1", "N2", "L1", "L2"),
-                       help="controller gain N and observer gain L")
-    group.add_argument("--controller-poles", nargs=2, type=float, metavar=("RE", "IM"),
-                       help="controller pole pair RE +- IM i")
-    group.add_argument("--observer-poles", nargs=2, type=float, metavar=("RE", "IM"),
-                       help="observer pole pair RE +- IM i")
+    group = parser.add_argument_group('gains (one form)')
+    group.add_argument('--gains', nargs=4, type=float, metavar=('N1', 'N2', 'L1', 'L2'),
+                       help='controller gain N and observer gain L')
+    group.add_argument('--controller-poles', nargs=2, type=float, metavar=('RE', 'IM'),
+                       help='controller pole pair RE +- IM i')
+    group.add_argument('--observer-poles', nargs=2, type=float, metavar=('RE', 'IM'),
+                       help='observer pole pair RE +- IM i')
 
 
 def gains_from_args(args, params: ArmParams, default: Gains | None = None) -> Gains:
@@ -55,23 +55,23 @@ def gains_from_args(args, params: ArmParams, default: Gains | None = None) -> Ga
     poles = (args.controller_poles, args.observer_poles)
     if args.gains is not None:
         if any(p is not None for p in poles):
-            raise CommandError("give either --gains or --controller-poles/--observer-poles, not both")
+            raise CommandError('give either --gains or --controller-poles/--observer-poles, not both')
         gains = Gains.from_array(args.gains)
     elif all(p is not None for p in poles):
         gains = gainlib.gains_from_poles(*poles, params)
     elif default is not None and not any(p is not None for p in poles):
         gains = default
     else:
-        raise CommandError("gains missing: give --gains N1 N2 L1 L2 or both "
-                           "--controller-poles RE IM and --observer-poles RE IM")
+        raise CommandError('gains missing: give --gains N1 N2 L1 L2 or both '
+                           '--controller-poles RE IM and --observer-poles RE IM')
     gainlib.check_stable(gains, params)
     return gains
 
 
 def add_model_options(parser: argparse.ArgumentParser) -> None:
     """--model FILE (the arm and its effects) and the gain options."""
-    parser.add_argument("--model", metavar="FILE",
-                        help="model file (YAML with model: and effects:, optionally gains:); "
+    parser.add_argument('--model', metavar='FILE',
+                        help='model file (YAML with model: and effects:, optionally gains:); '
                              "default: the study's arm without effects")
     add_gain_options(parser)
 
@@ -82,7 +82,7 @@ def spec_from_args(args):
     from .model.spec import ModelSpec, read_model_file
 
     spec, doc = read_model_file(args.model) if args.model else (ModelSpec(), {})
-    default = spec.gains if doc.get("gains") is not None else None
+    default = spec.gains if doc.get('gains') is not None else None
     return spec.with_gains(gains_from_args(args, spec.controller_model, default))
 
 
@@ -92,8 +92,8 @@ def atomic_output(path):
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise CommandError(f"cannot write {path}: folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+        raise CommandError(f'cannot write {path}: folder {folder} does not exist')
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix='.tmp-', suffix=os.path.splitext(path)[1])
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -108,34 +108,34 @@ def atomic_output(path):
 
 def _plain(value):
     """numpy scalars and arrays as the Python numbers and lists JSON knows."""
-    if hasattr(value, "tolist"):
+    if hasattr(value, 'tolist'):
         return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+    raise TypeError(f'{type(value).__name__} is not JSON serializable')
 
 
 def write_json(path, data) -> None:
     """Write ``data`` as indented JSON to ``path``, atomically."""
-    with atomic_output(path) as tmp, open(tmp, "w") as stream:
+    with atomic_output(path) as tmp, open(tmp, 'w') as stream:
         json.dump(data, stream, indent=2, allow_nan=False, default=_plain)
-        stream.write("\n")
+        stream.write('\n')
 
 
 class _Parser(argparse.ArgumentParser):
     """Usage errors as one line too (subparsers inherit the class)."""
 
     def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_USAGE, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
 
 
 def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
     """The parser, with the full sub-parser of ``verb`` and summaries of the rest."""
     parser = _Parser(
-        prog="friction-arm",
-        description="Observer-based control of a rotating arm with friction.")
-    sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+        prog='friction-arm',
+        description='Observer-based control of a rotating arm with friction.')
+    sub = parser.add_subparsers(dest='verb', metavar='VERB', required=True)
     for name, (module, summary) in VERBS.items():
         if name == verb:
-            importlib.import_module(f"{__package__}.commands.{module}").register(sub)
+            importlib.import_module(f'{__package__}.commands.{module}').register(sub)
         else:
             sub.add_parser(name, help=summary)
     return parser
@@ -148,9 +148,9 @@ def main(argv=None) -> int:
     try:
         return args.func(args) or 0
     except (ModelError, RuntimeError) as err:   # CommandError, SimulationError, ShootingError
-        print(f"friction-arm {args.verb}: error: {err}", file=sys.stderr)
+        print(f'friction-arm {args.verb}: error: {err}', file=sys.stderr)
         return EXIT_USAGE
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+import numpy as np
 
 from .analysis import response
 from .analysis.equilibria import stick_condition
@@ -20,19 +20,19 @@ from .cli import atomic_output
 from .model import friction
 from .model.params import ArmParams
 
-FORMATS = ("png", "pdf", "svg")
-CYCLE_STYLE = {"color": "tab:red", "lw": 2.0, "zorder": 3}
-SHADE_STYLE = {"color": "tab:red", "alpha": 0.08, "lw": 0}
+FORMATS = ('png', 'pdf', 'svg')
+CYCLE_STYLE = {'color': 'tab:red', 'lw': 2.0, 'zorder': 3}
+SHADE_STYLE = {'color': 'tab:red', 'alpha': 0.08, 'lw': 0}
 
 
 # ---- helpers -------------------------------------------------------------
 
 def figure_format(path) -> str:
     """The image format of ``path`` from its suffix; ValueError unless one of FORMATS."""
-    suffix = Path(path).suffix.lower().lstrip(".")
+    suffix = Path(path).suffix.lower().lstrip('.')
     if suffix not in FORMATS:
         raise ValueError(f"figure file must end in one of {', '.join('.' + f for f in FORMATS)}, "
-                         f"got {str(path)!r}")
+                         f'got {str(path)!r}')
     return suffix
 
 
@@ -57,12 +57,12 @@ def _last_period(traj, cycle) -> np.ndarray:
     """Boolean mask of the samples in the last period of a settled cycle (all False if none)."""
     if cycle is None:
         return np.zeros(traj.t.size, dtype=bool)
-    return traj.t >= traj.t[-1] - cycle["period"]
+    return traj.t >= traj.t[-1] - cycle['period']
 
 
 def _shade_period(ax, traj, cycle) -> None:
     if cycle is not None:
-        ax.axvspan(traj.t[-1] - cycle["period"], traj.t[-1], **SHADE_STYLE)
+        ax.axvspan(traj.t[-1] - cycle['period'], traj.t[-1], **SHADE_STYLE)
 
 
 def _zoom_to(ax, x, y, margin: float = 0.35) -> None:
@@ -75,7 +75,7 @@ def _zoom_to(ax, x, y, margin: float = 0.35) -> None:
 
 def _cycle_label(cycle) -> str:
     if cycle is None:
-        return "no limit cycle"
+        return 'no limit cycle'
     return f"limit cycle: peak {cycle['amplitude']:.4f} rad, period {cycle['period']:.4f} s"
 
 
@@ -93,43 +93,43 @@ def plot_response(traj, path, title: str | None = None, spec=None,
     if cycle is None:
         cycle = response.limit_cycle(traj)
     rows = 3 if spec is not None else 2
-    fig = Figure(figsize=(13, 2.6 * rows + 0.6), layout="constrained")
+    fig = Figure(figsize=(13, 2.6 * rows + 0.6), layout='constrained')
     grid = fig.add_gridspec(rows, 2, width_ratios=(1.6, 1))
     t, xi = traj.t, traj.xi
     ax = fig.add_subplot(grid[0, 0])
-    ax.plot(t, xi[:, 0], label="x1 (arm)")
-    ax.plot(t, xi[:, 2], "--", label="xhat1 (observer)")
-    ax.set_ylabel("angle [rad]")
+    ax.plot(t, xi[:, 0], label='x1 (arm)')
+    ax.plot(t, xi[:, 2], '--', label='xhat1 (observer)')
+    ax.set_ylabel('angle [rad]')
     axes = [ax]
     ax = fig.add_subplot(grid[1, 0], sharex=axes[0])
-    ax.plot(t, xi[:, 1], label="x2 (arm)")
-    ax.plot(t, xi[:, 3], "--", label="xhat2 (observer)")
-    ax.set_ylabel("velocity [rad/s]")
+    ax.plot(t, xi[:, 1], label='x2 (arm)')
+    ax.plot(t, xi[:, 3], '--', label='xhat2 (observer)')
+    ax.set_ylabel('velocity [rad/s]')
     axes.append(ax)
     if spec is not None:
         ax = fig.add_subplot(grid[2, 0], sharex=axes[0])
-        ax.plot(t, control_torque(xi, spec), color="tab:green", label="u")
-        ax.set_ylabel("torque u [N m]")
+        ax.plot(t, control_torque(xi, spec), color='tab:green', label='u')
+        ax.set_ylabel('torque u [N m]')
         axes.append(ax)
     for ax in axes:
         _shade_period(ax, traj, cycle)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
-    axes[-1].set_xlabel("time [s]")
+        ax.legend(loc='upper right', fontsize='small')
+    axes[-1].set_xlabel('time [s]')
     phase = fig.add_subplot(grid[:, 1])
-    phase.plot(xi[:, 0], xi[:, 1], lw=0.8, color="tab:blue", label="response")
+    phase.plot(xi[:, 0], xi[:, 1], lw=0.8, color='tab:blue', label='response')
     last = _last_period(traj, cycle)
     if last.any():
-        phase.plot(xi[last, 0], xi[last, 1], label="settled cycle", **CYCLE_STYLE)
-    phase.plot(xi[0, 0], xi[0, 1], "o", color="k", label="start")
+        phase.plot(xi[last, 0], xi[last, 1], label='settled cycle', **CYCLE_STYLE)
+    phase.plot(xi[0, 0], xi[0, 1], 'o', color='k', label='start')
     if last.any():
         _zoom_to(phase, xi[last, 0], xi[last, 1])
-    phase.set_xlabel("x1 [rad]")
-    phase.set_ylabel("x2 [rad/s]")
-    phase.set_title(_cycle_label(cycle) + ("\n(zoomed on the settled cycle)" if last.any() else ""),
-                    fontsize="medium")
+    phase.set_xlabel('x1 [rad]')
+    phase.set_ylabel('x2 [rad/s]')
+    phase.set_title(_cycle_label(cycle) + ('\n(zoomed on the settled cycle)' if last.any() else ''),
+                    fontsize='medium')
     phase.grid(alpha=0.3)
-    phase.legend(loc="best", fontsize="small")
+    phase.legend(loc='best', fontsize='small')
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
@@ -142,7 +142,7 @@ def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) ->
     the segments on the x1 axis (symmetric-log scale, so the tiny origin
     segment shows next to the outer ones) with the steady-state bound.
     """
-    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    fig = Figure(figsize=(10, 6.5), layout='constrained')
     top, bottom = fig.subplots(2, 1, height_ratios=(2, 1))
     limit = eqset.search_limit
     v = np.concatenate((-np.geomspace(limit, params.eta * 1e-2, 2000),
@@ -150,27 +150,27 @@ def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) ->
                         np.geomspace(params.eta * 1e-2, limit, 2000)))
     v.sort()
     c = np.array([stick_condition(x, eqset.line, params) for x in v])
-    top.plot(v, c, color="k", lw=1, label="u on the rest line")
+    top.plot(v, c, color='k', lw=1, label='u on the rest line')
     for level in (params.Fs, -params.Fs):
-        top.axhline(level, color="tab:gray", ls="--", lw=1)
-    colours = {"stable": "tab:green", "unstable": "tab:orange"}
+        top.axhline(level, color='tab:gray', ls='--', lw=1)
+    colours = {'stable': 'tab:green', 'unstable': 'tab:orange'}
     for seg in eqset.segments:
         top.axvspan(seg.xhat2_lo, seg.xhat2_hi, color=colours[seg.stability], alpha=0.25)
-        bottom.plot([seg.x1_lo, seg.x1_hi], [0, 0], lw=8, solid_capstyle="butt",
+        bottom.plot([seg.x1_lo, seg.x1_hi], [0, 0], lw=8, solid_capstyle='butt',
                     color=colours[seg.stability])
-    top.set_xscale("symlog", linthresh=params.eta)
-    top.set_xlabel("xhat2 [rad/s]")
-    top.set_ylabel("u [N m]  (stick: |u| <= Fs)")
+    top.set_xscale('symlog', linthresh=params.eta)
+    top.set_xlabel('xhat2 [rad/s]')
+    top.set_ylabel('u [N m]  (stick: |u| <= Fs)')
     top.grid(alpha=0.3)
-    top.legend(loc="upper left", fontsize="small")
+    top.legend(loc='upper left', fontsize='small')
     bound = eqset.bound
     for x in (bound, -bound):
-        bottom.axvline(x, color="tab:green", ls=":", lw=1)
-    bottom.set_xscale("symlog", linthresh=bound)
+        bottom.axvline(x, color='tab:green', ls=':', lw=1)
+    bottom.set_xscale('symlog', linthresh=bound)
     bottom.set_yticks([])
-    bottom.set_xlabel("x1 [rad]")
-    bottom.set_title(f"equilibrium segments (green stable, orange unstable); "
-                     f"steady-state bound |x1| <= {bound:.3g} rad", fontsize="medium")
+    bottom.set_xlabel('x1 [rad]')
+    bottom.set_title(f'equilibrium segments (green stable, orange unstable); '
+                     f'steady-state bound |x1| <= {bound:.3g} rad', fontsize='medium')
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
@@ -183,32 +183,32 @@ def plot_side_by_side(panels, path, title: str | None = None) -> Path:
     ``cycle`` (the settled limit cycle) and ``bound`` (a steady-state bound
     drawn as a line) and ``steady_state_error``.
     """
-    fig = Figure(figsize=(6.5 * len(panels), 7), layout="constrained")
-    axes = fig.subplots(2, len(panels), squeeze=False, sharex="col")
+    fig = Figure(figsize=(6.5 * len(panels), 7), layout='constrained')
+    axes = fig.subplots(2, len(panels), squeeze=False, sharex='col')
     for column, panel in enumerate(panels):
-        traj, cycle = panel["traj"], panel.get("cycle")
+        traj, cycle = panel['traj'], panel.get('cycle')
         top, bottom = axes[0, column], axes[1, column]
-        top.plot(traj.t, traj.xi[:, 0], label="x1")
-        top.plot(traj.t, traj.xi[:, 2], "--", label="xhat1")
-        top.set_ylabel("angle [rad]")
-        top.set_title(f"{panel['title']}\n{_cycle_label(cycle)}", fontsize="medium")
-        bottom.semilogy(traj.t, np.maximum(np.abs(traj.xi[:, 0]), 1e-12), label="|x1|")
+        top.plot(traj.t, traj.xi[:, 0], label='x1')
+        top.plot(traj.t, traj.xi[:, 2], '--', label='xhat1')
+        top.set_ylabel('angle [rad]')
+        top.set_title(f"{panel['title']}\n{_cycle_label(cycle)}", fontsize='medium')
+        bottom.semilogy(traj.t, np.maximum(np.abs(traj.xi[:, 0]), 1e-12), label='|x1|')
         if cycle is not None:
-            bottom.axhline(cycle["amplitude"], color="tab:red", ls="--", lw=1,
+            bottom.axhline(cycle['amplitude'], color='tab:red', ls='--', lw=1,
                            label=f"peak {cycle['amplitude']:.4f} rad")
-        if panel.get("bound") is not None:
-            bottom.axhline(panel["bound"], color="tab:green", ls="--", lw=1,
+        if panel.get('bound') is not None:
+            bottom.axhline(panel['bound'], color='tab:green', ls='--', lw=1,
                            label=f"bound {panel['bound']:.3g} rad")
-        if panel.get("steady_state_error") is not None:
-            bottom.axhline(panel["steady_state_error"], color="tab:purple", ls=":", lw=1,
+        if panel.get('steady_state_error') is not None:
+            bottom.axhline(panel['steady_state_error'], color='tab:purple', ls=':', lw=1,
                            label=f"steady error {panel['steady_state_error']:.3g} rad")
         bottom.set_ylim(1e-9, None)
-        bottom.set_xlabel("time [s]")
-        bottom.set_ylabel("|x1| [rad]")
+        bottom.set_xlabel('time [s]')
+        bottom.set_ylabel('|x1| [rad]')
         for ax in (top, bottom):
             _shade_period(ax, traj, cycle)
             ax.grid(alpha=0.3)
-            ax.legend(loc="upper right", fontsize="small")
+            ax.legend(loc='upper right', fontsize='small')
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
@@ -221,38 +221,38 @@ def plot_cycle(spec, cycle, path, title: str | None = None) -> Path:
     from .sim.hybrid import simulate
 
     orbit = simulate(spec, cycle.state, cycle.period)
-    fig = Figure(figsize=(11, 4.6), layout="constrained")
+    fig = Figure(figsize=(11, 4.6), layout='constrained')
     phase, circle = fig.subplots(1, 2, width_ratios=(1.6, 1))
-    phase.plot(orbit.xi[:, 0], orbit.xi[:, 1], label="arm (x1, x2)", **CYCLE_STYLE)
-    phase.plot(orbit.xi[:, 2], orbit.xi[:, 3], "--", color="tab:blue", lw=1.2,
-               label="estimate (xhat1, xhat2)")
+    phase.plot(orbit.xi[:, 0], orbit.xi[:, 1], label='arm (x1, x2)', **CYCLE_STYLE)
+    phase.plot(orbit.xi[:, 2], orbit.xi[:, 3], '--', color='tab:blue', lw=1.2,
+               label='estimate (xhat1, xhat2)')
     sticks = orbit.events.t[(orbit.events.after // loop.N_BRANCHES) == friction.STICK]
     if sticks.size:
         at = orbit.xi[np.searchsorted(orbit.t, sticks).clip(0, orbit.t.size - 1)]
-        phase.plot(at[:, 0], at[:, 1], "ko", ms=5, label="stick phase starts")
-    phase.set_xlabel("angle x1 [rad]")
-    phase.set_ylabel("velocity x2 [rad/s]")
+        phase.plot(at[:, 0], at[:, 1], 'ko', ms=5, label='stick phase starts')
+    phase.set_xlabel('angle x1 [rad]')
+    phase.set_ylabel('velocity x2 [rad/s]')
     phase.grid(alpha=0.3)
-    phase.legend(loc="best", fontsize=8)
-    phase.set_title(f"peak {cycle.amplitude:.4f} rad, period {cycle.period:.4f} s, "
+    phase.legend(loc='best', fontsize=8)
+    phase.set_title(f'peak {cycle.amplitude:.4f} rad, period {cycle.period:.4f} s, '
                     f"{'stable' if cycle.stable else 'unstable'}"
                     f"{', symmetric' if cycle.symmetric else ''}, {cycle.stick_phases} stick phase(s)",
                     fontsize=9)
     theta = np.linspace(0.0, 2.0 * np.pi, 361)
-    circle.plot(np.cos(theta), np.sin(theta), color="0.5", lw=1)
+    circle.plot(np.cos(theta), np.sin(theta), color='0.5', lw=1)
     mus = cycle.floquet_multipliers
-    circle.plot(mus[1:].real, mus[1:].imag, "x", color="tab:red", ms=10, mew=2, label="non-trivial")
-    circle.plot([mus[0].real], [mus[0].imag], "o", mfc="none", color="k", ms=10, label="trivial (1)")
+    circle.plot(mus[1:].real, mus[1:].imag, 'x', color='tab:red', ms=10, mew=2, label='non-trivial')
+    circle.plot([mus[0].real], [mus[0].imag], 'o', mfc='none', color='k', ms=10, label='trivial (1)')
     reach = max(1.2, 1.1 * float(np.abs(mus).max()))
     circle.set_xlim(-reach, reach)
     circle.set_ylim(-reach, reach)
-    circle.set_aspect("equal")
-    circle.axhline(0, color="0.8", lw=0.8)
-    circle.axvline(0, color="0.8", lw=0.8)
-    circle.set_xlabel("Re")
-    circle.set_ylabel("Im")
-    circle.set_title("Floquet multipliers", fontsize=9)
-    circle.legend(loc="lower left", fontsize=8)
+    circle.set_aspect('equal')
+    circle.axhline(0, color='0.8', lw=0.8)
+    circle.axvline(0, color='0.8', lw=0.8)
+    circle.set_xlabel('Re')
+    circle.set_ylabel('Im')
+    circle.set_title('Floquet multipliers', fontsize=9)
+    circle.legend(loc='lower left', fontsize=8)
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
@@ -267,83 +267,83 @@ def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
     Time runs from the bag's first sample (``data.t0``), as the report's does.
     """
     t0 = data.t0
-    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    fig = Figure(figsize=(10, 6.5), layout='constrained')
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    ax1.plot(data.t - t0, data.x1, lw=0.8, label="x1 (encoder)")
+    ax1.plot(data.t - t0, data.x1, lw=0.8, label='x1 (encoder)')
     if data.estimate_t.size:
         ax1.plot(data.estimate_t - t0, data.estimate[:, 0], lw=0.6, alpha=0.7,
-                 label="xhat1 (observer)")
-    ax2.plot(data.torque_t - t0, data.torque, lw=0.6, color="C2", label="u (torque command)")
-    for row in report["segments"]:
+                 label='xhat1 (observer)')
+    ax2.plot(data.torque_t - t0, data.torque, lw=0.6, color='C2', label='u (torque command)')
+    for row in report['segments']:
         for ax in (ax1, ax2):
-            ax.axvline(row["t_start"], color="0.5", lw=0.8, ls=":")
-        predicted = row.get("predicted") or {}
-        if predicted.get("cycle"):
+            ax.axvline(row['t_start'], color='0.5', lw=0.8, ls=':')
+        predicted = row.get('predicted') or {}
+        if predicted.get('cycle'):
             for sign in (1, -1):
-                ax1.hlines(sign * predicted["amplitude"], row["t_start"], row["t_end"], colors="C3",
-                           lw=0.8, ls="--",
-                           label="shooting peak" if sign > 0 and row["segment"] == 0 else None)
-        poles = row.get("controller_poles")
+                ax1.hlines(sign * predicted['amplitude'], row['t_start'], row['t_end'], colors='C3',
+                           lw=0.8, ls='--',
+                           label='shooting peak' if sign > 0 and row['segment'] == 0 else None)
+        poles = row.get('controller_poles')
         if poles:
             ax1.annotate(f"seg {row['segment']}: {poles[0]:.3g}+-{abs(poles[1]):.3g}i",
-                         (row["t_start"], 1.0), xycoords=("data", "axes fraction"),
-                         va="top", fontsize=8)
-    ax1.set_ylabel("angle [rad]")
-    ax2.set_ylabel("torque [N m]")
-    ax2.set_xlabel("time from the first sample [s]")
-    ax1.legend(loc="lower right", fontsize=8)
-    ax2.legend(loc="lower right", fontsize=8)
+                         (row['t_start'], 1.0), xycoords=('data', 'axes fraction'),
+                         va='top', fontsize=8)
+    ax1.set_ylabel('angle [rad]')
+    ax2.set_ylabel('torque [N m]')
+    ax2.set_xlabel('time from the first sample [s]')
+    ax1.legend(loc='lower right', fontsize=8)
+    ax2.legend(loc='lower right', fontsize=8)
     if title:
         ax1.set_title(title)
     return save_figure(fig, path)
 
 
-BIFURCATION_MARKERS = {"fold": "s", "symmetry-breaking": "D", "period-doubling": "v",
-                       "discontinuous": "X", "torus": "o"}
+BIFURCATION_MARKERS = {'fold': 's', 'symmetry-breaking': 'D', 'period-doubling': 'v',
+                       'discontinuous': 'X', 'torus': 'o'}
 
 
 def plot_bifurcation(result, path, title: str | None = None) -> Path:
     """The bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter,
     stable branches solid, unstable dashed, labelled; bifurcations marked by type; the
     equilibrium sets' extent in x1 shaded (stable: the origin's, unstable: the outer ones)."""
-    fig = Figure(figsize=(11, 6.2), layout="constrained")
+    fig = Figure(figsize=(11, 6.2), layout='constrained')
     ax = fig.add_subplot()
     colours = {}
-    palette = [f"C{i}" for i in range(10)]
+    palette = [f'C{i}' for i in range(10)]
     for branch in result.branches:
         v = np.array([p.value for p in branch.points])
         peak = np.array([p.peak for p in branch.points])
         stable = branch.points[0].stable
         colour = colours.setdefault(branch.label, palette[len(colours) % len(palette)])
-        ax.plot(v, peak, "-" if stable else "--", color=colour, lw=2.0 if stable else 1.3)
+        ax.plot(v, peak, '-' if stable else '--', color=colour, lw=2.0 if stable else 1.3)
         middle = len(v) // 2
-        ax.annotate(branch.label, (v[middle], peak[middle]), textcoords="offset points",
-                    xytext=(4, 4), color=colour, fontsize=9, fontweight="bold")
+        ax.annotate(branch.label, (v[middle], peak[middle]), textcoords='offset points',
+                    xytext=(4, 4), color=colour, fontsize=9, fontweight='bold')
     for kind, marker in BIFURCATION_MARKERS.items():
         found = [b for b in result.bifurcations if b.kind == kind]
         if found:
-            ax.plot([b.value for b in found], [b.peak for b in found], marker, color="black",
-                    ms=7, ls="none", label=kind, zorder=4)
-    for stable, colour, label in ((True, "tab:green", "stable equilibria (x1 extent)"),
-                                  (False, "tab:grey", "unstable equilibria (x1 extent)")):
+            ax.plot([b.value for b in found], [b.peak for b in found], marker, color='black',
+                    ms=7, ls='none', label=kind, zorder=4)
+    for stable, colour, label in ((True, 'tab:green', 'stable equilibria (x1 extent)'),
+                                  (False, 'tab:grey', 'unstable equilibria (x1 extent)')):
         # the origin's segment from 0 to its extent, the outer ones (x1 > 0 side) over theirs
-        rows = [e for e in result.equilibria if e["stable"] == stable and e["extent"][1] > 0]
-        for r_value in sorted({e["r"] for e in rows}):
-            for e in (e for e in rows if e["r"] == r_value):
-                lo = 1e-12 if e["around_origin"] else max(e["extent"][0], 1e-12)
-                ax.vlines(r_value, lo, e["extent"][1], color=colour, alpha=0.35, lw=4)
+        rows = [e for e in result.equilibria if e['stable'] == stable and e['extent'][1] > 0]
+        for r_value in sorted({e['r'] for e in rows}):
+            for e in (e for e in rows if e['r'] == r_value):
+                lo = 1e-12 if e['around_origin'] else max(e['extent'][0], 1e-12)
+                ax.vlines(r_value, lo, e['extent'][1], color=colour, alpha=0.35, lw=4)
         if rows:
-            ax.plot([], [], "s", color=colour, alpha=0.35, label=label)
-    ax.plot([], [], "-", color="black", label="stable cycles")
-    ax.plot([], [], "--", color="black", label="unstable cycles")
+            ax.plot([], [], 's', color=colour, alpha=0.35, label=label)
+    ax.plot([], [], '-', color='black', label='stable cycles')
+    ax.plot([], [], '--', color='black', label='unstable cycles')
     ax.set_xlabel(result.parameter)
-    ax.set_ylabel("peak of x1 on the cycle [rad]")
-    ax.set_yscale("log")
-    origin = [e["extent"][1] for e in result.equilibria if e["around_origin"]]
+    ax.set_ylabel('peak of x1 on the cycle [rad]')
+    ax.set_yscale('log')
+    origin = [e['extent'][1] for e in result.equilibria if e['around_origin']]
     if origin:
         ax.set_ylim(bottom=0.3 * min(origin))
     ax.set_xlim(result.lo, result.hi)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title or f"limit cycles and equilibria over {result.parameter}")
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(loc='upper right', fontsize=8)
+    ax.set_title(title or f'limit cycles and equilibria over {result.parameter}')
     return save_figure(fig, path)

@@ -16,13 +16,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-CONFIG = REPO / "config"
+CONFIG = REPO / 'config'
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.pop("ROS_LOCALHOST_ONLY", None)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_LOCALHOST_ONLY', None)
 _BASE = 1 + (os.getpid() * 37) % 150          # this run's first domain
 _DOMAINS = itertools.count()
-os.environ["ROS_DOMAIN_ID"] = str(_BASE)
+os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
 def next_domain() -> int:
@@ -34,8 +34,8 @@ def next_domain() -> int:
 def ros_domain(monkeypatch) -> int:
     """A fresh ROS domain for this test, set in the environment its processes inherit."""
     domain = next_domain()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     return domain
 
 
@@ -53,7 +53,7 @@ class Nodes:
         self.stop_all = self.processes.stop_all
 
     def start(self, name, *params):
-        return self.processes.start(name, *(arg for p in params for arg in ("-p", p)))
+        return self.processes.start(name, *(arg for p in params for arg in ('-p', p)))
 
 
 @pytest.fixture
@@ -72,7 +72,7 @@ def rclpy_available() -> bool:
     return True
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope='session')
 def switch_bag(tmp_path_factory):
     """One lockstep experiment shared by several tests: config/small_to_large.yaml.
 
@@ -81,15 +81,15 @@ def switch_bag(tmp_path_factory):
     (bag path, run summary, wall seconds).
     """
     if not rclpy_available():
-        pytest.skip("rclpy (ros-jazzy wheels) not installed")
+        pytest.skip('rclpy (ros-jazzy wheels) not installed')
     import time
 
     from friction_arm.experiment.config import load_config
     from friction_arm.experiment.runner import run_experiment
 
-    bag = tmp_path_factory.mktemp("experiment") / "small_to_large"
+    bag = tmp_path_factory.mktemp('experiment') / 'small_to_large'
     t0 = time.monotonic()
-    summary = run_experiment(load_config(CONFIG / "small_to_large.yaml"), bag,
+    summary = run_experiment(load_config(CONFIG / 'small_to_large.yaml'), bag,
                              domain_id=next_domain(), quiet=True,
-                             log_dir=bag.parent / "logs")
+                             log_dir=bag.parent / 'logs')
     return bag, summary, time.monotonic() - t0

@@ -5,16 +5,15 @@ from __future__ import annotations
 import math
 import shutil
 
+from friction_arm.bags import BagError, BagWriter, contract, read_bag, write_experiment
 import numpy as np
 import pytest
 
-from friction_arm.bags import BagError, BagWriter, contract, read_bag, write_experiment
-
-CONFIG_SMALL = {"gains": {"N": [-0.26, -0.06], "L": [2.3077, 1.4793]}, "compensation": "switch",
-                "model": {"J": 0.026, "D": 0.071, "Fc": 0.4195, "Fs": 0.5005, "vs": 0.15,
-                          "eta": 1e-5}, "sample_rate": 1000.0}
-CONFIG_LARGE = {**CONFIG_SMALL, "gains": {"N": [-3.016, -0.449], "L": [21.2677, 101.8901]},
-                "stamp": 0.5005}
+CONFIG_SMALL = {'gains': {'N': [-0.26, -0.06], 'L': [2.3077, 1.4793]}, 'compensation': 'switch',
+                'model': {'J': 0.026, 'D': 0.071, 'Fc': 0.4195, 'Fs': 0.5005, 'vs': 0.15,
+                          'eta': 1e-5}, 'sample_rate': 1000.0}
+CONFIG_LARGE = {**CONFIG_SMALL, 'gains': {'N': [-3.016, -0.449], 'L': [21.2677, 101.8901]},
+                'stamp': 0.5005}
 
 
 def _series(n=1000, rate=1000.0):
@@ -22,11 +21,11 @@ def _series(n=1000, rate=1000.0):
     return t, 0.2 * np.sin(2 * np.pi * t), 0.4 * np.cos(2 * np.pi * t)
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_roundtrip_and_segments(tmp_path, storage):
     t, x1, u = _series()
     est = np.c_[x1 * 0.9, np.gradient(x1, t)]
-    path = write_experiment(tmp_path / "bag", t, x1, torque=u, storage=storage,
+    path = write_experiment(tmp_path / 'bag', t, x1, torque=u, storage=storage,
                             configs=[(0.0, CONFIG_SMALL), (0.7, CONFIG_LARGE)], effort=u,
                             estimate=est)
     data = read_bag(path)
@@ -52,48 +51,48 @@ def test_messages_read_in_rclpy():
     from conftest import rclpy_available
 
     if not rclpy_available():
-        pytest.skip("rclpy (ros-jazzy wheels) missing")
+        pytest.skip('rclpy (ros-jazzy wheels) missing')
     from builtin_interfaces.msg import Time
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Header, String
 
     stamp = Time(sec=1234, nanosec=567_890_123)
-    for kw in ({}, {"effort": -0.5}, {"velocity": 1.5}, {"effort": -0.5, "velocity": 1.5}):
+    for kw in ({}, {'effort': -0.5}, {'velocity': 1.5}, {'effort': -0.5, 'velocity': 1.5}):
         ours = contract.encode_joint_state(1_234_567_890_123, 0.25, **kw)
-        theirs = JointState(header=Header(stamp=stamp), name=["arm"], position=[0.25],
-                            velocity=[kw["velocity"]] if "velocity" in kw else [],
-                            effort=[kw["effort"]] if "effort" in kw else [])
+        theirs = JointState(header=Header(stamp=stamp), name=['arm'], position=[0.25],
+                            velocity=[kw['velocity']] if 'velocity' in kw else [],
+                            effort=[kw['effort']] if 'effort' in kw else [])
         assert deserialize_message(ours, JointState) == theirs, kw
         assert contract.stamp_ns(ours) == 1_234_567_890_123
     assert deserialize_message(contract.encode_float64(0.75), Float64) == Float64(data=0.75)
-    assert deserialize_message(contract.encode_string("a: 1"), String) == String(data="a: 1")
+    assert deserialize_message(contract.encode_string('a: 1'), String) == String(data='a: 1')
 
 
 def test_decoding_messages_from_elsewhere():
     """Two joints, a frame id, no velocity: the arm's values are found by name."""
     store = contract.typestore()
-    Header = store.types["std_msgs/msg/Header"]
-    Time = store.types["builtin_interfaces/msg/Time"]
-    JointState = store.types["sensor_msgs/msg/JointState"]
-    two = JointState(header=Header(stamp=Time(sec=3, nanosec=4), frame_id="base"),
-                     name=["other", "arm"], position=np.array([1.0, 2.0]),
+    Header = store.types['std_msgs/msg/Header']
+    Time = store.types['builtin_interfaces/msg/Time']
+    JointState = store.types['sensor_msgs/msg/JointState']
+    two = JointState(header=Header(stamp=Time(sec=3, nanosec=4), frame_id='base'),
+                     name=['other', 'arm'], position=np.array([1.0, 2.0]),
                      velocity=np.array([], dtype=float), effort=np.array([3.0, 4.0]))
-    raw = store.serialize_cdr(two, "sensor_msgs/msg/JointState")
-    assert contract.decode_joint_state(raw) == (3_000_000_004, ("other", "arm"), (1.0, 2.0), (),
+    raw = store.serialize_cdr(two, 'sensor_msgs/msg/JointState')
+    assert contract.decode_joint_state(raw) == (3_000_000_004, ('other', 'arm'), (1.0, 2.0), (),
                                                 (3.0, 4.0))
     assert contract.stamp_ns(raw) == 3_000_000_004
-    Float64 = store.types["std_msgs/msg/Float64"]
-    raw = store.serialize_cdr(Float64(data=-2.5), "std_msgs/msg/Float64")
+    Float64 = store.types['std_msgs/msg/Float64']
+    raw = store.serialize_cdr(Float64(data=-2.5), 'std_msgs/msg/Float64')
     assert contract.decode_float64(raw) == -2.5
     with pytest.raises(ValueError):
-        contract.decode_float64(b"\x00\x01\x00\x00\x01")
+        contract.decode_float64(b'\x00\x01\x00\x00\x01')
 
 
-def _unfinished(tmp_path, storage="mcap", flush_every=200, n=1000):
+def _unfinished(tmp_path, storage='mcap', flush_every=200, n=1000):
     """A bag whose writer stopped without closing (as after SIGKILL): flushed every so often."""
     t, x1, u = _series(n)
-    writer = BagWriter(tmp_path / "bag", storage)
+    writer = BagWriter(tmp_path / 'bag', storage)
     writer.config(0.0, CONFIG_SMALL)
     for k in range(n):
         writer.joint_state(t[k], x1[k])
@@ -101,26 +100,26 @@ def _unfinished(tmp_path, storage="mcap", flush_every=200, n=1000):
         if (k + 1) % flush_every == 0:
             writer.flush()
     # no close(): the process is gone; the pending chunk was never written
-    writer._writer.storage.bio.flush() if storage == "mcap" else None
-    return tmp_path / "bag"
+    writer._writer.storage.bio.flush() if storage == 'mcap' else None
+    return tmp_path / 'bag'
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_unfinished_bag_reads_to_last_flush(tmp_path, storage):
     path = _unfinished(tmp_path, storage, flush_every=300, n=1000)
-    assert not (path / "metadata.yaml").exists()
+    assert not (path / 'metadata.yaml').exists()
     data = read_bag(path)
-    assert not data.complete and "unfinished" in data.note
+    assert not data.complete and 'unfinished' in data.note
     assert data.counts[contract.JOINT_STATES] == 900      # up to the last flush
     np.testing.assert_allclose(data.t, np.arange(900) / 1000.0, atol=1e-12)
     assert len(data.segments()) == 1
 
 
 def test_unfinished_mcap_cut_mid_record(tmp_path):
-    path = _unfinished(tmp_path, "mcap", flush_every=250, n=1000)
-    mcap = next(path.glob("*.mcap"))
+    path = _unfinished(tmp_path, 'mcap', flush_every=250, n=1000)
+    mcap = next(path.glob('*.mcap'))
     size = mcap.stat().st_size
-    with open(mcap, "r+b") as fh:                          # the last chunk half written
+    with open(mcap, 'r+b') as fh:                          # the last chunk half written
         fh.truncate(size - 20000)
     data = read_bag(path)
     assert data.counts[contract.JOINT_STATES] == 750
@@ -128,58 +127,58 @@ def test_unfinished_mcap_cut_mid_record(tmp_path):
 
 def test_truncated_finished_bag_is_an_error(tmp_path):
     t, x1, u = _series()
-    path = write_experiment(tmp_path / "bag", t, x1, torque=u, configs=[(0.0, CONFIG_SMALL)])
-    mcap = next(path.glob("*.mcap"))
+    path = write_experiment(tmp_path / 'bag', t, x1, torque=u, configs=[(0.0, CONFIG_SMALL)])
+    mcap = next(path.glob('*.mcap'))
     data = mcap.read_bytes()
     mcap.write_bytes(data[: len(data) // 2])
-    with pytest.raises(BagError, match="truncated or damaged") as err:
+    with pytest.raises(BagError, match='truncated or damaged') as err:
         read_bag(path)
-    assert "\n" not in str(err.value)
+    assert '\n' not in str(err.value)
 
 
 def test_missing_topic_and_non_bag(tmp_path):
     t, x1, _ = _series(50)
-    path = write_experiment(tmp_path / "bag", t, x1, configs=[(0.0, CONFIG_SMALL)])
-    with pytest.raises(BagError, match="no messages on /arm/torque_command"):
+    path = write_experiment(tmp_path / 'bag', t, x1, configs=[(0.0, CONFIG_SMALL)])
+    with pytest.raises(BagError, match='no messages on /arm/torque_command'):
         read_bag(path)
     assert read_bag(path, require=[contract.JOINT_STATES]).t.size == 50
-    (tmp_path / "empty").mkdir()
-    with pytest.raises(BagError, match="is not a bag"):
-        read_bag(tmp_path / "empty")
-    with pytest.raises(BagError, match="no such file"):
-        read_bag(tmp_path / "nothing")
-    (tmp_path / "file.txt").write_text("x")
-    with pytest.raises(BagError, match="is not a bag"):
-        read_bag(tmp_path / "file.txt")
-    junk = tmp_path / "junk"
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(BagError, match='is not a bag'):
+        read_bag(tmp_path / 'empty')
+    with pytest.raises(BagError, match='no such file'):
+        read_bag(tmp_path / 'nothing')
+    (tmp_path / 'file.txt').write_text('x')
+    with pytest.raises(BagError, match='is not a bag'):
+        read_bag(tmp_path / 'file.txt')
+    junk = tmp_path / 'junk'
     junk.mkdir()
-    (junk / "junk.mcap").write_bytes(b"not an mcap file at all")
-    with pytest.raises(BagError, match="not an MCAP file"):
+    (junk / 'junk.mcap').write_bytes(b'not an mcap file at all')
+    with pytest.raises(BagError, match='not an MCAP file'):
         read_bag(junk)
 
 
 def test_writer_refuses_existing_folder(tmp_path):
-    (tmp_path / "bag").mkdir()
-    with pytest.raises(BagError, match="exists already"):
-        BagWriter(tmp_path / "bag")
-    with pytest.raises(BagError, match="does not exist"):
-        BagWriter(tmp_path / "no" / "bag")
+    (tmp_path / 'bag').mkdir()
+    with pytest.raises(BagError, match='exists already'):
+        BagWriter(tmp_path / 'bag')
+    with pytest.raises(BagError, match='does not exist'):
+        BagWriter(tmp_path / 'no' / 'bag')
 
 
 def test_duplicate_samples_are_dropped(tmp_path):
     """A plant that re-sent sample 0 at start-up: the reader keeps one."""
-    with BagWriter(tmp_path / "bag") as writer:
+    with BagWriter(tmp_path / 'bag') as writer:
         writer.config(0.0, CONFIG_SMALL)
         for t in (0.0, 0.0, 0.001, 0.002):
             writer.joint_state(t, 0.1)
             writer.torque(t, 0.2)
-    data = read_bag(tmp_path / "bag")
+    data = read_bag(tmp_path / 'bag')
     assert data.duplicates == 1 and data.t.tolist() == [0.0, 0.001, 0.002]
 
 
 def test_segments_of_a_bag_with_nan_effort_and_no_estimate(tmp_path):
     t, x1, u = _series(10)
-    path = write_experiment(tmp_path / "bag", t, x1, torque=u, configs=[(0.0, CONFIG_SMALL)])
+    path = write_experiment(tmp_path / 'bag', t, x1, torque=u, configs=[(0.0, CONFIG_SMALL)])
     data = read_bag(path)
     assert np.all(np.isnan(data.effort)) and data.estimate.shape == (0, 2)
     seg, = data.segments()

@@ -5,24 +5,23 @@ points, simulation from many starts, and the multipliers on both sides of each
 bifurcation.
 """
 
-import numpy as np
-import pytest
-
 from friction_arm.analysis.bifurcation import diagram
 from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
 from friction_arm.analysis.response import limit_cycle
-from friction_arm.analysis.shooting import ShootingError, find_cycle, guess_from_simulation
+from friction_arm.analysis.shooting import find_cycle, guess_from_simulation, ShootingError
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
+import numpy as np
+import pytest
 
 FAMILY = ModelSpec(gains=radius_gains(6.9))
 LO, HI = 2.5, 19.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def result():
-    return diagram(FAMILY, "r", LO, HI)
+    return diagram(FAMILY, 'r', LO, HI)
 
 
 def at(r: float) -> ModelSpec:
@@ -43,7 +42,7 @@ def test_fold_of_the_stable_symmetric_branch(result):
     """III: the stable symmetric cycles without sticking fold with unstable symmetric ones;
     shooting from the branch finds the stable cycle just below the fold and none just above;
     no cycle is on the diagram beyond it."""
-    fold, = [b for b in result.bifurcations if b.kind == "fold" and b.value > 10]
+    fold, = [b for b in result.bifurcations if b.kind == 'fold' and b.value > 10]
     assert 17.6 < fold.value < 17.9
     E = [b for b in result.branches if b.label in fold.branches and b.points[0].stable][0]
     assert E.points[0].symmetric and {p.stick_phases for p in E.points} == {0}
@@ -61,7 +60,7 @@ def test_fold_of_the_stable_symmetric_branch(result):
 def test_symmetry_breaking_of_the_stable_symmetric_branch(result):
     """II: the stable symmetric branch without sticking ends (downwards in r) where a half-map
     multiplier crosses -1, and two stable asymmetric mirror branches end on it there."""
-    found = [b for b in result.bifurcations if b.kind == "symmetry-breaking" and 5 < b.value < 6]
+    found = [b for b in result.bifurcations if b.kind == 'symmetry-breaking' and 5 < b.value < 6]
     assert len(found) == 1
     ii = found[0]
     labels = {b.label: b for b in result.branches}
@@ -91,7 +90,7 @@ def test_stable_symmetric_branch_with_two_stick_phases_at_small_r(result):
     A = first[0]
     assert {p.stick_phases for p in A.points} == {2}
     end = max(p.value for p in A.points)
-    assert any(b.kind == "symmetry-breaking" and abs(b.value - end) < 2 * LOCATE_TOL
+    assert any(b.kind == 'symmetry-breaking' and abs(b.value - end) < 2 * LOCATE_TOL
                for b in result.bifurcations)
     p = point_at(A, end)
     stable_side = find_cycle(at(end - 0.02), (p.state, p.period))
@@ -100,7 +99,7 @@ def test_stable_symmetric_branch_with_two_stick_phases_at_small_r(result):
     assert not unstable_side.stable and unstable_side.symmetric
 
 
-@pytest.mark.parametrize("r", [4.3, 8.0, 12.0, 16.0])
+@pytest.mark.parametrize('r', [4.3, 8.0, 12.0, 16.0])
 def test_stable_branches_against_simulation(result, r):
     """Each stable branch at r, simulated from a point of the branch perturbed by 1 %, settles
     on a cycle of the same peak (to 0.5 %)."""
@@ -110,7 +109,7 @@ def test_stable_branches_against_simulation(result, r):
         traj = simulate(spec, p.state * 1.01, 60 * p.period)
         measured = limit_cycle(traj, tail=0.2)
         assert measured is not None
-        assert measured["amplitude"] == pytest.approx(p.peak, rel=5e-3)
+        assert measured['amplitude'] == pytest.approx(p.peak, rel=5e-3)
 
 
 # mirrored pairs of starts (the loop is odd: a start and its mirror reach mirror cycles)
@@ -119,7 +118,7 @@ STARTS = [(s * x, 0.0, 0.0, 0.0) for x in (0.01, 0.05, 0.1, 0.2, 0.3, 0.45) for 
     [(3.1, 0.0, 3.0, 0.0), (-3.1, 0.0, -3.0, 0.0)]
 
 
-@pytest.mark.parametrize("r", [3.5, 4.3, 5.0, 10.0, 18.5])
+@pytest.mark.parametrize('r', [3.5, 4.3, 5.0, 10.0, 18.5])
 def test_number_of_stable_cycles_matches_simulation(result, r):
     """Between bifurcations, the stable cycles that simulations from 20 starts settle on
     (told apart by peak, trough and period) are as many as the diagram's stable branches."""
@@ -149,29 +148,29 @@ def test_each_bifurcation_type_on_its_multipliers(result):
     for curve in curves:
         for change in curve.changes:
             a, b = change.before, change.after
-            assert abs(a.value - b.value) <= LOCATE_TOL * 1.01 or change.kind == "fold"
+            assert abs(a.value - b.value) <= LOCATE_TOL * 1.01 or change.kind == 'fold'
             kinds.add(change.kind)
-            if change.kind == "fold":
+            if change.kind == 'fold':
                 assert np.sign(a.tangent[5]) != np.sign(b.tangent[5])
-            elif change.kind == "symmetry-breaking":
+            elif change.kind == 'symmetry-breaking':
                 near = [m for m in np.concatenate((a.half_multipliers, b.half_multipliers))
                         if m.real < 0 and abs(m.imag) < 1e-9]
                 assert min(abs(abs(m) - 1.0) for m in near) < 0.05
                 assert a.unstable_count != b.unstable_count
-            elif change.kind == "discontinuous":
+            elif change.kind == 'discontinuous':
                 assert a.signature != b.signature and a.unstable_count != b.unstable_count
-    assert {"fold", "symmetry-breaking"} <= kinds
+    assert {'fold', 'symmetry-breaking'} <= kinds
 
 
 def test_tracer_rejects_unknown_parameters():
-    with pytest.raises(Exception, match="unknown model parameter"):
-        Tracer(FAMILY, "radius")
+    with pytest.raises(Exception, match='unknown model parameter'):
+        Tracer(FAMILY, 'radius')
 
 
 def test_branch_switching_at_symmetry_breaking():
     """Over 5 <= r <= 19 the simulations seed only symmetric cycles; the asymmetric pair below
     II comes from branch switching along the half map's critical eigenvector, mirrored."""
-    upper = diagram(FAMILY, "r", 5.0, 19.0)
+    upper = diagram(FAMILY, 'r', 5.0, 19.0)
     asymmetric = [b for b in upper.branches if not b.points[0].symmetric]
     assert len(asymmetric) == 2 and all(b.points[0].stable for b in asymmetric)
     a, b = asymmetric
@@ -185,12 +184,12 @@ def test_continuation_in_alpha_holds_r():
     """--parameter alpha: the observer's poles move, the controller's stay; a traced point
     agrees with shooting at its alpha."""
     spec = ModelSpec(gains=radius_gains(10.0, 1.2))
-    tracer = Tracer(spec, "alpha")
+    tracer = Tracer(spec, 'alpha')
     first, half = tracer.first_point(find_cycle(spec))
     branch = tracer.trace(first, half, 1.1, 1.6, direction=1.0)
-    assert branch.ends == "left the range" and branch.points[-1].value > 1.6
+    assert branch.ends == 'left the range' and branch.points[-1].value > 1.6
     p = point_at(branch, 1.4)
     varied = spec.replace(alpha=p.value)
-    assert varied.value("r") == pytest.approx(10.0, rel=1e-12)
+    assert varied.value('r') == pytest.approx(10.0, rel=1e-12)
     shot = find_cycle(varied, (p.state, p.period))
     assert shot.period == pytest.approx(p.period, rel=1e-7)

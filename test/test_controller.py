@@ -1,12 +1,12 @@
 """The controller's numerical core: the check of the samples' rate and the zero-torque hold
 (issue 12, item 2); the node that uses them is tested in test_nodes.py."""
 
+from friction_arm.model.controller import (
+    ControllerSettings, DiscreteController, discretise, RATE_WINDOW, RateCheck
+)
+from friction_arm.model.params import ArmParams, ROW1_GAINS
 import numpy as np
 import pytest
-
-from friction_arm.model.controller import (RATE_WINDOW, ControllerSettings, DiscreteController,
-                                           RateCheck, discretise)
-from friction_arm.model.params import ROW1_GAINS, ArmParams
 
 MS = 1_000_000                      # ns
 

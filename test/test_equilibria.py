@@ -1,21 +1,21 @@
 """The equilibrium set of the loop and the steady-state bound (issue 2)."""
 
+from friction_arm.analysis.equilibria import (
+    equilibrium_set, rest_line, steady_state_bound, stick_condition
+)
+from friction_arm.model import ArmParams, Gains, loop, ModelError
+from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
+from friction_arm.model.spec import ModelSpec
+from friction_arm.sim.hybrid import simulate
 import numpy as np
 import pytest
-
-from friction_arm.analysis.equilibria import (equilibrium_set, rest_line, steady_state_bound,
-                                              stick_condition)
-from friction_arm.model.spec import ModelSpec
-from friction_arm.model import ArmParams, Gains, ModelError, loop
-from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
-from friction_arm.sim.hybrid import simulate
 
 P = ArmParams()
 ROW1 = Gains((-0.26, -0.06), (2.3077, 1.4793))
 LARGE = Gains((-3.016, -0.449), (21.2677, 101.8901))
 
 
-@pytest.fixture(scope="module", params=[ROW1, LARGE], ids=["row1", "large"])
+@pytest.fixture(scope='module', params=[ROW1, LARGE], ids=['row1', 'large'])
 def case(request):
     return request.param, equilibrium_set(ModelSpec(gains=request.param))
 
@@ -69,12 +69,12 @@ def test_segments_are_mirrored_and_the_origin_one_is_the_band(case):
 
 def test_stability_labels(case):
     _, eqset = case
-    assert eqset.origin.stability == "stable"
-    assert eqset.origin.ends == ("attracting", "attracting")
+    assert eqset.origin.stability == 'stable'
+    assert eqset.origin.ends == ('attracting', 'attracting')
     for seg in eqset.others:
-        assert seg.stability == "unstable"
+        assert seg.stability == 'unstable'
         inner = seg.ends[0] if seg.xhat2_lo > 0 else seg.ends[1]
-        assert inner == "repelling"
+        assert inner == 'repelling'
 
 
 def test_reference_bound():
@@ -107,9 +107,9 @@ def test_degenerate_gains_are_rejected():
     # J l2 / l1 + D = 0 would make the arm stick on the whole line; it is the observer
     # polynomial's a0 = (l1 / J)(J l2 / l1 + D) = 0, a pole at the origin, refused up front
     l1 = 2.0
-    with pytest.raises(ModelError, match="unstable observer poles"):
+    with pytest.raises(ModelError, match='unstable observer poles'):
         equilibrium_set(ModelSpec(gains=Gains((-0.26, -0.06), (l1, -P.D * l1 / P.J))))
-    with pytest.raises(ModelError, match="l1 != 0"):
+    with pytest.raises(ModelError, match='l1 != 0'):
         rest_line(P, Gains((-0.26, -0.06), (0.0, 1.0)))
 
 
@@ -119,6 +119,6 @@ def test_negative_l1_extends_the_origin_segment_into_slip():
     eqset = equilibrium_set(ModelSpec(gains=gains))
     assert eqset.line.k < 0
     assert eqset.origin.xhat2_hi > P.eta
-    assert eqset.origin.stability == "stable"
+    assert eqset.origin.stability == 'stable'
     for xhat2 in np.linspace(-eqset.origin.xhat2_hi, eqset.origin.xhat2_hi, 7):
         assert np.abs(_field(gains, eqset.line.state(xhat2))[1]).max() <= 1e-12

@@ -7,103 +7,101 @@ import subprocess
 import sys
 import time
 
-import pytest
-import yaml
-
 from conftest import CONFIG, rclpy_available
 from friction_arm.cli import CommandError
 from friction_arm.experiment.config import load_config
+import pytest
+import yaml
 
-GOOD = {"duration": 2.0, "controller_poles": [-2.519, 1.911], "observer_poles": [-2.519, 1.198]}
+GOOD = {'duration': 2.0, 'controller_poles': [-2.519, 1.911], 'observer_poles': [-2.519, 1.198]}
 
 
 def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "friction_arm.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, '-m', 'friction_arm.cli', *args], capture_output=True,
                           text=True, timeout=timeout)
 
 
-def write(tmp_path, doc, name="c.yaml"):
+def write(tmp_path, doc, name='c.yaml'):
     path = tmp_path / name
     path.write_text(yaml.safe_dump(doc))
     return path
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in CONFIG.glob("*.yaml")))
+@pytest.mark.parametrize('name', sorted(p.name for p in CONFIG.glob('*.yaml')))
 def test_shipped_configs_are_valid(name):
     cfg = load_config(CONFIG / name)
-    assert cfg.duration > 0 and cfg.clock == "lockstep"
+    assert cfg.duration > 0 and cfg.clock == 'lockstep'
 
 
 def test_shipped_configs_cover_the_study():
-    rows = [load_config(CONFIG / f"reference_row{i}.yaml").settings for i in (1, 2, 3, 4)]
+    rows = [load_config(CONFIG / f'reference_row{i}.yaml').settings for i in (1, 2, 3, 4)]
     assert [tuple(round(v, 3) for v in s.controller_poles) for s in rows] == [
         (-2.519, 1.911), (-2.519, 1.911), (-7.0, 3.0), (-7.0, 3.0)]
     assert [tuple(round(v, 3) for v in s.observer_poles) for s in rows] == [
         (-2.519, 1.198), (-6.519, 1.26), (-6.519, 1.26), (-12.0, 4.0)]
-    large = load_config(CONFIG / "large_gains.yaml").settings
+    large = load_config(CONFIG / 'large_gains.yaml').settings
     assert large.gains.N == (-3.016, -0.449) and large.gains.L == (21.2677, 101.8901)
-    switch = load_config(CONFIG / "small_to_large.yaml")
+    switch = load_config(CONFIG / 'small_to_large.yaml')
     assert len(switch.schedule) == 1 and switch.schedule[0][0] == 7.0
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"gain": 1}, "unknown key(s) gain"),
-    ({"duration": -1.0}, "duration must be a positive"),
-    ({"duration": "long"}, "duration must be a number"),
-    ({"controller_poles": [0.5, 1.0]}, "unstable pole pair"),
-    ({"observer_poles": [1.0, 2.0, 3.0]}, "two finite numbers"),
-    ({"clock": "fast"}, "clock must be lockstep or realtime"),
-    ({"model": {"J": -1}}, "J must be positive"),
-    ({"effects": {"backlash": 1.0}}, "unknown effect(s): backlash"),
-    ({"schedule": [{"at": 1.0, "N": [0.1, 0.0]}]}, "unstable controller poles"),
-    ({"schedule": [{"at": 5.0, "N": [-1.0, -0.1]}]}, "is not before the end"),
-    ({"schedule": [{"at": 1.0, "gains": 1}]}, "unknown key(s) gains"),
-    ({"schedule": [{"at": 1.0, "N": [-1, -0.1]}, {"at": 0.5, "N": [-1, -0.2]}]}, "must increase"),
+@pytest.mark.parametrize('change, message', [
+    ({'gain': 1}, 'unknown key(s) gain'),
+    ({'duration': -1.0}, 'duration must be a positive'),
+    ({'duration': 'long'}, 'duration must be a number'),
+    ({'controller_poles': [0.5, 1.0]}, 'unstable pole pair'),
+    ({'observer_poles': [1.0, 2.0, 3.0]}, 'two finite numbers'),
+    ({'clock': 'fast'}, 'clock must be lockstep or realtime'),
+    ({'model': {'J': -1}}, 'J must be positive'),
+    ({'effects': {'backlash': 1.0}}, 'unknown effect(s): backlash'),
+    ({'schedule': [{'at': 1.0, 'N': [0.1, 0.0]}]}, 'unstable controller poles'),
+    ({'schedule': [{'at': 5.0, 'N': [-1.0, -0.1]}]}, 'is not before the end'),
+    ({'schedule': [{'at': 1.0, 'gains': 1}]}, 'unknown key(s) gains'),
+    ({'schedule': [{'at': 1.0, 'N': [-1, -0.1]}, {'at': 0.5, 'N': [-1, -0.2]}]}, 'must increase'),
 ])
 def test_bad_config_is_one_line(tmp_path, change, message):
     with pytest.raises(CommandError, match=None) as err:
         load_config(write(tmp_path, {**GOOD, **change}))
-    assert message in str(err.value) and "\n" not in str(err.value)
+    assert message in str(err.value) and '\n' not in str(err.value)
 
 
 def test_missing_gains(tmp_path):
-    with pytest.raises(CommandError, match="give the gains"):
-        load_config(write(tmp_path, {"duration": 1.0, "N": [-0.26, -0.06]}))
+    with pytest.raises(CommandError, match='give the gains'):
+        load_config(write(tmp_path, {'duration': 1.0, 'N': [-0.26, -0.06]}))
 
 
-@pytest.mark.parametrize("change", [{"gain": 1}, {"controller_poles": [0.5, 1.0]},
-                                    {"duration": -2.0}])
+@pytest.mark.parametrize('change', [{'gain': 1}, {'controller_poles': [0.5, 1.0]},
+                                    {'duration': -2.0}])
 def test_experiment_bad_config_exit_2_no_bag(tmp_path, change):
-    bag = tmp_path / "bag"
-    result = cli("experiment", str(write(tmp_path, {**GOOD, **change})), "--bag", str(bag))
+    bag = tmp_path / 'bag'
+    result = cli('experiment', str(write(tmp_path, {**GOOD, **change})), '--bag', str(bag))
     assert result.returncode == 2
-    assert result.stderr.startswith("friction-arm experiment: error:")
+    assert result.stderr.startswith('friction-arm experiment: error:')
     assert len(result.stderr.strip().splitlines()) == 1
     assert not bag.exists()
 
 
 def test_experiment_refuses_existing_bag(tmp_path):
-    (tmp_path / "bag").mkdir()
-    result = cli("experiment", str(write(tmp_path, GOOD)), "--bag", str(tmp_path / "bag"))
-    assert result.returncode == 2 and "exists already" in result.stderr
+    (tmp_path / 'bag').mkdir()
+    result = cli('experiment', str(write(tmp_path, GOOD)), '--bag', str(tmp_path / 'bag'))
+    assert result.returncode == 2 and 'exists already' in result.stderr
 
 
 def test_analyze_bag_errors(tmp_path):
-    result = cli("analyze-bag", str(tmp_path / "none"))
-    assert result.returncode == 2 and "no such file" in result.stderr
-    (tmp_path / "empty").mkdir()
-    result = cli("analyze-bag", str(tmp_path / "empty"))
-    assert result.returncode == 2 and "is not a bag" in result.stderr
+    result = cli('analyze-bag', str(tmp_path / 'none'))
+    assert result.returncode == 2 and 'no such file' in result.stderr
+    (tmp_path / 'empty').mkdir()
+    result = cli('analyze-bag', str(tmp_path / 'empty'))
+    assert result.returncode == 2 and 'is not a bag' in result.stderr
 
 
 def test_analyze_bag_on_a_written_bag(tmp_path):
     """analyze-bag needs no ROS: a bag written from a sampled simulation."""
-    import numpy as np
-
     from friction_arm.bags import write_experiment
     from friction_arm.model.controller import ControllerSettings, DiscreteController
     from friction_arm.model.spec import ModelSpec
     from friction_arm.sim.sampled import PlantStepper
+    import numpy as np
 
     settings = ControllerSettings()                   # row 1
     ctrl = DiscreteController(settings, (-0.0830576, 0.1778842))
@@ -116,50 +114,50 @@ def test_analyze_bag_on_a_written_bag(tmp_path):
         u[k] = ctrl.update(x1[k])[0]
         arm.step(u[k], 2e-4)
     doc = {**ctrl.settings.as_config()}
-    bag = write_experiment(tmp_path / "bag", t, x1, torque=u, configs=[(0.0, doc)])
-    out = tmp_path / "a.json"
-    result = cli("analyze-bag", str(bag), "--json", str(out), "--plot", str(tmp_path / "a.png"))
+    bag = write_experiment(tmp_path / 'bag', t, x1, torque=u, configs=[(0.0, doc)])
+    out = tmp_path / 'a.json'
+    result = cli('analyze-bag', str(bag), '--json', str(out), '--plot', str(tmp_path / 'a.png'))
     assert result.returncode == 0, result.stderr
-    seg, = json.loads(out.read_text())["segments"]
-    assert seg["predicted"]["cycle"] is True
-    assert seg["relative_error"]["amplitude"] < 0.02 and seg["relative_error"]["period"] < 0.02
-    assert (tmp_path / "a.png").stat().st_size > 10_000
-    assert "0.208" in result.stdout
+    seg, = json.loads(out.read_text())['segments']
+    assert seg['predicted']['cycle'] is True
+    assert seg['relative_error']['amplitude'] < 0.02 and seg['relative_error']['period'] < 0.02
+    assert (tmp_path / 'a.png').stat().st_size > 10_000
+    assert '0.208' in result.stdout
 
 
 def test_analyze_bag_times_from_the_first_sample(tmp_path, monkeypatch, capsys):
     """A realtime bag is stamped in seconds since 1970: table, JSON and plot count from its
     first sample, and the JSON's t0 is that sample's absolute time."""
-    import numpy as np
-
-    from friction_arm import cli as cli_main, plots
+    from friction_arm import cli as cli_main
+    from friction_arm import plots
     from friction_arm.bags import write_experiment
     from friction_arm.model.controller import ControllerSettings
     from friction_arm.model.params import LARGE_GAINS
+    import numpy as np
 
     epoch = 1.7e9 + 0.25                       # the first sample's stamp [s]
     t = epoch + np.arange(1000) / 1000.0
     x1 = 0.1 * np.sin(2 * np.pi * (t - epoch))
     small = ControllerSettings(sample_rate=1000.0)
     large = ControllerSettings(gains=LARGE_GAINS, sample_rate=1000.0)
-    bag = write_experiment(tmp_path / "bag", t, x1, torque=-x1, estimate=np.c_[x1, 0 * x1],
+    bag = write_experiment(tmp_path / 'bag', t, x1, torque=-x1, estimate=np.c_[x1, 0 * x1],
                            configs=[(epoch, small.as_config()),
                                     (epoch + 0.5, large.as_config())])
     figures, save = [], plots.save_figure
-    monkeypatch.setattr(plots, "save_figure",
+    monkeypatch.setattr(plots, 'save_figure',
                         lambda fig, path: figures.append(fig) or save(fig, path))
-    out = tmp_path / "report.json"
-    code = cli_main.main(["analyze-bag", str(bag), "--no-shooting", "--json", str(out),
-                          "--plot", str(tmp_path / "bag.png")])
+    out = tmp_path / 'report.json'
+    code = cli_main.main(['analyze-bag', str(bag), '--no-shooting', '--json', str(out),
+                          '--plot', str(tmp_path / 'bag.png')])
     printed = capsys.readouterr().out
     assert code == 0
     report = json.loads(out.read_text())
-    assert report["t0"] == pytest.approx(epoch, abs=1e-6)
-    assert [(seg["t_start"], seg["t_end"]) for seg in report["segments"]] == [(0.0, 0.5),
+    assert report['t0'] == pytest.approx(epoch, abs=1e-6)
+    assert [(seg['t_start'], seg['t_end']) for seg in report['segments']] == [(0.0, 0.5),
                                                                               (0.5, 0.999)]
-    rows = [line.split() for line in printed.splitlines() if line.lstrip()[:2] in ("0 ", "1 ")]
-    assert [row[1] for row in rows] == ["0.000-0.500", "0.500-0.999"]
-    assert f"t0 = {epoch:.3f} s" in printed and "1700000000.250-" not in printed
+    rows = [line.split() for line in printed.splitlines() if line.lstrip()[:2] in ('0 ', '1 ')]
+    assert [row[1] for row in rows] == ['0.000-0.500', '0.500-0.999']
+    assert f't0 = {epoch:.3f} s' in printed and '1700000000.250-' not in printed
     fig, = figures
     angle, torque = fig.axes
     x1_line, estimate_line, *marks = angle.get_lines()
@@ -168,47 +166,47 @@ def test_analyze_bag_times_from_the_first_sample(tmp_path, monkeypatch, capsys):
         assert line.get_xdata()[-1] == pytest.approx(0.999, abs=1e-6)
     starts = sorted({mark.get_xdata()[0] for mark in marks})
     assert starts == pytest.approx([0.0, 0.5], abs=1e-6)
-    assert torque.get_xlabel() == "time from the first sample [s]"
+    assert torque.get_xlabel() == 'time from the first sample [s]'
 
 
-@pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_analyze_bag_on_the_experiment(switch_bag, tmp_path):
     bag, _, _ = switch_bag
-    out = tmp_path / "report.json"
-    result = cli("analyze-bag", str(bag), "--json", str(out), "--plot", str(tmp_path / "r.png"))
+    out = tmp_path / 'report.json'
+    result = cli('analyze-bag', str(bag), '--json', str(out), '--plot', str(tmp_path / 'r.png'))
     assert result.returncode == 0, result.stderr
     report = json.loads(out.read_text())
-    small, large = report["segments"]
-    assert small["relative_error"]["amplitude"] < 0.02
-    assert small["relative_error"]["period"] < 0.02
-    assert large["measured"] is None and large["predicted"]["cycle"] is False
-    assert large["steady_state_error"] is not None and large["steady_state_error"] < 1e-3
+    small, large = report['segments']
+    assert small['relative_error']['amplitude'] < 0.02
+    assert small['relative_error']['period'] < 0.02
+    assert large['measured'] is None and large['predicted']['cycle'] is False
+    assert large['steady_state_error'] is not None and large['steady_state_error'] < 1e-3
 
 
-@pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_param_command(tmp_path, ros_domain):
-    log = open(tmp_path / "controller.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "friction_arm.nodes.controller"], stdout=log,
+    log = open(tmp_path / 'controller.log', 'w')
+    proc = subprocess.Popen([sys.executable, '-m', 'friction_arm.nodes.controller'], stdout=log,
                             stderr=subprocess.STDOUT)
     try:
-        listed = cli("param", "list", "controller", "--timeout", "60")
+        listed = cli('param', 'list', 'controller', '--timeout', '60')
         assert listed.returncode == 0, listed.stderr
-        assert "controller_poles: [" in listed.stdout and "model.J: 0.026" in listed.stdout
-        result = cli("param", "set", "controller", "controller_poles", "[-7, 3]")
+        assert 'controller_poles: [' in listed.stdout and 'model.J: 0.026' in listed.stdout
+        result = cli('param', 'set', 'controller', 'controller_poles', '[-7, 3]')
         assert result.returncode == 0, result.stderr
-        got = cli("param", "get", "controller", "N")
+        got = cli('param', 'get', 'controller', 'N')
         assert got.returncode == 0
         n = yaml.safe_load(got.stdout)
         assert n == pytest.approx([-1.508, -0.293])
-        bad = cli("param", "set", "controller", "controller_poles", "[0.5, 1]")
+        bad = cli('param', 'set', 'controller', 'controller_poles', '[0.5, 1]')
         assert bad.returncode == 2
-        assert "rejected controller_poles" in bad.stderr and "unstable pole pair" in bad.stderr
-        assert yaml.safe_load(cli("param", "get", "controller", "N").stdout) == \
+        assert 'rejected controller_poles' in bad.stderr and 'unstable pole pair' in bad.stderr
+        assert yaml.safe_load(cli('param', 'get', 'controller', 'N').stdout) == \
             pytest.approx([-1.508, -0.293])
-        missing = cli("param", "get", "controller", "nothing")
-        assert missing.returncode == 2 and "has no parameter nothing" in missing.stderr
-        absent = cli("param", "get", "nobody", "x", "--timeout", "1")
-        assert absent.returncode == 2 and "not found" in absent.stderr
+        missing = cli('param', 'get', 'controller', 'nothing')
+        assert missing.returncode == 2 and 'has no parameter nothing' in missing.stderr
+        absent = cli('param', 'get', 'nobody', 'x', '--timeout', '1')
+        assert absent.returncode == 2 and 'not found' in absent.stderr
     finally:
         proc.terminate()
         proc.wait(30)

@@ -10,9 +10,6 @@ that are zero up to rounding); counts exactly.
 import json
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from friction_arm.analysis.equilibria import equilibrium_set
 from friction_arm.analysis.reference import reproduce_table3
 from friction_arm.analysis.response import limit_cycle, steady_state_error
@@ -24,8 +21,10 @@ from friction_arm.model.params import LARGE_GAINS, ROW1_GAINS
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import flow, simulate
 from friction_arm.sim.sampled import PlantStepper
+import numpy as np
+import pytest
 
-GOLDEN = json.loads((Path(__file__).parent / "data" / "golden.json").read_text())
+GOLDEN = json.loads((Path(__file__).parent / 'data' / 'golden.json').read_text())
 RTOL, ATOL = 1e-10, 1e-13
 
 
@@ -47,40 +46,40 @@ def same(value, reference):
 
 
 def test_table3_unchanged():
-    rows = [{k: r[k] for k in ("amplitude", "period", "newton_iterations")}
-            | {"abs_mu": sorted(abs(complex(*m)) for m in r["floquet_multipliers"])}
+    rows = [{k: r[k] for k in ('amplitude', 'period', 'newton_iterations')}
+            | {'abs_mu': sorted(abs(complex(*m)) for m in r['floquet_multipliers'])}
             for r in reproduce_table3()]
-    same(rows, GOLDEN["table3"])
+    same(rows, GOLDEN['table3'])
 
 
-@pytest.mark.parametrize("name, gains, xi0", [
-    ("row1", ROW1_GAINS, (3.1, 0, 3, 0)), ("large", LARGE_GAINS, (3.1, 0, 3, 0)),
-    ("large_small_start", LARGE_GAINS, (0.05, 0, 0, 0))])
+@pytest.mark.parametrize('name, gains, xi0', [
+    ('row1', ROW1_GAINS, (3.1, 0, 3, 0)), ('large', LARGE_GAINS, (3.1, 0, 3, 0)),
+    ('large_small_start', LARGE_GAINS, (0.05, 0, 0, 0))])
 def test_simulations_unchanged(name, gains, xi0):
     tr = simulate(ModelSpec(gains=gains), xi0, 40.0)
-    same({"final_state": tr.final_state.tolist(), "events": len(tr.events),
-          "n_steps": tr.n_steps, "limit_cycle": limit_cycle(tr),
-          "steady_state_error": steady_state_error(tr)}, GOLDEN["simulate_" + name])
+    same({'final_state': tr.final_state.tolist(), 'events': len(tr.events),
+          'n_steps': tr.n_steps, 'limit_cycle': limit_cycle(tr),
+          'steady_state_error': steady_state_error(tr)}, GOLDEN['simulate_' + name])
 
 
 def test_cycles_monodromy_and_equilibria_unchanged():
     c = find_cycle(ModelSpec(gains=LARGE_GAINS))
-    same({"amplitude": c.amplitude, "period": c.period, "state": c.state.tolist()},
-         GOLDEN["cycle_large"])
+    same({'amplitude': c.amplitude, 'period': c.period, 'state': c.state.tolist()},
+         GOLDEN['cycle_large'])
     F = find_cycle(ModelSpec(gains=radius_gains(17.0)),
                    ((0.00109, -0.12242, 0.00241, -0.07204), 0.4176))
-    same({"amplitude": F.amplitude, "period": F.period,
-          "abs_mu": sorted(abs(m) for m in F.floquet_multipliers)}, GOLDEN["cycle_F17"])
+    same({'amplitude': F.amplitude, 'period': F.period,
+          'abs_mu': sorted(abs(m) for m in F.floquet_multipliers)}, GOLDEN['cycle_F17'])
     row1 = ModelSpec(gains=ROW1_GAINS)
     c1 = find_cycle(row1)
-    same(flow(row1, c1.state, c1.period).jacobian.ravel().tolist(), GOLDEN["monodromy_row1"])
-    same(equilibrium_set(ModelSpec(gains=LARGE_GAINS)).as_dict(), GOLDEN["equilibria_large"])
+    same(flow(row1, c1.state, c1.period).jacobian.ravel().tolist(), GOLDEN['monodromy_row1'])
+    same(equilibrium_set(ModelSpec(gains=LARGE_GAINS)).as_dict(), GOLDEN['equilibria_large'])
 
 
-@pytest.mark.parametrize("name, effects", [
-    ("none", Effects()), ("gravity", Effects(gravity=0.05)),
-    ("cogging", Effects(cogging_amplitude=0.03, cogging_period=0.1)),
-    ("asym", Effects(coulomb_negative=0.05)), ("offset", Effects(torque_offset=0.02))])
+@pytest.mark.parametrize('name, effects', [
+    ('none', Effects()), ('gravity', Effects(gravity=0.05)),
+    ('cogging', Effects(cogging_amplitude=0.03, cogging_period=0.1)),
+    ('asym', Effects(coulomb_negative=0.05)), ('offset', Effects(torque_offset=0.02))])
 def test_sampled_plant_unchanged(name, effects):
     stepper = PlantStepper(ModelSpec(effects=effects), (0.3, 0.0))
     controller = DiscreteController(ControllerSettings(), (0.3, 0.0))
@@ -88,4 +87,4 @@ def test_sampled_plant_unchanged(name, effects):
     for _ in range(5000):
         u, _, _ = controller.update(y)
         y = float(stepper.step(u, 2e-4)[0])
-    same({"x": stepper.x.tolist(), "events": stepper.n_events}, GOLDEN["plant_" + name])
+    same({'x': stepper.x.tolist(), 'events': stepper.n_events}, GOLDEN['plant_' + name])

@@ -10,23 +10,22 @@ integrator computes, and without a change a run reuses the cache untouched.
 
 import json
 import os
+from pathlib import Path
 import re
 import shutil
 import subprocess
 import sys
-from pathlib import Path
-
-import numpy as np
 
 import friction_arm
+import numpy as np
 
 PACKAGE = Path(os.path.abspath(friction_arm.__file__)).parent
-OURS = "FRICTION_ARM_NUMBA_CACHE_DIR"
+OURS = 'FRICTION_ARM_NUMBA_CACHE_DIR'
 # the arm's viscous term, doubled: a change in model/plant.py only (the controller's model,
 # its compensation and observer, stays as it was; a change in the friction law would change
 # the compensation too, which cancels most of it)
-VISCOUS = "a = (w - p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]"
-CHANGED = "a = (w - 2.0 * p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]"
+VISCOUS = 'a = (w - p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]'
+CHANGED = 'a = (w - 2.0 * p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]'
 X0, T_END = [3.1, 0.0, 3.0, 0.0], 0.5
 SIMULATE = f"""
 import json, os, friction_arm
@@ -39,16 +38,16 @@ print(json.dumps({{"x": [float(v) for v in x], "cache": os.environ["NUMBA_CACHE_
 
 def copy_package(root: Path) -> Path:
     """The package's sources (no caches) copied to root/friction_arm."""
-    shutil.copytree(PACKAGE, root / "friction_arm", ignore=shutil.ignore_patterns("__pycache__"))
-    return root / "friction_arm"
+    shutil.copytree(PACKAGE, root / 'friction_arm', ignore=shutil.ignore_patterns('__pycache__'))
+    return root / 'friction_arm'
 
 
 def run_in(root: Path, code: str, **env) -> str:
     """stdout of ``code`` run by a new interpreter that imports the package from ``root``;
     NUMBA_CACHE_DIR and its marker as in ``env`` (not inherited)."""
-    environ = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", OURS)}
+    environ = {k: v for k, v in os.environ.items() if k not in ('NUMBA_CACHE_DIR', OURS)}
     environ.update(env, PYTHONPATH=str(root))
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             env=environ, cwd=root, timeout=900)
     assert result.returncode == 0, result.stderr
     return result.stdout
@@ -56,14 +55,14 @@ def run_in(root: Path, code: str, **env) -> str:
 
 def simulate_in(root: Path) -> dict:
     out = json.loads(run_in(root, SIMULATE))
-    assert Path(out["package"]).parent == root / "friction_arm"        # the copy ran
+    assert Path(out['package']).parent == root / 'friction_arm'        # the copy ran
     return out
 
 
 def listing(folder: Path) -> dict:
     """{path: (size, mtime_ns)} of every file under ``folder``."""
     return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+            for p in sorted(folder.rglob('*')) if p.is_file()}
 
 
 def seed_cache(copy: Path, cache: Path) -> None:
@@ -82,22 +81,22 @@ def seed_cache(copy: Path, cache: Path) -> None:
     from friction_arm.sim.warmup import warm_up
 
     warm_up()                              # this process's cache holds the kernels (loads them)
-    ours = Path(os.environ["NUMBA_CACHE_DIR"])
+    ours = Path(os.environ['NUMBA_CACHE_DIR'])
     for package in friction_arm.KERNEL_PACKAGES:
-        source = ours / subpath(str(PACKAGE / package / "x.py"))
-        target = cache / subpath(str(copy / package / "x.py"))
+        source = ours / subpath(str(PACKAGE / package / 'x.py'))
+        target = cache / subpath(str(copy / package / 'x.py'))
         if source.is_dir():
             shutil.copytree(source, target, dirs_exist_ok=True)
 
 
 def test_every_compiled_module_is_hashed():
     """Every module that numba compiles lies in KERNEL_PACKAGES, so its source is in the hash."""
-    compiled = {p.relative_to(PACKAGE).parts[0] for p in PACKAGE.rglob("*.py")
-                if re.search(r"^\s*@(numba\.)?(njit|jit|vectorize|guvectorize|cfunc|stencil)\b",
+    compiled = {p.relative_to(PACKAGE).parts[0] for p in PACKAGE.rglob('*.py')
+                if re.search(r'^\s*@(numba\.)?(njit|jit|vectorize|guvectorize|cfunc|stencil)\b',
                              p.read_text(), re.M)}
     assert compiled and compiled <= set(friction_arm.KERNEL_PACKAGES), compiled
     names = {Path(p).relative_to(PACKAGE).as_posix() for p in friction_arm.kernel_sources()}
-    assert {"model/friction.py", "model/layout.py", "sim/integrator.py"} <= names
+    assert {'model/friction.py', 'model/layout.py', 'sim/integrator.py'} <= names
 
 
 def test_cache_folder_follows_the_sources_and_a_user_setting(tmp_path):
@@ -105,26 +104,26 @@ def test_cache_folder_follows_the_sources_and_a_user_setting(tmp_path):
     the user set stays; one inherited from the package is keyed again; numba imported
     first reads it too; an unwritable package folder falls back to XDG_CACHE_HOME."""
     copy = copy_package(tmp_path)
-    show = ("import numba, friction_arm, os; from numba.core import config; "
+    show = ('import numba, friction_arm, os; from numba.core import config; '
             "print(os.environ['NUMBA_CACHE_DIR'], config.CACHE_DIR)")
     first, seen_by_numba = run_in(tmp_path, show).split()
     assert seen_by_numba == first                          # numba was imported before
-    assert Path(first).parent == copy / "__pycache__" and Path(first).name.startswith("numba-")
-    (copy / "plots.py").write_text((copy / "plots.py").read_text() + "\n# no kernel here\n")
+    assert Path(first).parent == copy / '__pycache__' and Path(first).name.startswith('numba-')
+    (copy / 'plots.py').write_text((copy / 'plots.py').read_text() + '\n# no kernel here\n')
     assert run_in(tmp_path, show).split()[0] == first
-    layout = copy / "model" / "layout.py"
-    layout.write_text(layout.read_text() + "\n# a comment is a change too\n")
+    layout = copy / 'model' / 'layout.py'
+    layout.write_text(layout.read_text() + '\n# a comment is a change too\n')
     changed = run_in(tmp_path, show).split()[0]
     assert changed != first and Path(changed).parent == Path(first).parent
 
-    assert run_in(tmp_path, show, NUMBA_CACHE_DIR="/mine").split() == ["/mine", "/mine"]
+    assert run_in(tmp_path, show, NUMBA_CACHE_DIR='/mine').split() == ['/mine', '/mine']
     inherited = run_in(tmp_path, show, NUMBA_CACHE_DIR=first, **{OURS: first}).split()[0]
     assert inherited == changed                            # the parent's, keyed again here
 
-    shutil.rmtree(copy / "__pycache__")
-    (copy / "__pycache__").write_text("not a folder")      # unwritable, even for root
-    fallback = run_in(tmp_path, show, XDG_CACHE_HOME=str(tmp_path / "xdg")).split()[0]
-    assert fallback == str(tmp_path / "xdg" / "friction_arm" / Path(changed).name)
+    shutil.rmtree(copy / '__pycache__')
+    (copy / '__pycache__').write_text('not a folder')      # unwritable, even for root
+    fallback = run_in(tmp_path, show, XDG_CACHE_HOME=str(tmp_path / 'xdg')).split()[0]
+    assert fallback == str(tmp_path / 'xdg' / 'friction_arm' / Path(changed).name)
 
 
 def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
@@ -144,18 +143,18 @@ def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
                  .strip())
     seed_cache(copy, cache)
     before = simulate_in(tmp_path)
-    assert before["cache"] == str(cache)
-    assert before["x"] == simulate(ModelSpec(), X0, T_END).final_state.tolist()
+    assert before['cache'] == str(cache)
+    assert before['x'] == simulate(ModelSpec(), X0, T_END).final_state.tolist()
 
-    plant = copy / "model" / "plant.py"
+    plant = copy / 'model' / 'plant.py'
     source = plant.read_text()
     assert source.count(VISCOUS) == 1
     plant.write_text(source.replace(VISCOUS, CHANGED))
     after = simulate_in(tmp_path)                          # the one compile
-    assert after["cache"] != before["cache"]
-    assert np.max(np.abs(np.subtract(after["x"], before["x"]))) > 1e-3
+    assert after['cache'] != before['cache']
+    assert np.max(np.abs(np.subtract(after['x'], before['x']))) > 1e-3
 
-    kept = listing(Path(after["cache"]))
-    assert any("integrator._integrate" in name for name in kept)
+    kept = listing(Path(after['cache']))
+    assert any('integrator._integrate' in name for name in kept)
     again = simulate_in(tmp_path)
-    assert again == after and listing(Path(after["cache"])) == kept
+    assert again == after and listing(Path(after['cache'])) == kept

@@ -2,19 +2,19 @@
 
 import math
 
+from friction_arm.model import (
+    ArmParams, check_stable, controller_poles, friction, Gains, gains_from_poles, ModelError,
+    observer_poles, radius_gains
+)
 import numpy as np
 import pytest
-
-from friction_arm.model import (ArmParams, Gains, ModelError, check_stable, controller_poles,
-                                gains_from_poles, observer_poles, radius_gains)
-from friction_arm.model import friction
 
 P = ArmParams()
 PAIRS = [(-2.519, 1.911), (-2.519, 1.198), (-7.0, 3.0), (-6.519, 1.26), (-12.0, 4.0),
          (-0.3, 25.0), (-40.0, 0.5)]
 
 
-@pytest.mark.parametrize("pair", PAIRS)
+@pytest.mark.parametrize('pair', PAIRS)
 def test_gains_poles_round_trip(pair):
     other = (1.5 * pair[0], pair[1])
     gains = gains_from_poles(pair, other, P)
@@ -35,14 +35,14 @@ def test_poles_are_the_eigenvalues_of_the_closed_loop_matrices():
     assert sorted(obs, key=lambda z: z.imag) == pytest.approx([-12 - 4j, -12 + 4j], abs=1e-9)
 
 
-@pytest.mark.parametrize("gain, kind, expected", [
-    ((-0.26, -0.06), "controller", (-2.519, 1.911)),
-    ((2.3077, 1.4793), "observer", (-2.519, 1.198)),
-    ((-3.016, -0.449), "controller", (-10.0, 4.0)),
-    ((21.2677, 101.8901), "observer", (-12.0, 4.0)),
+@pytest.mark.parametrize('gain, kind, expected', [
+    ((-0.26, -0.06), 'controller', (-2.519, 1.911)),
+    ((2.3077, 1.4793), 'observer', (-2.519, 1.198)),
+    ((-3.016, -0.449), 'controller', (-10.0, 4.0)),
+    ((21.2677, 101.8901), 'observer', (-12.0, 4.0)),
 ])
 def test_reference_check_values_to_the_printed_digits(gain, kind, expected):
-    poles = (controller_poles if kind == "controller" else observer_poles)(gain, P)
+    poles = (controller_poles if kind == 'controller' else observer_poles)(gain, P)
     digits = 3 if expected[0] != round(expected[0]) else 2
     assert round(poles[0], digits) == pytest.approx(expected[0])
     assert round(poles[1], digits) == pytest.approx(expected[1])
@@ -58,24 +58,24 @@ def test_radius_family_places_poles_on_the_rays():
 
 
 def test_unstable_poles_are_rejected():
-    with pytest.raises(ModelError, match="unstable"):
+    with pytest.raises(ModelError, match='unstable'):
         gains_from_poles((1.0, 2.0), (-1.0, 1.0), P)
-    with pytest.raises(ModelError, match="unstable controller"):
+    with pytest.raises(ModelError, match='unstable controller'):
         check_stable(Gains((0.1, -0.06), (2.3077, 1.4793)), P)      # n1 > 0: a pole in the RHP
-    with pytest.raises(ModelError, match="unstable observer"):
+    with pytest.raises(ModelError, match='unstable observer'):
         check_stable(Gains((-0.26, -0.06), (-5.0, 1.0)), P)
     check_stable(Gains((-0.26, -0.06), (2.3077, 1.4793)), P)        # the study's gains pass
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"J": 0.0}, "J must be positive"),
-    ({"D": -0.1}, "D must be non-negative"),
-    ({"Fs": 0.3}, "Fs >= Fc"),
-    ({"Fc": 0.0}, "Fs >= Fc > 0"),
-    ({"vs": -1.0}, "vs must be positive"),
-    ({"eta": 0.0}, "eta must be positive"),
-    ({"J": float("nan")}, "finite"),
-    ({"D": "abc"}, "must be a number"),
+@pytest.mark.parametrize('changes, message', [
+    ({'J': 0.0}, 'J must be positive'),
+    ({'D': -0.1}, 'D must be non-negative'),
+    ({'Fs': 0.3}, 'Fs >= Fc'),
+    ({'Fc': 0.0}, 'Fs >= Fc > 0'),
+    ({'vs': -1.0}, 'vs must be positive'),
+    ({'eta': 0.0}, 'eta must be positive'),
+    ({'J': float('nan')}, 'finite'),
+    ({'D': 'abc'}, 'must be a number'),
 ])
 def test_arm_params_validation(changes, message):
     with pytest.raises(ModelError, match=message):
@@ -84,21 +84,21 @@ def test_arm_params_validation(changes, message):
 
 def test_arm_params_defaults_and_mapping():
     assert P.as_array().tolist() == [0.026, 0.071, 0.4195, 0.5005, 0.15, 1e-5]
-    assert ArmParams.from_mapping({"J": 0.03}).J == 0.03
+    assert ArmParams.from_mapping({'J': 0.03}).J == 0.03
     assert ArmParams.from_mapping(None) == P
-    with pytest.raises(ModelError, match="unknown model parameter"):
-        ArmParams.from_mapping({"mass": 1.0})
-    with pytest.raises(ModelError, match="mapping"):
+    with pytest.raises(ModelError, match='unknown model parameter'):
+        ArmParams.from_mapping({'mass': 1.0})
+    with pytest.raises(ModelError, match='mapping'):
         ArmParams.from_mapping([1, 2])
 
 
 def test_gains_validation():
-    with pytest.raises(ModelError, match="2 entries"):
+    with pytest.raises(ModelError, match='2 entries'):
         Gains((1.0, 2.0, 3.0), (1.0, 2.0))
-    with pytest.raises(ModelError, match="4 numbers"):
+    with pytest.raises(ModelError, match='4 numbers'):
         Gains.from_array([1.0, 2.0, 3.0])
-    with pytest.raises(ModelError, match="finite"):
-        Gains((float("inf"), 0.0), (1.0, 2.0))
+    with pytest.raises(ModelError, match='finite'):
+        Gains((float('inf'), 0.0), (1.0, 2.0))
     assert Gains.from_array([1, 2, 3, 4]).as_array().tolist() == [1.0, 2.0, 3.0, 4.0]
 
 

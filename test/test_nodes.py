@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
+import time
 
+from conftest import rclpy_available
 import numpy as np
 import pytest
 
-from conftest import rclpy_available
-
-pytestmark = pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+pytestmark = pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 
 SAMPLE_RATE = 5000.0
 RESOLUTION = 3.84e-5
@@ -34,7 +33,7 @@ def ros(ros_domain):
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=ros_domain)
-    node = rclpy.create_node("test_client", context=context)
+    node = rclpy.create_node('test_client', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
 
@@ -45,7 +44,7 @@ def ros(ros_domain):
         def wait(self, future, timeout=30.0):
             end = time.monotonic() + timeout
             while not future.done():
-                assert time.monotonic() < end, "no answer in time"
+                assert time.monotonic() < end, 'no answer in time'
                 executor.spin_once(timeout_sec=0.05)
             return future.result()
 
@@ -54,10 +53,10 @@ def ros(ros_domain):
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.02)
 
-        def until(self, condition, timeout=60.0, what="condition"):
+        def until(self, condition, timeout=60.0, what='condition'):
             end = time.monotonic() + timeout
             while not condition():
-                assert time.monotonic() < end, f"timed out waiting for {what}"
+                assert time.monotonic() < end, f'timed out waiting for {what}'
                 executor.spin_once(timeout_sec=0.05)
 
     yield Ros()
@@ -70,7 +69,7 @@ def parameter_client(ros, name):
     from rclpy.parameter_client import AsyncParameterClient
 
     client = AsyncParameterClient(ros.node, name)
-    ros.until(client.services_are_ready, 60.0, f"parameter services of {name}")
+    ros.until(client.services_are_ready, 60.0, f'parameter services of {name}')
     return client
 
 
@@ -92,9 +91,9 @@ def test_limit_cycle_matches_shooting(switch_bag):
     settings = first.settings
     predicted = find_cycle(settings.spec)
     measured = limit_cycle((first.t, first.x1), tail=0.8)
-    assert measured is not None, "no settled cycle in the recorded segment"
-    assert measured["amplitude"] == pytest.approx(predicted.amplitude, rel=0.02)
-    assert measured["period"] == pytest.approx(predicted.period, rel=0.02)
+    assert measured is not None, 'no settled cycle in the recorded segment'
+    assert measured['amplitude'] == pytest.approx(predicted.amplitude, rel=0.02)
+    assert measured['period'] == pytest.approx(predicted.period, rel=0.02)
     assert predicted.amplitude == pytest.approx(0.2082, rel=0.01)
 
 
@@ -106,10 +105,10 @@ def test_gain_change_ends_limit_cycling(switch_bag):
     bag, summary, _ = switch_bag
     segments = read_bag(bag).segments()
     assert len(segments) == 2
-    assert [c["at"] for c in summary["changes"]] == [7.0]
+    assert [c['at'] for c in summary['changes']] == [7.0]
     large = segments[1]
     assert large.t[0] == pytest.approx(7.0, abs=1e-9)       # exactly the sample at 7 s
-    assert large.config["gains"]["N"] == pytest.approx([-9.386, -0.423])
+    assert large.config['gains']['N'] == pytest.approx([-9.386, -0.423])
     assert limit_cycle((large.t, large.x1)) is None
     assert steady_state_error((large.t, large.x1), tail=0.5) is not None
     tail = large.x1[large.t > large.t_end - 1.0]
@@ -120,18 +119,17 @@ def test_gain_change_ends_limit_cycling(switch_bag):
 
 def test_bag_reads_back_every_message(switch_bag):
     """Every sample, torque and estimate of the run is in the bag, once, in order."""
-    import yaml
-
     from friction_arm.bags import read_bag
+    import yaml
 
     bag, _, _ = switch_bag
     data = read_bag(bag)
     n = round(10.0 * SAMPLE_RATE) + 1
-    assert data.complete and data.storage == "mcap"
-    assert data.counts["/arm/joint_states"] == n
-    assert data.counts["/arm/torque_command"] == n
-    assert data.counts["/arm/state_estimate"] == n
-    assert data.counts["/arm/controller/config"] == 2
+    assert data.complete and data.storage == 'mcap'
+    assert data.counts['/arm/joint_states'] == n
+    assert data.counts['/arm/torque_command'] == n
+    assert data.counts['/arm/state_estimate'] == n
+    assert data.counts['/arm/controller/config'] == 2
     assert data.parameter_events > 0
     assert data.duplicates == 0
     np.testing.assert_allclose(data.t, np.arange(n) / SAMPLE_RATE, atol=1e-9)
@@ -139,20 +137,20 @@ def test_bag_reads_back_every_message(switch_bag):
     # quantised to the encoder's resolution, the torque of each sample recorded as effort next
     np.testing.assert_allclose(data.x1 / RESOLUTION, np.round(data.x1 / RESOLUTION), atol=1e-6)
     np.testing.assert_allclose(data.effort[1:], data.torque[:-1], rtol=0, atol=1e-12)
-    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    stored = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in meta["topics_with_message_count"]}
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    stored = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
     assert stored == {topic: data.counts.get(topic, 0) for topic in stored}
 
 
 def test_lockstep_rate_is_reported(switch_bag):
     bag, summary, wall = switch_bag
-    print(f"\nshared experiment: 10 s simulated in {wall:.1f} s wall")
+    print(f'\nshared experiment: 10 s simulated in {wall:.1f} s wall')
     assert wall < 240
     # samples at the controller's sample_rate: judged so, no error, no zero-torque hold
-    log = (bag.parent / "logs" / "controller.log").read_text()
-    assert "samples arrive at 5000 Hz, as sample_rate 5000 Hz says" in log
-    assert "[ERROR]" not in log and "until they agree" not in log
+    log = (bag.parent / 'logs' / 'controller.log').read_text()
+    assert 'samples arrive at 5000 Hz, as sample_rate 5000 Hz says' in log
+    assert '[ERROR]' not in log and 'until they agree' not in log
 
 
 # --------------------------------------------------------------------------- parameters
@@ -165,47 +163,47 @@ def test_rejected_update_keeps_gains(nodes, ros):
     configs = []
     from friction_arm.nodes.common import CONFIG_QOS
 
-    ros.node.create_subscription(String, "/arm/controller/config",
+    ros.node.create_subscription(String, '/arm/controller/config',
                                  lambda m: configs.append(m.data), CONFIG_QOS)
-    nodes.start("controller")
-    client = parameter_client(ros, "controller")
-    ros.until(lambda: configs, 30.0, "the start config")
-    before = get_doubles(ros, client, ["N", "L", "controller_poles", "observer_poles"])
+    nodes.start('controller')
+    client = parameter_client(ros, 'controller')
+    ros.until(lambda: configs, 30.0, 'the start config')
+    before = get_doubles(ros, client, ['N', 'L', 'controller_poles', 'observer_poles'])
     assert before[0] == pytest.approx([-0.26, -0.06])
 
     for params, expected in (
-            ([Parameter("controller_poles", value=[0.5, 1.0])], "unstable pole pair"),
-            ([Parameter("observer_poles", value=[float("nan"), 1.0])], "finite"),
-            ([Parameter("N", value=[-1.0, -0.1, 3.0])], "2 entries"),
-            ([Parameter("L", value=[-50.0, 1.0])], "unstable observer poles"),
-            ([Parameter("controller_poles", value=[-3.0, 1.0]),
-              Parameter("N", value=[-0.1, -0.2])], "disagrees")):
+            ([Parameter('controller_poles', value=[0.5, 1.0])], 'unstable pole pair'),
+            ([Parameter('observer_poles', value=[float('nan'), 1.0])], 'finite'),
+            ([Parameter('N', value=[-1.0, -0.1, 3.0])], '2 entries'),
+            ([Parameter('L', value=[-50.0, 1.0])], 'unstable observer poles'),
+            ([Parameter('controller_poles', value=[-3.0, 1.0]),
+              Parameter('N', value=[-0.1, -0.2])], 'disagrees')):
         result = ros.wait(client.set_parameters_atomically(params)).result
         assert not result.successful
         assert expected in result.reason, result.reason
-        assert get_doubles(ros, client, ["N", "L", "controller_poles",
-                                         "observer_poles"]) == before
+        assert get_doubles(ros, client, ['N', 'L', 'controller_poles',
+                                         'observer_poles']) == before
     ros.spin(0.3)
     assert len(configs) == 1                      # nothing accepted, nothing published
-    assert "rejected parameter change: unstable pole pair" in nodes.log("controller")
+    assert 'rejected parameter change: unstable pole pair' in nodes.log('controller')
 
     # a good change sets the other form too and is published
     result = ros.wait(client.set_parameters_atomically(
-        [Parameter("controller_poles", value=[-7.0, 3.0])])).result
+        [Parameter('controller_poles', value=[-7.0, 3.0])])).result
     assert result.successful, result.reason
-    n, poles = get_doubles(ros, client, ["N", "controller_poles"])
+    n, poles = get_doubles(ros, client, ['N', 'controller_poles'])
     assert n == pytest.approx([-0.026 * 58.0, 0.071 - 0.026 * 14.0])
     assert poles == pytest.approx([-7.0, 3.0])
-    result = ros.wait(client.set_parameters([Parameter("L", value=[10.30723, 15.93829])])).results[0]
+    result = ros.wait(client.set_parameters([Parameter('L', value=[10.30723, 15.93829])])).results[0]
     assert result.successful
-    assert get_doubles(ros, client, ["observer_poles"])[0] == pytest.approx([-6.519, 1.26],
+    assert get_doubles(ros, client, ['observer_poles'])[0] == pytest.approx([-6.519, 1.26],
                                                                             abs=1e-4)
-    ros.until(lambda: len(configs) == 3, 10.0, "two more configs")
+    ros.until(lambda: len(configs) == 3, 10.0, 'two more configs')
     import yaml
 
     last = yaml.safe_load(configs[-1])
-    assert last["gains"]["L"] == pytest.approx([10.30723, 15.93829])
-    assert last["gains"]["N"] == pytest.approx(n)
+    assert last['gains']['L'] == pytest.approx([10.30723, 15.93829])
+    assert last['gains']['N'] == pytest.approx(n)
 
 
 def test_analyzer_answers_for_gains_in_force(nodes, ros):
@@ -215,13 +213,13 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     from std_srvs.srv import Trigger
 
     diagnostics = []
-    ros.node.create_subscription(DiagnosticArray, "/diagnostics",
+    ros.node.create_subscription(DiagnosticArray, '/diagnostics',
                                  lambda m: diagnostics.append(m), 10)
-    nodes.start("controller")
-    nodes.start("analyzer", "controller_node:=controller")     # a declared override starts it
-    client = parameter_client(ros, "controller")
-    service = ros.node.create_client(Trigger, "/analyzer/analyze")
-    ros.until(service.service_is_ready, 60.0, "the analyzer")
+    nodes.start('controller')
+    nodes.start('analyzer', 'controller_node:=controller')     # a declared override starts it
+    client = parameter_client(ros, 'controller')
+    service = ros.node.create_client(Trigger, '/analyzer/analyze')
+    ros.until(service.service_is_ready, 60.0, 'the analyzer')
 
     def analyze():
         response = ros.wait(service.call_async(Trigger.Request()), timeout=120.0)
@@ -229,35 +227,35 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
 
     ok, first = analyze()
     assert ok, first
-    assert first["gains"]["N"] == pytest.approx([-0.26, -0.06])
-    assert first["cycle"] and first["stable"]
-    assert first["amplitude"] == pytest.approx(0.2082, rel=5e-3)
-    assert first["period"] == pytest.approx(2.2292, rel=5e-3)
-    assert len(first["floquet_multipliers"]) == 4
+    assert first['gains']['N'] == pytest.approx([-0.26, -0.06])
+    assert first['cycle'] and first['stable']
+    assert first['amplitude'] == pytest.approx(0.2082, rel=5e-3)
+    assert first['period'] == pytest.approx(2.2292, rel=5e-3)
+    assert len(first['floquet_multipliers']) == 4
 
     # row 2 of the reference table, set at runtime: the answer follows the gains in force
     assert ros.wait(client.set_parameters_atomically(
-        [Parameter("observer_poles", value=[-6.519, 1.26])])).result.successful
+        [Parameter('observer_poles', value=[-6.519, 1.26])])).result.successful
     ok, second = analyze()
     assert ok, second
-    assert second["observer_poles"] == pytest.approx([-6.519, 1.26], abs=1e-6)
-    assert second["amplitude"] == pytest.approx(0.1524, rel=5e-3)
-    assert second["period"] == pytest.approx(1.8541, rel=5e-3)
+    assert second['observer_poles'] == pytest.approx([-6.519, 1.26], abs=1e-6)
+    assert second['amplitude'] == pytest.approx(0.1524, rel=5e-3)
+    assert second['period'] == pytest.approx(1.8541, rel=5e-3)
 
     # past the fold: no cycle, still an answer
     assert ros.wait(client.set_parameters_atomically(
-        [Parameter("controller_poles", value=[-9.5, 16.454482671904337]),
-         Parameter("observer_poles", value=[-11.4, 19.745379206285204])])).result.successful
+        [Parameter('controller_poles', value=[-9.5, 16.454482671904337]),
+         Parameter('observer_poles', value=[-11.4, 19.745379206285204])])).result.successful
     # while it computes, the analyzer's other services answer
     future = service.call_async(Trigger.Request())
-    analyzer = parameter_client(ros, "analyzer")
+    analyzer = parameter_client(ros, 'analyzer')
     t0 = time.monotonic()
-    ros.wait(analyzer.get_parameters(["tol"]), timeout=5.0)
+    ros.wait(analyzer.get_parameters(['tol']), timeout=5.0)
     assert time.monotonic() - t0 < 2.0
     third = json.loads(ros.wait(future, timeout=120.0).message)
-    assert third["cycle"] is False and "reason" in third
-    ros.until(lambda: len(diagnostics) >= 3, 10.0, "diagnostics")
-    assert diagnostics[0].status[0].name == "friction_arm: limit cycle"
+    assert third['cycle'] is False and 'reason' in third
+    ros.until(lambda: len(diagnostics) >= 3, 10.0, 'diagnostics')
+    assert diagnostics[0].status[0].name == 'friction_arm: limit cycle'
 
 
 # --------------------------------------------------------------------------- recorder
@@ -265,118 +263,116 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
 def _wait_for_bag_data(folder: Path, timeout=120.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        files = list(folder.glob("*.mcap"))
+        files = list(folder.glob('*.mcap'))
         if files and files[0].stat().st_size > 200_000:
             return
         time.sleep(0.1)
-    raise AssertionError("the recorder wrote nothing")
+    raise AssertionError('the recorder wrote nothing')
 
 
 def test_recorder_killed_mid_run_leaves_readable_bag(nodes, ros, tmp_path):
     """SIGKILL: no metadata, no MCAP summary, yet the bag reads, losing at most the last second."""
-    from rosgraph_msgs.msg import Clock
-
     from friction_arm.bags import read_bag
     from friction_arm.nodes.common import CLOCK_QOS
+    from rosgraph_msgs.msg import Clock
 
     sim = []                                  # (wall, simulated time) as /clock shows it
     ros.node.create_subscription(
-        Clock, "/clock", lambda m: sim.append((time.monotonic(),
+        Clock, '/clock', lambda m: sim.append((time.monotonic(),
                                                m.clock.sec + 1e-9 * m.clock.nanosec)), CLOCK_QOS)
-    bag = tmp_path / "killed"
-    recorder = nodes.start("recorder", f"bag:={bag}")
-    nodes.start("controller", "use_sim_time:=true")
-    nodes.start("plant", "duration:=60.0", "wait_subscribers:=2")
+    bag = tmp_path / 'killed'
+    recorder = nodes.start('recorder', f'bag:={bag}')
+    nodes.start('controller', 'use_sim_time:=true')
+    nodes.start('plant', 'duration:=60.0', 'wait_subscribers:=2')
     _wait_for_bag_data(bag)
     ros.spin(2.0)
     recorder.kill()
     t_kill = time.monotonic()
     recorder.wait()
     ros.spin(0.2)
-    nodes.stop("plant")
-    assert not (bag / "metadata.yaml").exists()
+    nodes.stop('plant')
+    assert not (bag / 'metadata.yaml').exists()
 
     data = read_bag(bag)
-    assert not data.complete and "unfinished" in data.note
+    assert not data.complete and 'unfinished' in data.note
     n = data.t.size
     np.testing.assert_allclose(data.t, np.arange(n) / SAMPLE_RATE, atol=1e-9)   # no gap
     # each torque is logged at the time of the sample it answers, none missing before the cut
     m = data.torque.size
     np.testing.assert_allclose(data.torque_t, data.t[:m], atol=1e-9)
-    assert data.counts["/arm/controller/config"] == 1
+    assert data.counts['/arm/controller/config'] == 1
     # everything that was simulated a second (wall) before the kill is in the bag
     earlier = [s for w, s in sim if w <= t_kill - 1.0]
-    assert earlier, "no /clock seen a second before the kill"
+    assert earlier, 'no /clock seen a second before the kill'
     assert data.t[-1] >= earlier[-1] - 1e-3
     assert data.torque_t[-1] >= earlier[-1] - 1e-3
-    print(f"\nkilled at simulated {sim[-1][1]:.3f} s, bag holds up to {data.t[-1]:.3f} s")
+    print(f'\nkilled at simulated {sim[-1][1]:.3f} s, bag holds up to {data.t[-1]:.3f} s')
 
 
 def test_recorder_sigint_closes_bag(nodes, ros, tmp_path):
     """SIGINT while data flows: the recorder drains, closes, and the bag is complete (SQLite3)."""
     from friction_arm.bags import read_bag
 
-    bag = tmp_path / "stopped"
-    nodes.start("recorder", f"bag:={bag}", "storage:=sqlite3")
-    nodes.start("controller", "use_sim_time:=true")
-    plant = nodes.start("plant", "duration:=1.0", "wait_subscribers:=2")
+    bag = tmp_path / 'stopped'
+    nodes.start('recorder', f'bag:={bag}', 'storage:=sqlite3')
+    nodes.start('controller', 'use_sim_time:=true')
+    plant = nodes.start('plant', 'duration:=1.0', 'wait_subscribers:=2')
     plant.wait(120)
     assert plant.returncode == 0
-    assert nodes.stop("controller") == 0
-    assert nodes.stop("recorder") == 0
+    assert nodes.stop('controller') == 0
+    assert nodes.stop('recorder') == 0
     data = read_bag(bag)
-    assert data.complete and data.storage == "sqlite3"
-    assert data.counts["/arm/joint_states"] == 5001
-    assert data.counts["/arm/torque_command"] == 5001
+    assert data.complete and data.storage == 'sqlite3'
+    assert data.counts['/arm/joint_states'] == 5001
+    assert data.counts['/arm/torque_command'] == 5001
 
 
 # --------------------------------------------------------------------------- controller safety
 
 def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
     """Realtime: samples stop -> one 0 N m command and a warning."""
+    from friction_arm.bags import contract
+    from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from friction_arm.bags import contract
-    from friction_arm.nodes.common import DATA_QOS
-
     torques = []
-    ros.node.create_subscription(Float64, "/arm/torque_command",
+    ros.node.create_subscription(Float64, '/arm/torque_command',
                                  lambda m: torques.append(m.data), DATA_QOS)
-    pub = ros.node.create_publisher(JointState, "/arm/joint_states", DATA_QOS)
-    nodes.start("controller", "encoder_timeout:=0.3")
-    ros.until(lambda: pub.get_subscription_count() > 0, 60.0, "the controller")
+    pub = ros.node.create_publisher(JointState, '/arm/joint_states', DATA_QOS)
+    nodes.start('controller', 'encoder_timeout:=0.3')
+    ros.until(lambda: pub.get_subscription_count() > 0, 60.0, 'the controller')
     ros.spin(0.5)
     for k in range(20):
         pub.publish(contract.encode_joint_state(k * 200_000, 0.2))     # at its 5 kHz
         ros.spin(0.001)
-    ros.until(lambda: len(torques) >= 20, 10.0, "20 torques")
+    ros.until(lambda: len(torques) >= 20, 10.0, '20 torques')
     assert all(abs(u) > 0.1 for u in torques[:20])        # x1 = 0.2 rad: a real command
-    ros.until(lambda: len(torques) >= 21, 5.0, "the zero torque")
+    ros.until(lambda: len(torques) >= 21, 5.0, 'the zero torque')
     assert torques[20] == 0.0
-    ros.until(lambda: "no encoder samples for 0.3 s: holding zero torque" in nodes.log("controller"),
-              5.0, "the warning")
+    ros.until(lambda: 'no encoder samples for 0.3 s: holding zero torque' in nodes.log('controller'),
+              5.0, 'the warning')
 
 
 def test_plant_realtime_mode(nodes, ros, tmp_path):
     """Realtime at 1 kHz: samples on the wall clock, torques applied as they arrive."""
-    stats = tmp_path / "stats.json"
-    nodes.start("controller", "sample_rate:=1000.0")
-    plant = nodes.start("plant", "clock_mode:=realtime", "sample_rate:=1000.0",
-                        "duration:=2.0", f"stats_file:={stats}")
-    nodes.procs["controller"].poll()
+    stats = tmp_path / 'stats.json'
+    nodes.start('controller', 'sample_rate:=1000.0')
+    plant = nodes.start('plant', 'clock_mode:=realtime', 'sample_rate:=1000.0',
+                        'duration:=2.0', f'stats_file:={stats}')
+    nodes.procs['controller'].poll()
     plant.wait(120)
-    assert plant.returncode == 0, nodes.log("plant")
-    log = nodes.log("controller")
-    assert "samples arrive at 1000 Hz, as sample_rate 1000 Hz says" in log
-    assert "[ERROR]" not in log and "until they agree" not in log
+    assert plant.returncode == 0, nodes.log('plant')
+    log = nodes.log('controller')
+    assert 'samples arrive at 1000 Hz, as sample_rate 1000 Hz says' in log
+    assert '[ERROR]' not in log and 'until they agree' not in log
     report = json.loads(stats.read_text())
-    assert report["samples"] == 2000
-    assert report["wall_time"] == pytest.approx(2.0, abs=0.2)
-    assert report["replies"] > 1900
+    assert report['samples'] == 2000
+    assert report['wall_time'] == pytest.approx(2.0, abs=0.2)
+    assert report['replies'] > 1900
     # latency is a speed figure: benchmarks/loop_rate.py measures it; here it must only exist
-    assert 0.0 < report["latency_us"]["p50"] <= report["latency_us"]["p99"]
-    assert math.isfinite(report["latency_us"]["p99"])
+    assert 0.0 < report['latency_us']['p50'] <= report['latency_us']['p99']
+    assert math.isfinite(report['latency_us']['p99'])
 
 
 def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
@@ -385,46 +381,45 @@ def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
     answers 0 N m, says so on its log (error) and on /diagnostics (ERROR, both rates, repeated
     while it lasts), and the plant runs on to its end."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from friction_arm.bags import contract
+    from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from friction_arm.bags import contract
-    from friction_arm.nodes.common import DATA_QOS
-
     torques, efforts, statuses = [], {}, []
-    ros.node.create_subscription(Float64, "/arm/torque_command",
+    ros.node.create_subscription(Float64, '/arm/torque_command',
                                  lambda m: torques.append(m.data), DATA_QOS)
 
     def on_sample(data):
         stamp, _, _, _, effort = contract.decode_joint_state(data)
         efforts[round(stamp * 1e-6)] = effort[0]          # sample k at k ms
 
-    ros.node.create_subscription(JointState, "/arm/joint_states", on_sample, DATA_QOS, raw=True)
+    ros.node.create_subscription(JointState, '/arm/joint_states', on_sample, DATA_QOS, raw=True)
     ros.node.create_subscription(
-        DiagnosticArray, "/diagnostics",
-        lambda m: statuses.extend(s for s in m.status if s.name == "friction_arm: sample rate"),
+        DiagnosticArray, '/diagnostics',
+        lambda m: statuses.extend(s for s in m.status if s.name == 'friction_arm: sample rate'),
         10)
-    nodes.start("controller", "use_sim_time:=true")
-    plant = nodes.start("plant", "sample_rate:=1000.0", "duration:=0.3", "wait_subscribers:=2")
-    ros.until(lambda: plant.poll() is not None, 120.0, "the plant to finish")
-    assert plant.returncode == 0, nodes.log("plant")
+    nodes.start('controller', 'use_sim_time:=true')
+    plant = nodes.start('plant', 'sample_rate:=1000.0', 'duration:=0.3', 'wait_subscribers:=2')
+    ros.until(lambda: plant.poll() is not None, 120.0, 'the plant to finish')
+    assert plant.returncode == 0, nodes.log('plant')
     ros.until(lambda: len(statuses) >= 2 and len(efforts) == 301, 10.0,
-              "the ERROR status twice and every sample")
+              'the ERROR status twice and every sample')
     error = statuses[0]
-    assert error.level == DiagnosticStatus.ERROR and error.hardware_id == "arm"
-    assert "1000 Hz" in error.message and "5000 Hz" in error.message
+    assert error.level == DiagnosticStatus.ERROR and error.hardware_id == 'arm'
+    assert '1000 Hz' in error.message and '5000 Hz' in error.message
     assert {v.key: v.value for v in error.values} == {
-        "measured_rate": "1000", "sample_rate": "5000", "holding_zero_torque": "True"}
+        'measured_rate': '1000', 'sample_rate': '5000', 'holding_zero_torque': 'True'}
     assert all(s.level == DiagnosticStatus.ERROR for s in statuses)
-    assert ("[ERROR]" in nodes.log("controller") and "samples arrive at 1000 Hz, but "
+    assert ('[ERROR]' in nodes.log('controller') and 'samples arrive at 1000 Hz, but '
             "sample_rate (the observer's step) is 5000 Hz: holding zero torque until they agree"
-            in nodes.log("controller"))
+            in nodes.log('controller'))
     # the effort of sample k is the torque that answered sample k - 1: samples 0..9 got the
     # control law (x1 = 3.1 rad: a large command), every sample from the 11th on 0 N m
     assert all(abs(efforts[k]) > 0.1 for k in range(1, 11))
     assert all(efforts[k] == 0.0 for k in range(11, 301))
     first_zero = torques.index(0.0)
-    assert 0 < first_zero <= 10 + nodes.log("plant").count("sending it again")
+    assert 0 < first_zero <= 10 + nodes.log('plant').count('sending it again')
     assert all(abs(u) > 0.1 for u in torques[:first_zero])
     assert torques[first_zero:] == [0.0] * (len(torques) - first_zero)
     assert len(torques) - first_zero >= 290
@@ -434,15 +429,14 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
     """Lockstep over best-effort loop subscriptions: a torque that never comes and one that
     comes 1.5 s late both end in the sample being sent again, and the plant steps exactly
     once per sample (each sample's effort is the answer to the sample before)."""
+    from friction_arm.bags import contract
+    from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from friction_arm.bags import contract
-    from friction_arm.nodes.common import DATA_QOS
-
     lost, late = 50, 120
     seen = []                                   # (k, effort) of every sample received
-    pub = ros.node.create_publisher(Float64, "/arm/torque_command", DATA_QOS)
+    pub = ros.node.create_publisher(Float64, '/arm/torque_command', DATA_QOS)
 
     def answer(k):
         return 1e-4 * (k + 1)
@@ -458,11 +452,11 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
             time.sleep(1.5)                     # and this one comes late
         pub.publish(contract.encode_float64(answer(k)))
 
-    ros.node.create_subscription(JointState, "/arm/joint_states", on_sample, DATA_QOS, raw=True)
-    plant = nodes.start("plant", "duration:=0.06", "wait_subscribers:=1")
-    ros.until(lambda: plant.poll() is not None, 120.0, "the plant to finish")
-    assert plant.returncode == 0, nodes.log("plant")
-    assert nodes.log("plant").count("sending it again") == 2
+    ros.node.create_subscription(JointState, '/arm/joint_states', on_sample, DATA_QOS, raw=True)
+    plant = nodes.start('plant', 'duration:=0.06', 'wait_subscribers:=1')
+    ros.until(lambda: plant.poll() is not None, 120.0, 'the plant to finish')
+    assert plant.returncode == 0, nodes.log('plant')
+    assert nodes.log('plant').count('sending it again') == 2
     ks = [k for k, _ in seen]
     assert sorted(set(ks)) == list(range(301))
     assert sorted(k for k in set(ks) if ks.count(k) > 1) == [lost, late]
@@ -481,27 +475,27 @@ def run_node(name, *ros_args, cwd, domain):
 
     from friction_arm.experiment.processes import ros_environment
 
-    return subprocess.run([sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args",
+    return subprocess.run([sys.executable, '-m', f'friction_arm.nodes.{name}', '--ros-args',
                            *ros_args], capture_output=True, text=True, timeout=60, cwd=cwd,
                           env=ros_environment(domain), stdin=subprocess.DEVNULL)
 
 
-@pytest.mark.parametrize("name, node_class, given, meant", [
-    ("plant", "PlantNode", "clock:=realtime", "clock_mode"),
-    ("controller", "ControllerNode", "controller_pole:=[-7.0,3.0]", "controller_poles"),
-    ("analyzer", "AnalyzerNode", "controler_node:=controller", "controller_node"),
-    ("recorder", "RecorderNode", "storage_plugin:=sqlite3", "storage"),
+@pytest.mark.parametrize('name, node_class, given, meant', [
+    ('plant', 'PlantNode', 'clock:=realtime', 'clock_mode'),
+    ('controller', 'ControllerNode', 'controller_pole:=[-7.0,3.0]', 'controller_poles'),
+    ('analyzer', 'AnalyzerNode', 'controler_node:=controller', 'controller_node'),
+    ('recorder', 'RecorderNode', 'storage_plugin:=sqlite3', 'storage'),
 ])
 def test_unknown_parameter_is_refused(ros_domain, tmp_path, name, node_class, given, meant):
     """A mistyped -p override ends the node before it does anything: exit code 2 and one
     line on stderr naming the parameter and the one meant (the recorder creates no bag)."""
-    wrong = given.split(":=")[0]
-    result = run_node(name, "-p", given, "-p", "use_sim_time:=false", cwd=tmp_path,
+    wrong = given.split(':=')[0]
+    result = run_node(name, '-p', given, '-p', 'use_sim_time:=false', cwd=tmp_path,
                       domain=ros_domain)
     assert result.returncode == 2, result.stderr
     assert result.stderr == (f"{node_class}: error: unknown parameter '{wrong}' "
-                             f"(did you mean {meant}?)\n")
-    assert result.stdout == ""
+                             f'(did you mean {meant}?)\n')
+    assert result.stdout == ''
     assert list(tmp_path.iterdir()) == []
 
 
@@ -510,12 +504,12 @@ def test_unknown_parameter_in_a_params_file_is_refused(ros_domain, tmp_path):
     names in one line, the declared ones listed when a name is like none of them."""
     import yaml
 
-    params = tmp_path / "params.yaml"
+    params = tmp_path / 'params.yaml'
     params.write_text(yaml.safe_dump({
-        "controller": {"ros__parameters": {"sample_rat": 1000.0, "xyz": 1, "use_sim_time": True,
-                                           "compensation": "none"}},
-        "plant": {"ros__parameters": {"clock": "realtime"}}}))
-    result = run_node("controller", "--params-file", str(params), cwd=tmp_path,
+        'controller': {'ros__parameters': {'sample_rat': 1000.0, 'xyz': 1, 'use_sim_time': True,
+                                           'compensation': 'none'}},
+        'plant': {'ros__parameters': {'clock': 'realtime'}}}))
+    result = run_node('controller', '--params-file', str(params), cwd=tmp_path,
                       domain=ros_domain)
     assert result.returncode == 2, result.stderr
     line, = result.stderr.splitlines()

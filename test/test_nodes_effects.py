@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-import yaml
-
 from conftest import rclpy_available
 from friction_arm.model import ArmParams, ModelError
 from friction_arm.model.effects import Effects
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.sampled import PlantStepper
+import numpy as np
+import pytest
+import yaml
 
 P = ArmParams()
 DT = 2e-4
@@ -27,7 +26,7 @@ def test_no_effects_is_the_plain_plant():
     a = run(None, 0.8, 500)
     b = run(Effects(), 0.8, 500)
     assert np.array_equal(a, b)
-    assert Effects().active() == [] and not Effects().active_of_kind("flow")
+    assert Effects().active() == [] and not Effects().active_of_kind('flow')
 
 
 def test_offset_adds_to_the_torque():
@@ -62,17 +61,17 @@ def test_negative_coulomb_level():
     assert abs(back[-1, 0]) < abs(fwd[-1, 0])                       # more friction going back
 
 
-@pytest.mark.parametrize("bad, message", [
-    ({"torque_delay": -1}, "torque_delay"), ({"torque_delay": 1.5}, "integer"),
-    ({"encoder_noise": -1e-5}, "encoder_noise"), ({"cogging_amplitude": 0.1}, "cogging_period"),
-    ({"gravity": float("nan")}, "finite"), ({"friction": 1}, "unknown effect")])
+@pytest.mark.parametrize('bad, message', [
+    ({'torque_delay': -1}, 'torque_delay'), ({'torque_delay': 1.5}, 'integer'),
+    ({'encoder_noise': -1e-5}, 'encoder_noise'), ({'cogging_amplitude': 0.1}, 'cogging_period'),
+    ({'gravity': float('nan')}, 'finite'), ({'friction': 1}, 'unknown effect')])
 def test_bad_effects(bad, message):
     with pytest.raises(ModelError, match=message):
         Effects.from_mapping(bad)
 
 
 def test_effects_must_fit_the_arm():
-    with pytest.raises(ModelError, match="negative-side Coulomb level"):
+    with pytest.raises(ModelError, match='negative-side Coulomb level'):
         Effects(coulomb_negative=-0.5).check(P)
     Effects(coulomb_negative=0.08).check(P)
 
@@ -83,15 +82,15 @@ def test_plant_node_applies_effects(tmp_path, nodes):
     from friction_arm.bags import read_bag
 
     if not rclpy_available():
-        pytest.skip("rclpy (ros-jazzy wheels) missing")
-    bag = tmp_path / "bag"
-    nodes.start("recorder", f"bag:={bag}")
-    nodes.start("controller", "use_sim_time:=true")
-    plant = nodes.start("plant", "duration:=0.5", "wait_subscribers:=2",
-                        "effects.torque_offset:=0.05", "effects.torque_delay:=3",
-                        "effects.encoder_noise:=1e-4", "effects.seed:=7")
+        pytest.skip('rclpy (ros-jazzy wheels) missing')
+    bag = tmp_path / 'bag'
+    nodes.start('recorder', f'bag:={bag}')
+    nodes.start('controller', 'use_sim_time:=true')
+    plant = nodes.start('plant', 'duration:=0.5', 'wait_subscribers:=2',
+                        'effects.torque_offset:=0.05', 'effects.torque_delay:=3',
+                        'effects.encoder_noise:=1e-4', 'effects.seed:=7')
     try:
-        assert plant.wait(180) == 0, nodes.log("plant")
+        assert plant.wait(180) == 0, nodes.log('plant')
     finally:
         nodes.stop_all(60.0)
     data = read_bag(bag)
@@ -100,10 +99,10 @@ def test_plant_node_applies_effects(tmp_path, nodes):
     # effort of sample k = torque of sample k - 1 - delay, plus the offset
     np.testing.assert_allclose(data.effort[4:], data.torque[:n - 4] + 0.05, atol=1e-12)
     np.testing.assert_allclose(data.effort[1:4], 0.05, atol=1e-12)
-    assert "effects on: torque_offset, torque_delay, encoder_noise" in nodes.log("plant")
+    assert 'effects on: torque_offset, torque_delay, encoder_noise' in nodes.log('plant')
 
 
-@pytest.mark.skipif(not rclpy_available(), reason="rclpy (ros-jazzy wheels) missing")
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_plant_node_applies_an_effect_as_the_sampled_model_does(tmp_path):
     """A lockstep experiment whose arm has a Stribeck exponent of 1.5: the recorded encoder
     angle follows the sampled loop of the same ModelSpec (plant stepper and discrete
@@ -114,14 +113,14 @@ def test_plant_node_applies_an_effect_as_the_sampled_model_does(tmp_path):
     from friction_arm.experiment.runner import run_experiment
     from friction_arm.model.controller import DiscreteController
 
-    config = tmp_path / "c.yaml"
+    config = tmp_path / 'c.yaml'
     config.write_text(yaml.safe_dump({
-        "duration": 1.5, "controller_poles": [-2.519, 1.911], "observer_poles": [-2.519, 1.198],
-        "initial_state": [0.3, 0.0], "initial_estimate": [0.3, 0.0],
-        "effects": {"stribeck_exponent": 1.5}}))
+        'duration': 1.5, 'controller_poles': [-2.519, 1.911], 'observer_poles': [-2.519, 1.198],
+        'initial_state': [0.3, 0.0], 'initial_estimate': [0.3, 0.0],
+        'effects': {'stribeck_exponent': 1.5}}))
     cfg = load_config(config)
-    run_experiment(cfg, tmp_path / "bag", domain_id=next_domain(), quiet=True)
-    bag = read_bag(tmp_path / "bag")
+    run_experiment(cfg, tmp_path / 'bag', domain_id=next_domain(), quiet=True)
+    bag = read_bag(tmp_path / 'bag')
 
     def replay(effects):
         stepper = PlantStepper(ModelSpec(effects=effects), cfg.initial_state)

@@ -1,20 +1,19 @@
 """Exact simulation of the loop and the measurement of its response (issue 2)."""
 
 import importlib.util
-import sys
 from pathlib import Path
+import sys
 
+from friction_arm.analysis import response
+from friction_arm.analysis.equilibria import steady_state_bound
+from friction_arm.model import ArmParams, Gains, gains_from_poles, loop
+from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
+from friction_arm.model.spec import ModelSpec
+from friction_arm.sim.hybrid import concatenate, simulate
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
-
-from friction_arm.analysis import response
-from friction_arm.analysis.equilibria import steady_state_bound
-from friction_arm.model.spec import ModelSpec
-from friction_arm.model import ArmParams, Gains, gains_from_poles, loop
-from friction_arm.model.friction import BREAK_NEG, BREAK_POS, STICK
-from friction_arm.sim.hybrid import concatenate, simulate
 
 P = ArmParams()
 TOL = 1e-9
@@ -25,20 +24,20 @@ NEAR_CYCLE = np.array([0.05, 0.0, 0.0, 0.0])   # arm displaced, observer at rest
 BAND_MODES = (STICK, BREAK_NEG, BREAK_POS)     # arm branches inside |x2| <= eta
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def row1():
     return simulate(ModelSpec(gains=ROW1), XI0, 40.0, TOL)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def large():
     return simulate(ModelSpec(gains=LARGE), XI0, 20.0, TOL)
 
 
 def _benchmark():
     """The benchmark module: its restarted solve_ivp baseline is the independent reference."""
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "simulate.py"
-    spec = importlib.util.spec_from_file_location("benchmark_simulate", path)
+    path = Path(__file__).resolve().parents[1] / 'benchmarks' / 'simulate.py'
+    spec = importlib.util.spec_from_file_location('benchmark_simulate', path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module                 # dataclasses look their module up there
     spec.loader.exec_module(module)
@@ -47,7 +46,7 @@ def _benchmark():
 
 def _modes_at(traj, xi0_mode, times):
     """The mode in force at each time (after the last event at or before it)."""
-    i = np.searchsorted(traj.events.t, times, side="right") - 1
+    i = np.searchsorted(traj.events.t, times, side='right') - 1
     return np.where(i >= 0, traj.events.after[np.clip(i, 0, None)], xi0_mode)
 
 
@@ -55,19 +54,19 @@ def _modes_at(traj, xi0_mode, times):
 
 def test_first_reference_row_by_simulation(row1):
     cycle = response.limit_cycle(row1)
-    assert cycle["amplitude"] == pytest.approx(0.2082, rel=5e-3)
-    assert cycle["period"] == pytest.approx(2.2292, rel=5e-3)
+    assert cycle['amplitude'] == pytest.approx(0.2082, rel=5e-3)
+    assert cycle['period'] == pytest.approx(2.2292, rel=5e-3)
 
 
-@pytest.mark.parametrize("observer, amplitude, period", [
+@pytest.mark.parametrize('observer, amplitude, period', [
     ((-6.519, 1.260), 0.0527, 0.8915),
     ((-12.0, 4.0), 0.0484, 0.8363),
 ])
 def test_last_two_reference_rows_coexist_with_the_equilibrium_set(observer, amplitude, period):
     gains = gains_from_poles((-7.0, 3.0), observer, P)
     cycle = response.limit_cycle(simulate(ModelSpec(gains=gains), NEAR_CYCLE, 20.0, TOL))
-    assert cycle["amplitude"] == pytest.approx(amplitude, rel=5e-3)
-    assert cycle["period"] == pytest.approx(period, rel=5e-3)
+    assert cycle['amplitude'] == pytest.approx(amplitude, rel=5e-3)
+    assert cycle['period'] == pytest.approx(period, rel=5e-3)
     # from the standard start the same gains come to rest on the equilibrium set
     rest = simulate(ModelSpec(gains=gains), XI0, 20.0, TOL)
     assert response.limit_cycle(rest) is None
@@ -133,7 +132,7 @@ def test_recorded_steps_satisfy_the_ode(row1):
     for i in range(0, row1.t.size - 1, 7):
         if row1.t[i + 1] in ends:                   # the step ends with a switch: mode changes there
             continue
-        sol = solve_ivp(field, (row1.t[i], row1.t[i + 1]), row1.xi[i], method="DOP853",
+        sol = solve_ivp(field, (row1.t[i], row1.t[i + 1]), row1.xi[i], method='DOP853',
                         rtol=1e-12, atol=1e-12, args=(int(modes[i]),))
         np.testing.assert_allclose(sol.y[:, -1], row1.xi[i + 1], rtol=1e-7, atol=1e-9)
         checked += 1
@@ -173,11 +172,11 @@ def _encoder(traj, rate=5000.0, resolution=response.ENCODER_RESOLUTION):
 def test_cycle_from_encoder_samples_matches_the_exact_one(row1):
     exact = response.limit_cycle(row1)
     sampled = response.limit_cycle(_encoder(row1))
-    assert sampled["amplitude"] == pytest.approx(exact["amplitude"], abs=2 * response.ENCODER_RESOLUTION)
-    assert sampled["period"] == pytest.approx(exact["period"], rel=1e-3)
+    assert sampled['amplitude'] == pytest.approx(exact['amplitude'], abs=2 * response.ENCODER_RESOLUTION)
+    assert sampled['period'] == pytest.approx(exact['period'], rel=1e-3)
     t = row1.t
     with_velocity = response.limit_cycle((t, row1.xi[:, 0], row1.xi[:, 1]))
-    assert with_velocity["period"] == pytest.approx(exact["period"], rel=1e-2)
+    assert with_velocity['period'] == pytest.approx(exact['period'], rel=1e-2)
 
 
 def test_settled_encoder_record_has_no_cycle_and_a_steady_error(large):
@@ -189,7 +188,7 @@ def test_settled_encoder_record_has_no_cycle_and_a_steady_error(large):
 def test_decaying_and_growing_oscillations_are_not_cycles():
     t = np.linspace(0.0, 40.0, 200001)
     steady = np.sin(2 * np.pi * t / 2.0) * 0.2
-    assert response.limit_cycle((t, steady)) == pytest.approx({"amplitude": 0.2, "period": 2.0},
+    assert response.limit_cycle((t, steady)) == pytest.approx({'amplitude': 0.2, 'period': 2.0},
                                                               rel=1e-3)
     assert response.limit_cycle((t, steady * np.exp(-t / 20))) is None
     assert response.limit_cycle((t, steady * np.exp((t - 40) / 20))) is None

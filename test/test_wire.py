@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
+from friction_arm.bags import contract
+from friction_arm.nodes import wire
 import numpy as np
 import pytest
 
-from friction_arm.bags import contract
-from friction_arm.nodes import wire
-
 STORE = contract.typestore()
-Header = STORE.types["std_msgs/msg/Header"]
-Time = STORE.types["builtin_interfaces/msg/Time"]
-JointState = STORE.types["sensor_msgs/msg/JointState"]
-Float64 = STORE.types["std_msgs/msg/Float64"]
-JS = "sensor_msgs/msg/JointState"
+Header = STORE.types['std_msgs/msg/Header']
+Time = STORE.types['builtin_interfaces/msg/Time']
+JointState = STORE.types['sensor_msgs/msg/JointState']
+Float64 = STORE.types['std_msgs/msg/Float64']
+JS = 'sensor_msgs/msg/JointState'
 
 
-def _joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id="",
+def _joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id='',
                  little_endian=True):
     sec, nsec = divmod(t_ns, 1_000_000_000)
     msg = JointState(header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id),
@@ -26,34 +25,34 @@ def _joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id="",
     return bytes(STORE.serialize_cdr(msg, JS, little_endian=little_endian))
 
 
-@pytest.mark.parametrize("t_ns", [0, 200_000, 1_234_567_890_123, 2**31 * 10**9 - 1])
+@pytest.mark.parametrize('t_ns', [0, 200_000, 1_234_567_890_123, 2**31 * 10**9 - 1])
 def test_packed_bytes_are_rosbags_bytes(t_ns):
-    assert wire.sample(t_ns, 0.25, -0.5) == _joint_state(t_ns, ["arm"], [0.25], effort=[-0.5])
-    assert wire.estimate(t_ns, 0.25, 1.5) == _joint_state(t_ns, ["arm"], [0.25], [1.5])
+    assert wire.sample(t_ns, 0.25, -0.5) == _joint_state(t_ns, ['arm'], [0.25], effort=[-0.5])
+    assert wire.estimate(t_ns, 0.25, 1.5) == _joint_state(t_ns, ['arm'], [0.25], [1.5])
     assert wire.torque(-0.75) == bytes(STORE.serialize_cdr(Float64(data=-0.75),
-                                                           "std_msgs/msg/Float64"))
+                                                           'std_msgs/msg/Float64'))
 
 
 def test_reading_own_and_foreign_layouts():
     assert wire.read_sample(wire.sample(1_000_000_007, 0.125, 2.0)) == (1_000_000_007, 0.125)
     assert wire.read_torque(wire.torque(3.5)) == 3.5
     # other publishers: no effort, a frame id, several joints, big-endian: rosbags reads them
-    cases = [(_joint_state(5, ["arm"], [0.5]), 0.5),
-             (_joint_state(5, ["arm"], [0.5], frame_id="base", effort=[1.0]), 0.5),
-             (_joint_state(5, ["other", "arm"], [9.0, 0.5], effort=[1.0, 2.0]), 0.5),
-             (_joint_state(5, ["joint1"], [0.5]), 0.5),
-             (_joint_state(5, ["arm"], [0.5], effort=[1.0], little_endian=False), 0.5)]
+    cases = [(_joint_state(5, ['arm'], [0.5]), 0.5),
+             (_joint_state(5, ['arm'], [0.5], frame_id='base', effort=[1.0]), 0.5),
+             (_joint_state(5, ['other', 'arm'], [9.0, 0.5], effort=[1.0, 2.0]), 0.5),
+             (_joint_state(5, ['joint1'], [0.5]), 0.5),
+             (_joint_state(5, ['arm'], [0.5], effort=[1.0], little_endian=False), 0.5)]
     for data, x1 in cases:
         assert wire.read_sample(data) == (5, x1)
-    big = bytes(STORE.serialize_cdr(Float64(data=-2.5), "std_msgs/msg/Float64",
+    big = bytes(STORE.serialize_cdr(Float64(data=-2.5), 'std_msgs/msg/Float64',
                                     little_endian=False))
     assert wire.read_torque(big) == -2.5
 
 
 def test_unreadable_messages_raise_value_error():
-    with pytest.raises(ValueError, match="position"):
-        wire.read_sample(_joint_state(5, ["arm"]))
+    with pytest.raises(ValueError, match='position'):
+        wire.read_sample(_joint_state(5, ['arm']))
     with pytest.raises(ValueError):
         wire.read_sample(wire.sample(5, 0.1, 0.2)[:-3])
     with pytest.raises(ValueError):
-        wire.read_torque(b"\x00\x01\x00\x00\x01")
+        wire.read_torque(b'\x00\x01\x00\x00\x01')

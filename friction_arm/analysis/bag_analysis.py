@@ -14,9 +14,9 @@ absolute stamp): a realtime bag is stamped in seconds since 1970.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+import math
+from typing import Literal, TYPE_CHECKING
 
 import numpy as np
 
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from ..model.controller import ControllerSettings
     from .shooting import Cycle
 
-_JSON_CYCLE = {"cycle": True, "no-cycle": False, "not-modelled": None}   # predicted.cycle
+_JSON_CYCLE = {'cycle': True, 'no-cycle': False, 'not-modelled': None}   # predicted.cycle
 
 
 @dataclass(frozen=True)
@@ -42,10 +42,10 @@ class MeasuredCycle:
     def relative_error(self, cycle: Cycle) -> dict:
         """|measured - predicted| / |predicted| of the amplitude and the period of ``cycle``."""
         return {key: abs(getattr(self, key) - getattr(cycle, key)) / abs(getattr(cycle, key))
-                for key in ("amplitude", "period")}
+                for key in ('amplitude', 'period')}
 
     def as_dict(self) -> dict:
-        return {"amplitude": self.amplitude, "period": self.period}
+        return {'amplitude': self.amplitude, 'period': self.period}
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class Prediction:
     settings are outside what shooting models; ``reason`` says what).
     """
 
-    status: Literal["cycle", "no-cycle", "not-modelled"]
+    status: Literal['cycle', 'no-cycle', 'not-modelled']
     reason: str | None = None
     cycle: Cycle | None = None
 
@@ -65,8 +65,8 @@ class Prediction:
         """{"cycle": True, **cycle.as_dict()}, else {"cycle": False (no cycle) or None (not
         modelled), "reason": ...}."""
         if self.cycle is not None:
-            return {"cycle": True, **self.cycle.as_dict()}
-        return {"cycle": _JSON_CYCLE[self.status], "reason": self.reason}
+            return {'cycle': True, **self.cycle.as_dict()}
+        return {'cycle': _JSON_CYCLE[self.status], 'reason': self.reason}
 
 
 @dataclass(frozen=True)
@@ -105,21 +105,21 @@ class SegmentAnalysis:
     def as_dict(self) -> dict:
         """JSON-ready; keys without a value are left out (poles, config_error, predicted,
         relative_error)."""
-        out = {"segment": self.index, "t_start": self.t_start, "t_end": self.t_end,
-               "samples": self.samples, "gains": self.gains, "compensation": self.compensation}
+        out = {'segment': self.index, 't_start': self.t_start, 't_end': self.t_end,
+               'samples': self.samples, 'gains': self.gains, 'compensation': self.compensation}
         if self.config_error is None:
-            out["controller_poles"] = list(self.controller_poles)
-            out["observer_poles"] = list(self.observer_poles)
+            out['controller_poles'] = list(self.controller_poles)
+            out['observer_poles'] = list(self.observer_poles)
         else:
-            out["config_error"] = self.config_error
+            out['config_error'] = self.config_error
         out.update(tail=self.tail,
                    measured=None if self.measured is None else self.measured.as_dict(),
                    steady_state_error=self.steady_state_error,
                    peak_abs_x1_tail=self.peak_abs_x1_tail)
         if self.prediction is not None:
-            out["predicted"] = self.prediction.as_dict()
+            out['predicted'] = self.prediction.as_dict()
         if self.relative_error is not None:
-            out["relative_error"] = self.relative_error
+            out['relative_error'] = self.relative_error
         return out
 
 
@@ -147,10 +147,10 @@ class BagAnalysis:
 
     def as_dict(self) -> dict:
         """JSON-ready: what ``friction-arm analyze-bag --json`` writes."""
-        return {"bag": self.bag, "storage": self.storage, "complete": self.complete,
-                "note": self.note, "counts": self.counts, "duplicates": self.duplicates,
-                "encoder_resolution": self.encoder_resolution, "t0": self.t0,
-                "segments": [segment.as_dict() for segment in self.segments]}
+        return {'bag': self.bag, 'storage': self.storage, 'complete': self.complete,
+                'note': self.note, 'counts': self.counts, 'duplicates': self.duplicates,
+                'encoder_resolution': self.encoder_resolution, 't0': self.t0,
+                'segments': [segment.as_dict() for segment in self.segments]}
 
 
 def analyze(path, tail: float | None = None, predict: bool = True) -> BagAnalysis:
@@ -200,7 +200,7 @@ def _segment(seg: Segment, resolution: float, tail: float | None, predict: bool,
     return SegmentAnalysis(
         index=seg.index, t_start=_since(seg.t_start, t0), t_end=_since(seg.t_end, t0),
         samples=int(seg.t.size),
-        gains=seg.config.get("gains"), compensation=seg.config.get("compensation"),
+        gains=seg.config.get('gains'), compensation=seg.config.get('compensation'),
         controller_poles=poles[0], observer_poles=poles[1], config_error=config_error,
         tail=tail, measured=measured, steady_state_error=sse,
         peak_abs_x1_tail=float(abs(settled).max()) if settled.size else None,
@@ -211,14 +211,14 @@ def _predict(settings: ControllerSettings) -> Prediction:
     """The shooting method's prediction for a segment's settings (the arm taken to be the
     controller's model)."""
     if math.isfinite(settings.torque_limit):
-        return Prediction("not-modelled", "the shooting method does not model a torque limit")
-    from .shooting import ShootingError, find_cycle
+        return Prediction('not-modelled', 'the shooting method does not model a torque limit')
+    from .shooting import find_cycle, ShootingError
 
     try:
         cycle = find_cycle(settings.spec)
     except ShootingError as err:
-        return Prediction("no-cycle", str(err))
-    return Prediction("cycle", cycle=cycle)
+        return Prediction('no-cycle', str(err))
+    return Prediction('cycle', cycle=cycle)
 
 
 def _resolution(x1) -> float:

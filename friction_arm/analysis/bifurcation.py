@@ -30,18 +30,19 @@ origin and of the unstable outer ones.
 
 from __future__ import annotations
 
-import string
 from dataclasses import dataclass, field
+import string
 
 import numpy as np
 
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL
-from .continuation import (Branch, BranchPoint, Change, Tracer, critical_vector,
-                           monodromy_directions)
+from .continuation import (
+    Branch, BranchPoint, Change, critical_vector, monodromy_directions, Tracer
+)
 from .equilibria import equilibrium_set
-from .shooting import SEARCH_STARTS, ShootingError, find_cycle, guess_from_simulation
+from .shooting import find_cycle, guess_from_simulation, SEARCH_STARTS, ShootingError
 
 SEED_COUNT = 6             # parameter values where simulations look for cycles
 SEED_STARTS = SEARCH_STARTS + ((0.1, 0.0, 0.0, 0.0), (0.01, 0.0, 0.0, 0.0),
@@ -53,7 +54,7 @@ SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a chan
 SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle's swing
 MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
 EQUILIBRIUM_POINTS = 60
-BIFURCATION_KINDS = ("fold", "symmetry-breaking", "period-doubling", "discontinuous", "torus")
+BIFURCATION_KINDS = ('fold', 'symmetry-breaking', 'period-doubling', 'discontinuous', 'torus')
 
 
 @dataclass(frozen=True)
@@ -70,8 +71,8 @@ class Segment:
         return min(p.value for p in self.points)
 
     def as_dict(self) -> dict:
-        return {"label": self.label, "points": [p.as_dict() for p in self.points],
-                "ends": self.ends}
+        return {'label': self.label, 'points': [p.as_dict() for p in self.points],
+                'ends': self.ends}
 
 
 @dataclass(frozen=True)
@@ -82,8 +83,8 @@ class Bifurcation:
     branches: tuple
 
     def as_dict(self) -> dict:
-        return {"type": self.kind, "r": self.value, "peak": self.peak,
-                "branches": list(self.branches)}
+        return {'type': self.kind, 'r': self.value, 'peak': self.peak,
+                'branches': list(self.branches)}
 
 
 @dataclass
@@ -99,10 +100,10 @@ class Diagram:
     curves: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        return {"parameter": self.parameter, "range": [self.lo, self.hi],
-                "branches": [b.as_dict() for b in self.branches],
-                "bifurcations": [b.as_dict() for b in self.bifurcations],
-                "equilibria": self.equilibria}
+        return {'parameter': self.parameter, 'range': [self.lo, self.hi],
+                'branches': [b.as_dict() for b in self.branches],
+                'bifurcations': [b.as_dict() for b in self.bifurcations],
+                'equilibria': self.equilibria}
 
 
 def _attributes(p: BranchPoint) -> tuple:
@@ -164,18 +165,18 @@ class _Builder:
     def _stop(self, first: BranchPoint, half: bool):
         """The ``stop`` test of a curve traced from ``first``: it meets a symmetric cycle (an
         asymmetric curve), a traced curve, or itself."""
-        state = {"away": False}
+        state = {'away': False}
 
         def stop(point: BranchPoint):
             swing = point.peak - point.trough
             if not half and abs(point.peak + point.trough) <= SYMMETRIC_AT * swing:
-                return f"meets the symmetric cycles at {self.name} = {point.value:.6g}"
+                return f'meets the symmetric cycles at {self.name} = {point.value:.6g}'
             if any(_on_curve(point, curve) for curve in self.curves):
-                return f"joins a traced branch at {self.name} = {point.value:.6g}"
+                return f'joins a traced branch at {self.name} = {point.value:.6g}'
             close = _close(point, first)
-            if state["away"] and close:
-                return "closes on itself"
-            state["away"] = state["away"] or not close
+            if state['away'] and close:
+                return 'closes on itself'
+            state['away'] = state['away'] or not close
             return None
         return stop
 
@@ -190,7 +191,7 @@ class _Builder:
         curve.changes = ([_reindex(c, n - c.index) for c in down.changes]
                          + [_reindex(c, n - 1 + c.index) for c in up.changes])
         curve.changes.sort(key=lambda c: c.index)
-        curve.ends = f"{down.ends} | {up.ends}"
+        curve.ends = f'{down.ends} | {up.ends}'
         self.curves.append(curve)
         return curve
 
@@ -271,7 +272,7 @@ def _label(curves, pieces) -> dict:
         points = curves[k].points[i0:i1 + 1]
         return (round(min(p.value for p in points), 3), not points[0].symmetric,
                 -max(p.peak for p in points))
-    letters = list(string.ascii_uppercase) + [f"Z{i}" for i in range(1, 1000)]
+    letters = list(string.ascii_uppercase) + [f'Z{i}' for i in range(1, 1000)]
     return {j: letters[n] for n, j in enumerate(sorted(range(len(pieces)), key=key))}
 
 
@@ -284,9 +285,9 @@ def _equilibria(spec: ModelSpec, name: str, lo: float, hi: float) -> list[dict]:
         except ModelError:
             return []
         for seg in eqset.segments:
-            out.append({"r": float(value), "extent": [seg.x1_lo, seg.x1_hi],
-                        "stable": seg.stability == "stable",
-                        "around_origin": seg.around_origin})
+            out.append({'r': float(value), 'extent': [seg.x1_lo, seg.x1_hi],
+                        'stable': seg.stability == 'stable',
+                        'around_origin': seg.around_origin})
     return out
 
 
@@ -295,7 +296,7 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
     """The bifurcation diagram of ``spec`` in parameter ``name`` over [lo, hi] (see the module
     docstring); ``progress(point)`` is called for every continuation point."""
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-        raise ModelError(f"need a finite range lo < hi for the parameter, got [{lo}, {hi}]")
+        raise ModelError(f'need a finite range lo < hi for the parameter, got [{lo}, {hi}]')
     spec.value(name)
     builder = _Builder(spec, name, lo, hi, tol, progress)
     for value, point, half, tracer in builder.seeds():
@@ -305,10 +306,10 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
                 builder.mirror(curve)
     for curve in list(builder.curves):
         for change in curve.changes:
-            if change.kind == "symmetry-breaking" and curve.half_map:
+            if change.kind == 'symmetry-breaking' and curve.half_map:
                 vector = critical_vector(change.at, builder._tracer(change.at.value).spec, tol)
                 builder.switch(change, [vector], asymmetric_only=True)
-            elif change.kind == "discontinuous":
+            elif change.kind == 'discontinuous':
                 spec_at = builder._tracer(change.at.value).spec
                 builder.switch(change, monodromy_directions(change.after, spec_at, tol)
                                + monodromy_directions(change.before, spec_at, tol),
@@ -318,8 +319,8 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
     labels = _label(builder.curves, pieces)
     for j, (k, i0, i1) in enumerate(pieces):
         curve = builder.curves[k]
-        ends = curve.ends.split(" | ")[-1] if i1 == len(curve.points) - 1 \
-            else "continues as another branch"
+        ends = curve.ends.split(' | ')[-1] if i1 == len(curve.points) - 1 \
+            else 'continues as another branch'
         result.branches.append(Segment(labels[j], tuple(curve.points[i0:i1 + 1]), ends))
     result.branches.sort(key=lambda b: (len(b.label), b.label))
     result.bifurcations = _bifurcations(builder.curves, pieces, labels)

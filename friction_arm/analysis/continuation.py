@@ -49,9 +49,11 @@ import numpy as np
 from ..model.loop import N_BRANCHES
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
-from ..sim.hybrid import DEFAULT_TOL, SimulationError, flow
-from .shooting import (NEWTON_TOL, Cycle, ShootingError, _is_symmetric, _stick_phases,
-                       bordered, floquet_multipliers, loop_field, parameter_derivative)
+from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
+from .shooting import (
+    _is_symmetric, _stick_phases, bordered, Cycle, floquet_multipliers, loop_field, NEWTON_TOL,
+    parameter_derivative, ShootingError
+)
 
 MAX_CORRECTIONS = 7
 STEP_GROWTH, STEP_SHRINK = 1.3, 0.5
@@ -105,16 +107,16 @@ class BranchPoint:
     def unstable_count(self) -> int:
         return int(np.sum(np.abs(self.critical) > 1.0))
 
-    def mirrored(self) -> "BranchPoint":
+    def mirrored(self) -> 'BranchPoint':
         """The mirror image -xi(t) of this cycle (the loop is odd-symmetric)."""
         return replace(self, state=-self.state, peak=-self.trough, trough=-self.peak)
 
     def as_dict(self) -> dict:
         """JSON-ready; the parameter's value under "r", whatever the parameter."""
-        return {"r": self.value, "peak": self.peak, "period": self.period,
-                "stable": self.stable, "symmetric": self.symmetric,
-                "stick_phases": self.stick_phases,
-                "floquet_multipliers": [[float(m.real), float(m.imag)]
+        return {'r': self.value, 'peak': self.peak, 'period': self.period,
+                'stable': self.stable, 'symmetric': self.symmetric,
+                'stick_phases': self.stick_phases,
+                'floquet_multipliers': [[float(m.real), float(m.imag)]
                                         for m in self.floquet_multipliers]}
 
 
@@ -145,7 +147,7 @@ class Branch:
     half_map: bool
     points: list = field(default_factory=list)
     changes: list = field(default_factory=list)
-    ends: str = ""
+    ends: str = ''
 
 
 class Tracer:
@@ -167,7 +169,7 @@ class Tracer:
             fl = flow(spec, z[:4], span, self.tol)
             dlam = parameter_derivative(spec, self.name, z[:4], span, self.tol)
         except (SimulationError, ModelError) as err:
-            raise ShootingError(f"no flow map there: {err}") from None
+            raise ShootingError(f'no flow map there: {err}') from None
         sign = 1.0 if half else -1.0
         jac = np.empty((4, 6))
         jac[:, :4] = fl.jacobian + sign * np.eye(4)
@@ -240,21 +242,21 @@ class Tracer:
             try:
                 step = np.linalg.solve(system, -np.concatenate((residual, [phase, arclength])))
             except np.linalg.LinAlgError:
-                raise ShootingError("singular continuation system") from None
+                raise ShootingError('singular continuation system') from None
             z = z + step
             if not (np.all(np.isfinite(z)) and z[4] > 0
                     and np.linalg.norm((z - z_pred) / w) <= DIVERGED * abs(ds)):
-                raise ShootingError("the correction diverged")
+                raise ShootingError('the correction diverged')
         else:
-            raise ShootingError(f"no convergence in {MAX_CORRECTIONS} corrections")
+            raise ShootingError(f'no convergence in {MAX_CORRECTIONS} corrections')
         if np.linalg.norm((z - z_pred) / w) > abs(ds):
-            raise ShootingError("the corrected point is farther from its prediction than a step")
+            raise ShootingError('the corrected point is farther from its prediction than a step')
         point = self._point(z, jac, fl, spec, half, tau, prev.arclength + ds)
         if point.tangent @ tau < MAX_TURN:
-            raise ShootingError("the branch turns too sharply for this step")
+            raise ShootingError('the branch turns too sharply for this step')
         if (abs(point.period - prev.period) > MAX_RELATIVE_JUMP * prev.period
                 or abs(point.peak - prev.peak) > MAX_RELATIVE_JUMP * (prev.peak - prev.trough)):
-            raise ShootingError("peak or period jumped")
+            raise ShootingError('peak or period jumped')
         return point, iteration - 1
 
     # ------------------------------------------------------------------ changes
@@ -269,18 +271,18 @@ class Tracer:
         candidates = [m for m in outside.critical if abs(m) > 1.0]
         crossed = min(candidates, key=lambda m: min(abs(abs(m) - abs(n)) for n in inside.critical))
         if abs(crossed.imag) > 1e-9 * abs(crossed):
-            return "torus"
+            return 'torus'
         if crossed.real > 0:
-            return "fold"
-        return "symmetry-breaking" if half else "period-doubling"
+            return 'fold'
+        return 'symmetry-breaking' if half else 'period-doubling'
 
     def _kind(self, a: BranchPoint, b: BranchPoint, half: bool) -> str | None:
         """What changes between consecutive points a and b (None: nothing)."""
         crossing = self._crossing(a, b, half)
         if a.signature != b.signature:
-            return "discontinuous" if crossing is not None else "switching"
+            return 'discontinuous' if crossing is not None else 'switching'
         if np.sign(a.tangent[5]) != np.sign(b.tangent[5]):
-            return "fold"
+            return 'fold'
         return crossing
 
     def locate(self, a: BranchPoint, b: BranchPoint, kind: str, half: bool) -> Change:
@@ -298,7 +300,7 @@ class Tracer:
                 lo = mid
             if abs(hi.arclength - lo.arclength) < 1e-12:
                 break
-        at = lo if kind == "fold" and abs(lo.tangent[5]) < abs(hi.tangent[5]) else hi
+        at = lo if kind == 'fold' and abs(lo.tangent[5]) < abs(hi.tangent[5]) else hi
         return Change(kind, 0, at, lo, hi)
 
     # ------------------------------------------------------------------ a branch
@@ -323,8 +325,8 @@ class Tracer:
             except ShootingError as err:
                 ds *= STEP_SHRINK
                 if ds < ds_min:
-                    branch.ends = (f"Newton failed at {self.name} = {prev.value:.6g} "
-                                   f"({err})")
+                    branch.ends = (f'Newton failed at {self.name} = {prev.value:.6g} '
+                                   f'({err})')
                     return branch
                 continue
             kind = self._kind(prev, point, half)
@@ -340,7 +342,7 @@ class Tracer:
             if progress is not None:
                 progress(point)
             if not lo <= point.value <= hi:
-                branch.ends = "left the range"
+                branch.ends = 'left the range'
                 return branch
             reason = stop(point) if stop is not None else None
             if reason:
@@ -348,7 +350,7 @@ class Tracer:
                 return branch
             if iterations <= FAST_CONVERGENCE:
                 ds = min(ds * STEP_GROWTH, ds_max)
-        branch.ends = f"stopped after {max_points} points"
+        branch.ends = f'stopped after {max_points} points'
         return branch
 
 

@@ -45,8 +45,8 @@ by simulation.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from scipy.optimize import brentq
@@ -85,9 +85,9 @@ class Segment:
     stability: str          # 'stable' (both ends attract) or 'unstable'
 
     def as_dict(self) -> dict:
-        return {"xhat2": [self.xhat2_lo, self.xhat2_hi], "x1": [self.x1_lo, self.x1_hi],
-                "around_origin": self.around_origin, "ends": list(self.ends),
-                "stability": self.stability}
+        return {'xhat2': [self.xhat2_lo, self.xhat2_hi], 'x1': [self.x1_lo, self.x1_hi],
+                'around_origin': self.around_origin, 'ends': list(self.ends),
+                'stability': self.stability}
 
 
 @dataclass(frozen=True)
@@ -112,16 +112,16 @@ class EquilibriumSet:
         return max(abs(self.origin.x1_lo), abs(self.origin.x1_hi))
 
     def as_dict(self) -> dict:
-        return {"x1_per_xhat2": self.line.x1_slope, "xhat1_per_xhat2": self.line.xhat1_slope,
-                "search_limit_xhat2": self.search_limit, "steady_state_bound": self.bound,
-                "segments": [s.as_dict() for s in self.segments]}
+        return {'x1_per_xhat2': self.line.x1_slope, 'xhat1_per_xhat2': self.line.xhat1_slope,
+                'search_limit_xhat2': self.search_limit, 'steady_state_bound': self.bound,
+                'segments': [s.as_dict() for s in self.segments]}
 
 
 def rest_line(params: ArmParams, gains: Gains) -> Line:
     """Slopes of the line of rest states (see the module docstring for the derivation)."""
     (n1, n2), (l1, l2) = gains.N, gains.L
     if n1 == 0 or l1 == 0:
-        raise ModelError(f"the equilibrium line needs n1 != 0 and l1 != 0, got n1={n1}, l1={l1}")
+        raise ModelError(f'the equilibrium line needs n1 != 0 and l1 != 0, got n1={n1}, l1={l1}')
     xhat1_slope = (params.J * l2 + params.D * l1 - n2 * l1) / (n1 * l1)
     return Line(xhat1_slope - 1.0 / l1, xhat1_slope, params.J * l2 / l1 + params.D)
 
@@ -195,7 +195,7 @@ def _end_behaviour(xhat2_end: float, outward: float, line: Line, params: ArmPara
     u_past = stick_condition(xhat2_end + outward * step, line, params)
     # the arm moves along sign(u); x1 = x1_slope xhat2 carries the rest point with it
     drift = math.copysign(1.0, u_past) / line.x1_slope
-    return "attracting" if drift * outward < 0 else "repelling"
+    return 'attracting' if drift * outward < 0 else 'repelling'
 
 
 def _segment(lo: float, hi: float, line: Line, params: ArmParams) -> Segment:
@@ -203,20 +203,20 @@ def _segment(lo: float, hi: float, line: Line, params: ArmParams) -> Segment:
     lo, hi = float(lo), float(hi)
     x1 = sorted((line.x1_slope * lo, line.x1_slope * hi))
     return Segment(lo, hi, x1[0], x1[1], bool(lo <= 0.0 <= hi), ends,
-                   "stable" if ends == ("attracting", "attracting") else "unstable")
+                   'stable' if ends == ('attracting', 'attracting') else 'unstable')
 
 
 def _nominal(spec: ModelSpec) -> tuple[ArmParams, Gains]:
     """(arm, gains) of a loop the derivation above covers; ModelError naming what it does not."""
     unsupported = spec.effects.active()
     if unsupported:
-        raise ModelError(f"the equilibrium set is derived for the loop without effects; "
+        raise ModelError(f'the equilibrium set is derived for the loop without effects; '
                          f"{', '.join(unsupported)} on")
     if spec.controller_model != spec.arm:
-        raise ModelError("the equilibrium set is derived for a controller designed with the "
+        raise ModelError('the equilibrium set is derived for a controller designed with the '
                          "arm's own parameters")
-    if spec.compensation != "switch":
-        raise ModelError("the equilibrium set is derived for the switch-law compensation")
+    if spec.compensation != 'switch':
+        raise ModelError('the equilibrium set is derived for the switch-law compensation')
     return spec.arm, spec.gains
 
 
@@ -230,7 +230,7 @@ def equilibrium_set(spec: ModelSpec) -> EquilibriumSet:
         positive += _inside_intervals(lo, hi, mode, line, params)
     positive = _merge(positive, gap=params.eta * 1e-9)
     if not positive or positive[0][0] > 0.0:
-        raise ModelError("the origin is not an equilibrium for these gains")
+        raise ModelError('the origin is not an equilibrium for these gains')
     origin_hi = positive[0][1]
     intervals = ([(-hi, -lo) for lo, hi in reversed(positive[1:])] + [(-origin_hi, origin_hi)]
                  + positive[1:])

@@ -11,14 +11,14 @@ from ..model.spec import ModelSpec
 from .shooting import find_cycle
 
 TABLE3 = (
-    {"controller_poles": (-2.519, 1.911), "observer_poles": (-2.519, 1.198),
-     "amplitude": 0.2082, "period": 2.2292, "stable": True},
-    {"controller_poles": (-2.519, 1.911), "observer_poles": (-6.519, 1.260),
-     "amplitude": 0.1524, "period": 1.8541, "stable": True},
-    {"controller_poles": (-7.00, 3.00), "observer_poles": (-6.519, 1.260),
-     "amplitude": 0.0527, "period": 0.8915, "stable": True},
-    {"controller_poles": (-7.00, 3.00), "observer_poles": (-12.00, 4.00),
-     "amplitude": 0.0484, "period": 0.8363, "stable": True},
+    {'controller_poles': (-2.519, 1.911), 'observer_poles': (-2.519, 1.198),
+     'amplitude': 0.2082, 'period': 2.2292, 'stable': True},
+    {'controller_poles': (-2.519, 1.911), 'observer_poles': (-6.519, 1.260),
+     'amplitude': 0.1524, 'period': 1.8541, 'stable': True},
+    {'controller_poles': (-7.00, 3.00), 'observer_poles': (-6.519, 1.260),
+     'amplitude': 0.0527, 'period': 0.8915, 'stable': True},
+    {'controller_poles': (-7.00, 3.00), 'observer_poles': (-12.00, 4.00),
+     'amplitude': 0.0484, 'period': 0.8363, 'stable': True},
 )
 
 
@@ -37,17 +37,17 @@ def reproduce_table3(model: ModelSpec = ModelSpec(), **shooting) -> list[dict]:
     """
     rows = []
     for ref in TABLE3:
-        gains = gains_from_poles(ref["controller_poles"], ref["observer_poles"],
+        gains = gains_from_poles(ref['controller_poles'], ref['observer_poles'],
                                  model.controller_model)
         cycle = find_cycle(model.with_gains(gains), **shooting).as_dict()
         rows.append({
-            "controller_poles": list(ref["controller_poles"]),
-            "observer_poles": list(ref["observer_poles"]),
-            **{key: cycle[key] for key in ("amplitude", "period", "stable", "floquet_multipliers",
-                                           "symmetric", "stick_phases", "newton_iterations")},
-            "reference": {key: ref[key] for key in ("amplitude", "period", "stable")},
-            "relative_error": {key: relative_error(cycle[key], ref[key])
-                               for key in ("amplitude", "period")},
+            'controller_poles': list(ref['controller_poles']),
+            'observer_poles': list(ref['observer_poles']),
+            **{key: cycle[key] for key in ('amplitude', 'period', 'stable', 'floquet_multipliers',
+                                           'symmetric', 'stick_phases', 'newton_iterations')},
+            'reference': {key: ref[key] for key in ('amplitude', 'period', 'stable')},
+            'relative_error': {key: relative_error(cycle[key], ref[key])
+                               for key in ('amplitude', 'period')},
         })
     return rows
 
@@ -56,13 +56,13 @@ def format_table3(rows: list[dict]) -> str:
     """The rows as a plain-text table."""
     head = (f"{'controller poles':>17} {'observer poles':>17} {'amplitude':>10} {'(study)':>8} "
             f"{'period':>8} {'(study)':>8} {'stable':>6}  |mu| non-trivial")
-    lines = [head, "-" * len(head)]
+    lines = [head, '-' * len(head)]
     for row in rows:
-        mus = ", ".join(f"{abs(complex(*m)):.3g}" for m in row["floquet_multipliers"][1:])
-        c, o = row["controller_poles"], row["observer_poles"]
+        mus = ', '.join(f'{abs(complex(*m)):.3g}' for m in row['floquet_multipliers'][1:])
+        c, o = row['controller_poles'], row['observer_poles']
         lines.append(
-            f"{c[0]:>7.3f} +- {c[1]:.3f}i {o[0]:>7.3f} +- {o[1]:.3f}i "
+            f'{c[0]:>7.3f} +- {c[1]:.3f}i {o[0]:>7.3f} +- {o[1]:.3f}i '
             f"{row['amplitude']:>10.4f} {row['reference']['amplitude']:>8.4f} "
             f"{row['period']:>8.4f} {row['reference']['period']:>8.4f} "
             f"{'yes' if row['stable'] else 'no':>6}  {mus}")
-    return "\n".join(lines)
+    return '\n'.join(lines)

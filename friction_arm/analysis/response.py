@@ -39,15 +39,15 @@ class TurningPoints:
 
 def _samples(data):
     """(t, x1, x2 or None) arrays from a Trajectory or a (t, x1[, x2]) sequence."""
-    if hasattr(data, "xi"):
+    if hasattr(data, 'xi'):
         return np.asarray(data.t), np.asarray(data.xi[:, 0]), np.asarray(data.xi[:, 1])
     if len(data) not in (2, 3):
-        raise ValueError(f"expected (t, x1) or (t, x1, x2), got {len(data)} arrays")
+        raise ValueError(f'expected (t, x1) or (t, x1, x2), got {len(data)} arrays')
     arrays = [np.asarray(a, dtype=float) for a in data]
     if any(a.shape != arrays[0].shape or a.ndim != 1 for a in arrays):
-        raise ValueError("t, x1 (and x2) must be 1-d arrays of one length")
+        raise ValueError('t, x1 (and x2) must be 1-d arrays of one length')
     if arrays[0].size < 2 or np.any(np.diff(arrays[0]) < 0):
-        raise ValueError("t must hold at least two samples in increasing order")
+        raise ValueError('t must hold at least two samples in increasing order')
     return arrays[0], arrays[1], (arrays[2] if len(arrays) == 3 else None)
 
 
@@ -89,13 +89,13 @@ def turning_points_of_velocity(t, x1, x2) -> TurningPoints:
 
 def turning_points_of_trajectory(traj) -> TurningPoints:
     """The exact turning points of a Trajectory: maxima where x2 crosses zero downwards."""
-    before = np.clip(np.searchsorted(traj.t, traj.extrema_t, side="left") - 1, 0, None)
+    before = np.clip(np.searchsorted(traj.t, traj.extrema_t, side='left') - 1, 0, None)
     return TurningPoints(np.asarray(traj.extrema_t), np.asarray(traj.extrema_xi[:, 0]),
                          traj.xi[before, 1] > 0)
 
 
 def _turning_points(data, samples, tol: float) -> TurningPoints:
-    if hasattr(data, "extrema_t"):
+    if hasattr(data, 'extrema_t'):
         return turning_points_of_trajectory(data)
     t, x1, x2 = samples
     if x2 is not None:
@@ -111,7 +111,7 @@ def turning_points(data, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
 def tail_start(t, tail: float = DEFAULT_TAIL) -> float:
     """Start [s] of the last ``tail`` fraction of the record."""
     if not 0 < tail <= 1:
-        raise ValueError(f"tail must be a fraction in (0, 1], got {tail}")
+        raise ValueError(f'tail must be a fraction in (0, 1], got {tail}')
     return float(t[-1] - tail * (t[-1] - t[0]))
 
 
@@ -143,7 +143,7 @@ def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
     reach = 1.5 * float(spacing.max())
     if at_peak[0] - t_start > reach or t_end - at_peak[-1] > reach:
         return None
-    return {"amplitude": peak, "period": float(np.median(spacing))}
+    return {'amplitude': peak, 'period': float(np.median(spacing))}
 
 
 def limit_cycle(data, *, tail: float = DEFAULT_TAIL, tol: float = ENCODER_RESOLUTION,

@@ -27,8 +27,9 @@ import numpy as np
 from ..model import friction, loop
 from ..model.spec import ModelSpec
 from ..sim import integrator
-from ..sim.hybrid import (DEFAULT_TOL, Events, Flow, SimulationError, flow, loop_parameters,
-                          simulate)
+from ..sim.hybrid import (
+    DEFAULT_TOL, Events, Flow, flow, loop_parameters, simulate, SimulationError
+)
 
 NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
 TRIVIAL_TOL = 1e-3       # |mu_trivial| - 1 beyond this: the monodromy matrix is not trusted
@@ -79,15 +80,15 @@ class Cycle:
     def as_dict(self) -> dict:
         """JSON-ready summary (multipliers as [re, im] pairs, the trivial one first)."""
         return {
-            "amplitude": self.amplitude,
-            "period": self.period,
-            "floquet_multipliers": [[float(m.real), float(m.imag)] for m in self.floquet_multipliers],
-            "stable": self.stable,
-            "symmetric": self.symmetric,
-            "stick_phases": self.stick_phases,
-            "newton_iterations": self.newton_iterations,
-            "residual": self.residual,
-            "state": [float(v) for v in self.state],
+            'amplitude': self.amplitude,
+            'period': self.period,
+            'floquet_multipliers': [[float(m.real), float(m.imag)] for m in self.floquet_multipliers],
+            'stable': self.stable,
+            'symmetric': self.symmetric,
+            'stick_phases': self.stick_phases,
+            'newton_iterations': self.newton_iterations,
+            'residual': self.residual,
+            'state': [float(v) for v in self.state],
         }
 
 
@@ -134,8 +135,8 @@ def newton_step(monodromy, f_end, f_start, residual) -> tuple[np.ndarray, float]
     try:
         step = np.linalg.solve(system, -rhs)
     except np.linalg.LinAlgError:
-        raise ShootingError("singular shooting matrix (the guess is not near an isolated "
-                            "cycle)") from None
+        raise ShootingError('singular shooting matrix (the guess is not near an isolated '
+                            'cycle)') from None
     return step[:n], float(step[n])
 
 
@@ -188,8 +189,8 @@ def search_guess(spec: ModelSpec, starts=SEARCH_STARTS):
         guess = guess_from_simulation(spec, xi0)
         if guess is not None:
             return guess
-    raise ShootingError(f"every simulation from {len(starts)} starts settles at rest: "
-                        "no cycle to start from (give a guess)")
+    raise ShootingError(f'every simulation from {len(starts)} starts settles at rest: '
+                        'no cycle to start from (give a guess)')
 
 
 def _smooth_point(traj, t_a: float, t_b: float) -> np.ndarray:
@@ -210,7 +211,7 @@ def _newton(spec, xi, T, tol, variational):
         mode = loop.mode_at(xi, p)
         f0 = loop_field(spec, xi, mode)
         if _scaled(f0, xi) < 1e3 * tol:
-            raise ShootingError("Newton converged to a point of rest, not a cycle")
+            raise ShootingError('Newton converged to a point of rest, not a cycle')
         fl = _jacobian_flow(spec, xi, T, tol, mode, variational)
         r = fl.xi - xi
         residual = _scaled(r, xi)
@@ -220,10 +221,10 @@ def _newton(spec, xi, T, tol, variational):
         xi, T = xi + dxi, T + dT
         if (not (np.all(np.isfinite(xi)) and np.isfinite(T))
                 or not MIN_PERIOD_FRACTION * T_guess < T < MAX_PERIOD_FACTOR * T_guess):
-            raise ShootingError(f"Newton diverged (period {T:.4g} s from a guess of {T_guess:.4g} s) "
-                                f"after {iteration} iterations")
-    raise ShootingError(f"no convergence in {MAX_ITERATIONS} Newton iterations "
-                        f"(residual {residual:.2e} > {NEWTON_TOL:.0e})")
+            raise ShootingError(f'Newton diverged (period {T:.4g} s from a guess of {T_guess:.4g} s) '
+                                f'after {iteration} iterations')
+    raise ShootingError(f'no convergence in {MAX_ITERATIONS} Newton iterations '
+                        f'(residual {residual:.2e} > {NEWTON_TOL:.0e})')
 
 
 def _jacobian_flow(spec, xi, T, tol, mode, variational):
@@ -233,7 +234,7 @@ def _jacobian_flow(spec, xi, T, tol, mode, variational):
             return flow(spec, xi, T, tol, mode)
         return variational(spec, xi, T, tol, mode)
     except SimulationError as err:
-        raise ShootingError(f"the flow map failed: {err}") from None
+        raise ShootingError(f'the flow map failed: {err}') from None
 
 
 def finite_difference_flow(spec: ModelSpec, xi, T: float,
@@ -302,14 +303,14 @@ def find_cycle(spec: ModelSpec, guess=None, tol: float = DEFAULT_TOL,
         guess = search_guess(spec)
     xi, T = np.asarray(guess[0], dtype=float), float(guess[1])
     if xi.shape != (4,) or not np.all(np.isfinite(xi)) or not (np.isfinite(T) and T > 0):
-        raise ShootingError("a guess is four finite numbers X1 X2 XH1 XH2 and a positive period")
+        raise ShootingError('a guess is four finite numbers X1 X2 XH1 XH2 and a positive period')
     xi, T, fl, iterations, residual = _newton(spec, xi, T, tol, variational)
     multipliers = floquet_multipliers(fl.jacobian, loop_field(spec, xi))
     if abs(abs(multipliers[0]) - 1.0) > TRIVIAL_TOL:
         # the fundamental matrix follows the state's steps without error control of its own
-        raise ShootingError(f"the monodromy matrix is not accurate at tolerance {tol:g}: its "
-                            f"trivial multiplier is {abs(multipliers[0]):.6f}, not 1 (give a "
-                            f"smaller tolerance)")
+        raise ShootingError(f'the monodromy matrix is not accurate at tolerance {tol:g}: its '
+                            f'trivial multiplier is {abs(multipliers[0]):.6f}, not 1 (give a '
+                            f'smaller tolerance)')
     # x1 peaks where x2 crosses zero (inside the band too), or at the start
     amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf)))
     return Cycle(

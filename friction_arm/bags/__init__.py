@@ -11,11 +11,13 @@
 A bag that cannot be read or written raises :class:`BagError` (one line).
 """
 
-from .contract import (CONFIG, CONTRACT_TOPICS, ESTIMATE, JOINT_STATES, PARAMETER_EVENTS,
-                       REQUIRED_TOPICS, TORQUE, BagError)
-from .reader import ExperimentBag, Segment, read_bag
+from .contract import (
+    BagError, CONFIG, CONTRACT_TOPICS, ESTIMATE, JOINT_STATES, PARAMETER_EVENTS, REQUIRED_TOPICS,
+    TORQUE
+)
+from .reader import ExperimentBag, read_bag, Segment
 from .writer import BagWriter, write_experiment
 
-__all__ = ["BagError", "BagWriter", "CONFIG", "CONTRACT_TOPICS", "ESTIMATE", "ExperimentBag",
-           "JOINT_STATES", "PARAMETER_EVENTS", "REQUIRED_TOPICS", "Segment", "TORQUE",
-           "read_bag", "write_experiment"]
+__all__ = ['BagError', 'BagWriter', 'CONFIG', 'CONTRACT_TOPICS', 'ESTIMATE', 'ExperimentBag',
+           'JOINT_STATES', 'PARAMETER_EVENTS', 'REQUIRED_TOPICS', 'Segment', 'TORQUE',
+           'read_bag', 'write_experiment']

@@ -13,20 +13,20 @@ import struct
 
 import numpy as np
 
-JOINT_STATES = "/arm/joint_states"
-TORQUE = "/arm/torque_command"
-ESTIMATE = "/arm/state_estimate"
-CONFIG = "/arm/controller/config"
-PARAMETER_EVENTS = "/parameter_events"
+JOINT_STATES = '/arm/joint_states'
+TORQUE = '/arm/torque_command'
+ESTIMATE = '/arm/state_estimate'
+CONFIG = '/arm/controller/config'
+PARAMETER_EVENTS = '/parameter_events'
 CONTRACT_TOPICS = {
-    JOINT_STATES: "sensor_msgs/msg/JointState",
-    TORQUE: "std_msgs/msg/Float64",
-    ESTIMATE: "sensor_msgs/msg/JointState",
-    CONFIG: "std_msgs/msg/String",
-    PARAMETER_EVENTS: "rcl_interfaces/msg/ParameterEvent",
+    JOINT_STATES: 'sensor_msgs/msg/JointState',
+    TORQUE: 'std_msgs/msg/Float64',
+    ESTIMATE: 'sensor_msgs/msg/JointState',
+    CONFIG: 'std_msgs/msg/String',
+    PARAMETER_EVENTS: 'rcl_interfaces/msg/ParameterEvent',
 }
 REQUIRED_TOPICS = (JOINT_STATES, TORQUE, CONFIG)
-JOINT_NAME = "arm"
+JOINT_NAME = 'arm'
 
 
 class BagError(RuntimeError):
@@ -48,7 +48,7 @@ def _deserialize(data, msgtype: str):
     try:
         return typestore().deserialize_cdr(data, msgtype)
     except SerdeError as err:
-        raise ValueError(f"not a {msgtype}: {err}") from None
+        raise ValueError(f'not a {msgtype}: {err}') from None
 
 
 def _message(msgtype: str, **fields):
@@ -57,7 +57,7 @@ def _message(msgtype: str, **fields):
 
 def _time(t_ns: int):
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    return _message("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+    return _message('builtin_interfaces/msg/Time', sec=sec, nanosec=nsec)
 
 
 def _values(value: float | None) -> np.ndarray:
@@ -70,28 +70,28 @@ def encode_joint_state(t_ns: int, position: float, effort: float | None = None,
 
     One value per field given: position [rad], effort [N m], velocity [rad/s].
     """
-    header = _message("std_msgs/msg/Header", stamp=_time(t_ns), frame_id="")
-    msg = _message("sensor_msgs/msg/JointState", header=header, name=[JOINT_NAME],
+    header = _message('std_msgs/msg/Header', stamp=_time(t_ns), frame_id='')
+    msg = _message('sensor_msgs/msg/JointState', header=header, name=[JOINT_NAME],
                    position=_values(position), velocity=_values(velocity),
                    effort=_values(effort))
-    return bytes(typestore().serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+    return bytes(typestore().serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
 
 
 def encode_float64(value: float) -> bytes:
     """Serialized std_msgs/Float64."""
-    msg = _message("std_msgs/msg/Float64", data=float(value))
-    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/Float64"))
+    msg = _message('std_msgs/msg/Float64', data=float(value))
+    return bytes(typestore().serialize_cdr(msg, 'std_msgs/msg/Float64'))
 
 
 def encode_string(text: str) -> bytes:
     """Serialized std_msgs/String."""
-    msg = _message("std_msgs/msg/String", data=text)
-    return bytes(typestore().serialize_cdr(msg, "std_msgs/msg/String"))
+    msg = _message('std_msgs/msg/String', data=text)
+    return bytes(typestore().serialize_cdr(msg, 'std_msgs/msg/String'))
 
 
 def decode_joint_state(data):
     """(stamp_ns, names, position, velocity, effort) of a serialized JointState."""
-    msg = _deserialize(data, "sensor_msgs/msg/JointState")
+    msg = _deserialize(data, 'sensor_msgs/msg/JointState')
     stamp = msg.header.stamp
     return (stamp.sec * 1_000_000_000 + stamp.nanosec, tuple(msg.name),
             tuple(msg.position.tolist()), tuple(msg.velocity.tolist()), tuple(msg.effort.tolist()))
@@ -99,12 +99,12 @@ def decode_joint_state(data):
 
 def decode_float64(data) -> float:
     """The value of a serialized std_msgs/Float64."""
-    return float(_deserialize(data, "std_msgs/msg/Float64").data)
+    return float(_deserialize(data, 'std_msgs/msg/Float64').data)
 
 
 def decode_string(data) -> str:
     """The text of a serialized std_msgs/String."""
-    return _deserialize(data, "std_msgs/msg/String").data
+    return _deserialize(data, 'std_msgs/msg/String').data
 
 
 def stamp_ns(data) -> int:
@@ -114,11 +114,11 @@ def stamp_ns(data) -> int:
     run on the start of the payload, after the 4-byte CDR encapsulation).
     """
     if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
-        raise ValueError("not a CDR payload")
-    header = typestore().get_msgdef("std_msgs/msg/Header")
+        raise ValueError('not a CDR payload')
+    header = typestore().get_msgdef('std_msgs/msg/Header')
     read = header.deserialize_cdr_le if data[1] else header.deserialize_cdr_be
     try:
         stamp = read(memoryview(data)[4:], 0, header.cls, typestore())[0].stamp
     except (struct.error, UnicodeDecodeError) as err:
-        raise ValueError(f"no std_msgs/msg/Header at the start: {err}") from None
+        raise ValueError(f'no std_msgs/msg/Header at the start: {err}') from None
     return stamp.sec * 1_000_000_000 + stamp.nanosec

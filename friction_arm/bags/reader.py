@@ -13,18 +13,19 @@ message.
 
 from __future__ import annotations
 
-import math
-import struct
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
+import struct
 from typing import Iterable, Iterator
 
 import numpy as np
 import yaml
 
-from .contract import (CONFIG, ESTIMATE, JOINT_NAME, JOINT_STATES, PARAMETER_EVENTS,
-                       REQUIRED_TOPICS, TORQUE, BagError, decode_float64, decode_joint_state,
-                       decode_string)
+from .contract import (
+    BagError, CONFIG, decode_float64, decode_joint_state, decode_string, ESTIMATE, JOINT_NAME,
+    JOINT_STATES, PARAMETER_EVENTS, REQUIRED_TOPICS, TORQUE
+)
 
 
 @dataclass
@@ -57,9 +58,9 @@ class Recording:
         m = (self.t >= start) & (self.t < end)
         mu = (self.torque_t >= start) & (self.torque_t < end)
         me = (self.estimate_t >= start) & (self.estimate_t < end)
-        return {"t": self.t[m], "x1": self.x1[m], "effort": self.effort[m],
-                "torque_t": self.torque_t[mu], "torque": self.torque[mu],
-                "estimate_t": self.estimate_t[me], "estimate": self.estimate[me]}
+        return {'t': self.t[m], 'x1': self.x1[m], 'effort': self.effort[m],
+                'torque_t': self.torque_t[mu], 'torque': self.torque[mu],
+                'estimate_t': self.estimate_t[me], 'estimate': self.estimate[me]}
 
 
 @dataclass
@@ -122,7 +123,7 @@ class ExperimentBag(Recording):
         out = []
         for i, (cfg, end) in enumerate(zip(self.configs, ends)):
             arrays = self.between(-math.inf if i == 0 else cfg.t, end)
-            t = arrays["t"]
+            t = arrays['t']
             t_start = min(cfg.t, float(t[0])) if i == 0 and t.size else cfg.t
             t_end = end if math.isfinite(end) else (float(t[-1]) if t.size else t_start)
             out.append(Segment(index=i, t_start=t_start, t_end=t_end, config=cfg.doc, **arrays))
@@ -130,7 +131,7 @@ class ExperimentBag(Recording):
 
 
 def _storage_files(path: Path) -> list[Path]:
-    return sorted([*path.glob("*.mcap"), *path.glob("*.db3")])
+    return sorted([*path.glob('*.mcap'), *path.glob('*.db3')])
 
 
 def _iter_rosbags(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
@@ -153,18 +154,18 @@ def _iter_unfinished_mcap(path: Path):
     from mcap.stream_reader import StreamReader
 
     schemas, channels = {}, {}
-    with path.open("rb") as stream:
+    with path.open('rb') as stream:
         try:
             for record in StreamReader(stream).records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Channel):
-                    channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
+                    channels[record.id] = (record.topic, schemas.get(record.schema_id, ''))
                 elif isinstance(record, Message) and record.channel_id in channels:
                     topic, msgtype = channels[record.channel_id]
                     yield topic, msgtype, record.log_time, record.data
         except InvalidMagic:
-            raise BagError(f"{path} is not an MCAP file") from None
+            raise BagError(f'{path} is not an MCAP file') from None
         except (McapError, EOFError, struct.error, ValueError):
             return                            # the writer stopped inside this record
 
@@ -172,38 +173,38 @@ def _iter_unfinished_mcap(path: Path):
 def _messages(path: Path, state: dict):
     """(topic, msgtype, log time [ns], data) of every message; sets storage, complete in state."""
     if not path.exists():
-        raise BagError(f"no bag at {path}: no such file or folder")
+        raise BagError(f'no bag at {path}: no such file or folder')
     if not path.is_dir():
-        raise BagError(f"{path} is not a bag: a bag is a folder with metadata.yaml")
+        raise BagError(f'{path} is not a bag: a bag is a folder with metadata.yaml')
     files = _storage_files(path)
-    if (path / "metadata.yaml").exists():
-        state["complete"] = True
+    if (path / 'metadata.yaml').exists():
+        state['complete'] = True
         try:
-            meta = yaml.safe_load((path / "metadata.yaml").read_text())
-            state["storage"] = meta["rosbag2_bagfile_information"]["storage_identifier"]
+            meta = yaml.safe_load((path / 'metadata.yaml').read_text())
+            state['storage'] = meta['rosbag2_bagfile_information']['storage_identifier']
         except Exception:  # noqa: BLE001
-            raise BagError(f"{path}/metadata.yaml is not rosbag2 metadata") from None
+            raise BagError(f'{path}/metadata.yaml is not rosbag2 metadata') from None
         return _iter_rosbags(path)
     if not files:
-        raise BagError(f"{path} is not a bag: no metadata.yaml and no .mcap or .db3 file")
+        raise BagError(f'{path} is not a bag: no metadata.yaml and no .mcap or .db3 file')
     if len(files) > 1:
-        raise BagError(f"{path} has no metadata.yaml and several storage files; cannot tell "
-                       f"their order")
-    state["complete"] = False
-    if files[0].suffix == ".db3":
-        state["storage"] = "sqlite3"
+        raise BagError(f'{path} has no metadata.yaml and several storage files; cannot tell '
+                       f'their order')
+    state['complete'] = False
+    if files[0].suffix == '.db3':
+        state['storage'] = 'sqlite3'
         return _iter_rosbags(files[0])
-    state["storage"] = "mcap"
+    state['storage'] = 'mcap'
     return _iter_unfinished_mcap(files[0])
 
 
 def _reading_error(path: Path, err: Exception) -> BagError:
     text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     lowered = text.lower()
-    if any(word in lowered for word in ("truncated", "magic", "footer", "summary", "unexpected",
-                                        "size mismatch", "checksum", "short", "exceeds")):
-        return BagError(f"bag {path} is truncated or damaged: {text}")
-    return BagError(f"cannot read bag {path}: {text}")
+    if any(word in lowered for word in ('truncated', 'magic', 'footer', 'summary', 'unexpected',
+                                        'size mismatch', 'checksum', 'short', 'exceeds')):
+        return BagError(f'bag {path} is truncated or damaged: {text}')
+    return BagError(f'cannot read bag {path}: {text}')
 
 
 def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
@@ -244,11 +245,11 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
                 try:
                     doc = yaml.safe_load(text)
                 except yaml.YAMLError as err:
-                    raise BagError(f"bag {path}: a {CONFIG} message is not YAML: "
-                                   f"{str(err).splitlines()[0]}") from None
+                    raise BagError(f'bag {path}: a {CONFIG} message is not YAML: '
+                                   f'{str(err).splitlines()[0]}') from None
                 if not isinstance(doc, dict):
-                    raise BagError(f"bag {path}: a {CONFIG} message is not a YAML mapping")
-                t_cfg = doc.get("stamp")
+                    raise BagError(f'bag {path}: a {CONFIG} message is not a YAML mapping')
+                t_cfg = doc.get('stamp')
                 configs.append(ConfigMessage(float(t_cfg) if isinstance(t_cfg, (int, float))
                                              else log_ns * 1e-9, doc))
             elif topic == PARAMETER_EVENTS:
@@ -258,10 +259,10 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     except BagError:
         raise
     except FileNotFoundError as err:
-        raise BagError(f"cannot read bag {path}: {err}") from None
+        raise BagError(f'cannot read bag {path}: {err}') from None
     except (ValueError, struct.error, UnicodeDecodeError) as err:
-        raise BagError(f"bag {path} holds a message that is not what the contract says: "
-                       f"{err}") from None
+        raise BagError(f'bag {path} holds a message that is not what the contract says: '
+                       f'{err}') from None
     except Exception as err:  # noqa: BLE001 - rosbags' ReaderError and friends
         raise _reading_error(path, err) from None
     missing = [topic for topic in require if not counts.get(topic)]
@@ -269,24 +270,24 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
         raise BagError(f"bag {path} has no messages on {', '.join(missing)}")
 
     t = np.array(js_t, dtype=np.int64)
-    order = np.argsort(t, kind="stable")
+    order = np.argsort(t, kind='stable')
     t = t[order]
     keep = np.concatenate(([True], np.diff(t) != 0)) if t.size else np.zeros(0, bool)
     duplicates = int(t.size - keep.sum())
     ut = np.array(u_t, dtype=np.int64)
-    uorder = np.argsort(ut, kind="stable")
+    uorder = np.argsort(ut, kind='stable')
     et = np.array(est_t, dtype=np.int64)
-    eorder = np.argsort(et, kind="stable")
+    eorder = np.argsort(et, kind='stable')
     est_arr = np.array(est, dtype=float).reshape(-1, 2)[eorder]
     configs.sort(key=lambda c: c.t)
     note = None
-    if not state.get("complete", True):
-        samples = (f"samples up to {(t[-1] - t[0]) * 1e-9:.6g} s after the first" if t.size
-                   else "no samples")
-        note = (f"unfinished bag (its writer did not close it): read {sum(counts.values())} "
-                f"messages, {samples}")
+    if not state.get('complete', True):
+        samples = (f'samples up to {(t[-1] - t[0]) * 1e-9:.6g} s after the first' if t.size
+                   else 'no samples')
+        note = (f'unfinished bag (its writer did not close it): read {sum(counts.values())} '
+                f'messages, {samples}')
     return ExperimentBag(
-        path=path, storage=state.get("storage", "?"), complete=state.get("complete", True),
+        path=path, storage=state.get('storage', '?'), complete=state.get('complete', True),
         note=note, t=t[keep] * 1e-9, x1=np.array(js_x, dtype=float)[order][keep],
         effort=np.array(js_e, dtype=float)[order][keep], torque_t=ut[uorder] * 1e-9,
         torque=np.array(u, dtype=float)[uorder], estimate_t=et[eorder] * 1e-9,

@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .contract import (CONFIG, CONTRACT_TOPICS, ESTIMATE, JOINT_STATES, TORQUE, BagError,
-                       encode_float64, encode_joint_state, encode_string, typestore)
+from .contract import (
+    BagError, CONFIG, CONTRACT_TOPICS, encode_float64, encode_joint_state, encode_string, ESTIMATE,
+    JOINT_STATES, TORQUE, typestore
+)
 
 
 class BagWriter:
@@ -29,18 +31,18 @@ class BagWriter:
     topics know their types, others need ``add_topic``).
     """
 
-    def __init__(self, path, storage: str = "mcap"):
+    def __init__(self, path, storage: str = 'mcap'):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+        plugins = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
         if storage not in plugins:
-            raise BagError(f"storage must be mcap or sqlite3, got {storage!r}")
+            raise BagError(f'storage must be mcap or sqlite3, got {storage!r}')
         self.path = Path(path)
         if self.path.exists():
-            raise BagError(f"{self.path} exists already; a bag is always written to a new folder")
+            raise BagError(f'{self.path} exists already; a bag is always written to a new folder')
         if not self.path.absolute().parent.is_dir():
-            raise BagError(f"cannot create bag {self.path}: folder "
-                           f"{self.path.absolute().parent} does not exist")
+            raise BagError(f'cannot create bag {self.path}: folder '
+                           f'{self.path.absolute().parent} does not exist')
         self.storage_name = storage
         self._writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
         self._writer.open()
@@ -55,11 +57,11 @@ class BagWriter:
             return self._connections[topic]
         msgtype = msgtype or CONTRACT_TOPICS.get(topic)
         if msgtype is None:
-            raise BagError(f"type of topic {topic} unknown: give it")
+            raise BagError(f'type of topic {topic} unknown: give it')
         try:
             conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
         except Exception as err:  # noqa: BLE001 - rosbags raises several kinds
-            raise BagError(f"cannot add topic {topic} ({msgtype}): {err}") from None
+            raise BagError(f'cannot add topic {topic} ({msgtype}): {err}') from None
         self._connections[topic] = conn
         self.counts[topic] = 0
         return conn
@@ -74,7 +76,7 @@ class BagWriter:
         storage = self._writer.storage
         if storage is None:
             return
-        if self.storage_name == "mcap":
+        if self.storage_name == 'mcap':
             if storage.chunk.bio.tell():
                 storage.close_chunk()
             storage.bio.flush()
@@ -117,7 +119,7 @@ class BagWriter:
         self.write_raw(CONFIG, round(t * 1e9), encode_string(yaml.safe_dump(doc, sort_keys=False)))
 
 
-def write_experiment(path, t, x1, torque=None, configs=(), storage: str = "mcap",
+def write_experiment(path, t, x1, torque=None, configs=(), storage: str = 'mcap',
                      effort=None, estimate=None) -> Path:
     """Write arrays as an experiment bag: a helper for tests and for tools that simulate.
 

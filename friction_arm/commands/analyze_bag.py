@@ -18,8 +18,8 @@ from pathlib import Path
 from ..cli import CommandError, write_json
 
 
-def _fmt(value, spec=".5g") -> str:
-    return "-" if value is None else format(value, spec)
+def _fmt(value, spec='.5g') -> str:
+    return '-' if value is None else format(value, spec)
 
 
 def format_report(report: dict) -> str:
@@ -27,20 +27,20 @@ def format_report(report: dict) -> str:
     table, one row per segment, times from the first sample."""
     lines = [f"bag {report['bag']} ({report['storage']}"
              f"{'' if report['complete'] else ', unfinished'}): " +
-             ", ".join(f"{t} {n}" for t, n in report["counts"].items())]
-    if report["note"]:
+             ', '.join(f'{t} {n}' for t, n in report['counts'].items())]
+    if report['note']:
         lines.append(f"  note: {report['note']}")
     lines.append(f"  t [s] from the first sample, at t0 = {report['t0']:.3f} s")
     head = (f"{'seg':>3} {'t [s]':>15} {'controller poles':>18} {'observer poles':>18} "
             f"{'peak':>9} {'(shoot)':>9} {'period':>8} {'(shoot)':>8} {'d peak':>7} "
             f"{'d per.':>7} {'ss error':>9}")
-    lines += [head, "-" * len(head)]
-    for row in report["segments"]:
-        cp, op = row.get("controller_poles"), row.get("observer_poles")
-        m, p = row["measured"] or {}, row.get("predicted") or {}
-        err = row.get("relative_error") or {}
+    lines += [head, '-' * len(head)]
+    for row in report['segments']:
+        cp, op = row.get('controller_poles'), row.get('observer_poles')
+        m, p = row['measured'] or {}, row.get('predicted') or {}
+        err = row.get('relative_error') or {}
         pair = (lambda q: f"{q[0]:.4g}{'+-' if q[1] >= 0 else ' r'}{abs(q[1]):.4g}i"
-                if q else "-")
+                if q else '-')
         lines.append(
             f"{row['segment']:>3} {row['t_start']:>7.3f}-{row['t_end']:<7.3f} {pair(cp):>18} "
             f"{pair(op):>18} {_fmt(m.get('amplitude')):>9} "
@@ -49,7 +49,7 @@ def format_report(report: dict) -> str:
             f"{_fmt(err.get('amplitude'), '.2%') if err else '-':>7} "
             f"{_fmt(err.get('period'), '.2%') if err else '-':>7} "
             f"{_fmt(row['steady_state_error'], '.3g'):>9}")
-    return "\n".join(lines)
+    return '\n'.join(lines)
 
 
 def plot_bag(path, report: dict, out) -> Path:
@@ -58,23 +58,23 @@ def plot_bag(path, report: dict, out) -> Path:
     from ..plots import plot_recorded
 
     return plot_recorded(read_bag(path), report, out,
-                         title=f"recorded response: {Path(path).name}")
+                         title=f'recorded response: {Path(path).name}')
 
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "analyze-bag", help="limit cycle per gain segment of a recorded bag vs shooting",
-        description="Per gain segment of an experiment bag: measured peak and period of the "
-                    "limit cycle next to the shooting prediction, the steady-state error, and "
-                    "optionally JSON and a plot.")
-    parser.add_argument("bag", metavar="DIR", help="bag folder (MCAP or SQLite3)")
-    parser.add_argument("--json", metavar="FILE", help="write the analysis as JSON")
-    parser.add_argument("--plot", metavar="FILE.png", help="plot the recorded response")
-    parser.add_argument("--tail", type=float, default=None,
-                        help="fraction of each segment taken as settled (default: half, or "
-                             "2.5 predicted periods if more)")
-    parser.add_argument("--no-shooting", action="store_true",
-                        help="measure only, skip the shooting predictions")
+        'analyze-bag', help='limit cycle per gain segment of a recorded bag vs shooting',
+        description='Per gain segment of an experiment bag: measured peak and period of the '
+                    'limit cycle next to the shooting prediction, the steady-state error, and '
+                    'optionally JSON and a plot.')
+    parser.add_argument('bag', metavar='DIR', help='bag folder (MCAP or SQLite3)')
+    parser.add_argument('--json', metavar='FILE', help='write the analysis as JSON')
+    parser.add_argument('--plot', metavar='FILE.png', help='plot the recorded response')
+    parser.add_argument('--tail', type=float, default=None,
+                        help='fraction of each segment taken as settled (default: half, or '
+                             '2.5 predicted periods if more)')
+    parser.add_argument('--no-shooting', action='store_true',
+                        help='measure only, skip the shooting predictions')
     parser.set_defaults(func=run)
 
 
@@ -83,19 +83,19 @@ def run(args) -> int:
     from ..bags import BagError
 
     if args.tail is not None and not (math.isfinite(args.tail) and 0 < args.tail <= 1):
-        raise CommandError(f"--tail must be in (0, 1], got {args.tail}")
-    for option in ("json", "plot"):
+        raise CommandError(f'--tail must be in (0, 1], got {args.tail}')
+    for option in ('json', 'plot'):
         target = getattr(args, option)
         if target and not Path(target).absolute().parent.is_dir():
-            raise CommandError(f"--{option} {target}: folder does not exist")
+            raise CommandError(f'--{option} {target}: folder does not exist')
     try:
         report = analyze(args.bag, tail=args.tail, predict=not args.no_shooting).as_dict()
         print(format_report(report))
         if args.json:
             write_json(args.json, report)
-            print(f"wrote {args.json}")
+            print(f'wrote {args.json}')
         if args.plot:
-            print(f"wrote {plot_bag(args.bag, report, args.plot)}")
+            print(f'wrote {plot_bag(args.bag, report, args.plot)}')
     except BagError as err:
         raise CommandError(str(err)) from None
     return 0

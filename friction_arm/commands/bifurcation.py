@@ -14,29 +14,29 @@ from __future__ import annotations
 import math
 import sys
 
-from ..cli import CommandError, add_model_options, spec_from_args, write_json
+from ..cli import add_model_options, CommandError, spec_from_args, write_json
 from .simulate import check_distinct, check_output_path
 
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "bifurcation", help="the bifurcation diagram of the limit cycles over a parameter",
-        description="Seed cycles by simulation, trace every branch by pseudo-arclength "
-                    "continuation with shooting, locate and classify folds, symmetry-breaking, "
-                    "period-doubling and discontinuous bifurcations, and the equilibrium sets.")
+        'bifurcation', help='the bifurcation diagram of the limit cycles over a parameter',
+        description='Seed cycles by simulation, trace every branch by pseudo-arclength '
+                    'continuation with shooting, locate and classify folds, symmetry-breaking, '
+                    'period-doubling and discontinuous bifurcations, and the equilibrium sets.')
     add_model_options(parser)
-    parser.add_argument("--parameter", default="r", help="the parameter that varies (r)")
-    parser.add_argument("--alpha", type=float, default=1.2,
-                        help="observer poles over controller poles in the r family (1.2)")
-    parser.add_argument("--r", type=float, default=None,
+    parser.add_argument('--parameter', default='r', help='the parameter that varies (r)')
+    parser.add_argument('--alpha', type=float, default=1.2,
+                        help='observer poles over controller poles in the r family (1.2)')
+    parser.add_argument('--r', type=float, default=None,
                         help="the r family's radius when another parameter varies (default "
                              "6.9; for r itself the range's middle)")
-    parser.add_argument("--r-min", type=float, default=2.5, help="start of the range (2.5)")
-    parser.add_argument("--r-max", type=float, default=19.0, help="end of the range (19)")
-    parser.add_argument("--tol", type=float, default=1e-9, help="integration tolerance (1e-9)")
-    parser.add_argument("--json", metavar="FILE", help="write the diagram as JSON")
-    parser.add_argument("--plot", metavar="FILE.png", help="draw the diagram")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument('--r-min', type=float, default=2.5, help='start of the range (2.5)')
+    parser.add_argument('--r-max', type=float, default=19.0, help='end of the range (19)')
+    parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
+    parser.add_argument('--json', metavar='FILE', help='write the diagram as JSON')
+    parser.add_argument('--plot', metavar='FILE.png', help='draw the diagram')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     parser.set_defaults(func=run)
 
 
@@ -49,10 +49,10 @@ def base_model(args):
     if any(g is not None for g in (args.gains, args.controller_poles, args.observer_poles)):
         return spec_from_args(args)
     if not (math.isfinite(args.alpha) and args.alpha > 0):
-        raise CommandError(f"--alpha must be positive, got {args.alpha:g}")
+        raise CommandError(f'--alpha must be positive, got {args.alpha:g}')
     spec = read_model_file(args.model)[0] if args.model else ModelSpec()
     r = args.r if args.r is not None else (
-        math.sqrt(args.r_min * args.r_max) if args.parameter == "r" else 6.9)
+        math.sqrt(args.r_min * args.r_max) if args.parameter == 'r' else 6.9)
     return spec.with_gains(radius_gains(r, args.alpha, spec.controller_model))
 
 
@@ -65,15 +65,15 @@ def describe(result) -> str:
         values = [p.value for p in b.points]
         peaks = [p.peak for p in b.points]
         sticks = sorted({p.stick_phases for p in b.points})
-        lines.append(f"{b.label:<6} {min(values):>8.4f}-{max(values):<8.4f} "
+        lines.append(f'{b.label:<6} {min(values):>8.4f}-{max(values):<8.4f} '
                      f"{min(peaks):>9.4g}-{max(peaks):<9.4g} {'yes' if b.points[0].stable else 'no':>6} "
                      f"{'yes' if b.points[0].symmetric else 'no':>9} "
                      f"{'/'.join(map(str, sticks)):>6}  {b.ends}")
-    lines.append("")
+    lines.append('')
     lines.append(f"{'bifurcation':<18} {name:>9} {'peak [rad]':>11}  branches")
     for f in result.bifurcations:
         lines.append(f"{f.kind:<18} {f.value:>9.4f} {f.peak:>11.5g}  {', '.join(f.branches)}")
-    return "\n".join(lines)
+    return '\n'.join(lines)
 
 
 def run(args) -> int:
@@ -82,21 +82,21 @@ def run(args) -> int:
     from ..analysis.bifurcation import diagram
 
     if not (math.isfinite(args.r_min) and math.isfinite(args.r_max) and args.r_min < args.r_max):
-        raise CommandError(f"need --r-min < --r-max, got {args.r_min:g} and {args.r_max:g}")
+        raise CommandError(f'need --r-min < --r-max, got {args.r_min:g} and {args.r_max:g}')
     json_path = check_output_path(args.json)
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
     spec = base_model(args)
     spec.value(args.parameter)                  # an unknown name fails before any work
-    with tqdm(desc="continuation", unit=" points", file=sys.stderr,
+    with tqdm(desc='continuation', unit=' points', file=sys.stderr,
               disable=True if args.no_progress else None) as bar:
         result = diagram(spec, args.parameter, args.r_min, args.r_max, tol=args.tol,
                          progress=lambda point: bar.update(1))
     print(describe(result))
     if plot_path is not None:
         from ..plots import plot_bifurcation
-        print(f"wrote {plot_bifurcation(result, plot_path)}")
+        print(f'wrote {plot_bifurcation(result, plot_path)}')
     if json_path is not None:
         write_json(json_path, result.as_dict())
-        print(f"wrote {json_path}")
+        print(f'wrote {json_path}')
     return 0

@@ -1,46 +1,46 @@
 """``friction-arm cycle``: one limit cycle by shooting, with its Floquet multipliers."""
 
-from ..cli import CommandError, add_model_options, spec_from_args, write_json
+from ..cli import add_model_options, CommandError, spec_from_args, write_json
 
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "cycle", help="find a limit cycle by shooting and judge its stability",
-        description="Solve phi_T(xi) = xi by Newton shooting with the saltation-aware monodromy "
-                    "matrix; report period, peak of x1, Floquet multipliers and stability.")
+        'cycle', help='find a limit cycle by shooting and judge its stability',
+        description='Solve phi_T(xi) = xi by Newton shooting with the saltation-aware monodromy '
+                    'matrix; report period, peak of x1, Floquet multipliers and stability.')
     add_model_options(parser)
-    parser.add_argument("--guess", nargs=5, type=float, metavar=("X1", "X2", "XH1", "XH2", "T"),
-                        help="a point near the cycle and its period (default: from simulations)")
-    parser.add_argument("--tol", type=float, default=1e-9, help="integration tolerance (1e-9)")
-    parser.add_argument("--json", metavar="FILE", help="write the cycle as JSON")
-    parser.add_argument("--plot", metavar="FILE.png",
-                        help="phase plane of the cycle and the multipliers against the unit circle")
+    parser.add_argument('--guess', nargs=5, type=float, metavar=('X1', 'X2', 'XH1', 'XH2', 'T'),
+                        help='a point near the cycle and its period (default: from simulations)')
+    parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
+    parser.add_argument('--json', metavar='FILE', help='write the cycle as JSON')
+    parser.add_argument('--plot', metavar='FILE.png',
+                        help='phase plane of the cycle and the multipliers against the unit circle')
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..analysis.shooting import ShootingError, find_cycle
+    from ..analysis.shooting import find_cycle, ShootingError
 
     spec = spec_from_args(args)
     guess = None if args.guess is None else (args.guess[:4], args.guess[4])
     try:
         cycle = find_cycle(spec, guess, tol=args.tol)
     except ShootingError as err:
-        raise CommandError(f"no limit cycle found: {err}") from None
+        raise CommandError(f'no limit cycle found: {err}') from None
     result = cycle.as_dict()
-    result["gains"] = {"N": list(spec.gains.N), "L": list(spec.gains.L)}
-    result["controller_poles"] = list(spec.controller_poles)
-    result["observer_poles"] = list(spec.observer_poles)
-    result["model"] = spec.as_mapping()
+    result['gains'] = {'N': list(spec.gains.N), 'L': list(spec.gains.L)}
+    result['controller_poles'] = list(spec.controller_poles)
+    result['observer_poles'] = list(spec.observer_poles)
+    result['model'] = spec.as_mapping()
     if args.plot:
         from ..plots import plot_cycle
         plot_cycle(spec, cycle, args.plot)
     if args.json:
         write_json(args.json, result)
-    mus = ", ".join(f"{abs(m):.4g}" for m in cycle.floquet_multipliers[1:])
-    print(f"limit cycle: peak x1 {cycle.amplitude:.6g} rad, period {cycle.period:.6g} s, "
+    mus = ', '.join(f'{abs(m):.4g}' for m in cycle.floquet_multipliers[1:])
+    print(f'limit cycle: peak x1 {cycle.amplitude:.6g} rad, period {cycle.period:.6g} s, '
           f"{'stable' if cycle.stable else 'UNSTABLE'}, {'symmetric' if cycle.symmetric else 'asymmetric'}, "
-          f"{cycle.stick_phases} stick phase(s) per period")
-    print(f"non-trivial Floquet multipliers |mu|: {mus} (trivial: {abs(cycle.floquet_multipliers[0]):.6f}); "
-          f"Newton: {cycle.newton_iterations} iteration(s), residual {cycle.residual:.1e}")
+          f'{cycle.stick_phases} stick phase(s) per period')
+    print(f'non-trivial Floquet multipliers |mu|: {mus} (trivial: {abs(cycle.floquet_multipliers[0]):.6f}); '
+          f'Newton: {cycle.newton_iterations} iteration(s), residual {cycle.residual:.1e}')
     return 0

@@ -11,9 +11,9 @@ to ``SECTIONS``.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
+import time
 
 from ..cli import CommandError, write_json
 from ..model.params import LARGE_GAINS, ROW1_GAINS
@@ -41,8 +41,8 @@ class Section:
     panels: list[dict] = field(default_factory=list)
 
 
-def _row(quantity: str, value, reference, unit: str = "") -> dict:
-    return {"quantity": quantity, "unit": unit, "value": value, "reference": reference}
+def _row(quantity: str, value, reference, unit: str = '') -> dict:
+    return {'quantity': quantity, 'unit': unit, 'value': value, 'reference': reference}
 
 
 def limit_cycle_section(ctx: Context) -> Section:
@@ -52,15 +52,15 @@ def limit_cycle_section(ctx: Context) -> Section:
     from ..plots import plot_response
     from ..sim.hybrid import simulate
 
-    title = "(a) row 1 gains N=[-0.26,-0.06], L=[2.3077,1.4793]"
+    title = '(a) row 1 gains N=[-0.26,-0.06], L=[2.3077,1.4793]'
     spec = ctx.model.with_gains(ROW1_GAINS)
     traj = simulate(spec, XI0, T_END, ctx.tol)
     cycle = limit_cycle(traj)
-    figure = plot_response(traj, ctx.out / "a-limit-cycle.png", title=title, spec=spec,
+    figure = plot_response(traj, ctx.out / 'a-limit-cycle.png', title=title, spec=spec,
                            cycle=cycle)
-    rows = [_row("peak x1", cycle and cycle["amplitude"], TABLE3[0]["amplitude"], "rad"),
-            _row("period", cycle and cycle["period"], TABLE3[0]["period"], "s")]
-    return Section(title, rows, [figure], [{"traj": traj, "title": title, "cycle": cycle}])
+    rows = [_row('peak x1', cycle and cycle['amplitude'], TABLE3[0]['amplitude'], 'rad'),
+            _row('period', cycle and cycle['period'], TABLE3[0]['period'], 's')]
+    return Section(title, rows, [figure], [{'traj': traj, 'title': title, 'cycle': cycle}])
 
 
 def large_gains_section(ctx: Context) -> Section:
@@ -70,46 +70,46 @@ def large_gains_section(ctx: Context) -> Section:
     from ..plots import plot_equilibria, plot_response
     from ..sim.hybrid import simulate
 
-    title = "(b) large gains N=[-3.016,-0.449], L=[21.2677,101.8901]"
+    title = '(b) large gains N=[-3.016,-0.449], L=[21.2677,101.8901]'
     spec = ctx.model.with_gains(LARGE_GAINS)
     traj = simulate(spec, XI0, T_END, ctx.tol)
     cycle = limit_cycle(traj)
     error = steady_state_error(traj)
     eqset = equilibrium_set(spec)
-    figures = [plot_response(traj, ctx.out / "b-large-gains.png", title=title, spec=spec,
+    figures = [plot_response(traj, ctx.out / 'b-large-gains.png', title=title, spec=spec,
                              cycle=cycle),
-               plot_equilibria(eqset, spec.arm, ctx.out / "b-equilibria.png",
-                               title="equilibrium set for the large gains")]
-    rows = [_row("limit cycle", "none" if cycle is None else "found", "none"),
-            _row("steady-state error", error, 1.57e-6, "rad"),
-            _row("bound (origin segment)", eqset.bound, 2.6e-6, "rad"),
-            _row("error within bound", "yes" if error is not None and error <= eqset.bound
-                 else "no", "yes")]
-    panel = {"traj": traj, "title": title, "cycle": cycle, "bound": eqset.bound,
-             "steady_state_error": error}
+               plot_equilibria(eqset, spec.arm, ctx.out / 'b-equilibria.png',
+                               title='equilibrium set for the large gains')]
+    rows = [_row('limit cycle', 'none' if cycle is None else 'found', 'none'),
+            _row('steady-state error', error, 1.57e-6, 'rad'),
+            _row('bound (origin segment)', eqset.bound, 2.6e-6, 'rad'),
+            _row('error within bound', 'yes' if error is not None and error <= eqset.bound
+                 else 'no', 'yes')]
+    panel = {'traj': traj, 'title': title, 'cycle': cycle, 'bound': eqset.bound,
+             'steady_state_error': error}
     return Section(title, rows, figures, [panel])
 
 
 def table3_section(ctx: Context) -> Section:
     """(c) The study's Table 3 by shooting, with Floquet multipliers."""
-    from ..analysis.reference import TABLE3, reproduce_table3
+    from ..analysis.reference import reproduce_table3, TABLE3
     from ..analysis.shooting import find_cycle
     from ..model.gains import gains_from_poles
     from ..plots import plot_cycle
 
-    title = "(c) Table 3 by shooting (monodromy with saltation matrices)"
+    title = '(c) Table 3 by shooting (monodromy with saltation matrices)'
     rows = []
     for k, row in enumerate(reproduce_table3(ctx.model, tol=ctx.tol), start=1):
         poles = (f"{row['controller_poles'][0]:g}+-{row['controller_poles'][1]:g}i / "
                  f"{row['observer_poles'][0]:g}+-{row['observer_poles'][1]:g}i")
-        mu = max(abs(complex(*m)) for m in row["floquet_multipliers"][1:])
-        rows += [_row(f"{k}: peak x1 ({poles})", row["amplitude"], row["reference"]["amplitude"], "rad"),
-                 _row(f"{k}: period", row["period"], row["reference"]["period"], "s"),
-                 _row(f"{k}: stable (max |mu| {mu:.3f})", "yes" if row["stable"] else "no", "yes")]
+        mu = max(abs(complex(*m)) for m in row['floquet_multipliers'][1:])
+        rows += [_row(f'{k}: peak x1 ({poles})', row['amplitude'], row['reference']['amplitude'], 'rad'),
+                 _row(f'{k}: period', row['period'], row['reference']['period'], 's'),
+                 _row(f'{k}: stable (max |mu| {mu:.3f})', 'yes' if row['stable'] else 'no', 'yes')]
     first = ctx.model.with_gains(gains_from_poles(
-        TABLE3[0]["controller_poles"], TABLE3[0]["observer_poles"], ctx.model.controller_model))
-    figure = plot_cycle(first, find_cycle(first, tol=ctx.tol), ctx.out / "c-cycle-row1.png",
-                        title="Table 3, row 1: the cycle by shooting")
+        TABLE3[0]['controller_poles'], TABLE3[0]['observer_poles'], ctx.model.controller_model))
+    figure = plot_cycle(first, find_cycle(first, tol=ctx.tol), ctx.out / 'c-cycle-row1.png',
+                        title='Table 3, row 1: the cycle by shooting')
     return Section(title, rows, [figure])
 
 
@@ -118,15 +118,15 @@ def hidden_cycle_section(ctx: Context) -> Section:
     from ..analysis.shooting import find_cycle
     from ..plots import plot_cycle
 
-    title = "(d) large gains from x(0) = [0.05, 0], xhat(0) = [0, 0]: a coexisting cycle"
+    title = '(d) large gains from x(0) = [0.05, 0], xhat(0) = [0, 0]: a coexisting cycle'
     spec = ctx.model.with_gains(LARGE_GAINS)
     cycle = find_cycle(spec, tol=ctx.tol)
     mu = max(abs(m) for m in cycle.floquet_multipliers[1:])
-    figure = plot_cycle(spec, cycle, ctx.out / "d-hidden-cycle.png",
+    figure = plot_cycle(spec, cycle, ctx.out / 'd-hidden-cycle.png',
                         title="large gains: a stable cycle the study's start does not reach")
-    rows = [_row("peak x1", cycle.amplitude, None, "rad"),
-            _row("period", cycle.period, None, "s"),
-            _row(f"stable (max |mu| {mu:.3f})", "yes" if cycle.stable else "no", None)]
+    rows = [_row('peak x1', cycle.amplitude, None, 'rad'),
+            _row('period', cycle.period, None, 's'),
+            _row(f'stable (max |mu| {mu:.3f})', 'yes' if cycle.stable else 'no', None)]
     return Section(title, rows, [figure])
 
 
@@ -139,26 +139,26 @@ def experiment_section(ctx: Context) -> Section:
     from ..experiment.runner import run_experiment
     from .analyze_bag import plot_bag
 
-    title = ("(e) ROS 2 nodes in lockstep at 5 kHz (config small_to_large.yaml): row 1, then "
-             "gains past the fold set at 7 s through the parameter service")
-    bag = ctx.out / "experiment-bag"
+    title = ('(e) ROS 2 nodes in lockstep at 5 kHz (config small_to_large.yaml): row 1, then '
+             'gains past the fold set at 7 s through the parameter service')
+    bag = ctx.out / 'experiment-bag'
     if bag.exists():
         shutil.rmtree(bag)          # the demo's own bag from an earlier run
-    run_experiment(load_config(shipped_config("small_to_large.yaml")), bag, quiet=True)
+    run_experiment(load_config(shipped_config('small_to_large.yaml')), bag, quiet=True)
     report = analyze(bag).as_dict()
-    figure = plot_bag(bag, report, ctx.out / "e-experiment.png")
+    figure = plot_bag(bag, report, ctx.out / 'e-experiment.png')
     rows = []
-    for seg in report["segments"]:
-        measured, predicted = seg["measured"] or {}, seg.get("predicted") or {}
+    for seg in report['segments']:
+        measured, predicted = seg['measured'] or {}, seg.get('predicted') or {}
         label = f"segment {seg['segment']} ({seg['t_start']:.1f}-{seg['t_end']:.1f} s)"
-        if predicted.get("cycle"):
-            rows += [_row(f"{label}: peak x1 (shooting)", measured.get("amplitude"),
-                          predicted["amplitude"], "rad"),
-                     _row(f"{label}: period (shooting)", measured.get("period"),
-                          predicted["period"], "s")]
+        if predicted.get('cycle'):
+            rows += [_row(f'{label}: peak x1 (shooting)', measured.get('amplitude'),
+                          predicted['amplitude'], 'rad'),
+                     _row(f'{label}: period (shooting)', measured.get('period'),
+                          predicted['period'], 's')]
         else:
-            rows += [_row(f"{label}: limit cycle", "none" if not measured else "found", "none"),
-                     _row(f"{label}: steady-state error", seg["steady_state_error"], None, "rad")]
+            rows += [_row(f'{label}: limit cycle', 'none' if not measured else 'found', 'none'),
+                     _row(f'{label}: steady-state error', seg['steady_state_error'], None, 'rad')]
     return Section(title, rows, [figure, bag])
 
 
@@ -168,16 +168,16 @@ def bifurcation_section(ctx: Context) -> Section:
     from ..model.gains import radius_gains
     from ..plots import plot_bifurcation
 
-    title = "(f) bifurcation diagram over the pole radius r (alpha = 1.2, 2.5 <= r <= 19)"
-    result = diagram(ctx.model.with_gains(radius_gains(6.9)), "r", 2.5, 19.0, tol=ctx.tol)
-    figure = plot_bifurcation(result, ctx.out / "f-bifurcation.png",
-                              title="limit cycles over the pole radius r (alpha = 1.2)")
-    fold = max((b for b in result.bifurcations if b.kind == "fold"), key=lambda b: b.value)
-    rows = [_row("branches traced", len(result.branches), None),
-            _row("stable branches", sum(b.points[0].stable for b in result.branches), None)]
+    title = '(f) bifurcation diagram over the pole radius r (alpha = 1.2, 2.5 <= r <= 19)'
+    result = diagram(ctx.model.with_gains(radius_gains(6.9)), 'r', 2.5, 19.0, tol=ctx.tol)
+    figure = plot_bifurcation(result, ctx.out / 'f-bifurcation.png',
+                              title='limit cycles over the pole radius r (alpha = 1.2)')
+    fold = max((b for b in result.bifurcations if b.kind == 'fold'), key=lambda b: b.value)
+    rows = [_row('branches traced', len(result.branches), None),
+            _row('stable branches', sum(b.points[0].stable for b in result.branches), None)]
     rows += [_row(f"{b.kind} ({', '.join(b.branches)})", b.value, None)
-             for b in result.bifurcations if b.kind in ("fold", "symmetry-breaking")]
-    rows.append(_row("largest r with a cycle (the last fold)", fold.value, None))
+             for b in result.bifurcations if b.kind in ('fold', 'symmetry-breaking')]
+    rows.append(_row('largest r with a cycle (the last fold)', fold.value, None))
     return Section(title, rows, [figure])
 
 
@@ -188,33 +188,33 @@ SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cyc
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "demo", help="reproduce the main results: the limit cycle and its removal",
+        'demo', help='reproduce the main results: the limit cycle and its removal',
         description="(a) the limit cycle for the study's first gains against its peak and "
-                    "period; (b) large gains: no cycle, steady-state error within the bound "
-                    "of the equilibrium set. Tables on stdout, figures in --out.")
-    parser.add_argument("--out", default="demo-output", metavar="DIR",
-                        help="folder for figures and demo.json (demo-output/)")
-    parser.add_argument("--tol", type=float, default=1e-9, help="integration tolerance (1e-9)")
+                    'period; (b) large gains: no cycle, steady-state error within the bound '
+                    'of the equilibrium set. Tables on stdout, figures in --out.')
+    parser.add_argument('--out', default='demo-output', metavar='DIR',
+                        help='folder for figures and demo.json (demo-output/)')
+    parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.set_defaults(func=run)
 
 
 def _cell(value) -> str:
     if value is None:
-        return "none"
+        return 'none'
     if isinstance(value, float):
-        return f"{value:.5g}"
+        return f'{value:.5g}'
     return str(value)
 
 
 def _deviation(value, reference) -> str:
     if isinstance(value, float) and isinstance(reference, float):
-        return f"{(value - reference) / reference:+.2%}"
-    return ""
+        return f'{(value - reference) / reference:+.2%}'
+    return ''
 
 
 def format_section(section: Section) -> str:
     """The section's rows as a small table under its title."""
-    names = [f"{row['quantity']} [{row['unit']}]" if row["unit"] else row["quantity"]
+    names = [f"{row['quantity']} [{row['unit']}]" if row['unit'] else row['quantity']
              for row in section.rows]
     width = max(26, *(len(name) for name in names))
     lines = [section.title,
@@ -222,15 +222,15 @@ def format_section(section: Section) -> str:
     for name, row in zip(names, section.rows):
         lines.append(f"  {name:<{width}} {_cell(row['value']):>12} {_cell(row['reference']):>12} "
                      f"{_deviation(row['value'], row['reference']):>10}")
-    return "\n".join(lines)
+    return '\n'.join(lines)
 
 
 def _output_folder(out) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise CommandError(f"--out {out} exists and is not a folder")
+        raise CommandError(f'--out {out} exists and is not a folder')
     if not out.absolute().parent.is_dir():
-        raise CommandError(f"cannot create {out}: folder {out.absolute().parent} does not exist")
+        raise CommandError(f'cannot create {out}: folder {out.absolute().parent} does not exist')
     out.mkdir(exist_ok=True)
     return out
 
@@ -251,13 +251,13 @@ def run(args) -> int:
     panels = [panel for section in sections for panel in section.panels]
     figures = [figure for section in sections for figure in section.figures]
     if panels:
-        figures.insert(0, plot_side_by_side(panels, ctx.out / "demo.png",
-                                            title="observer-based friction compensation: "
-                                                  "limit cycle (a) and its removal by large "
-                                                  "gains (b)"))
-    write_json(ctx.out / "demo.json", {"tol": ctx.tol, "sections": [
-        {"title": s.title, "rows": s.rows, "figures": [str(f) for f in s.figures]}
+        figures.insert(0, plot_side_by_side(panels, ctx.out / 'demo.png',
+                                            title='observer-based friction compensation: '
+                                                  'limit cycle (a) and its removal by large '
+                                                  'gains (b)'))
+    write_json(ctx.out / 'demo.json', {'tol': ctx.tol, 'sections': [
+        {'title': s.title, 'rows': s.rows, 'figures': [str(f) for f in s.figures]}
         for s in sections]})
     print(f"wrote {', '.join(str(f) for f in figures)}, {ctx.out / 'demo.json'} "
-          f"in {time.perf_counter() - start:.1f} s")
+          f'in {time.perf_counter() - start:.1f} s')
     return 0

@@ -8,29 +8,29 @@ from .simulate import check_distinct, check_output_path
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "equilibria", help="the equilibrium set and the steady-state error bound",
-        description="Rest states of the loop (x2 = 0, arm stuck): a line parametrised by the "
-                    "estimated velocity xhat2, cut to the segments where |u| <= Fs; the segment "
-                    "around the origin bounds the steady-state error.")
+        'equilibria', help='the equilibrium set and the steady-state error bound',
+        description='Rest states of the loop (x2 = 0, arm stuck): a line parametrised by the '
+                    'estimated velocity xhat2, cut to the segments where |u| <= Fs; the segment '
+                    'around the origin bounds the steady-state error.')
     add_model_options(parser)
-    parser.add_argument("--json", metavar="FILE", help="write the segments and the bound as JSON")
-    parser.add_argument("--plot", metavar="FILE.png", help="plot the stick condition and segments")
+    parser.add_argument('--json', metavar='FILE', help='write the segments and the bound as JSON')
+    parser.add_argument('--plot', metavar='FILE.png', help='plot the stick condition and segments')
     parser.set_defaults(func=run)
 
 
 def describe(eqset) -> str:
     """The segments as a small table, and the bound."""
     line = eqset.line
-    lines = [f"rest line: x1 = {line.x1_slope:.6g} xhat2, xhat1 = {line.xhat1_slope:.6g} xhat2 "
-             f"(searched |xhat2| <= {eqset.search_limit:.4g} rad/s)",
+    lines = [f'rest line: x1 = {line.x1_slope:.6g} xhat2, xhat1 = {line.xhat1_slope:.6g} xhat2 '
+             f'(searched |xhat2| <= {eqset.search_limit:.4g} rad/s)',
              f"{'segment':<8} {'xhat2 [rad/s]':<28} {'x1 [rad]':<28} stability"]
     for seg in eqset.segments:
         lines.append(f"{'origin' if seg.around_origin else 'outer':<8} "
-                     f"[{seg.xhat2_lo:+.5g}, {seg.xhat2_hi:+.5g}]".ljust(37)
-                     + f" [{seg.x1_lo:+.5g}, {seg.x1_hi:+.5g}]".ljust(29)
+                     f'[{seg.xhat2_lo:+.5g}, {seg.xhat2_hi:+.5g}]'.ljust(37)
+                     + f' [{seg.x1_lo:+.5g}, {seg.x1_hi:+.5g}]'.ljust(29)
                      + f" {seg.stability} (ends: {', '.join(seg.ends)})")
-    lines.append(f"steady-state bound: |x1| <= {eqset.bound:.4g} rad")
-    return "\n".join(lines)
+    lines.append(f'steady-state bound: |x1| <= {eqset.bound:.4g} rad')
+    return '\n'.join(lines)
 
 
 def run(args) -> int:
@@ -46,13 +46,13 @@ def run(args) -> int:
     print(describe(eqset))
     if plot_path is not None:
         from ..plots import plot_equilibria
-        plot_equilibria(eqset, spec.arm, plot_path, title=f"equilibrium set, N = {list(gains.N)}, "
-                                                        f"L = {list(gains.L)}")
-        print(f"wrote {plot_path}")
+        plot_equilibria(eqset, spec.arm, plot_path, title=f'equilibrium set, N = {list(gains.N)}, '
+                                                        f'L = {list(gains.L)}')
+        print(f'wrote {plot_path}')
     if json_path is not None:
-        write_json(json_path, {"gains": {"N": list(gains.N), "L": list(gains.L)},
-                               "controller_poles": list(spec.controller_poles),
-                               "observer_poles": list(spec.observer_poles),
+        write_json(json_path, {'gains': {'N': list(gains.N), 'L': list(gains.L)},
+                               'controller_poles': list(spec.controller_poles),
+                               'observer_poles': list(spec.observer_poles),
                                **eqset.as_dict()})
-        print(f"wrote {json_path}")
+        print(f'wrote {json_path}')
     return 0

@@ -5,11 +5,11 @@ from ..cli import write_json
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "reproduce", help="recompute a reference result of the study",
+        'reproduce', help='recompute a reference result of the study',
         description="table3: the four limit cycles of the study's Table 3 by shooting, beside "
                     "the study's amplitude and period with the relative error.")
-    parser.add_argument("what", choices=["table3"], help="which result")
-    parser.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    parser.add_argument('what', choices=['table3'], help='which result')
+    parser.add_argument('--json', metavar='FILE', help='write the rows as JSON')
     parser.set_defaults(func=run)
 
 
@@ -18,8 +18,8 @@ def run(args) -> int:
 
     rows = reproduce_table3()
     if args.json:
-        write_json(args.json, {"rows": rows})
+        write_json(args.json, {'rows': rows})
     print(format_table3(rows))
-    worst = max(max(r["relative_error"].values()) for r in rows)
-    print(f"largest relative error against the study: {worst:.2%}")
+    worst = max(max(r['relative_error'].values()) for r in rows)
+    print(f'largest relative error against the study: {worst:.2%}')
     return 0

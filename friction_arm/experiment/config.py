@@ -29,21 +29,21 @@ command ends with exit code 2, and no bag).
 
 from __future__ import annotations
 
-import math
-import sys
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
+import sys
 
 from ..cli import CommandError
 from ..model.controller import ControllerSettings
 from ..model.effects import Effects
 from ..model.params import ArmParams, ModelError, read_yaml
 
-CONTROLLER_KEYS = ("controller_poles", "observer_poles", "N", "L", "compensation",
-                   "torque_limit")
-TOP_KEYS = {"description", "duration", "clock", "sample_rate", "encoder_resolution",
-            "initial_state", "initial_estimate", "model", "plant_model", "effects", "storage",
-            "analyzer", "schedule", *CONTROLLER_KEYS}
+CONTROLLER_KEYS = ('controller_poles', 'observer_poles', 'N', 'L', 'compensation',
+                   'torque_limit')
+TOP_KEYS = {'description', 'duration', 'clock', 'sample_rate', 'encoder_resolution',
+            'initial_state', 'initial_estimate', 'model', 'plant_model', 'effects', 'storage',
+            'analyzer', 'schedule', *CONTROLLER_KEYS}
 
 
 @dataclass
@@ -59,7 +59,7 @@ class ExperimentConfig:
     """
 
     duration: float
-    clock: str = "lockstep"
+    clock: str = 'lockstep'
     sample_rate: float = 5000.0
     encoder_resolution: float = 3.84e-5
     initial_state: tuple = (3.1, 0.0)
@@ -67,33 +67,33 @@ class ExperimentConfig:
     settings: ControllerSettings = field(default_factory=ControllerSettings)
     plant_model: ArmParams = field(default_factory=ArmParams)
     effects: Effects = field(default_factory=Effects)
-    storage: str = "mcap"
+    storage: str = 'mcap'
     analyzer: bool = False
     schedule: list = field(default_factory=list)
-    description: str = ""
-    source: str = ""
+    description: str = ''
+    source: str = ''
 
 
 def _pair(name, value):
     try:
         items = [float(v) for v in value]
     except (TypeError, ValueError):
-        raise CommandError(f"{name} must be two numbers, got {value!r}") from None
+        raise CommandError(f'{name} must be two numbers, got {value!r}') from None
     if len(items) != 2 or not all(math.isfinite(v) for v in items):
-        raise CommandError(f"{name} must be two finite numbers, got {value!r}")
+        raise CommandError(f'{name} must be two finite numbers, got {value!r}')
     return tuple(items)
 
 
 def _number(name, value, positive=True, allow_zero=False):
     if isinstance(value, bool):
-        raise CommandError(f"{name} must be a number, got {value!r}")
+        raise CommandError(f'{name} must be a number, got {value!r}')
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise CommandError(f"{name} must be a number, got {value!r}") from None
+        raise CommandError(f'{name} must be a number, got {value!r}') from None
     if not math.isfinite(value) or (positive and (value < 0 or (value == 0 and not allow_zero))):
-        need = "a non-negative" if allow_zero else "a positive"
-        raise CommandError(f"{name} must be {need} finite number, got {value}")
+        need = 'a non-negative' if allow_zero else 'a positive'
+        raise CommandError(f'{name} must be {need} finite number, got {value}')
     return value
 
 
@@ -101,16 +101,16 @@ def _changes(entry: dict, where: str) -> dict:
     """Controller parameter changes of a config block (model: {...} becomes model.X)."""
     changes = {}
     for key, value in entry.items():
-        if key == "model":
+        if key == 'model':
             if not isinstance(value, dict):
-                raise CommandError(f"{where}: model must be a mapping")
+                raise CommandError(f'{where}: model must be a mapping')
             for name, v in value.items():
-                changes[f"model.{name}"] = v
+                changes[f'model.{name}'] = v
         elif key in CONTROLLER_KEYS:
-            if key in ("controller_poles", "observer_poles", "N", "L"):
-                changes[key] = list(_pair(f"{where}: {key}", value))
-            elif key == "torque_limit":
-                changes[key] = _number(f"{where}: torque_limit", value)
+            if key in ('controller_poles', 'observer_poles', 'N', 'L'):
+                changes[key] = list(_pair(f'{where}: {key}', value))
+            elif key == 'torque_limit':
+                changes[key] = _number(f'{where}: torque_limit', value)
             else:
                 changes[key] = value
     return changes
@@ -120,70 +120,70 @@ def load_config(path) -> ExperimentConfig:
     """Read and check an experiment config; CommandError (one line) if anything is wrong."""
     path = Path(path)
     try:
-        doc = read_yaml(path, "config")
+        doc = read_yaml(path, 'config')
     except ModelError as err:
         raise CommandError(str(err)) from None
     if not isinstance(doc, dict):
-        raise CommandError(f"config {path} must be a YAML mapping")
+        raise CommandError(f'config {path} must be a YAML mapping')
     unknown = sorted(set(doc) - TOP_KEYS)
     if unknown:
         raise CommandError(f"config {path}: unknown key(s) {', '.join(unknown)} "
                            f"(known: {', '.join(sorted(TOP_KEYS))})")
-    if "duration" not in doc:
-        raise CommandError(f"config {path}: duration missing (s of run time)")
-    cfg = ExperimentConfig(duration=_number("duration", doc["duration"]), source=str(path))
-    cfg.description = str(doc.get("description", ""))
-    cfg.clock = doc.get("clock", "lockstep")
-    if cfg.clock not in ("lockstep", "realtime"):
-        raise CommandError(f"clock must be lockstep or realtime, got {cfg.clock!r}")
-    cfg.sample_rate = _number("sample_rate", doc.get("sample_rate", 5000.0))
-    cfg.encoder_resolution = _number("encoder_resolution", doc.get("encoder_resolution", 3.84e-5),
+    if 'duration' not in doc:
+        raise CommandError(f'config {path}: duration missing (s of run time)')
+    cfg = ExperimentConfig(duration=_number('duration', doc['duration']), source=str(path))
+    cfg.description = str(doc.get('description', ''))
+    cfg.clock = doc.get('clock', 'lockstep')
+    if cfg.clock not in ('lockstep', 'realtime'):
+        raise CommandError(f'clock must be lockstep or realtime, got {cfg.clock!r}')
+    cfg.sample_rate = _number('sample_rate', doc.get('sample_rate', 5000.0))
+    cfg.encoder_resolution = _number('encoder_resolution', doc.get('encoder_resolution', 3.84e-5),
                                      allow_zero=True)
-    cfg.initial_state = _pair("initial_state", doc.get("initial_state", (3.1, 0.0)))
-    cfg.initial_estimate = _pair("initial_estimate", doc.get("initial_estimate", (3.0, 0.0)))
-    cfg.storage = doc.get("storage", "mcap")
-    if cfg.storage not in ("mcap", "sqlite3"):
-        raise CommandError(f"storage must be mcap or sqlite3, got {cfg.storage!r}")
-    cfg.analyzer = bool(doc.get("analyzer", False))
+    cfg.initial_state = _pair('initial_state', doc.get('initial_state', (3.1, 0.0)))
+    cfg.initial_estimate = _pair('initial_estimate', doc.get('initial_estimate', (3.0, 0.0)))
+    cfg.storage = doc.get('storage', 'mcap')
+    if cfg.storage not in ('mcap', 'sqlite3'):
+        raise CommandError(f'storage must be mcap or sqlite3, got {cfg.storage!r}')
+    cfg.analyzer = bool(doc.get('analyzer', False))
     try:
-        model = ArmParams.from_mapping(doc.get("model"))
-        cfg.plant_model = (ArmParams.from_mapping(doc["plant_model"]) if "plant_model" in doc
+        model = ArmParams.from_mapping(doc.get('model'))
+        cfg.plant_model = (ArmParams.from_mapping(doc['plant_model']) if 'plant_model' in doc
                            else model)
-        cfg.effects = Effects.from_mapping(doc.get("effects"))
+        cfg.effects = Effects.from_mapping(doc.get('effects'))
         cfg.effects.check(cfg.plant_model)
-        start = _changes({k: doc[k] for k in CONTROLLER_KEYS if k in doc}, "config")
-        if not any(k in start for k in ("controller_poles", "N")) or \
-                not any(k in start for k in ("observer_poles", "L")):
-            raise CommandError(f"config {path}: give the gains: controller_poles or N, and "
-                               f"observer_poles or L")
+        start = _changes({k: doc[k] for k in CONTROLLER_KEYS if k in doc}, 'config')
+        if not any(k in start for k in ('controller_poles', 'N')) or \
+                not any(k in start for k in ('observer_poles', 'L')):
+            raise CommandError(f'config {path}: give the gains: controller_poles or N, and '
+                               f'observer_poles or L')
         cfg.settings = ControllerSettings(params=model, sample_rate=cfg.sample_rate).updated(start)
     except ModelError as err:
-        raise CommandError(f"config {path}: {err}") from None
-    schedule = doc.get("schedule") or []
+        raise CommandError(f'config {path}: {err}') from None
+    schedule = doc.get('schedule') or []
     if not isinstance(schedule, list):
-        raise CommandError(f"config {path}: schedule must be a list of changes")
+        raise CommandError(f'config {path}: schedule must be a list of changes')
     settings, last = cfg.settings, -math.inf
-    allowed = {"at", "model", *CONTROLLER_KEYS}
+    allowed = {'at', 'model', *CONTROLLER_KEYS}
     for i, entry in enumerate(schedule):
-        where = f"schedule[{i}]"
-        if not isinstance(entry, dict) or "at" not in entry:
-            raise CommandError(f"config {path}: {where} must be a mapping with at: TIME")
+        where = f'schedule[{i}]'
+        if not isinstance(entry, dict) or 'at' not in entry:
+            raise CommandError(f'config {path}: {where} must be a mapping with at: TIME')
         unknown = sorted(set(entry) - allowed)
         if unknown:
             raise CommandError(f"config {path}: {where}: unknown key(s) {', '.join(unknown)}")
-        at = _number(f"{where}: at", entry["at"], allow_zero=True)
+        at = _number(f'{where}: at', entry['at'], allow_zero=True)
         if at <= last:
-            raise CommandError(f"config {path}: {where}: times must increase ({at} after {last})")
+            raise CommandError(f'config {path}: {where}: times must increase ({at} after {last})')
         if at >= cfg.duration:
-            raise CommandError(f"config {path}: {where}: at {at} s is not before the end "
-                               f"({cfg.duration} s)")
-        changes = _changes({k: v for k, v in entry.items() if k != "at"}, where)
+            raise CommandError(f'config {path}: {where}: at {at} s is not before the end '
+                               f'({cfg.duration} s)')
+        changes = _changes({k: v for k, v in entry.items() if k != 'at'}, where)
         if not changes:
-            raise CommandError(f"config {path}: {where} changes nothing")
+            raise CommandError(f'config {path}: {where} changes nothing')
         try:
             settings = settings.updated(changes)
         except ModelError as err:
-            raise CommandError(f"config {path}: {where}: {err}") from None
+            raise CommandError(f'config {path}: {where}: {err}') from None
         cfg.schedule.append((at, changes, settings))
         last = at
     return cfg
@@ -195,8 +195,8 @@ def shipped_config(name) -> Path:
     path = Path(name)
     if path.is_file():
         return path
-    for folder in (Path(sys.prefix) / "share" / "friction_arm" / "config",
-                   Path(__file__).resolve().parents[2] / "config"):
+    for folder in (Path(sys.prefix) / 'share' / 'friction_arm' / 'config',
+                   Path(__file__).resolve().parents[2] / 'config'):
         if (folder / path.name).is_file():
             return folder / path.name
     raise CommandError(f"no config {name}: not a file, nor one of the package's configs")

@@ -8,10 +8,10 @@ to this machine.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 from ..cli import CommandError
 
@@ -23,10 +23,10 @@ def ros_environment(domain_id: int) -> dict:
     """This process's environment for nodes on ROS domain ``domain_id``, found on this machine
     only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), with unbuffered output."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env["PYTHONUNBUFFERED"] = "1"
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env['PYTHONUNBUFFERED'] = '1'
     return env
 
 
@@ -49,28 +49,28 @@ class NodeProcesses:
 
     def start(self, name: str, *ros_args: str) -> subprocess.Popen:
         """Start node ``name`` with ``ros_args`` (after ``--ros-args``)."""
-        cmd = [sys.executable, "-m", f"friction_arm.nodes.{name}", "--ros-args", *ros_args]
-        with open(self.logs / f"{name}.log", "w") as log:
+        cmd = [sys.executable, '-m', f'friction_arm.nodes.{name}', '--ros-args', *ros_args]
+        with open(self.logs / f'{name}.log', 'w') as log:
             self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                 stdin=subprocess.DEVNULL, env=self.env)
         return self.procs[name]
 
     def log(self, name: str) -> str:
         try:
-            return (self.logs / f"{name}.log").read_text()
+            return (self.logs / f'{name}.log').read_text()
         except OSError:
-            return ""
+            return ''
 
     def log_tail(self, name: str, lines: int = 5) -> str:
         """The last ``lines`` of node ``name``'s log as one line."""
-        return " | ".join(line.strip() for line in self.log(name).strip().splitlines()[-lines:])
+        return ' | '.join(line.strip() for line in self.log(name).strip().splitlines()[-lines:])
 
     def check_alive(self, allow_exit=()) -> None:
         """CommandError if a node has exited (one in ``allow_exit``: with a code other than 0)."""
         for name, proc in self.procs.items():
             code = proc.poll()
             if code is not None and (name not in allow_exit or code != 0):
-                raise CommandError(f"node {name} exited with code {code}: {self.log_tail(name)}")
+                raise CommandError(f'node {name} exited with code {code}: {self.log_tail(name)}')
 
     def stop(self, name: str, timeout: float = STOP_TIMEOUT) -> int | None:
         """Stop node ``name``; its exit code (None if it was never started)."""

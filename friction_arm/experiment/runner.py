@@ -14,49 +14,49 @@ the recorder closes the bag.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import shutil
 import tempfile
 import threading
 import time
-from pathlib import Path
 
 import yaml
 
 from ..cli import CommandError
 from ..sim.warmup import warm_up
 from .config import ExperimentConfig
-from .processes import START_TIMEOUT, NodeProcesses, pick_domain_id, ros_environment
+from .processes import NodeProcesses, pick_domain_id, ros_environment, START_TIMEOUT
 
 
 def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
                   stats_file: str | None) -> dict[str, Path]:
     """The nodes' parameter files for ``cfg`` (``<node>.yaml`` in ``folder``), by node name."""
-    lockstep = cfg.clock == "lockstep"
+    lockstep = cfg.clock == 'lockstep'
     s = cfg.settings
-    common = {"use_sim_time": lockstep}
-    plant = {**{f"model.{k}": float(v) for k, v in cfg.plant_model.as_dict().items()},
-             **{f"effects.{k}": v for k, v in cfg.effects.as_dict().items()},
-             "initial_state": [float(v) for v in cfg.initial_state],
-             "sample_rate": float(cfg.sample_rate),
-             "encoder_resolution": float(cfg.encoder_resolution),
-             "clock_mode": cfg.clock, "duration": float(cfg.duration),
-             "wait_subscribers": 2, "use_sim_time": False}
+    common = {'use_sim_time': lockstep}
+    plant = {**{f'model.{k}': float(v) for k, v in cfg.plant_model.as_dict().items()},
+             **{f'effects.{k}': v for k, v in cfg.effects.as_dict().items()},
+             'initial_state': [float(v) for v in cfg.initial_state],
+             'sample_rate': float(cfg.sample_rate),
+             'encoder_resolution': float(cfg.encoder_resolution),
+             'clock_mode': cfg.clock, 'duration': float(cfg.duration),
+             'wait_subscribers': 2, 'use_sim_time': False}
     if lockstep and cfg.schedule:
-        plant["pause_at"] = [float(at) for at, _, _ in cfg.schedule]
+        plant['pause_at'] = [float(at) for at, _, _ in cfg.schedule]
     if stats_file:
-        plant["stats_file"] = stats_file
-    controller = {**common, **{f"model.{k}": float(v) for k, v in s.params.as_dict().items()},
-                  "sample_rate": float(cfg.sample_rate), "N": [float(v) for v in s.gains.N],
-                  "L": [float(v) for v in s.gains.L], "compensation": s.compensation,
-                  "torque_limit": float(s.torque_limit),
-                  "initial_estimate": [float(v) for v in cfg.initial_estimate]}
-    recorder = {"bag": str(bag), "storage": cfg.storage}
+        plant['stats_file'] = stats_file
+    controller = {**common, **{f'model.{k}': float(v) for k, v in s.params.as_dict().items()},
+                  'sample_rate': float(cfg.sample_rate), 'N': [float(v) for v in s.gains.N],
+                  'L': [float(v) for v in s.gains.L], 'compensation': s.compensation,
+                  'torque_limit': float(s.torque_limit),
+                  'initial_estimate': [float(v) for v in cfg.initial_estimate]}
+    recorder = {'bag': str(bag), 'storage': cfg.storage}
     analyzer = {**common}
     files = {}
-    for name, params in (("plant", plant), ("controller", controller), ("recorder", recorder),
-                         ("analyzer", analyzer)):
-        f = folder / f"{name}.yaml"
-        f.write_text(yaml.safe_dump({name: {"ros__parameters": params}}, sort_keys=False))
+    for name, params in (('plant', plant), ('controller', controller), ('recorder', recorder),
+                         ('analyzer', analyzer)):
+        f = folder / f'{name}.yaml'
+        f.write_text(yaml.safe_dump({name: {'ros__parameters': params}}, sort_keys=False))
         files[name] = f
     return files
 
@@ -72,23 +72,23 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     ``timeout``: wall seconds for the whole run (default: generous);
     ``log_dir``: keep the nodes' logs there; ``stats_file``: the plant's.
     """
+    from rcl_interfaces.msg import ParameterEvent
     import rclpy
-    from rclpy.parameter import Parameter
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from rclpy.qos import qos_profile_parameter_events
-    from rcl_interfaces.msg import ParameterEvent
 
     bag = Path(bag)
     if bag.exists():
-        raise CommandError(f"{bag} exists already; give a new folder for the bag")
+        raise CommandError(f'{bag} exists already; give a new folder for the bag')
     if not bag.absolute().parent.is_dir():
-        raise CommandError(f"cannot create {bag}: folder {bag.absolute().parent} does not exist")
+        raise CommandError(f'cannot create {bag}: folder {bag.absolute().parent} does not exist')
     domain_id = pick_domain_id() if domain_id is None else int(domain_id)
     if not 0 <= domain_id <= 232:
-        raise CommandError(f"domain id must be in 0..232, got {domain_id}")
+        raise CommandError(f'domain id must be in 0..232, got {domain_id}')
     warm_up()
-    tmp = Path(tempfile.mkdtemp(prefix="friction-arm-experiment-"))
+    tmp = Path(tempfile.mkdtemp(prefix='friction-arm-experiment-'))
     logs = Path(log_dir) if log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)
     files = _params_files(cfg, bag.absolute(), tmp, stats_file)
@@ -100,22 +100,22 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
         if not quiet:
             print(text, flush=True)
 
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id,
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("experiment", context=context)
+    node = rclpy.create_node('experiment', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     paused = threading.Event()
 
     def on_event(event: ParameterEvent):
-        if event.node.rstrip("/").endswith("plant"):
+        if event.node.rstrip('/').endswith('plant'):
             for p in event.changed_parameters:
-                if p.name == "paused" and p.value.bool_value:
+                if p.name == 'paused' and p.value.bool_value:
                     paused.set()
 
-    node.create_subscription(ParameterEvent, "/parameter_events", on_event,
+    node.create_subscription(ParameterEvent, '/parameter_events', on_event,
                              qos_profile_parameter_events)
     t_start = time.monotonic()
     deadline = t_start + timeout
@@ -132,25 +132,25 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
         end = time.monotonic() + 30.0
         while not future.done():
             if time.monotonic() > end:
-                raise CommandError(f"no answer to {what} within 30 s")
+                raise CommandError(f'no answer to {what} within 30 s')
             executor.spin_once(timeout_sec=0.05)
         return future.result()
 
     try:
         say(f"experiment {cfg.source or ''}: {cfg.duration:g} s {cfg.clock} at "
-            f"{cfg.sample_rate:g} Hz on ROS domain {domain_id}, bag {bag}")
-        run.start("recorder", "--params-file", str(files["recorder"]))
-        run.start("controller", "--params-file", str(files["controller"]))
+            f'{cfg.sample_rate:g} Hz on ROS domain {domain_id}, bag {bag}')
+        run.start('recorder', '--params-file', str(files['recorder']))
+        run.start('controller', '--params-file', str(files['controller']))
         if cfg.analyzer:
-            run.start("analyzer", "--params-file", str(files["analyzer"]))
-        controller = AsyncParameterClient(node, "controller")
-        plant = AsyncParameterClient(node, "plant")
+            run.start('analyzer', '--params-file', str(files['analyzer']))
+        controller = AsyncParameterClient(node, 'controller')
+        plant = AsyncParameterClient(node, 'plant')
         while not controller.services_are_ready():
             run.check_alive()
             if time.monotonic() - t_start > START_TIMEOUT:
-                raise CommandError("the controller did not come up")
+                raise CommandError('the controller did not come up')
             spin(0.1)
-        run.start("plant", "--params-file", str(files["plant"]))
+        run.start('plant', '--params-file', str(files['plant']))
         pending = list(cfg.schedule)
 
         def apply_next_change():
@@ -160,30 +160,30 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                 [Parameter(k, value=v) for k, v in changes.items()]),
                 "the controller's parameter change").result
             if not result.successful:
-                raise CommandError(f"the controller rejected the change at {at:g} s: "
-                                   f"{result.reason}")
-            applied.append({"at": at, "changes": changes})
+                raise CommandError(f'the controller rejected the change at {at:g} s: '
+                                   f'{result.reason}')
+            applied.append({'at': at, 'changes': changes})
             say(f"  t = {at:g} s: set {', '.join(f'{k}={v}' for k, v in changes.items())}")
 
         t_wall0 = None
         next_poll = time.monotonic() + 2.0
         while True:
-            run.check_alive(allow_exit=("plant",))
-            if run.procs["plant"].poll() is not None:
+            run.check_alive(allow_exit=('plant',))
+            if run.procs['plant'].poll() is not None:
                 break
             if time.monotonic() > deadline:
-                raise CommandError(f"the run took longer than {timeout:g} s; stopped")
-            if pending and cfg.clock == "lockstep":
+                raise CommandError(f'the run took longer than {timeout:g} s; stopped')
+            if pending and cfg.clock == 'lockstep':
                 if not paused.is_set() and time.monotonic() >= next_poll:
                     next_poll = time.monotonic() + 0.5      # in case an event was missed
                     if plant.services_are_ready():
-                        got = wait_future(plant.get_parameters(["paused"]), "the plant")
+                        got = wait_future(plant.get_parameters(['paused']), 'the plant')
                         if got.values and got.values[0].bool_value:
                             paused.set()
                 if paused.is_set():
                     paused.clear()
                     apply_next_change()
-                    wait_future(plant.set_parameters([Parameter("paused", value=False)]),
+                    wait_future(plant.set_parameters([Parameter('paused', value=False)]),
                                 "the plant's resume")
             elif pending:                              # realtime: by wall clock
                 if t_wall0 is None and plant.services_are_ready():
@@ -191,13 +191,13 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                 if t_wall0 is not None and time.monotonic() - t_wall0 >= pending[0][0]:
                     apply_next_change()
             spin(0.02)
-        code = run.procs["plant"].returncode
+        code = run.procs['plant'].returncode
         if code != 0:
             raise CommandError(f"node plant exited with code {code}: {run.log_tail('plant')}")
-        for name in ("analyzer", "controller", "recorder"):
+        for name in ('analyzer', 'controller', 'recorder'):
             code = run.stop(name)
             if code not in (None, 0):
-                raise CommandError(f"node {name} ended with code {code}: {run.log_tail(name)}")
+                raise CommandError(f'node {name} ended with code {code}: {run.log_tail(name)}')
     except BaseException:
         run.stop_all()
         raise
@@ -210,14 +210,14 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
         else:
             for f in files.values():
                 f.unlink(missing_ok=True)
-    if not (bag / "metadata.yaml").exists():
-        raise CommandError(f"the recorder did not finish the bag {bag}")
-    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in meta["topics_with_message_count"]}
+    if not (bag / 'metadata.yaml').exists():
+        raise CommandError(f'the recorder did not finish the bag {bag}')
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
     wall = time.monotonic() - t_start
-    summary = {"bag": str(bag), "domain_id": domain_id, "duration": cfg.duration,
-               "clock": cfg.clock, "wall_time": wall, "messages": counts, "changes": applied}
+    summary = {'bag': str(bag), 'domain_id': domain_id, 'duration': cfg.duration,
+               'clock': cfg.clock, 'wall_time': wall, 'messages': counts, 'changes': applied}
     say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
-        f"in {wall:.1f} s")
+        f'in {wall:.1f} s')
     return summary

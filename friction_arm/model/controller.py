@@ -31,9 +31,9 @@ resolved. The controller node and the experiment command both use it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import statistics
-from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
@@ -41,14 +41,14 @@ from scipy.linalg import expm
 
 from . import friction
 from .gains import check_stable, controller_gain, controller_poles, observer_gain, observer_poles
-from .params import ROW1_GAINS, ArmParams, Gains, ModelError
+from .params import ArmParams, Gains, ModelError, ROW1_GAINS
 from .spec import COMPENSATION_LAWS, ModelSpec
 
 DEFAULT_SAMPLE_RATE = 5000.0
 # Keys accepted by ControllerSettings.updated (the controller node's runtime parameters).
-GAIN_KEYS = ("controller_poles", "observer_poles", "N", "L")
-MODEL_KEYS = tuple(f"model.{name}" for name in ArmParams.__dataclass_fields__)
-RUNTIME_KEYS = GAIN_KEYS + ("compensation", "torque_limit") + MODEL_KEYS
+GAIN_KEYS = ('controller_poles', 'observer_poles', 'N', 'L')
+MODEL_KEYS = tuple(f'model.{name}' for name in ArmParams.__dataclass_fields__)
+RUNTIME_KEYS = GAIN_KEYS + ('compensation', 'torque_limit') + MODEL_KEYS
 AGREE_TOL = 1e-6      # relative: poles and gains given together must describe the same gains
 RATE_TOL = 0.01       # relative: a measured sample rate this close to sample_rate agrees with it
 RATE_WINDOW = 10      # sample spacings per judgement of the rate (their median)
@@ -59,11 +59,11 @@ def _pair(name: str, value) -> tuple[float, float]:
     try:
         items = [float(v) for v in value]
     except (TypeError, ValueError):
-        raise ModelError(f"{name} must be two numbers, got {value!r}") from None
+        raise ModelError(f'{name} must be two numbers, got {value!r}') from None
     if len(items) != 2:
-        raise ModelError(f"{name} must have 2 entries, got {len(items)}")
+        raise ModelError(f'{name} must have 2 entries, got {len(items)}')
     if not all(math.isfinite(v) for v in items):
-        raise ModelError(f"{name} must be finite, got {items}")
+        raise ModelError(f'{name} must be finite, got {items}')
     return items[0], items[1]
 
 
@@ -81,22 +81,22 @@ class ControllerSettings:
 
     params: ArmParams = field(default_factory=ArmParams)
     gains: Gains = ROW1_GAINS          # the study's first reference row
-    compensation: str = "switch"
+    compensation: str = 'switch'
     torque_limit: float = math.inf
     sample_rate: float = DEFAULT_SAMPLE_RATE
 
     def __post_init__(self):
         if self.compensation not in COMPENSATION_LAWS:
             raise ModelError(f"compensation must be one of {', '.join(COMPENSATION_LAWS)}, "
-                             f"got {self.compensation!r}")
+                             f'got {self.compensation!r}')
         limit = float(self.torque_limit)
         if math.isnan(limit) or limit <= 0:
-            raise ModelError(f"torque_limit must be positive (inf: none), got {limit}")
-        object.__setattr__(self, "torque_limit", limit)
+            raise ModelError(f'torque_limit must be positive (inf: none), got {limit}')
+        object.__setattr__(self, 'torque_limit', limit)
         rate = float(self.sample_rate)
         if not (math.isfinite(rate) and rate > 0):
-            raise ModelError(f"sample_rate must be a positive number of Hz, got {rate}")
-        object.__setattr__(self, "sample_rate", rate)
+            raise ModelError(f'sample_rate must be a positive number of Hz, got {rate}')
+        object.__setattr__(self, 'sample_rate', rate)
         check_stable(self.gains, self.params)
 
     @property
@@ -113,7 +113,7 @@ class ControllerSettings:
     def observer_poles(self) -> tuple[float, float]:
         return observer_poles(self.gains.L, self.params)
 
-    def updated(self, changes: Mapping) -> "ControllerSettings":
+    def updated(self, changes: Mapping) -> 'ControllerSettings':
         """These settings with ``changes`` applied, or ModelError with the reason.
 
         Keys: ``controller_poles`` / ``observer_poles`` ([re, im] of the pole
@@ -128,12 +128,12 @@ class ControllerSettings:
         model = self.params.as_dict()
         for key in MODEL_KEYS:
             if key in changes:
-                model[key.split(".", 1)[1]] = changes[key]
+                model[key.split('.', 1)[1]] = changes[key]
         params = ArmParams.from_mapping(model)
         gains = {}
         for poles_key, gain_key, place, current in (
-                ("controller_poles", "N", controller_gain, self.gains.N),
-                ("observer_poles", "L", observer_gain, self.gains.L)):
+                ('controller_poles', 'N', controller_gain, self.gains.N),
+                ('observer_poles', 'L', observer_gain, self.gains.L)):
             placed = None
             if poles_key in changes:
                 pair = _pair(poles_key, changes[poles_key])
@@ -141,42 +141,42 @@ class ControllerSettings:
             if gain_key in changes:
                 given = _pair(gain_key, changes[gain_key])
                 if placed is not None and not _agree(placed, given):
-                    raise ModelError(f"{poles_key} {list(changes[poles_key])} give {gain_key} = "
-                                     f"{list(placed)}, which disagrees with the {gain_key} = "
-                                     f"{list(given)} set with them")
+                    raise ModelError(f'{poles_key} {list(changes[poles_key])} give {gain_key} = '
+                                     f'{list(placed)}, which disagrees with the {gain_key} = '
+                                     f'{list(given)} set with them')
                 placed = given
             gains[gain_key] = placed if placed is not None else current
         return ControllerSettings(
-            params=params, gains=Gains(N=gains["N"], L=gains["L"]),
-            compensation=changes.get("compensation", self.compensation),
-            torque_limit=changes.get("torque_limit", self.torque_limit),
+            params=params, gains=Gains(N=gains['N'], L=gains['L']),
+            compensation=changes.get('compensation', self.compensation),
+            torque_limit=changes.get('torque_limit', self.torque_limit),
             sample_rate=self.sample_rate)
 
     def as_config(self) -> dict:
         """The ``/arm/controller/config`` document of the bag contract (plain types)."""
         return {
-            "gains": {"N": list(self.gains.N), "L": list(self.gains.L)},
-            "compensation": self.compensation,
-            "model": self.params.as_dict(),
-            "sample_rate": self.sample_rate,
-            "controller_poles": list(self.controller_poles),
-            "observer_poles": list(self.observer_poles),
-            "torque_limit": self.torque_limit,
+            'gains': {'N': list(self.gains.N), 'L': list(self.gains.L)},
+            'compensation': self.compensation,
+            'model': self.params.as_dict(),
+            'sample_rate': self.sample_rate,
+            'controller_poles': list(self.controller_poles),
+            'observer_poles': list(self.observer_poles),
+            'torque_limit': self.torque_limit,
         }
 
     @classmethod
-    def from_config(cls, doc: Mapping) -> "ControllerSettings":
+    def from_config(cls, doc: Mapping) -> 'ControllerSettings':
         """Settings from a config document (keys beyond the contract's are ignored)."""
         try:
-            gains = Gains(N=doc["gains"]["N"], L=doc["gains"]["L"])
+            gains = Gains(N=doc['gains']['N'], L=doc['gains']['L'])
         except (KeyError, TypeError):
-            raise ModelError("controller config has no gains: {N: [n1, n2], L: [l1, l2]}") from None
-        model = doc.get("model") or {}
+            raise ModelError('controller config has no gains: {N: [n1, n2], L: [l1, l2]}') from None
+        model = doc.get('model') or {}
         known = {k: v for k, v in model.items() if k in ArmParams.__dataclass_fields__}
         return cls(params=ArmParams.from_mapping(known), gains=gains,
-                   compensation=doc.get("compensation", "switch"),
-                   torque_limit=float(doc.get("torque_limit", math.inf)),
-                   sample_rate=float(doc.get("sample_rate", DEFAULT_SAMPLE_RATE)))
+                   compensation=doc.get('compensation', 'switch'),
+                   torque_limit=float(doc.get('torque_limit', math.inf)),
+                   sample_rate=float(doc.get('sample_rate', DEFAULT_SAMPLE_RATE)))
 
 
 def discretise(params: ArmParams, gains: Gains, dt: float):
@@ -202,7 +202,7 @@ class DiscreteController:
     """
 
     def __init__(self, settings: ControllerSettings = ControllerSettings(), xhat0=(0.0, 0.0)):
-        self.xhat1, self.xhat2 = _pair("initial estimate", xhat0)
+        self.xhat1, self.xhat2 = _pair('initial estimate', xhat0)
         self.samples = 0
         self.settings = settings
 
@@ -219,7 +219,7 @@ class DiscreteController:
         self._gy = tuple(float(v) for v in gy)
         self._n1, self._n2 = settings.gains.N
         self._p = settings.params.as_array()
-        self._compensate = settings.compensation == "switch"
+        self._compensate = settings.compensation == 'switch'
         self._limit = settings.torque_limit
         self._settings = settings
 
@@ -252,7 +252,7 @@ class DiscreteController:
         return u, x1, x2
 
     def reset(self, xhat=(0.0, 0.0)) -> None:
-        self.xhat1, self.xhat2 = _pair("estimate", xhat)
+        self.xhat1, self.xhat2 = _pair('estimate', xhat)
 
 
 class RateCheck:
@@ -293,5 +293,5 @@ class RateCheck:
         self._spacings.clear()
 
 
-__all__ = ["COMPENSATION_LAWS", "ControllerSettings", "DiscreteController", "RateCheck",
-           "discretise"]
+__all__ = ['COMPENSATION_LAWS', 'ControllerSettings', 'DiscreteController', 'RateCheck',
+           'discretise']

@@ -36,15 +36,15 @@ are bit for bit those of the switch model alone.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field, fields
+import math
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 from . import friction
 from .layout import ARM, EFFECT_SLOTS, EFFECTS
-from .params import ArmParams, ModelError, from_mapping
+from .params import ArmParams, from_mapping, ModelError
 
 # slots of the effects that act in the flow
 OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA = range(EFFECTS, EFFECTS + 6)
@@ -52,55 +52,55 @@ assert DELTA < EFFECTS + EFFECT_SLOTS
 
 
 def _effect(default, kind: str, unit: str, what: str):
-    return field(default=default, metadata={"kind": kind, "unit": unit, "what": what})
+    return field(default=default, metadata={'kind': kind, 'unit': unit, 'what': what})
 
 
 @dataclass(frozen=True)
 class Effects:
     """The physical effects of the true arm (see the module docstring); all off by default."""
 
-    torque_offset: float = _effect(0.0, "flow", "N m", "constant torque added to the command")
-    torque_delay: int = _effect(0, "sample", "samples", "samples between command and actuator")
-    gravity: float = _effect(0.0, "flow", "N m", "unbalance torque -gravity sin(x1)")
-    cogging_amplitude: float = _effect(0.0, "flow", "N m", "cogging torque amplitude")
-    cogging_period: float = _effect(0.0, "flow", "rad", "angle of one cogging period")
-    coulomb_negative: float = _effect(0.0, "flow", "N m",
-                                      "extra Coulomb level for negative velocity")
-    stribeck_exponent: float = _effect(2.0, "flow", "", "shape exponent of the Stribeck curve")
-    encoder_noise: float = _effect(0.0, "sample", "rad", "standard deviation of encoder noise")
-    seed: int = _effect(0, "sample", "", "seed of the encoder noise")
+    torque_offset: float = _effect(0.0, 'flow', 'N m', 'constant torque added to the command')
+    torque_delay: int = _effect(0, 'sample', 'samples', 'samples between command and actuator')
+    gravity: float = _effect(0.0, 'flow', 'N m', 'unbalance torque -gravity sin(x1)')
+    cogging_amplitude: float = _effect(0.0, 'flow', 'N m', 'cogging torque amplitude')
+    cogging_period: float = _effect(0.0, 'flow', 'rad', 'angle of one cogging period')
+    coulomb_negative: float = _effect(0.0, 'flow', 'N m',
+                                      'extra Coulomb level for negative velocity')
+    stribeck_exponent: float = _effect(2.0, 'flow', '', 'shape exponent of the Stribeck curve')
+    encoder_noise: float = _effect(0.0, 'sample', 'rad', 'standard deviation of encoder noise')
+    seed: int = _effect(0, 'sample', '', 'seed of the encoder noise')
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.type in ("int", int):
+            if f.type in ('int', int):
                 if isinstance(value, float) and value.is_integer():
                     value = int(value)
                 if not isinstance(value, int) or isinstance(value, bool):
-                    raise ModelError(f"effect {f.name} must be an integer, got {value!r}")
+                    raise ModelError(f'effect {f.name} must be an integer, got {value!r}')
             else:
                 try:
                     value = float(value)
                 except (TypeError, ValueError):
-                    raise ModelError(f"effect {f.name} must be a number, got {value!r}") from None
+                    raise ModelError(f'effect {f.name} must be a number, got {value!r}') from None
                 if not math.isfinite(value):
-                    raise ModelError(f"effect {f.name} must be finite, got {value}")
+                    raise ModelError(f'effect {f.name} must be finite, got {value}')
             object.__setattr__(self, f.name, value)
         if self.torque_delay < 0:
-            raise ModelError(f"torque_delay must be >= 0 samples, got {self.torque_delay}")
+            raise ModelError(f'torque_delay must be >= 0 samples, got {self.torque_delay}')
         if self.encoder_noise < 0:
-            raise ModelError(f"encoder_noise must be >= 0, got {self.encoder_noise}")
+            raise ModelError(f'encoder_noise must be >= 0, got {self.encoder_noise}')
         if self.cogging_period < 0:
-            raise ModelError(f"cogging_period must be >= 0, got {self.cogging_period}")
+            raise ModelError(f'cogging_period must be >= 0, got {self.cogging_period}')
         if self.cogging_amplitude != 0 and self.cogging_period == 0:
-            raise ModelError("cogging_amplitude needs a positive cogging_period [rad]")
+            raise ModelError('cogging_amplitude needs a positive cogging_period [rad]')
         if not self.stribeck_exponent > 0:
-            raise ModelError(f"stribeck_exponent must be positive, got {self.stribeck_exponent}")
+            raise ModelError(f'stribeck_exponent must be positive, got {self.stribeck_exponent}')
 
     @classmethod
-    def from_mapping(cls, mapping) -> "Effects":
+    def from_mapping(cls, mapping) -> 'Effects':
         """From a dict such as the ``effects`` block of a config; unknown keys fail."""
-        return from_mapping(cls, mapping, "effects", "effect(s)")
+        return from_mapping(cls, mapping, 'effects', 'effect(s)')
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -109,19 +109,19 @@ class Effects:
         """Names of the effects that are on."""
         off = Effects()
         return [f.name for f in fields(self)
-                if f.name != "seed" and getattr(self, f.name) != getattr(off, f.name)]
+                if f.name != 'seed' and getattr(self, f.name) != getattr(off, f.name)]
 
     def active_of_kind(self, kind: str) -> list[str]:
         """Names of the effects that are on and act in the ``"flow"`` or per ``"sample"``."""
-        kinds = {f.name: f.metadata["kind"] for f in fields(self)}
+        kinds = {f.name: f.metadata['kind'] for f in fields(self)}
         return [name for name in self.active() if kinds[name] == kind]
 
     def check(self, params: ArmParams) -> None:
         """Raise ModelError if the effects do not fit the arm ``params``."""
         fc = params.Fc + self.coulomb_negative
         if not 0 < fc <= params.Fs:
-            raise ModelError(f"coulomb_negative {self.coulomb_negative} gives a negative-side "
-                             f"Coulomb level {fc:g}; it must lie in (0, Fs = {params.Fs:g}]")
+            raise ModelError(f'coulomb_negative {self.coulomb_negative} gives a negative-side '
+                             f'Coulomb level {fc:g}; it must lie in (0, Fs = {params.Fs:g}]')
 
     def kernel_entries(self) -> np.ndarray:
         """The effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
@@ -133,7 +133,7 @@ class Effects:
         return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def torque(x1, u, p):
     """w [N m]: the command u plus the torques of the effects at angle x1 [rad]."""
     w = u
@@ -146,19 +146,19 @@ def torque(x1, u, p):
     return w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def torque_slope(x1, p):
     """dw/dx1 [N m/rad] of :func:`torque`."""
     return -p[GRAVITY] * math.cos(x1) + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def moves_with_angle(p) -> bool:
     """Whether any effect torque depends on the angle."""
     return p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def friction_change(mode, x2, p):
     """(extra friction [N m], its slope d/dx2) of the arm in friction branch ``mode``.
 
@@ -183,7 +183,7 @@ def friction_change(mode, x2, p):
     return extra, slope
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def changes_friction(p) -> bool:
     """Whether any effect changes the arm's friction law."""
     return p[FC_NEG] != 0.0 or p[DELTA] != 0.0

@@ -22,15 +22,15 @@ Its four switching functions, in this order, are v - eta, v + eta, w - Fs, w + F
 
 import math
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 J, D, FC, FS, VS, ETA = range(6)      # offsets inside a parameter block
 SLIP_NEG, STICK, SLIP_POS, BREAK_NEG, BREAK_POS = range(5)
 N_MODES = 5
 N_GUARDS = 4
-MODE_NAMES = ("slip-", "stick", "slip+", "break-", "break+")
-GUARD_NAMES = ("v=+eta", "v=-eta", "w=+Fs", "w=-Fs")
+MODE_NAMES = ('slip-', 'stick', 'slip+', 'break-', 'break+')
+GUARD_NAMES = ('v=+eta', 'v=-eta', 'w=+Fs', 'w=-Fs')
 
 REQUIRED_SIGN = np.array([
     [0, -1, 0, 0],      # SLIP_NEG: v + eta < 0
@@ -41,13 +41,13 @@ REQUIRED_SIGN = np.array([
 ], dtype=np.int8)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def stribeck(v, p, b):
     """g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s]."""
     return p[b + FC] + (p[b + FS] - p[b + FC]) * math.exp(-(v / p[b + VS]) ** 2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def stribeck_slope(v, p, b):
     """dg/dv [N m s/rad]."""
     return (-2.0 * v / p[b + VS] ** 2 * (p[b + FS] - p[b + FC])
@@ -68,7 +68,7 @@ def mode_of(v, w, p, b):
     return STICK
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def branch(mode, v, w, p, b):
     """Friction torque [N m] of one branch, extended smoothly beyond its region."""
     if mode == SLIP_POS:
@@ -82,7 +82,7 @@ def branch(mode, v, w, p, b):
     return -p[b + FS]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def branch_slopes(mode, v, p, b):
     """(df/dv, df/dw) of one branch."""
     if mode == SLIP_POS:
@@ -100,7 +100,7 @@ def switch_friction(v, w, p, b):
     return branch(mode_of(v, w, p, b), v, w, p, b)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def guard_values(v, w, p, b, out, start):
     """Write the four switching functions at (v, w) into out[start:start + 4]."""
     out[start] = v - p[b + ETA]

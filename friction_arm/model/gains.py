@@ -19,11 +19,11 @@ def _char_poly(pair) -> tuple[float, float]:
     try:
         re, im = (float(v) for v in pair)
     except (TypeError, ValueError):
-        raise ModelError(f"a pole pair is two numbers RE IM, got {pair!r}") from None
+        raise ModelError(f'a pole pair is two numbers RE IM, got {pair!r}') from None
     if not (math.isfinite(re) and math.isfinite(im)):
-        raise ModelError(f"pole pair must be finite, got {re} +- {im}i")
+        raise ModelError(f'pole pair must be finite, got {re} +- {im}i')
     if re >= 0:
-        raise ModelError(f"unstable pole pair {re} +- {abs(im)}i: the real part must be negative")
+        raise ModelError(f'unstable pole pair {re} +- {abs(im)}i: the real part must be negative')
     return -2.0 * re, re * re + im * im
 
 
@@ -81,7 +81,7 @@ def pole_radius(gains: Gains, params: ArmParams) -> tuple[float, float]:
     """
     c0, o0 = controller_poly(gains.N, params)[1], observer_poly(gains.L, params)[1]
     if c0 <= 0 or o0 <= 0:
-        raise ModelError("pole radius needs stable controller and observer poles")
+        raise ModelError('pole radius needs stable controller and observer poles')
     r = math.sqrt(c0)
     return r, math.sqrt(o0) / r
 
@@ -124,12 +124,12 @@ def eigenvalues(pair) -> np.ndarray:
 
 def check_stable(gains: Gains, params: ArmParams = ArmParams()) -> None:
     """Raise ModelError unless both the controller and the observer are Hurwitz."""
-    for name, pair in (("controller", controller_poles(gains.N, params)),
-                       ("observer", observer_poles(gains.L, params))):
+    for name, pair in (('controller', controller_poles(gains.N, params)),
+                       ('observer', observer_poles(gains.L, params))):
         worst = max(eigenvalues(pair).real)
         if worst >= 0:
-            raise ModelError(f"unstable {name} poles {pair[0]:g} +- {abs(pair[1]):g}i "
-                             f"(largest real part {worst:g} >= 0)")
+            raise ModelError(f'unstable {name} poles {pair[0]:g} +- {abs(pair[1]):g}i '
+                             f'(largest real part {worst:g} >= 0)')
 
 
 def radius_gains(r: float, alpha: float = 1.2, params: ArmParams = ArmParams()) -> Gains:
@@ -138,7 +138,7 @@ def radius_gains(r: float, alpha: float = 1.2, params: ArmParams = ArmParams()) 
     N = [-J r^2, D - J r], l1 = alpha r - D/J, l2 = alpha^2 r^2 - l1 D/J.
     """
     if not (r > 0 and alpha > 0):
-        raise ModelError(f"need r > 0 and alpha > 0, got r={r}, alpha={alpha}")
+        raise ModelError(f'need r > 0 and alpha > 0, got r={r}, alpha={alpha}')
     angle = 2.0 * math.pi / 3.0
     pair = (r * math.cos(angle), r * math.sin(angle))
     return gains_from_poles(pair, (alpha * pair[0], alpha * pair[1]), params)

@@ -43,6 +43,6 @@ def pack(spec) -> np.ndarray:
     p[ARM:ARM + BLOCK] = spec.arm.as_array()
     p[EFFECTS:EFFECTS + EFFECT_SLOTS] = spec.effects.kernel_entries()
     p[DESIGN:DESIGN + BLOCK] = spec.controller_model.as_array()
-    p[COMPENSATE] = 1.0 if spec.compensation == "switch" else 0.0
+    p[COMPENSATE] = 1.0 if spec.compensation == 'switch' else 0.0
     p[N1:L2 + 1] = spec.gains.as_array()
     return p

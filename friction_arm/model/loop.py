@@ -19,11 +19,12 @@ provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN (the hot
 ones with ``with_effects``, see :mod:`friction_arm.model.plant`).
 """
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 from . import effects, friction, plant
-from .friction import D, J, N_GUARDS as _G
+from .friction import D, J
+from .friction import N_GUARDS as _G
 from .layout import ARM, COMPENSATE, DESIGN, L1, L2, N1, N2
 
 N_STATES = 4
@@ -38,27 +39,27 @@ NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 def mode_name(mode: int) -> str:
     """'arm/compensation' branch names, e.g. 'slip+/stick'."""
-    return f"{friction.MODE_NAMES[mode // N_BRANCHES]}/{friction.MODE_NAMES[mode % N_BRANCHES]}"
+    return f'{friction.MODE_NAMES[mode // N_BRANCHES]}/{friction.MODE_NAMES[mode % N_BRANCHES]}'
 
 
-GUARD_NAMES = ("x2=+eta", "x2=-eta", "u=+Fs", "u=-Fs",
-               "xhat2=+eta", "xhat2=-eta", "ubar=+Fs", "ubar=-Fs")
+GUARD_NAMES = ('x2=+eta', 'x2=-eta', 'u=+Fs', 'u=-Fs',
+               'xhat2=+eta', 'xhat2=-eta', 'ubar=+Fs', 'ubar=-Fs')
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def nominal_control(xi, p):
     """ubar = N xhat [N m]."""
     return p[N1] * xi[2] + p[N2] * xi[3]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def torque(comp, xi, p):
     """u = ubar + fhat [N m] with the compensation in branch ``comp``."""
     ubar = nominal_control(xi, p)
     return ubar + p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def torque_slopes(comp, xi, p):
     """(du/dxhat1, du/dxhat2) in branch ``comp``; u does not depend on x1, x2."""
     df_dv, df_dw = friction.branch_slopes(comp, xi[3], p, DESIGN)
@@ -66,7 +67,7 @@ def torque_slopes(comp, xi, p):
     return p[N1] * (1.0 + c * df_dw), p[N2] * (1.0 + c * df_dw) + c * df_dv
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def rhs(mode, xi, p, out, with_effects):
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
     w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
@@ -77,7 +78,7 @@ def rhs(mode, xi, p, out, with_effects):
     out[3] = (nominal_control(xi, p) - p[DESIGN + D] * xi[3]) / p[DESIGN + J] + p[L2] * err
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def tangent(mode, y, p, out, with_effects):
     """The variational equation dPhi/dt = Df(xi) Phi in ``mode``.
 
@@ -111,7 +112,7 @@ def tangent(mode, y, p, out, with_effects):
             out[8 + j] += u0 * y[4 + j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def guards(mode, xi, p, out, with_effects):
     comp = mode % N_BRANCHES
     w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)

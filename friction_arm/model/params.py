@@ -6,8 +6,8 @@ vs and eta in rad/s.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
+import math
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +22,9 @@ def finite(name: str, value) -> float:
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise ModelError(f"{name} must be a number, got {value!r}") from None
+        raise ModelError(f'{name} must be a number, got {value!r}') from None
     if not math.isfinite(value):
-        raise ModelError(f"{name} must be finite, got {value}")
+        raise ModelError(f'{name} must be finite, got {value}')
     return value
 
 
@@ -36,11 +36,11 @@ def read_yaml(path, what: str):
     try:
         return yaml.safe_load(Path(path).read_text())
     except OSError as err:
-        raise ModelError(f"cannot read {what} {path}: {err.strerror}") from None
+        raise ModelError(f'cannot read {what} {path}: {err.strerror}') from None
     except UnicodeDecodeError:
-        raise ModelError(f"{what} {path} is not YAML text (not UTF-8)") from None
+        raise ModelError(f'{what} {path} is not YAML text (not UTF-8)') from None
     except yaml.YAMLError as err:
-        raise ModelError(f"{what} {path} is not YAML: {str(err).splitlines()[0]}") from None
+        raise ModelError(f'{what} {path} is not YAML: {str(err).splitlines()[0]}') from None
 
 
 def from_mapping(cls, mapping, block: str, what: str):
@@ -52,7 +52,7 @@ def from_mapping(cls, mapping, block: str, what: str):
     if mapping is None:
         return cls()
     if not isinstance(mapping, dict):
-        raise ModelError(f"{block} must be a mapping, got {type(mapping).__name__}")
+        raise ModelError(f'{block} must be a mapping, got {type(mapping).__name__}')
     known = {f.name for f in fields(cls)}
     unknown = sorted(map(str, set(mapping) - known))
     if unknown:
@@ -80,21 +80,21 @@ class ArmParams:
         for f in fields(self):
             object.__setattr__(self, f.name, finite(f.name, getattr(self, f.name)))
         if self.J <= 0:
-            raise ModelError(f"J must be positive, got {self.J}")
+            raise ModelError(f'J must be positive, got {self.J}')
         if self.D < 0:
-            raise ModelError(f"D must be non-negative, got {self.D}")
+            raise ModelError(f'D must be non-negative, got {self.D}')
         if not (self.Fs >= self.Fc > 0):
-            raise ModelError(f"need Fs >= Fc > 0, got Fs={self.Fs}, Fc={self.Fc}")
+            raise ModelError(f'need Fs >= Fc > 0, got Fs={self.Fs}, Fc={self.Fc}')
         if self.vs <= 0:
-            raise ModelError(f"vs must be positive, got {self.vs}")
+            raise ModelError(f'vs must be positive, got {self.vs}')
         if self.eta <= 0:
-            raise ModelError(f"eta must be positive, got {self.eta}")
+            raise ModelError(f'eta must be positive, got {self.eta}')
 
     @classmethod
-    def from_mapping(cls, mapping, block: str = "model") -> "ArmParams":
+    def from_mapping(cls, mapping, block: str = 'model') -> 'ArmParams':
         """Build from a dict such as the ``model`` block of a config (named ``block`` in
         errors); unknown keys fail."""
-        return from_mapping(cls, mapping, block, f"{block} parameter(s)")
+        return from_mapping(cls, mapping, block, f'{block} parameter(s)')
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -112,24 +112,24 @@ class Gains:
     L: tuple[float, float]
 
     def __post_init__(self):
-        for name in ("N", "L"):
+        for name in ('N', 'L'):
             value = getattr(self, name)
             try:
                 items = tuple(value)
             except TypeError:
-                raise ModelError(f"{name} must be a pair of numbers, got {value!r}") from None
+                raise ModelError(f'{name} must be a pair of numbers, got {value!r}') from None
             if len(items) != 2:
-                raise ModelError(f"{name} must have 2 entries, got {len(items)}")
+                raise ModelError(f'{name} must have 2 entries, got {len(items)}')
             object.__setattr__(
-                self, name, tuple(finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+                self, name, tuple(finite(f'{name}[{i}]', v) for i, v in enumerate(items))
             )
 
     @classmethod
-    def from_array(cls, values) -> "Gains":
+    def from_array(cls, values) -> 'Gains':
         """From [n1, n2, l1, l2]."""
         values = list(values)
         if len(values) != 4:
-            raise ModelError(f"gains need 4 numbers n1 n2 l1 l2, got {len(values)}")
+            raise ModelError(f'gains need 4 numbers n1 n2 l1 l2, got {len(values)}')
         return cls(N=values[:2], L=values[2:])
 
     def as_array(self) -> np.ndarray:

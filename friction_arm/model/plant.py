@@ -17,8 +17,8 @@ the compiled code (the slots are all zero then anyway), which keeps the
 nominal loop as fast as it was without effects.
 """
 
-import numpy as np
 from numba import njit
+import numpy as np
 
 from . import effects, friction
 from .friction import D, J
@@ -31,13 +31,13 @@ REQUIRED_SIGN = friction.REQUIRED_SIGN
 NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def torque_on_arm(x1, u, p, with_effects):
     """w [N m]: the command u plus the effect torques at angle x1 (u alone without effects)."""
     return effects.torque(x1, u, p) if with_effects else u
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def acceleration(mode, x2, w, p, with_effects):
     """dx2/dt [rad/s^2] in friction branch ``mode`` under the torque w on the arm."""
     a = (w - p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]
@@ -46,7 +46,7 @@ def acceleration(mode, x2, w, p, with_effects):
     return a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def acceleration_slopes(mode, x2, p, with_effects):
     """(d accel/d x2, d accel/d w) in branch ``mode``."""
     df_dv, df_dw = friction.branch_slopes(mode, x2, p, ARM)
@@ -56,14 +56,14 @@ def acceleration_slopes(mode, x2, p, with_effects):
     return da_dx2, (1.0 - df_dw) / p[ARM + J]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def rhs(mode, x, p, out, with_effects):
     out[0] = x[1]
     out[1] = acceleration(mode, x[1], torque_on_arm(x[0], p[U], p, with_effects), p,
                           with_effects)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def tangent(mode, y, p, out, with_effects):
     """dPhi/dt = Df(x) Phi for y = [x, vec(Phi)] (Phi (2, 2) row-major); writes out[2:6]."""
     da_dx2, da_dw = acceleration_slopes(mode, y[1], p, with_effects)
@@ -76,7 +76,7 @@ def tangent(mode, y, p, out, with_effects):
             out[4 + j] += da_dx1 * y[2 + j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def guards(mode, x, p, out, with_effects):
     friction.guard_values(x[1], torque_on_arm(x[0], p[U], p, with_effects), p, ARM, out, 0)
 

@@ -32,8 +32,8 @@ ModelError of one line.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass, field, fields
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -42,17 +42,17 @@ import yaml
 from . import layout
 from .effects import Effects
 from .gains import check_stable, controller_poles, observer_poles, pole_radius, scaled_gains
-from .params import ROW1_GAINS, ArmParams, Gains, ModelError, finite, read_yaml
+from .params import ArmParams, finite, Gains, ModelError, read_yaml, ROW1_GAINS
 
-COMPENSATION_LAWS = ("switch", "none")
+COMPENSATION_LAWS = ('switch', 'none')
 ARM_NAMES = tuple(f.name for f in fields(ArmParams))
-GAIN_NAMES = ("n1", "n2", "l1", "l2")
-POLE_NAMES = ("r", "alpha")
+GAIN_NAMES = ('n1', 'n2', 'l1', 'l2')
+POLE_NAMES = ('r', 'alpha')
 EFFECT_NAMES = tuple(f.name for f in fields(Effects))
-DESIGN_PREFIX = "design."
+DESIGN_PREFIX = 'design.'
 PARAMETER_NAMES = (ARM_NAMES + tuple(DESIGN_PREFIX + n for n in ARM_NAMES) + GAIN_NAMES
                    + POLE_NAMES + EFFECT_NAMES)
-FILE_KEYS = ("model", "effects", "gains", "compensation", "design")
+FILE_KEYS = ('model', 'effects', 'gains', 'compensation', 'design')
 
 
 @dataclass(frozen=True)
@@ -62,19 +62,19 @@ class ModelSpec:
     arm: ArmParams = field(default_factory=ArmParams)
     effects: Effects = field(default_factory=Effects)
     gains: Gains = ROW1_GAINS
-    compensation: str = "switch"
+    compensation: str = 'switch'
     design: ArmParams | None = None
 
     def __post_init__(self):
-        for name, kind in (("arm", ArmParams), ("effects", Effects), ("gains", Gains)):
+        for name, kind in (('arm', ArmParams), ('effects', Effects), ('gains', Gains)):
             if not isinstance(getattr(self, name), kind):
-                raise ModelError(f"{name} must be {kind.__name__}, got "
-                                 f"{type(getattr(self, name)).__name__}")
+                raise ModelError(f'{name} must be {kind.__name__}, got '
+                                 f'{type(getattr(self, name)).__name__}')
         if self.design is not None and not isinstance(self.design, ArmParams):
-            raise ModelError(f"design must be ArmParams or None, got {type(self.design).__name__}")
+            raise ModelError(f'design must be ArmParams or None, got {type(self.design).__name__}')
         if self.compensation not in COMPENSATION_LAWS:
             raise ModelError(f"compensation must be one of {', '.join(COMPENSATION_LAWS)}, "
-                             f"got {self.compensation!r}")
+                             f'got {self.compensation!r}')
         self.effects.check(self.arm)
         check_stable(self.gains, self.controller_model)
 
@@ -102,11 +102,11 @@ class ModelSpec:
     @functools.cached_property
     def sampled_effects(self) -> tuple[str, ...]:
         """Names of the effects that are on and act on the sampled loop only (model.effects)."""
-        return tuple(self.effects.active_of_kind("sample"))
+        return tuple(self.effects.active_of_kind('sample'))
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        for cached in ("kernel_parameters", "sampled_effects"):   # recomputed where used
+        for cached in ('kernel_parameters', 'sampled_effects'):   # recomputed where used
             state.pop(cached, None)
         return state
 
@@ -128,7 +128,7 @@ class ModelSpec:
             return getattr(self.effects, name)
         raise ModelError(_unknown(name))
 
-    def replace(self, **changes) -> "ModelSpec":
+    def replace(self, **changes) -> 'ModelSpec':
         """This model with the named parameters changed (validated; see the module docstring).
 
         Arm, design, gain and effect parameters are set first, then ``r`` and
@@ -154,16 +154,16 @@ class ModelSpec:
                          else self.effects,
                          gains=Gains.from_array(gains), compensation=self.compensation,
                          design=new_design)
-        if "r" in changes or "alpha" in changes:
+        if 'r' in changes or 'alpha' in changes:
             model = spec.controller_model
             r, alpha = pole_radius(spec.gains, model)
-            new_r = _positive("r", changes.get("r", r))
-            new_alpha = _positive("alpha", changes.get("alpha", alpha))
+            new_r = _positive('r', changes.get('r', r))
+            new_alpha = _positive('alpha', changes.get('alpha', alpha))
             spec = dataclasses.replace(spec, gains=scaled_gains(
                 spec.gains, model, new_r / r, new_r * new_alpha / (r * alpha)))
         return spec
 
-    def with_gains(self, gains: Gains) -> "ModelSpec":
+    def with_gains(self, gains: Gains) -> 'ModelSpec':
         """This model with other gains (validated)."""
         return dataclasses.replace(self, gains=gains)
 
@@ -179,41 +179,41 @@ class ModelSpec:
     # ---------------------------------------------------------------- YAML
     def as_mapping(self) -> dict:
         """The YAML document of this model (plain types; effects only where on)."""
-        doc = {"model": self.arm.as_dict(),
-               "effects": {n: getattr(self.effects, n) for n in self.effects.active()
-                           + (["seed"] if self.effects.seed else [])},
-               "gains": {"N": list(self.gains.N), "L": list(self.gains.L)},
-               "compensation": self.compensation}
+        doc = {'model': self.arm.as_dict(),
+               'effects': {n: getattr(self.effects, n) for n in self.effects.active()
+                           + (['seed'] if self.effects.seed else [])},
+               'gains': {'N': list(self.gains.N), 'L': list(self.gains.L)},
+               'compensation': self.compensation}
         if self.design is not None:
-            doc["design"] = self.design.as_dict()
+            doc['design'] = self.design.as_dict()
         return doc
 
     @classmethod
-    def from_mapping(cls, doc, where: str = "model") -> "ModelSpec":
+    def from_mapping(cls, doc, where: str = 'model') -> 'ModelSpec':
         """From a document such as :meth:`as_mapping` writes; ModelError names what is wrong."""
         if not isinstance(doc, dict):
-            raise ModelError(f"{where} must be a YAML mapping with model: and effects:")
+            raise ModelError(f'{where} must be a YAML mapping with model: and effects:')
         unknown = sorted(map(str, set(doc) - set(FILE_KEYS)))
         if unknown:
             raise ModelError(f"{where}: unknown key(s) {', '.join(unknown)} "
                              f"(known: {', '.join(FILE_KEYS)})")
         try:
-            gains = doc.get("gains")
+            gains = doc.get('gains')
             if gains is not None:
-                if not isinstance(gains, dict) or set(gains) != {"N", "L"}:
-                    raise ModelError("gains must be a mapping {N: [n1, n2], L: [l1, l2]}")
-                gains = Gains(N=gains["N"], L=gains["L"])
-            design = doc.get("design")
-            return cls(arm=ArmParams.from_mapping(doc.get("model")),
-                       effects=Effects.from_mapping(doc.get("effects")),
+                if not isinstance(gains, dict) or set(gains) != {'N', 'L'}:
+                    raise ModelError('gains must be a mapping {N: [n1, n2], L: [l1, l2]}')
+                gains = Gains(N=gains['N'], L=gains['L'])
+            design = doc.get('design')
+            return cls(arm=ArmParams.from_mapping(doc.get('model')),
+                       effects=Effects.from_mapping(doc.get('effects')),
                        gains=gains if gains is not None else ROW1_GAINS,
-                       compensation=doc.get("compensation", "switch"),
+                       compensation=doc.get('compensation', 'switch'),
                        design=None if design is None
-                       else ArmParams.from_mapping(design, block="design"))
+                       else ArmParams.from_mapping(design, block='design'))
         except TypeError as err:
-            raise ModelError(f"{where}: {err}") from None
+            raise ModelError(f'{where}: {err}') from None
         except ModelError as err:
-            raise ModelError(f"{where}: {err}") from None
+            raise ModelError(f'{where}: {err}') from None
 
     def to_yaml(self, path) -> Path:
         """Write :meth:`as_mapping` to ``path`` atomically; returns the path."""
@@ -227,8 +227,8 @@ class ModelSpec:
 def read_model_file(path) -> tuple[ModelSpec, dict]:
     """(ModelSpec, the document as read) of a YAML model file; ModelError (one line) if it
     is not one."""
-    doc = read_yaml(path, "model file")
-    return ModelSpec.from_mapping(doc, where=f"model file {path}"), doc
+    doc = read_yaml(path, 'model file')
+    return ModelSpec.from_mapping(doc, where=f'model file {path}'), doc
 
 
 def load_model(path) -> ModelSpec:
@@ -239,7 +239,7 @@ def load_model(path) -> ModelSpec:
 def _positive(name: str, value) -> float:
     value = finite(name, value)
     if not value > 0:
-        raise ModelError(f"{name} must be a positive number, got {value}")
+        raise ModelError(f'{name} must be a positive number, got {value}')
     return value
 
 
@@ -247,5 +247,5 @@ def _unknown(name: str) -> str:
     import difflib
 
     close = difflib.get_close_matches(name, PARAMETER_NAMES, n=1, cutoff=0.5)
-    hint = f" (did you mean {close[0]}?)" if close else ""
+    hint = f' (did you mean {close[0]}?)' if close else ''
     return f"unknown model parameter {name!r}{hint}; known: {', '.join(PARAMETER_NAMES)}"

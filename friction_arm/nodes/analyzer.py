@@ -27,11 +27,11 @@ is never involved beyond one parameter read. Results are cached per gain set.
 
 from __future__ import annotations
 
+from concurrent.futures import ProcessPoolExecutor
 import json
 import multiprocessing
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -39,51 +39,51 @@ from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
+from . import common
 from ..model.params import ArmParams, Gains
 from ..model.spec import ModelSpec
 from ..sim.warmup import warm_up
-from . import common
 
-READ = ["N", "L", "compensation"] + [f"model.{k}" for k in ArmParams().as_dict()]
+READ = ['N', 'L', 'compensation'] + [f'model.{k}' for k in ArmParams().as_dict()]
 
 
 def analyse(spec: ModelSpec, tol: float) -> dict:
     """Worker: the shooting result for one loop (plain types, JSON-ready)."""
-    from ..analysis.shooting import ShootingError, find_cycle
+    from ..analysis.shooting import find_cycle, ShootingError
 
     t0 = time.perf_counter()
     try:
         cycle = find_cycle(spec, tol=tol)
     except ShootingError as err:
-        return {"cycle": False, "reason": str(err), "elapsed": time.perf_counter() - t0}
-    out = {"cycle": True, **cycle.as_dict()}
-    out["elapsed"] = time.perf_counter() - t0
+        return {'cycle': False, 'reason': str(err), 'elapsed': time.perf_counter() - t0}
+    out = {'cycle': True, **cycle.as_dict()}
+    out['elapsed'] = time.perf_counter() - t0
     return out
 
 
 class AnalyzerNode(Node):
     def __init__(self, stop):
-        super().__init__("analyzer")
+        super().__init__('analyzer')
         self.stop = stop
         d = common.descriptor
-        self.declare_parameter("controller_node", "controller", d("node whose gains to analyse"))
-        self.declare_parameter("timeout", 5.0, d("s to wait for the controller's parameters"))
-        self.declare_parameter("tol", 1e-9, d("integration tolerance of the shooting method"))
+        self.declare_parameter('controller_node', 'controller', d('node whose gains to analyse'))
+        self.declare_parameter('timeout', 5.0, d("s to wait for the controller's parameters"))
+        self.declare_parameter('tol', 1e-9, d('integration tolerance of the shooting method'))
         common.refuse_unknown_parameters(self)
         self.pool = ProcessPoolExecutor(max_workers=1,
-                                        mp_context=multiprocessing.get_context("spawn"))
+                                        mp_context=multiprocessing.get_context('spawn'))
         self.pool.submit(warm_up)
         self.cache = {}
         self.lock = threading.Lock()
         self.clients_ = {}
         self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS, 10)
-        self.srv = self.create_service(Trigger, "~/analyze", self._on_analyze,
+        self.srv = self.create_service(Trigger, '~/analyze', self._on_analyze,
                                        callback_group=ReentrantCallbackGroup())
         from rclpy.executors import MultiThreadedExecutor
 
         self.executor_ = MultiThreadedExecutor(num_threads=4)
         self.executor_.add_node(self)
-        self.get_logger().info(f"ready: /{self.get_name()}/analyze analyses the gains of "
+        self.get_logger().info(f'ready: /{self.get_name()}/analyze analyses the gains of '
                                f"/{self.get_parameter('controller_node').value}")
 
     def _client(self, name: str) -> AsyncParameterClient:
@@ -92,22 +92,22 @@ class AnalyzerNode(Node):
         return self.clients_[name]
 
     def read_controller(self) -> dict:
-        name = self.get_parameter("controller_node").value
-        timeout = float(self.get_parameter("timeout").value)
+        name = self.get_parameter('controller_node').value
+        timeout = float(self.get_parameter('timeout').value)
         client = self._client(name)
         if not client.wait_for_services(timeout_sec=timeout):
-            raise RuntimeError(f"controller node /{name} does not answer parameter requests")
+            raise RuntimeError(f'controller node /{name} does not answer parameter requests')
         done = threading.Event()
         future = client.get_parameters(READ, callback=lambda _f: done.set())
         if not done.wait(timeout):
-            raise RuntimeError(f"no answer from /{name} within {timeout:g} s")
+            raise RuntimeError(f'no answer from /{name} within {timeout:g} s')
         values = future.result().values
         from rclpy.parameter import parameter_value_to_python
 
         got = dict(zip(READ, (parameter_value_to_python(v) for v in values)))
-        return {"N": [float(v) for v in got["N"]], "L": [float(v) for v in got["L"]],
-                "compensation": got["compensation"],
-                "model": {k.split(".", 1)[1]: float(got[k]) for k in READ if k.startswith("model.")}}
+        return {'N': [float(v) for v in got['N']], 'L': [float(v) for v in got['L']],
+                'compensation': got['compensation'],
+                'model': {k.split('.', 1)[1]: float(got[k]) for k in READ if k.startswith('model.')}}
 
     def _on_analyze(self, _request, response):
         t0 = time.perf_counter()
@@ -115,46 +115,46 @@ class AnalyzerNode(Node):
             live = self.read_controller()
         except Exception as err:  # noqa: BLE001 - answer with the reason
             response.success = False
-            response.message = json.dumps({"error": str(err)})
+            response.message = json.dumps({'error': str(err)})
             return response
-        spec = ModelSpec(arm=ArmParams.from_mapping(live["model"]),
-                         gains=Gains(N=live["N"], L=live["L"]),
-                         compensation=live["compensation"])
-        result = {"gains": {"N": live["N"], "L": live["L"]},
-                  "controller_poles": list(spec.controller_poles),
-                  "observer_poles": list(spec.observer_poles),
-                  "compensation": live["compensation"], "model": live["model"]}
+        spec = ModelSpec(arm=ArmParams.from_mapping(live['model']),
+                         gains=Gains(N=live['N'], L=live['L']),
+                         compensation=live['compensation'])
+        result = {'gains': {'N': live['N'], 'L': live['L']},
+                  'controller_poles': list(spec.controller_poles),
+                  'observer_poles': list(spec.observer_poles),
+                  'compensation': live['compensation'], 'model': live['model']}
         with self.lock:
             cached = self.cache.get(spec)
         if cached is None:
-            tol = float(self.get_parameter("tol").value)
+            tol = float(self.get_parameter('tol').value)
             try:
                 cached = self.pool.submit(analyse, spec, tol).result()
             except Exception as err:  # noqa: BLE001
                 response.success = False
-                result["error"] = f"analysis failed: {err}"
+                result['error'] = f'analysis failed: {err}'
                 response.message = json.dumps(result)
                 return response
             with self.lock:
                 self.cache[spec] = cached
         result.update(cached)
-        result["elapsed"] = time.perf_counter() - t0
+        result['elapsed'] = time.perf_counter() - t0
         response.success = True
         response.message = json.dumps(result)
         self.publish_diagnostics(result)
         return response
 
     def publish_diagnostics(self, result: dict) -> None:
-        if result.get("cycle"):
-            level = DiagnosticStatus.WARN if result.get("stable") else DiagnosticStatus.OK
+        if result.get('cycle'):
+            level = DiagnosticStatus.WARN if result.get('stable') else DiagnosticStatus.OK
             message = (f"{'stable' if result.get('stable') else 'unstable'} limit cycle: "
                        f"peak {result['amplitude']:.4g} rad, period {result['period']:.4g} s")
         else:
-            level, message = DiagnosticStatus.OK, "no limit cycle found"
-        keys = ("amplitude", "period", "stable", "symmetric", "stick_phases", "reason")
-        values = {"N": json.dumps(result["gains"]["N"]), "L": json.dumps(result["gains"]["L"]),
+            level, message = DiagnosticStatus.OK, 'no limit cycle found'
+        keys = ('amplitude', 'period', 'stable', 'symmetric', 'stick_phases', 'reason')
+        values = {'N': json.dumps(result['gains']['N']), 'L': json.dumps(result['gains']['L']),
                   **{k: result[k] for k in keys if k in result}}
-        self.diag_pub.publish(common.diagnostic(self, "friction_arm: limit cycle", level, message,
+        self.diag_pub.publish(common.diagnostic(self, 'friction_arm: limit cycle', level, message,
                                                 values))
 
     def run(self) -> int:
@@ -171,5 +171,5 @@ def main(args=None) -> int:
     return common.run(AnalyzerNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

@@ -22,17 +22,17 @@ import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 
 from ..model.params import ArmParams
 
-CLOCK = "/clock"
-DIAGNOSTICS = "/diagnostics"
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
 # Samples and torques: reliable, and deep enough that a subscriber lagging by a
 # couple of seconds at 5 kHz (the recorder under load) loses nothing.
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
@@ -109,7 +109,7 @@ def run(node_class, args=None) -> int:
         code = node.run() or 0
     except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as err:
         name = node_class.__name__
-        print(f"{name}: error: {err}", file=sys.stderr)
+        print(f'{name}: error: {err}', file=sys.stderr)
         code = 2
     except KeyboardInterrupt:
         code = 130
@@ -118,7 +118,7 @@ def run(node_class, args=None) -> int:
             try:
                 node.close()
             except Exception as err:  # noqa: BLE001 - report, but still shut down
-                print(f"{node_class.__name__}: error while closing: {err}", file=sys.stderr)
+                print(f'{node_class.__name__}: error while closing: {err}', file=sys.stderr)
                 code = code or 1
             node.destroy_node()
         rclpy.try_shutdown()
@@ -134,13 +134,13 @@ def events_executor(node: Node):
     return executor
 
 
-def tap_node(node: Node, role: str = "tap") -> Node:
+def tap_node(node: Node, role: str = 'tap') -> Node:
     """A hidden helper node ``_<name>_<role>`` whose subscriptions no executor spins.
 
     Their messages are taken with rclpy's non-blocking take (:func:`take`), the
     way ``rclpy.wait_for_message`` does it, by a loop that knows when to look.
     """
-    return rclpy.create_node(f"_{node.get_name()}_{role}", context=node.context,
+    return rclpy.create_node(f'_{node.get_name()}_{role}', context=node.context,
                              start_parameter_services=False, enable_rosout=False)
 
 
@@ -175,7 +175,7 @@ class Inbox:
                  busy_poll: bool):
         self.callback = callback
         self.poll = lockstep and busy_poll
-        self.tap = tap_node(node, "inbox") if self.poll else None
+        self.tap = tap_node(node, 'inbox') if self.poll else None
         owner = self.tap if self.poll else node
         self.sub = owner.create_subscription(msg_class, topic,
                                              never if self.poll else callback,
@@ -236,9 +236,9 @@ def refuse_unknown_parameters(node: Node) -> None:
     if not unknown:
         return
     close = {name: difflib.get_close_matches(name, declared, n=1, cutoff=0.5) for name in unknown}
-    names = ", ".join(f"{name!r}" + (f" (did you mean {match[0]}?)" if match else "")
+    names = ', '.join(f'{name!r}' + (f' (did you mean {match[0]}?)' if match else '')
                       for name, match in close.items())
-    known = "" if all(close.values()) else f"; known: {', '.join(sorted(declared))}"
+    known = '' if all(close.values()) else f"; known: {', '.join(sorted(declared))}"
     raise ValueError(f"unknown parameter{'s' if len(unknown) > 1 else ''} {names}{known}")
 
 
@@ -246,18 +246,18 @@ def descriptor(text: str, read_only: bool = False, **kw) -> ParameterDescriptor:
     return ParameterDescriptor(description=text, read_only=read_only, **kw)
 
 
-def declare_model(node: Node, read_only: bool, prefix: str = "model") -> None:
+def declare_model(node: Node, read_only: bool, prefix: str = 'model') -> None:
     """model.J ... model.eta, defaults from ArmParams (the study's arm)."""
-    docs = {"J": "inertia [kg m^2]", "D": "viscous coefficient [N m s/rad]",
-            "Fc": "Coulomb friction level [N m]", "Fs": "static friction level [N m]",
-            "vs": "Stribeck velocity [rad/s]", "eta": "half width of the stick band [rad/s]"}
+    docs = {'J': 'inertia [kg m^2]', 'D': 'viscous coefficient [N m s/rad]',
+            'Fc': 'Coulomb friction level [N m]', 'Fs': 'static friction level [N m]',
+            'vs': 'Stribeck velocity [rad/s]', 'eta': 'half width of the stick band [rad/s]'}
     for name, value in ArmParams().as_dict().items():
-        node.declare_parameter(f"{prefix}.{name}", float(value),
+        node.declare_parameter(f'{prefix}.{name}', float(value),
                                descriptor(docs[name], read_only=read_only))
 
 
-def model_from(node: Node, prefix: str = "model") -> ArmParams:
-    return ArmParams.from_mapping({name: node.get_parameter(f"{prefix}.{name}").value
+def model_from(node: Node, prefix: str = 'model') -> ArmParams:
+    return ArmParams.from_mapping({name: node.get_parameter(f'{prefix}.{name}').value
                                    for name in ArmParams().as_dict()})
 
 
@@ -284,16 +284,16 @@ def finite_positive(name: str, value, allow_inf: bool = False) -> float:
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+        raise ValueError(f'{name} must be a number, got {value!r}') from None
     if math.isnan(value) or value <= 0 or (math.isinf(value) and not allow_inf):
-        raise ValueError(f"{name} must be a positive number, got {value}")
+        raise ValueError(f'{name} must be a positive number, got {value}')
     return value
 
 
 def diagnostic(node: Node, name: str, level: bytes, message: str, values: dict) -> DiagnosticArray:
     """A DiagnosticArray of one status of the arm (``hardware_id`` "arm"), stamped now by
     ``node``'s clock; ``level`` a DiagnosticStatus level, ``values`` {key: value} (as str)."""
-    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id="arm",
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id='arm',
                               values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = node.get_clock().now().to_msg()

@@ -51,68 +51,69 @@ from __future__ import annotations
 import math
 import time
 
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
+import yaml
 
+from . import common, wire
 from ..bags import contract
-from ..model.controller import (GAIN_KEYS, MODEL_KEYS, RUNTIME_KEYS, ControllerSettings,
-                                DiscreteController, RateCheck)
+from ..model.controller import (
+    ControllerSettings, DiscreteController, GAIN_KEYS, MODEL_KEYS, RateCheck, RUNTIME_KEYS
+)
 from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
 from ..model.params import ModelError
-from . import common, wire
 
-POLE_FORMS = (("controller_poles", "N", controller_gain, controller_poles),
-              ("observer_poles", "L", observer_gain, observer_poles))
-RATE_STATUS = "friction_arm: sample rate"     # its name on /diagnostics
+POLE_FORMS = (('controller_poles', 'N', controller_gain, controller_poles),
+              ('observer_poles', 'L', observer_gain, observer_poles))
+RATE_STATUS = 'friction_arm: sample rate'     # its name on /diagnostics
 RATE_REPEAT = 1.0         # s (wall) between repeats of the ERROR status while it lasts
 
 
 class ControllerNode(Node):
     def __init__(self, stop):
-        super().__init__("controller")
+        super().__init__('controller')
         self.stop = stop
         d = common.descriptor
         common.declare_model(self, read_only=False)
-        self.declare_parameter("sample_rate", 5000.0, d("sample rate the observer is "
-                                                        "discretised for [Hz]", True))
-        for name, text in (("controller_poles", "controller pole pair [re, im] (re +- im i)"),
-                           ("observer_poles", "observer pole pair [re, im]"),
-                           ("N", "controller gain [n1, n2], ubar = N xhat"),
-                           ("L", "observer gain [l1, l2]")):
+        self.declare_parameter('sample_rate', 5000.0, d('sample rate the observer is '
+                                                        'discretised for [Hz]', True))
+        for name, text in (('controller_poles', 'controller pole pair [re, im] (re +- im i)'),
+                           ('observer_poles', 'observer pole pair [re, im]'),
+                           ('N', 'controller gain [n1, n2], ubar = N xhat'),
+                           ('L', 'observer gain [l1, l2]')):
             self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, d(text))
-        self.declare_parameter("compensation", "switch", d("friction compensation: switch or "
-                                                           "none"))
-        self.declare_parameter("torque_limit", math.inf, d("|u| limit [N m]; inf: none"))
-        self.declare_parameter("initial_estimate", [3.0, 0.0],
-                               d("xhat(0) = [xhat1 rad, xhat2 rad/s]", True))
-        self.declare_parameter("busy_poll", True,
-                               d("lockstep (use_sim_time): poll for samples instead of sleeping",
+        self.declare_parameter('compensation', 'switch', d('friction compensation: switch or '
+                                                           'none'))
+        self.declare_parameter('torque_limit', math.inf, d('|u| limit [N m]; inf: none'))
+        self.declare_parameter('initial_estimate', [3.0, 0.0],
+                               d('xhat(0) = [xhat1 rad, xhat2 rad/s]', True))
+        self.declare_parameter('busy_poll', True,
+                               d('lockstep (use_sim_time): poll for samples instead of sleeping',
                                  True))
-        self.declare_parameter("encoder_timeout", 0.5, d("s without samples before the "
-                                                         "controller holds zero torque"))
+        self.declare_parameter('encoder_timeout', 0.5, d('s without samples before the '
+                                                         'controller holds zero torque'))
         common.refuse_unknown_parameters(self)
 
         given = {name: common.optional_array(self, name) for name in GAIN_KEYS}
         given = {k: v for k, v in given.items() if v is not None}
         base = ControllerSettings(params=common.model_from(self),
-                                  sample_rate=self.get_parameter("sample_rate").value)
+                                  sample_rate=self.get_parameter('sample_rate').value)
         if not given:
-            given = {"N": list(base.gains.N), "L": list(base.gains.L)}
+            given = {'N': list(base.gains.N), 'L': list(base.gains.L)}
         self.settings = base.updated({
-            **given, "compensation": self.get_parameter("compensation").value,
-            "torque_limit": self.get_parameter("torque_limit").value})
+            **given, 'compensation': self.get_parameter('compensation').value,
+            'torque_limit': self.get_parameter('torque_limit').value})
         self.encoder_timeout = common.finite_positive(
-            "encoder_timeout", self.get_parameter("encoder_timeout").value)
-        self.initial_estimate = list(self.get_parameter("initial_estimate").value)
+            'encoder_timeout', self.get_parameter('encoder_timeout').value)
+        self.initial_estimate = list(self.get_parameter('initial_estimate').value)
         self.core = DiscreteController(self.settings, self.initial_estimate)
         self.core.torque()                      # compiles the friction kernel now, not in the loop
         self.set_parameters(self._gain_parameters(self.settings))
         self.half_sample_ns = round(0.5e9 / self.settings.sample_rate)
-        self.lockstep = bool(self.get_parameter("use_sim_time").value)
+        self.lockstep = bool(self.get_parameter('use_sim_time').value)
 
         self.torque_pub = self.create_publisher(Float64, contract.TORQUE, common.DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, contract.ESTIMATE, common.DATA_QOS)
@@ -123,7 +124,7 @@ class ControllerNode(Node):
         self.rate_repeat_at = math.inf
         self.inbox = common.Inbox(self, JointState, contract.JOINT_STATES, self._on_sample,
                                   lockstep=self.lockstep,
-                                  busy_poll=bool(self.get_parameter("busy_poll").value))
+                                  busy_poll=bool(self.get_parameter('busy_poll').value))
         self.pending = None
         self.derived = set()
         self.add_pre_set_parameters_callback(self._pre_set)
@@ -141,10 +142,10 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ parameters
     @staticmethod
     def _gain_parameters(settings: ControllerSettings) -> list[Parameter]:
-        return [Parameter("N", value=[float(v) for v in settings.gains.N]),
-                Parameter("L", value=[float(v) for v in settings.gains.L]),
-                Parameter("controller_poles", value=[float(v) for v in settings.controller_poles]),
-                Parameter("observer_poles", value=[float(v) for v in settings.observer_poles])]
+        return [Parameter('N', value=[float(v) for v in settings.gains.N]),
+                Parameter('L', value=[float(v) for v in settings.gains.L]),
+                Parameter('controller_poles', value=[float(v) for v in settings.controller_poles]),
+                Parameter('observer_poles', value=[float(v) for v in settings.observer_poles])]
 
     def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
         """Complete a gain change with the other form (poles <-> gains), if it can be computed."""
@@ -179,13 +180,13 @@ class ControllerNode(Node):
     def _on_set(self, params: list[Parameter]):
         changes = {p.name: p.value for p in params if p.name in RUNTIME_KEYS}
         for p in params:
-            if p.name in ("controller_poles", "observer_poles", "N", "L"):
+            if p.name in ('controller_poles', 'observer_poles', 'N', 'L'):
                 if p.type_ != Parameter.Type.DOUBLE_ARRAY:
-                    return common.reject(f"{p.name} must be an array of 2 doubles")
+                    return common.reject(f'{p.name} must be an array of 2 doubles')
                 changes[p.name] = list(p.value)
-            elif p.name == "encoder_timeout":
+            elif p.name == 'encoder_timeout':
                 try:
-                    common.finite_positive("encoder_timeout", p.value)
+                    common.finite_positive('encoder_timeout', p.value)
                 except ValueError as err:
                     return common.reject(str(err))
         for name in self.derived:          # computed by _pre_set from the other form
@@ -196,13 +197,13 @@ class ControllerNode(Node):
         except (ModelError, TypeError, ValueError) as err:
             self.pending = None
             self.derived = set()
-            self.get_logger().warning(f"rejected parameter change: {err}")
+            self.get_logger().warning(f'rejected parameter change: {err}')
             return common.reject(str(err))
         return common.accept()
 
     def _post_set(self, params: list[Parameter]) -> None:
         for p in params:
-            if p.name == "encoder_timeout":
+            if p.name == 'encoder_timeout':
                 self.encoder_timeout = float(p.value)
         if self.pending is None:
             return
@@ -215,16 +216,16 @@ class ControllerNode(Node):
     def describe(self, stamp_ns=None) -> str:
         s = self.settings
         cp, op = s.controller_poles, s.observer_poles
-        when = "" if stamp_ns is None else f" from t = {stamp_ns * 1e-9:.6g} s"
-        return (f"gains{when}: N = [{s.gains.N[0]:.6g}, {s.gains.N[1]:.6g}], "
-                f"L = [{s.gains.L[0]:.6g}, {s.gains.L[1]:.6g}] (poles {cp[0]:.4g} +- "
-                f"{abs(cp[1]):.4g}i, {op[0]:.4g} +- {abs(op[1]):.4g}i), compensation "
-                f"{s.compensation}, torque limit {s.torque_limit:g} N m")
+        when = '' if stamp_ns is None else f' from t = {stamp_ns * 1e-9:.6g} s'
+        return (f'gains{when}: N = [{s.gains.N[0]:.6g}, {s.gains.N[1]:.6g}], '
+                f'L = [{s.gains.L[0]:.6g}, {s.gains.L[1]:.6g}] (poles {cp[0]:.4g} +- '
+                f'{abs(cp[1]):.4g}i, {op[0]:.4g} +- {abs(op[1]):.4g}i), compensation '
+                f'{s.compensation}, torque limit {s.torque_limit:g} N m')
 
     def publish_config(self, stamp_ns) -> None:
         doc = self.settings.as_config()
         if stamp_ns is not None:
-            doc["stamp"] = stamp_ns * 1e-9
+            doc['stamp'] = stamp_ns * 1e-9
         self.config_pub.publish(String(data=yaml.safe_dump(doc, sort_keys=False)))
 
     # ------------------------------------------------------------------ the loop
@@ -232,25 +233,25 @@ class ControllerNode(Node):
         try:
             stamp, x1 = wire.read_sample(data)
         except ValueError as err:
-            self.get_logger().warning(f"ignoring a sample: {err}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f'ignoring a sample: {err}', throttle_duration_sec=1.0)
             return
         self.last_wall = time.monotonic()
         if self.silent:
             self.silent = False
-            self.get_logger().info("encoder samples are arriving again")
+            self.get_logger().info('encoder samples are arriving again')
         if self.last_ns is not None and stamp <= self.last_ns:
             if stamp == self.last_ns:
                 self.torque_pub.publish(self.last_reply)     # the plant asked again
                 return
             self.get_logger().warning(
-                f"sample time went back from {self.last_ns * 1e-9:.6g} s to {stamp * 1e-9:.6g} s:"
-                f" a new run, the observer starts again from initial_estimate")
+                f'sample time went back from {self.last_ns * 1e-9:.6g} s to {stamp * 1e-9:.6g} s:'
+                f' a new run, the observer starts again from initial_estimate')
             self.core.reset(self.initial_estimate)
             self.rate.restart()
         elif self.last_ns is not None and self.rate.spacing(stamp - self.last_ns):
             self.rate_judged()
         if not math.isfinite(x1):
-            self.get_logger().warning("sample without a finite position: ignored")
+            self.get_logger().warning('sample without a finite position: ignored')
             return
         u, xhat1, xhat2 = self.core.update(x1, self.hold)
         reply = wire.torque(u)
@@ -264,7 +265,7 @@ class ControllerNode(Node):
         if self.hold:
             self.get_logger().error(self.rate_message())
         else:
-            self.get_logger().info(self.rate_message() + (": control goes on" if held else ""))
+            self.get_logger().info(self.rate_message() + (': control goes on' if held else ''))
         self.publish_rate_status()
 
     def rate_message(self) -> str:
@@ -272,14 +273,14 @@ class ControllerNode(Node):
         r = self.rate
         if self.hold:
             return (f"samples arrive at {r.measured:.6g} Hz, but sample_rate (the observer's "
-                    f"step) is {r.sample_rate:g} Hz: holding zero torque until they agree")
-        return f"samples arrive at {r.measured:.6g} Hz, as sample_rate {r.sample_rate:g} Hz says"
+                    f'step) is {r.sample_rate:g} Hz: holding zero torque until they agree')
+        return f'samples arrive at {r.measured:.6g} Hz, as sample_rate {r.sample_rate:g} Hz says'
 
     def publish_rate_status(self) -> None:
         """The rate verdict on /diagnostics (ERROR while holding zero torque, else OK)."""
         level = DiagnosticStatus.ERROR if self.hold else DiagnosticStatus.OK
-        values = {"measured_rate": f"{self.rate.measured:.6g}",
-                  "sample_rate": f"{self.rate.sample_rate:g}", "holding_zero_torque": self.hold}
+        values = {'measured_rate': f'{self.rate.measured:.6g}',
+                  'sample_rate': f'{self.rate.sample_rate:g}', 'holding_zero_torque': self.hold}
         self.diag_pub.publish(common.diagnostic(self, RATE_STATUS, level, self.rate_message(),
                                                 values))
         self.rate_repeat_at = time.monotonic() + RATE_REPEAT if self.hold else math.inf
@@ -291,12 +292,12 @@ class ControllerNode(Node):
             self.silent = True
             if self.lockstep:
                 self.get_logger().warning(
-                    f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque "
-                    f"(lockstep: the plant is stopped, nothing to send)")
+                    f'no encoder samples for {self.encoder_timeout:g} s: holding zero torque '
+                    f'(lockstep: the plant is stopped, nothing to send)')
             else:
                 self.torque_pub.publish(wire.torque(0.0))
                 self.get_logger().warning(
-                    f"no encoder samples for {self.encoder_timeout:g} s: holding zero torque")
+                    f'no encoder samples for {self.encoder_timeout:g} s: holding zero torque')
 
     def run(self) -> int:
         while not self.stop:
@@ -321,5 +322,5 @@ def main(args=None) -> int:
     return common.run(ControllerNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

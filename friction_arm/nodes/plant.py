@@ -31,10 +31,10 @@ latencies, written at exit.
 
 from __future__ import annotations
 
+from collections import deque
 import json
 import math
 import time
-from collections import deque
 
 import numpy as np
 from rclpy.node import Node
@@ -43,15 +43,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from . import common, wire
 from ..bags import contract
 from ..model.effects import Effects
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
 from ..sim.sampled import PlantStepper
 from ..sim.warmup import warm_up
-from . import common, wire
 
-MODES = ("lockstep", "realtime")
+MODES = ('lockstep', 'realtime')
 ENCODER_RESOLUTION = 3.84e-5
 RESEND_AFTER = 1.0        # lockstep: s without a reply before the sample is sent again
 DRAIN_AFTER_RESEND = 0.3  # s to swallow duplicate replies after a resend
@@ -64,89 +64,89 @@ LINGER = 5.0              # s at most to wait for subscribers to acknowledge the
 
 class PlantNode(Node):
     def __init__(self, stop):
-        super().__init__("plant")
+        super().__init__('plant')
         self.stop = stop
         d = common.descriptor
         common.declare_model(self, read_only=True)
-        self.declare_parameter("initial_state", [3.1, 0.0],
-                               d("x(0) = [angle rad, velocity rad/s]", read_only=True))
-        self.declare_parameter("sample_rate", 5000.0, d("encoder sample rate [Hz]", True))
-        self.declare_parameter("encoder_resolution", ENCODER_RESOLUTION,
-                               d("encoder quantum [rad]; 0: no quantisation", True))
-        self.declare_parameter("clock_mode", "lockstep", d("lockstep or realtime", True))
-        self.declare_parameter("clock_period", CLOCK_PERIOD,
-                               d(f"lockstep: /clock published every this much simulated time "
-                                 f"[s], at least {MIN_CLOCK_PERIOD:g}", True))
-        self.declare_parameter("start_time", 0.0, d("lockstep: simulated time of sample 0 [s]",
+        self.declare_parameter('initial_state', [3.1, 0.0],
+                               d('x(0) = [angle rad, velocity rad/s]', read_only=True))
+        self.declare_parameter('sample_rate', 5000.0, d('encoder sample rate [Hz]', True))
+        self.declare_parameter('encoder_resolution', ENCODER_RESOLUTION,
+                               d('encoder quantum [rad]; 0: no quantisation', True))
+        self.declare_parameter('clock_mode', 'lockstep', d('lockstep or realtime', True))
+        self.declare_parameter('clock_period', CLOCK_PERIOD,
+                               d(f'lockstep: /clock published every this much simulated time '
+                                 f'[s], at least {MIN_CLOCK_PERIOD:g}', True))
+        self.declare_parameter('start_time', 0.0, d('lockstep: simulated time of sample 0 [s]',
                                                     True))
-        self.declare_parameter("duration", 0.0, d("length of the run [s]; 0: until stopped",
+        self.declare_parameter('duration', 0.0, d('length of the run [s]; 0: until stopped',
                                                   True))
-        self.declare_parameter("pause_at", Parameter.Type.DOUBLE_ARRAY,
-                               d("lockstep: simulated times [s] to pause at", True))
-        self.declare_parameter("paused", False, d("lockstep: paused (set false to go on)"))
-        self.declare_parameter("wait_subscribers", 1,
-                               d("subscribers of /arm/joint_states to wait for before the "
-                                 "first sample", True))
-        self.declare_parameter("start_timeout", 60.0,
-                               d("s to wait for subscribers before giving up", True))
-        self.declare_parameter("busy_poll", True,
-                               d("lockstep: poll for the torque instead of sleeping (faster "
-                                 "loop, one core busy)", True))
-        self.declare_parameter("stats_file", "", d("JSON file for loop statistics at exit", True))
+        self.declare_parameter('pause_at', Parameter.Type.DOUBLE_ARRAY,
+                               d('lockstep: simulated times [s] to pause at', True))
+        self.declare_parameter('paused', False, d('lockstep: paused (set false to go on)'))
+        self.declare_parameter('wait_subscribers', 1,
+                               d('subscribers of /arm/joint_states to wait for before the '
+                                 'first sample', True))
+        self.declare_parameter('start_timeout', 60.0,
+                               d('s to wait for subscribers before giving up', True))
+        self.declare_parameter('busy_poll', True,
+                               d('lockstep: poll for the torque instead of sleeping (faster '
+                                 'loop, one core busy)', True))
+        self.declare_parameter('stats_file', '', d('JSON file for loop statistics at exit', True))
         for name, value in Effects().as_dict().items():
-            self.declare_parameter(f"effects.{name}", value,
-                                   d(f"optional physical effect {name} (see model/effects.py)",
+            self.declare_parameter(f'effects.{name}', value,
+                                   d(f'optional physical effect {name} (see model/effects.py)',
                                      True))
         common.refuse_unknown_parameters(self)
 
         self.params = common.model_from(self)
-        x0 = list(self.get_parameter("initial_state").value)
-        self.rate = common.finite_positive("sample_rate", self.get_parameter("sample_rate").value)
+        x0 = list(self.get_parameter('initial_state').value)
+        self.rate = common.finite_positive('sample_rate', self.get_parameter('sample_rate').value)
         self.dt = 1.0 / self.rate
-        self.resolution = float(self.get_parameter("encoder_resolution").value)
+        self.resolution = float(self.get_parameter('encoder_resolution').value)
         if not (math.isfinite(self.resolution) and self.resolution >= 0):
-            raise ModelError(f"encoder_resolution must be >= 0, got {self.resolution}")
-        self.mode = self.get_parameter("clock_mode").value
+            raise ModelError(f'encoder_resolution must be >= 0, got {self.resolution}')
+        self.mode = self.get_parameter('clock_mode').value
         if self.mode not in MODES:
-            raise ModelError(f"clock_mode must be lockstep or realtime, got {self.mode!r}")
-        clock_period = float(self.get_parameter("clock_period").value)
+            raise ModelError(f'clock_mode must be lockstep or realtime, got {self.mode!r}')
+        clock_period = float(self.get_parameter('clock_period').value)
         if not clock_period >= MIN_CLOCK_PERIOD:
-            raise ModelError(f"clock_period must be at least {MIN_CLOCK_PERIOD:g} s, got "
-                             f"{clock_period}")
+            raise ModelError(f'clock_period must be at least {MIN_CLOCK_PERIOD:g} s, got '
+                             f'{clock_period}')
         self.clock_every = max(1, round(clock_period * self.rate))
-        self.duration = float(self.get_parameter("duration").value)
+        self.duration = float(self.get_parameter('duration').value)
         if not (math.isfinite(self.duration) and self.duration >= 0):
-            raise ModelError(f"duration must be >= 0 s, got {self.duration}")
+            raise ModelError(f'duration must be >= 0 s, got {self.duration}')
         self.last_k = round(self.duration * self.rate) if self.duration > 0 else None
-        pause_at = common.optional_array(self, "pause_at") or []
+        pause_at = common.optional_array(self, 'pause_at') or []
         self.pauses = sorted(float(t) for t in pause_at)
-        self.wait_subscribers = int(self.get_parameter("wait_subscribers").value)
-        self.start_timeout = float(self.get_parameter("start_timeout").value)
-        self.stats_file = self.get_parameter("stats_file").value
-        self.busy_poll = bool(self.get_parameter("busy_poll").value)
+        self.wait_subscribers = int(self.get_parameter('wait_subscribers').value)
+        self.start_timeout = float(self.get_parameter('start_timeout').value)
+        self.stats_file = self.get_parameter('stats_file').value
+        self.busy_poll = bool(self.get_parameter('busy_poll').value)
         self.effects = Effects.from_mapping(
-            {name: self.get_parameter(f"effects.{name}").value
+            {name: self.get_parameter(f'effects.{name}').value
              for name in Effects().as_dict()})
         warm_up()                                # compile or load the kernels before the loop
         self.stepper = PlantStepper(ModelSpec(arm=self.params, effects=self.effects), x0)
         self.delay = deque([0.0] * self.effects.torque_delay)
         self.rng = np.random.default_rng(self.effects.seed)
-        self.start_ns = round(float(self.get_parameter("start_time").value) * 1e9)
+        self.start_ns = round(float(self.get_parameter('start_time').value) * 1e9)
 
         self.pub = self.create_publisher(JointState, contract.JOINT_STATES, common.DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
-                          if self.mode == "lockstep" else None)
+                          if self.mode == 'lockstep' else None)
         self.inbox = common.Inbox(self, Float64, contract.TORQUE, self._on_torque,
-                                  lockstep=self.mode == "lockstep", busy_poll=self.busy_poll)
+                                  lockstep=self.mode == 'lockstep', busy_poll=self.busy_poll)
         self.add_on_set_parameters_callback(self._on_set)
         self.executor_ = common.events_executor(self)
 
         self.k = 0                 # index of the sample published last (or about to be)
         self.applied = 0.0         # torque on the arm over the sample before sample k
         self.u_hold = 0.0          # realtime: torque held now
-        self.sample = b""          # the sample published last (serialized)
+        self.sample = b''          # the sample published last (serialized)
         self.replies = []          # lockstep, phase "wait": answers to the sample published last
-        self.phase = "start"       # start -> (wait <-> run) -> done
+        self.phase = 'start'       # start -> (wait <-> run) -> done
         self.paused = False
         self.sent_at = deque()     # wall times of samples awaiting their torque
         self.latency = []
@@ -189,13 +189,13 @@ class PlantNode(Node):
 
     def _on_set(self, params):
         for p in params:
-            if p.name == "paused":
-                if self.mode != "lockstep":
-                    return common.reject("paused applies to lockstep mode only")
+            if p.name == 'paused':
+                if self.mode != 'lockstep':
+                    return common.reject('paused applies to lockstep mode only')
                 resume = self.paused and not p.value
                 self.paused = bool(p.value)
-                if resume and self.phase == "run":
-                    self.get_logger().info(f"resuming at t = {self.stamp_ns(self.k) * 1e-9:.6g} s")
+                if resume and self.phase == 'run':
+                    self.get_logger().info(f'resuming at t = {self.stamp_ns(self.k) * 1e-9:.6g} s')
                     self.publish_sample()
         return common.accept()
 
@@ -205,28 +205,28 @@ class PlantNode(Node):
         try:
             u = wire.read_torque(data)
         except ValueError as err:
-            self.get_logger().warning(f"ignoring a torque: {err}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f'ignoring a torque: {err}', throttle_duration_sec=1.0)
             return
         if self.sent_at:
             self.latency.append(now - self.sent_at.popleft())
         if not math.isfinite(u):
-            self.get_logger().warning(f"ignoring a non-finite torque {u}")
+            self.get_logger().warning(f'ignoring a non-finite torque {u}')
             u = 0.0
-        if self.mode == "realtime":
-            if self.phase == "run":
+        if self.mode == 'realtime':
+            if self.phase == 'run':
                 self.advance_to(now)
                 self.u_hold = self.actuate(u)
             return
-        if self.phase == "wait":
+        if self.phase == 'wait':
             self.replies.append(u)
             return
-        if self.phase != "run" or self.paused:
+        if self.phase != 'run' or self.paused:
             return
         self.step_lockstep(u)
 
     def step_lockstep(self, u: float) -> None:
         if self.last_k is not None and self.k >= self.last_k:
-            self.phase = "done"
+            self.phase = 'done'
             return
         command = self.actuate(u)
         self.stepper.step(command, self.dt)
@@ -237,8 +237,8 @@ class PlantNode(Node):
             while self.pauses and t >= self.pauses[0] - 0.25 * self.dt:
                 self.pauses.pop(0)
             self.paused = True
-            self.set_parameters([Parameter("paused", value=True)])
-            self.get_logger().info(f"paused at t = {t:.6g} s")
+            self.set_parameters([Parameter('paused', value=True)])
+            self.get_logger().info(f'paused at t = {t:.6g} s')
             return
         self.publish_sample()
 
@@ -255,9 +255,9 @@ class PlantNode(Node):
         if not self.wait_for_peers():
             return 0 if self.stop else 1
         self.start_ns = self.get_clock().now().nanoseconds
-        self.get_logger().info(f"realtime at {self.rate:g} Hz from x = {self.stepper.x.tolist()}")
+        self.get_logger().info(f'realtime at {self.rate:g} Hz from x = {self.stepper.x.tolist()}')
         self.t_wall0 = time.perf_counter()
-        self.phase = "run"
+        self.phase = 'run'
         while not self.stop:
             due = self.t_wall0 + self.k * self.dt
             now = time.perf_counter()
@@ -285,9 +285,9 @@ class PlantNode(Node):
                 break
             if time.monotonic() - t0 > self.start_timeout:
                 self.get_logger().error(
-                    f"gave up after {self.start_timeout:g} s: {self.pub.get_subscription_count()} "
-                    f"of {self.wait_subscribers} subscribers, "
-                    f"{self.inbox.get_publisher_count()} torque publishers")
+                    f'gave up after {self.start_timeout:g} s: {self.pub.get_subscription_count()} '
+                    f'of {self.wait_subscribers} subscribers, '
+                    f'{self.inbox.get_publisher_count()} torque publishers')
                 return False
             ex.spin_once(timeout_sec=common.SPIN_TIMEOUT)
         settle = time.monotonic() + 0.2          # let the other side match us too
@@ -297,8 +297,8 @@ class PlantNode(Node):
 
     def send_again(self) -> None:
         """Publish the last sample again, the same bytes: its torque did not come."""
-        self.get_logger().warning(f"no torque for the sample at t = "
-                                  f"{self.stamp_ns(self.k) * 1e-9:.6g} s: sending it again")
+        self.get_logger().warning(f'no torque for the sample at t = '
+                                  f'{self.stamp_ns(self.k) * 1e-9:.6g} s: sending it again')
         self.sent_at.clear()
         self.pub.publish(self.sample)
         self.sent_at.append(time.perf_counter())
@@ -314,7 +314,7 @@ class PlantNode(Node):
         are dropped.
         """
         ex = self.executor_
-        self.phase = "wait"
+        self.phase = 'wait'
         self.replies = []
         if resend:
             self.send_again()
@@ -328,14 +328,14 @@ class PlantNode(Node):
             until = time.monotonic() + DRAIN_AFTER_RESEND
             while not self.stop and time.monotonic() < until:
                 self.inbox.serve(ex, common.SPIN_TIMEOUT)
-        self.phase = "run"
+        self.phase = 'run'
         return None if self.stop else self.replies[0]
 
     def run_lockstep(self) -> int:
         ex = self.executor_
         if not self.wait_for_peers():
             return 0 if self.stop else 1
-        self.get_logger().info(f"lockstep at {self.rate:g} Hz from x = {self.stepper.x.tolist()}")
+        self.get_logger().info(f'lockstep at {self.rate:g} Hz from x = {self.stepper.x.tolist()}')
         self.publish_sample()
         u = self.reply(resend=False)
         if u is None:
@@ -344,7 +344,7 @@ class PlantNode(Node):
         self.sent_at.clear()
         self.latency.clear()
         self.step_lockstep(u)
-        while not self.stop and self.phase == "run":
+        while not self.stop and self.phase == 'run':
             self.inbox.serve(ex, common.SPIN_TIMEOUT)
             if self.sent_at and time.perf_counter() - self.sent_at[0] > RESEND_AFTER:
                 u = self.reply(resend=True)
@@ -354,24 +354,24 @@ class PlantNode(Node):
         return 0
 
     def run(self) -> int:
-        code = self.run_realtime() if self.mode == "realtime" else self.run_lockstep()
-        if self.phase == "done" or (self.mode == "realtime" and not self.stop):
-            self.get_logger().info(f"done: {self.k + 1} samples, t = "
-                                   f"{(self.stamp_ns(self.k) - self.start_ns) * 1e-9:.6g} s")
+        code = self.run_realtime() if self.mode == 'realtime' else self.run_lockstep()
+        if self.phase == 'done' or (self.mode == 'realtime' and not self.stop):
+            self.get_logger().info(f'done: {self.k + 1} samples, t = '
+                                   f'{(self.stamp_ns(self.k) - self.start_ns) * 1e-9:.6g} s')
         return code
 
     def stats(self) -> dict:
         wall = (self.t_wall1 or time.perf_counter()) - (self.t_wall0 or time.perf_counter())
         samples = self.k
         lat = np.array(self.latency) * 1e6
-        out = {"clock_mode": self.mode, "sample_rate": self.rate, "samples": samples,
-               "wall_time": wall, "samples_per_second": samples / wall if wall > 0 else None,
-               "real_time_factor": samples / self.rate / wall if wall > 0 else None,
-               "late_samples": self.late, "replies": int(lat.size)}
+        out = {'clock_mode': self.mode, 'sample_rate': self.rate, 'samples': samples,
+               'wall_time': wall, 'samples_per_second': samples / wall if wall > 0 else None,
+               'real_time_factor': samples / self.rate / wall if wall > 0 else None,
+               'late_samples': self.late, 'replies': int(lat.size)}
         if lat.size:
-            out["latency_us"] = {f"p{q}": float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)}
-            out["latency_us"]["max"] = float(lat.max())
-            out["latency_us"]["mean"] = float(lat.mean())
+            out['latency_us'] = {f'p{q}': float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)}
+            out['latency_us']['max'] = float(lat.max())
+            out['latency_us']['mean'] = float(lat.mean())
         return out
 
     def close(self) -> None:
@@ -383,7 +383,7 @@ class PlantNode(Node):
         except Exception:  # noqa: BLE001 - not every RMW implements it
             pass
         if self.stats_file:
-            with open(self.stats_file, "w") as fh:
+            with open(self.stats_file, 'w') as fh:
                 json.dump(self.stats(), fh, indent=1)
         self.inbox.destroy()
 
@@ -392,5 +392,5 @@ def main(args=None) -> int:
     return common.run(PlantNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

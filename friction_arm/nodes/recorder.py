@@ -28,75 +28,75 @@ rosbag2 bag.
 from __future__ import annotations
 
 import bisect
-import time
 from datetime import datetime
+import time
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_parameter_events
 
+from . import common
 from ..bags import contract
 from ..bags.writer import BagWriter
-from . import common
 
 
 def _msg_class(msgtype: str):
     """The rclpy message class of 'pkg/msg/Name'."""
     import importlib
 
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
-STAMPED = {"sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray",
-           "std_msgs/msg/Header"}
+STAMPED = {'sensor_msgs/msg/JointState', 'diagnostic_msgs/msg/DiagnosticArray',
+           'std_msgs/msg/Header'}
 DEFAULT_TOPICS = list(contract.CONTRACT_TOPICS)
 GAP_CHECKED = {contract.JOINT_STATES, contract.TORQUE, contract.ESTIMATE}  # topics with one writer
 
 
 class RecorderNode(Node):
     def __init__(self, stop):
-        super().__init__("recorder")
+        super().__init__('recorder')
         self.stop = stop
         d = common.descriptor
-        self.declare_parameter("bag", "", d("bag folder to create (default: "
-                                            "arm_YYYYmmdd_HHMMSS)", True))
-        self.declare_parameter("storage", "mcap", d("mcap or sqlite3", True))
-        self.declare_parameter("topics", DEFAULT_TOPICS, d("topics to record", True))
-        self.declare_parameter("types", Parameter.Type.STRING_ARRAY,
+        self.declare_parameter('bag', '', d('bag folder to create (default: '
+                                            'arm_YYYYmmdd_HHMMSS)', True))
+        self.declare_parameter('storage', 'mcap', d('mcap or sqlite3', True))
+        self.declare_parameter('topics', DEFAULT_TOPICS, d('topics to record', True))
+        self.declare_parameter('types', Parameter.Type.STRING_ARRAY,
                                d("types of topics outside the contract, 'topic=pkg/msg/Type'",
                                  True))
-        self.declare_parameter("flush_period", 0.5, d("s between flushes (kill safety)", True))
-        self.declare_parameter("drain_time", 0.3, d("on stop: s of silence before closing",
+        self.declare_parameter('flush_period', 0.5, d('s between flushes (kill safety)', True))
+        self.declare_parameter('drain_time', 0.3, d('on stop: s of silence before closing',
                                                     True))
-        self.declare_parameter("batch_period", 0.01, d("s between takes", True))
-        self.declare_parameter("hold_time", 0.2, d("s a message is held back so that later "
-                                                   "arrivals published before it go first",
+        self.declare_parameter('batch_period', 0.01, d('s between takes', True))
+        self.declare_parameter('hold_time', 0.2, d('s a message is held back so that later '
+                                                   'arrivals published before it go first',
                                                    True))
-        self.declare_parameter("sync_start", True,
-                               d("subscribe to /arm/joint_states only once torque and estimate "
-                                 "publishers are matched (see sync())", True))
-        self.declare_parameter("sync_timeout", 10.0, d("s to wait for them at most", True))
-        self.declare_parameter("max_drain", 30.0, d("on stop: s at most spent draining", True))
+        self.declare_parameter('sync_start', True,
+                               d('subscribe to /arm/joint_states only once torque and estimate '
+                                 'publishers are matched (see sync())', True))
+        self.declare_parameter('sync_timeout', 10.0, d('s to wait for them at most', True))
+        self.declare_parameter('max_drain', 30.0, d('on stop: s at most spent draining', True))
         common.refuse_unknown_parameters(self)           # before the bag folder is created
 
-        path = self.get_parameter("bag").value or datetime.now().strftime("arm_%Y%m%d_%H%M%S")
-        self.flush_period = common.finite_positive("flush_period",
-                                                   self.get_parameter("flush_period").value)
-        self.drain_time = float(self.get_parameter("drain_time").value)
-        self.max_drain = float(self.get_parameter("max_drain").value)
+        path = self.get_parameter('bag').value or datetime.now().strftime('arm_%Y%m%d_%H%M%S')
+        self.flush_period = common.finite_positive('flush_period',
+                                                   self.get_parameter('flush_period').value)
+        self.drain_time = float(self.get_parameter('drain_time').value)
+        self.max_drain = float(self.get_parameter('max_drain').value)
         types = dict(contract.CONTRACT_TOPICS)
-        for item in common.optional_array(self, "types") or []:
-            topic, _, msgtype = str(item).partition("=")
+        for item in common.optional_array(self, 'types') or []:
+            topic, _, msgtype = str(item).partition('=')
             if not msgtype:
                 raise ValueError(f"types entries are 'topic=pkg/msg/Type', got {item!r}")
             types[topic] = msgtype
-        topics = list(self.get_parameter("topics").value)
+        topics = list(self.get_parameter('topics').value)
         unknown = [t for t in topics if t not in types]
         if unknown:
             raise ValueError(f"type of {', '.join(unknown)} unknown: give it in 'types'")
         try:
-            self.writer = BagWriter(path, self.get_parameter("storage").value)
+            self.writer = BagWriter(path, self.get_parameter('storage').value)
         except contract.BagError as err:
             raise ValueError(str(err)) from None
         self.path = self.writer.path
@@ -105,15 +105,15 @@ class RecorderNode(Node):
         self.subs = []
         self.types = types
         self.deferred = []
-        self.sync_until = time.monotonic() + float(self.get_parameter("sync_timeout").value)
+        self.sync_until = time.monotonic() + float(self.get_parameter('sync_timeout').value)
         for topic in topics:
             self.writer.add_topic(topic, types[topic])
-            if topic == contract.JOINT_STATES and self.get_parameter("sync_start").value:
+            if topic == contract.JOINT_STATES and self.get_parameter('sync_start').value:
                 self.deferred.append(topic)
             else:
                 self.subscribe(topic)
-        self.batch_period = float(self.get_parameter("batch_period").value)
-        self.hold_ns = round(float(self.get_parameter("hold_time").value) * 1e9)
+        self.batch_period = float(self.get_parameter('batch_period').value)
+        self.hold_ns = round(float(self.get_parameter('hold_time').value) * 1e9)
         self.held = []                      # (source stamp, topic, stamped, data, sequence)
         self.writer.flush()                 # schemas and channels on disk from the start
         self.executor_ = common.events_executor(self)
@@ -123,7 +123,7 @@ class RecorderNode(Node):
         self.lost = {}
         self.early = []                     # unstamped messages that came before any sample
         self.get_logger().info(f"recording {', '.join(topics)} to {self.path} "
-                               f"({self.writer.storage_name})")
+                               f'({self.writer.storage_name})')
 
     def subscribe(self, topic: str) -> None:
         msgtype = self.types[topic]
@@ -146,7 +146,7 @@ class RecorderNode(Node):
         timed_out = time.monotonic() > self.sync_until
         if not waiting or timed_out:
             if timed_out and waiting:
-                self.get_logger().warning("no controller seen: recording the samples anyway")
+                self.get_logger().warning('no controller seen: recording the samples anyway')
             for topic in self.deferred:
                 self.subscribe(topic)
             self.deferred = []
@@ -156,8 +156,8 @@ class RecorderNode(Node):
         n = len(self.held)
         for topic, stamped, sub in self.subs:
             while (item := common.take(sub)) is not None:
-                self.held.append((item[1].get("source_timestamp") or 0, topic, stamped,
-                                  item[0], item[1].get("publication_sequence_number")))
+                self.held.append((item[1].get('source_timestamp') or 0, topic, stamped,
+                                  item[0], item[1].get('publication_sequence_number')))
         if len(self.held) > n:
             self.last_message = time.monotonic()
         return len(self.held) - n
@@ -234,11 +234,11 @@ class RecorderNode(Node):
         for topic, data in self.early:      # no sample ever came: the clock's time
             self.writer.write_raw(topic, now, data)
         self.writer.close()
-        counts = ", ".join(f"{t} {n}" for t, n in self.writer.counts.items())
-        self.get_logger().info(f"closed {self.path}: {counts}")
+        counts = ', '.join(f'{t} {n}' for t, n in self.writer.counts.items())
+        self.get_logger().info(f'closed {self.path}: {counts}')
         if self.lost:
-            self.get_logger().warning("messages lost before they reached the recorder: " +
-                                      ", ".join(f"{t} {n}" for t, n in self.lost.items()))
+            self.get_logger().warning('messages lost before they reached the recorder: ' +
+                                      ', '.join(f'{t} {n}' for t, n in self.lost.items()))
         self.tap.destroy_node()
 
 
@@ -247,5 +247,5 @@ def main(args=None) -> int:
     return common.run(RecorderNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

@@ -22,13 +22,13 @@ import struct
 
 from ..bags import contract
 
-_CDR_LE = b"\x00\x01\x00\x00"
+_CDR_LE = b'\x00\x01\x00\x00'
 # header (stamp, frame_id ""), name ["arm"], then the three float64 sequences
-_HEAD = "<4siII4sII4s"
-_SAMPLE = struct.Struct(_HEAD + "Id" + "I" + "Id")          # position [p], velocity [], effort [e]
-_ESTIMATE = struct.Struct(_HEAD + "Id" + "I4xd" + "I")      # position [p], velocity [v], effort []
-_FLOAT64 = struct.Struct("<4sd")
-_NAMES = (b"\x00\x00\x00\x00", 1, 4, b"arm\x00")           # frame_id "", name ["arm"]
+_HEAD = '<4siII4sII4s'
+_SAMPLE = struct.Struct(_HEAD + 'Id' + 'I' + 'Id')          # position [p], velocity [], effort [e]
+_ESTIMATE = struct.Struct(_HEAD + 'Id' + 'I4xd' + 'I')      # position [p], velocity [v], effort []
+_FLOAT64 = struct.Struct('<4sd')
+_NAMES = (b'\x00\x00\x00\x00', 1, 4, b'arm\x00')           # frame_id "", name ["arm"]
 
 
 def _head(t_ns: int) -> tuple:
@@ -64,7 +64,7 @@ def read_sample(data) -> tuple[int, float]:
     stamp, names, position, _, _ = contract.decode_joint_state(data)
     i = names.index(contract.JOINT_NAME) if contract.JOINT_NAME in names else 0
     if len(position) <= i:
-        raise ValueError("sample without a position")
+        raise ValueError('sample without a position')
     return stamp, position[i]
 
 

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import integrator
 from ..model import loop
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
-from . import integrator
 
 DEFAULT_TOL = 1e-9
 MAX_EVENTS = 1_000_000
@@ -39,8 +39,8 @@ class Events:
 
     def as_records(self) -> list[dict]:
         """[{t, surface, before, after}] with names, for JSON."""
-        return [{"t": float(t), "surface": loop.GUARD_NAMES[k],
-                 "before": loop.mode_name(a), "after": loop.mode_name(b)}
+        return [{'t': float(t), 'surface': loop.GUARD_NAMES[k],
+                 'before': loop.mode_name(a), 'after': loop.mode_name(b)}
                 for t, k, a, b in zip(self.t, self.surface, self.before, self.after)]
 
 
@@ -84,9 +84,9 @@ class Flow:
 def _check_state(xi0) -> np.ndarray:
     xi0 = np.asarray(xi0, dtype=float)
     if xi0.shape != (4,):
-        raise ModelError(f"the loop state has 4 entries [x1, x2, xhat1, xhat2], got shape {xi0.shape}")
+        raise ModelError(f'the loop state has 4 entries [x1, x2, xhat1, xhat2], got shape {xi0.shape}')
     if not np.all(np.isfinite(xi0)):
-        raise ModelError(f"initial state must be finite, got {xi0.tolist()}")
+        raise ModelError(f'initial state must be finite, got {xi0.tolist()}')
     return xi0
 
 
@@ -94,25 +94,25 @@ def loop_parameters(spec: ModelSpec) -> np.ndarray:
     """The kernel vector of ``spec`` for the closed loop; ModelError if it has sampled-loop
     effects, which the continuous-time loop cannot represent."""
     if not isinstance(spec, ModelSpec):
-        raise ModelError(f"the loop is described by a ModelSpec, got {type(spec).__name__}")
+        raise ModelError(f'the loop is described by a ModelSpec, got {type(spec).__name__}')
     if spec.sampled_effects:
         raise ModelError(f"effect(s) {', '.join(spec.sampled_effects)} act on the sampled loop "
-                         f"only; the continuous-time loop cannot represent them")
+                         f'only; the continuous-time loop cannot represent them')
     return spec.kernel_parameters      # the spec's own vector: the kernels only read it
 
 
 def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
     if not (np.isfinite(t_end) and t_end >= t0):
-        raise ModelError(f"end time must be a finite number >= the start time {t0:g} s, got {t_end}")
+        raise ModelError(f'end time must be a finite number >= the start time {t0:g} s, got {t_end}')
     if not (np.isfinite(tol) and 0 < tol < 1e-2):
-        raise ModelError(f"tolerance must be in (0, 1e-2), got {tol}")
+        raise ModelError(f'tolerance must be in (0, 1e-2), got {tol}')
     if mode is None:
         mode = loop.mode_at(xi0, p)
     out = integrator.integrate(integrator.LOOP, xi0, mode, float(t0), float(t_end), p,
                                loop.REQUIRED_SIGN, tol, tol, variational, record,
                                MAX_EVENTS, 1)
     if not out.ok:
-        raise SimulationError(f"simulation stopped at t = {out.t:.6g} s: {out.message}")
+        raise SimulationError(f'simulation stopped at t = {out.t:.6g} s: {out.message}')
     return out
 
 
@@ -142,12 +142,12 @@ def concatenate(parts) -> Trajectory:
     """One Trajectory from consecutive runs, each starting where the previous one ended."""
     parts = list(parts)
     if not parts:
-        raise ValueError("nothing to concatenate")
+        raise ValueError('nothing to concatenate')
     first = parts[0]
     t = [first.t] + [part.t[1:] for part in parts[1:]]
     xi = [first.xi] + [part.xi[1:] for part in parts[1:]]
     events = Events(*(np.concatenate([getattr(part.events, name) for part in parts])
-                      for name in ("t", "surface", "before", "after")))
+                      for name in ('t', 'surface', 'before', 'after')))
     return Trajectory(np.concatenate(t), np.concatenate(xi), events,
                       np.concatenate([part.extrema_t for part in parts]),
                       np.concatenate([part.extrema_xi for part in parts]),

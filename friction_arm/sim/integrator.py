@@ -53,8 +53,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 from numba import njit
+import numpy as np
 from scipy.integrate import RK45
 
 from ..model import layout, loop, plant
@@ -66,11 +66,11 @@ LOOP_WITH_EFFECTS = 2   # the loop's kernel with the effect terms (integrate pic
 STATE_ONLY, WITH_JACOBIAN, WITHOUT_SALTATION = 0, 1, 2
 OK, TOO_MANY_EVENTS, STEP_TOO_SMALL, STUCK_AT_SWITCH, NOT_FINITE = range(5)
 STATUS_MESSAGES = (
-    "ok",
-    "too many switching events",
-    "step size fell below the floating-point resolution",
-    "repeated switching at one instant (no consistent mode)",
-    "the state became NaN or infinite",
+    'ok',
+    'too many switching events',
+    'step size fell below the floating-point resolution',
+    'repeated switching at one instant (no consistent mode)',
+    'the state became NaN or infinite',
 )
 
 _A = np.ascontiguousarray(RK45.A, dtype=np.float64)
@@ -97,7 +97,7 @@ def system_number(system: int, p) -> int:
 # a field evaluation, and every variant inlined here makes the compiled step larger and
 # slower, so the arm alone (one controller sample per call, where Python's overhead
 # dominates) has one variant, with the effects.
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def _rhs(system, mode, x, p, out):
     if system == LOOP:
         loop.rhs(mode, x, p, out, False)
@@ -107,7 +107,7 @@ def _rhs(system, mode, x, p, out):
         plant.rhs(mode, x, p, out, True)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def _tangent(system, mode, y, p, out):
     if system == LOOP:
         loop.tangent(mode, y, p, out, False)
@@ -117,7 +117,7 @@ def _tangent(system, mode, y, p, out):
         plant.tangent(mode, y, p, out, True)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def _guards(system, mode, x, p, out):
     if system == LOOP:
         loop.guards(mode, x, p, out, False)
@@ -142,7 +142,7 @@ def _classify(system, x, p, k, sign, prev, near):
     return loop.classify(x, p, k, sign, prev, near)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline='always')
 def _field(system, mode, y, p, n, variational, out):
     """Derivative of [x, vec(Phi)] in ``mode`` (the first n entries alone if not variational).
 
@@ -155,7 +155,7 @@ def _field(system, mode, y, p, n, variational, out):
 
 
 # reassociation lets LLVM vectorise the stage sums; NaN and inf keep their IEEE meaning
-@njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+@njit(cache=True, inline='always', fastmath={'reassoc', 'contract'})
 def _combine(y, h, coef, K, count, out):
     """out = y + h * sum over j < count of coef[j] K[j]; all (m,) but K (stages, m)."""
     m = y.size
@@ -169,7 +169,7 @@ def _combine(y, h, coef, K, count, out):
         out[i] = y[i] + h * out[i]
 
 
-@njit(cache=True, fastmath={"reassoc", "contract"})
+@njit(cache=True, fastmath={'reassoc', 'contract'})
 def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
     """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
 

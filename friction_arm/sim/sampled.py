@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import integrator
 from ..model import layout, plant
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
-from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
 
 
@@ -27,7 +27,7 @@ class PlantStepper:
     def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (2,) or not np.all(np.isfinite(x0)):
-            raise ModelError(f"plant state must be two finite numbers [x1, x2], got {x0.tolist()}")
+            raise ModelError(f'plant state must be two finite numbers [x1, x2], got {x0.tolist()}')
         self.spec = spec
         self.tol = tol
         self.x = x0.copy()
@@ -46,15 +46,15 @@ class PlantStepper:
     def step(self, u: float, dt: float) -> np.ndarray:
         """Advance by dt [s] under command u [N m]; returns a copy of [x1, x2]."""
         if not np.isfinite(u):
-            raise ModelError(f"torque must be finite, got {u}")
+            raise ModelError(f'torque must be finite, got {u}')
         if not dt > 0:
-            raise ModelError(f"sample time must be positive, got {dt}")
+            raise ModelError(f'sample time must be positive, got {dt}')
         self._p[layout.U] = u
         out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
                                    self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
                                    integrator.STATE_ONLY, False, 10_000, -1)
         if not out.ok:
-            raise SimulationError(f"plant step at t = {self.t:.6g} s failed: {out.message}")
+            raise SimulationError(f'plant step at t = {self.t:.6g} s failed: {out.message}')
         self.x = out.y[:2].copy()
         self._mode = int(out.mode)
         self.n_events += out.event_t.size
