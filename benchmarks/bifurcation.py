@@ -1,4 +1,5 @@
-"""Benchmark: the whole bifurcation diagram of the study's r family (alpha 1.2, 2.5 <= r <= 19).
+"""
+Benchmark: the whole bifurcation diagram of the study's r family (alpha 1.2, 2.5 <= r <= 19).
 
 Reports the wall time of the diagram (target < 10 s once numba's cache is warm), the
 continuation points, the time per continuation step and per shooting solve (a

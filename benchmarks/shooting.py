@@ -1,4 +1,5 @@
-"""Benchmark: the study's Table 3 by shooting, variational monodromy vs finite differences.
+"""
+Benchmark: the study's Table 3 by shooting, variational monodromy vs finite differences.
 
 Both solvers run the same Newton iteration from the same guesses; they differ
 only in how the Jacobian of the flow map is built: the variational equations
@@ -50,15 +51,18 @@ def main() -> int:
           f"{'max |mu| diff':>14}")
     worst = 0.0
     for k, (a, b) in enumerate(zip(with_var, with_fd)):
-        diff = np.abs(np.sort(np.abs(a.floquet_multipliers)) - np.sort(np.abs(b.floquet_multipliers))).max()
-        worst = max(worst, abs(a.amplitude - b.amplitude) / a.amplitude, abs(a.period - b.period) / a.period)
+        diff = np.abs(np.sort(np.abs(a.floquet_multipliers))
+                      - np.sort(np.abs(b.floquet_multipliers))).max()
+        worst = max(worst, abs(a.amplitude - b.amplitude) / a.amplitude,
+                    abs(a.period - b.period) / a.period)
         print(f'{k + 1:>3} {a.amplitude:>10.5f} {a.period:>8.5f} '
               f'{a.newton_iterations:>9d}/{b.newton_iterations:<9d} {diff:>14.2e}')
     print(f'whole table (guess search + shooting + multipliers): {t_table * 1e3:.1f} ms '
           f'(target < 1000 ms); with finite differences {t_table_fd * 1e3:.1f} ms: '
           f'ratio {t_table_fd / t_table:.1f}x')
     print(f'shooting alone from the same guesses: variational monodromy {t_var * 1e3:.1f} ms, '
-          f'finite-difference Jacobian {t_fd * 1e3:.1f} ms: ratio {t_fd / t_var:.1f}x (target >= 5x)')
+          f'finite-difference Jacobian {t_fd * 1e3:.1f} ms: ratio {t_fd / t_var:.1f}x '
+          '(target >= 5x)')
     ok = t_table < 1.0 and worst < 1e-6 and all(r['stable'] for r in table)
     if not ok:
         print('FAILED: table too slow, or the two solvers disagree', file=sys.stderr)

@@ -1,4 +1,5 @@
-"""Benchmark: the compiled event-driven simulator against scipy's solve_ivp restarted at events.
+"""
+Benchmark: the compiled event-driven simulator against scipy's solve_ivp restarted at events.
 
 Case: the study's first gains, xi(0) = [3.1, 0, 3, 0], 40 s, tolerance 1e-9.
 The baseline integrates a pure-Python right-hand side with
@@ -95,7 +96,7 @@ def _x2_zero(t, y, mode_arg):
 
 @dataclass(frozen=True)
 class Baseline:
-    """What the restarted solve_ivp run found: turning points, switches (time, surface), end state."""
+    """What the restarted solve_ivp run found: turning points, switches (time, surface), state."""
 
     turning_points: TurningPoints
     event_t: np.ndarray
@@ -104,7 +105,7 @@ class Baseline:
 
 
 def baseline(params: ArmParams, gains: Gains, xi0, t_end: float, tol: float) -> Baseline:
-    """The loop by solve_ivp (RK45), restarted in the new mode at every switch."""
+    """Simulate the loop by solve_ivp (RK45), restarted in the new mode at every switch."""
     model = PythonLoop(params, gains)
     p = ModelSpec(arm=params, gains=gains).kernel_parameters
     t, y = 0.0, np.array(xi0, dtype=float)
@@ -122,7 +123,8 @@ def baseline(params: ArmParams, gains: Gains, xi0, t_end: float, tol: float) -> 
             tp_x.append(ye[0])
             tp_max.append(model.rhs(te, ye, mode)[1] < 0)
         if sol.status == 1:
-            _, i = min((sol.t_events[i][0], i) for i in range(len(watched)) if sol.t_events[i].size)
+            _, i = min((sol.t_events[i][0], i) for i in range(len(watched))
+                       if sol.t_events[i].size)
             k, req = watched[i]
             t, y = float(sol.t_events[i][0]), sol.y_events[i][0].copy()
             mode = loop.classify(y, p, k, float(-req), mode, tol)
@@ -144,8 +146,9 @@ def _best_time(function, repeat: int):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--repeat', type=int, default=5, help='timed runs of the compiled simulator (5); the baseline runs 3 times')
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument('--repeat', type=int, default=5,
+                        help='timed runs of the compiled simulator (5); the baseline runs 3 times')
     args = parser.parse_args(argv)
     params = ArmParams()
     spec = ModelSpec(arm=params, gains=GAINS)

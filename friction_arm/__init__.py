@@ -1,4 +1,5 @@
-"""Observer-based position control of a rotating arm with friction.
+"""
+Observer-based position control of a rotating arm with friction.
 
 The numerical core (:mod:`friction_arm.model`, :mod:`friction_arm.sim`,
 :mod:`friction_arm.analysis`) never imports rclpy; :mod:`friction_arm.nodes`
@@ -88,8 +89,11 @@ def _usable(folder: str) -> bool:
 
 
 def _key_numba_cache() -> None:
-    """Set NUMBA_CACHE_DIR to the first usable ``<base>/numba-<kernel_hash()>`` (see above),
-    unless the user set it."""
+    """
+    Set NUMBA_CACHE_DIR to the first usable ``<base>/numba-<kernel_hash()>`` (see above).
+
+    A NUMBA_CACHE_DIR that the user set is left as it is.
+    """
     given = os.environ.get('NUMBA_CACHE_DIR')
     if given and given != os.environ.get(_OWN_CACHE_DIR):
         return

@@ -1,4 +1,5 @@
-"""The ``friction-arm`` command: one verb per module in :mod:`friction_arm.commands`.
+"""
+The ``friction-arm`` command: one verb per module in :mod:`friction_arm.commands`.
 
 Every verb module defines ``register(subparsers)`` (adding its parser and
 setting ``func``). Only the module of the verb being run is imported, so that
@@ -26,8 +27,11 @@ VERBS = {  # verb: (module in friction_arm.commands, summary)
     'cycle': ('cycle', 'find a limit cycle by shooting and judge its stability'),
     'reproduce': ('reproduce', 'recompute a reference result of the study'),
     'bifurcation': ('bifurcation', 'the bifurcation diagram of the limit cycles over a parameter'),
+    'verify': ('verify', 'whether the loop with given gains can limit-cycle'),
+    'design': ('design', 'gains without limit cycles: the design chart and a recommendation'),
     'experiment': ('experiment', 'run the ROS 2 nodes on a schedule and record one bag'),
-    'analyze-bag': ('analyze_bag', 'measured limit cycles of a bag next to the shooting prediction'),
+    'analyze-bag': ('analyze_bag',
+                    'measured limit cycles of a bag next to the shooting prediction'),
     'param': ('param', "get, set or list a running node's parameters"),
     'demo': ('demo', "the study's main results, printed and plotted"),
 }
@@ -39,7 +43,7 @@ class CommandError(RuntimeError):
 
 
 def add_gain_options(parser: argparse.ArgumentParser) -> None:
-    """--gains N1 N2 L1 L2, or --controller-poles RE IM --observer-poles RE IM."""
+    """Add --gains N1 N2 L1 L2, or --controller-poles RE IM --observer-poles RE IM."""
     group = parser.add_argument_group('gains (one form)')
     group.add_argument('--gains', nargs=4, type=float, metavar=('N1', 'N2', 'L1', 'L2'),
                        help='controller gain N and observer gain L')
@@ -50,12 +54,17 @@ def add_gain_options(parser: argparse.ArgumentParser) -> None:
 
 
 def gains_from_args(args, params: ArmParams, default: Gains | None = None) -> Gains:
-    """The gains selected by add_gain_options (poles placed with ``params``, the controller's
-    model), checked for a stable linear loop; ``default`` when none are given (None: an error)."""
+    """
+    Return the gains selected by add_gain_options, checked for a stable linear loop.
+
+    Poles are placed with ``params``, the controller's model. When no gains are
+    given, return ``default`` (an error if it is None).
+    """
     poles = (args.controller_poles, args.observer_poles)
     if args.gains is not None:
         if any(p is not None for p in poles):
-            raise CommandError('give either --gains or --controller-poles/--observer-poles, not both')
+            raise CommandError(
+                'give either --gains or --controller-poles/--observer-poles, not both')
         gains = Gains.from_array(args.gains)
     elif all(p is not None for p in poles):
         gains = gainlib.gains_from_poles(*poles, params)
@@ -69,7 +78,7 @@ def gains_from_args(args, params: ArmParams, default: Gains | None = None) -> Ga
 
 
 def add_model_options(parser: argparse.ArgumentParser) -> None:
-    """--model FILE (the arm and its effects) and the gain options."""
+    """Add --model FILE (the arm and its effects) and the gain options."""
     parser.add_argument('--model', metavar='FILE',
                         help='model file (YAML with model: and effects:, optionally gains:); '
                              "default: the study's arm without effects")
@@ -77,8 +86,12 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
 
 
 def spec_from_args(args):
-    """The ModelSpec selected by add_model_options: the model file's (or the study's arm)
-    with the gains given, or the file's own gains when none are given."""
+    """
+    Return the ModelSpec selected by add_model_options.
+
+    It is the model file's (or the study's arm) with the gains given, or with the
+    file's own gains when none are given.
+    """
     from .model.spec import ModelSpec, read_model_file
 
     spec, doc = read_model_file(args.model) if args.model else (ModelSpec(), {})
@@ -107,7 +120,7 @@ def atomic_output(path):
 
 
 def _plain(value):
-    """numpy scalars and arrays as the Python numbers and lists JSON knows."""
+    """Convert numpy scalars and arrays to the Python numbers and lists JSON knows."""
     if hasattr(value, 'tolist'):
         return value.tolist()
     raise TypeError(f'{type(value).__name__} is not JSON serializable')
@@ -128,7 +141,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
-    """The parser, with the full sub-parser of ``verb`` and summaries of the rest."""
+    """Build the parser, with the full sub-parser of ``verb`` and summaries of the rest."""
     parser = _Parser(
         prog='friction-arm',
         description='Observer-based control of a rotating arm with friction.')

@@ -1,4 +1,5 @@
-"""Figures of the project, drawn with matplotlib's object API (no pyplot state).
+"""
+Figures of the project, drawn with matplotlib's object API (no pyplot state).
 
 Layout of this module: shared helpers first (saving, derived signals, axes
 decorations), then one ``plot_*`` function per figure, each taking the data
@@ -28,7 +29,7 @@ SHADE_STYLE = {'color': 'tab:red', 'alpha': 0.08, 'lw': 0}
 # ---- helpers -------------------------------------------------------------
 
 def figure_format(path) -> str:
-    """The image format of ``path`` from its suffix; ValueError unless one of FORMATS."""
+    """Return the image format of ``path`` from its suffix; ValueError unless one of FORMATS."""
     suffix = Path(path).suffix.lower().lstrip('.')
     if suffix not in FORMATS:
         raise ValueError(f"figure file must end in one of {', '.join('.' + f for f in FORMATS)}, "
@@ -46,7 +47,7 @@ def save_figure(fig: Figure, path) -> Path:
 
 
 def control_torque(xi: np.ndarray, spec) -> np.ndarray:
-    """The command u = ubar + fhat [N m] of ModelSpec ``spec`` at each row of xi (n, 4)."""
+    """Return the command u = ubar + fhat [N m] of ModelSpec ``spec`` at each row of xi (n, 4)."""
     from .model import loop
 
     p = spec.kernel_parameters
@@ -83,9 +84,10 @@ def _cycle_label(cycle) -> str:
 
 def plot_response(traj, path, title: str | None = None, spec=None,
                   cycle: dict | None = None) -> Path:
-    """Time series of x1, xhat1, x2, xhat2 (and u of ModelSpec ``spec`` when given) and the
-    phase plane.
+    """
+    Plot the time series of x1, xhat1, x2, xhat2 and the phase plane.
 
+    The torque u of ModelSpec ``spec`` is plotted too when ``spec`` is given.
     The last period of the settled limit cycle (``cycle``, measured with
     :func:`friction_arm.analysis.response.limit_cycle` when not given) is
     highlighted.
@@ -126,7 +128,8 @@ def plot_response(traj, path, title: str | None = None, spec=None,
         _zoom_to(phase, xi[last, 0], xi[last, 1])
     phase.set_xlabel('x1 [rad]')
     phase.set_ylabel('x2 [rad/s]')
-    phase.set_title(_cycle_label(cycle) + ('\n(zoomed on the settled cycle)' if last.any() else ''),
+    phase.set_title(_cycle_label(cycle)
+                    + ('\n(zoomed on the settled cycle)' if last.any() else ''),
                     fontsize='medium')
     phase.grid(alpha=0.3)
     phase.legend(loc='best', fontsize='small')
@@ -136,7 +139,8 @@ def plot_response(traj, path, title: str | None = None, spec=None,
 
 
 def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) -> Path:
-    """The stick condition along the rest line and the segments of the equilibrium set.
+    """
+    Plot the stick condition along the rest line and the segments of the equilibrium set.
 
     Top: u = c(xhat2) on the rest line against +-Fs, segments shaded. Bottom:
     the segments on the x1 axis (symmetric-log scale, so the tiny origin
@@ -177,7 +181,8 @@ def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) ->
 
 
 def plot_side_by_side(panels, path, title: str | None = None) -> Path:
-    """Responses next to each other: x1 and xhat1 on top, |x1| on a log scale below.
+    """
+    Plot responses next to each other: x1 and xhat1 on top, |x1| on a log scale below.
 
     ``panels`` is a list of dicts with ``traj`` and ``title`` and optionally
     ``cycle`` (the settled limit cycle) and ``bound`` (a steady-state bound
@@ -215,8 +220,11 @@ def plot_side_by_side(panels, path, title: str | None = None) -> Path:
 
 
 def plot_cycle(spec, cycle, path, title: str | None = None) -> Path:
-    """A limit cycle of ModelSpec ``spec`` in the phase plane (x1, x2) and its Floquet
-    multipliers against the unit circle."""
+    """
+    Plot a limit cycle of ModelSpec ``spec`` in the phase plane (x1, x2).
+
+    Its Floquet multipliers are drawn beside it, against the unit circle.
+    """
     from .model import loop
     from .sim.hybrid import simulate
 
@@ -236,13 +244,16 @@ def plot_cycle(spec, cycle, path, title: str | None = None) -> Path:
     phase.legend(loc='best', fontsize=8)
     phase.set_title(f'peak {cycle.amplitude:.4f} rad, period {cycle.period:.4f} s, '
                     f"{'stable' if cycle.stable else 'unstable'}"
-                    f"{', symmetric' if cycle.symmetric else ''}, {cycle.stick_phases} stick phase(s)",
+                    f"{', symmetric' if cycle.symmetric else ''}, "
+                    f'{cycle.stick_phases} stick phase(s)',
                     fontsize=9)
     theta = np.linspace(0.0, 2.0 * np.pi, 361)
     circle.plot(np.cos(theta), np.sin(theta), color='0.5', lw=1)
     mus = cycle.floquet_multipliers
-    circle.plot(mus[1:].real, mus[1:].imag, 'x', color='tab:red', ms=10, mew=2, label='non-trivial')
-    circle.plot([mus[0].real], [mus[0].imag], 'o', mfc='none', color='k', ms=10, label='trivial (1)')
+    circle.plot(mus[1:].real, mus[1:].imag, 'x', color='tab:red', ms=10, mew=2,
+                label='non-trivial')
+    circle.plot([mus[0].real], [mus[0].imag], 'o', mfc='none', color='k', ms=10,
+                label='trivial (1)')
     reach = max(1.2, 1.1 * float(np.abs(mus).max()))
     circle.set_xlim(-reach, reach)
     circle.set_ylim(-reach, reach)
@@ -259,7 +270,8 @@ def plot_cycle(spec, cycle, path, title: str | None = None) -> Path:
 
 
 def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
-    """A recorded experiment: angle (with the estimate) and torque over time.
+    """
+    Plot a recorded experiment: angle (with the estimate) and torque over time.
 
     ``data`` is a :class:`friction_arm.bags.ExperimentBag`, ``report`` its
     analysis (:func:`friction_arm.analysis.bag_analysis.analyze`, as a dict); segment starts
@@ -280,8 +292,8 @@ def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
         predicted = row.get('predicted') or {}
         if predicted.get('cycle'):
             for sign in (1, -1):
-                ax1.hlines(sign * predicted['amplitude'], row['t_start'], row['t_end'], colors='C3',
-                           lw=0.8, ls='--',
+                ax1.hlines(sign * predicted['amplitude'], row['t_start'], row['t_end'],
+                           colors='C3', lw=0.8, ls='--',
                            label='shooting peak' if sign > 0 and row['segment'] == 0 else None)
         poles = row.get('controller_poles')
         if poles:
@@ -303,9 +315,13 @@ BIFURCATION_MARKERS = {'fold': 's', 'symmetry-breaking': 'D', 'period-doubling':
 
 
 def plot_bifurcation(result, path, title: str | None = None) -> Path:
-    """The bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter,
-    stable branches solid, unstable dashed, labelled; bifurcations marked by type; the
-    equilibrium sets' extent in x1 shaded (stable: the origin's, unstable: the outer ones)."""
+    """
+    Plot the bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter.
+
+    Stable branches are solid, unstable ones dashed, all labelled; bifurcations are
+    marked by type; the equilibrium sets' extent in x1 is shaded (stable: the origin's,
+    unstable: the outer ones).
+    """
     fig = Figure(figsize=(11, 6.2), layout='constrained')
     ax = fig.add_subplot()
     colours = {}
@@ -346,4 +362,46 @@ def plot_bifurcation(result, path, title: str | None = None) -> Path:
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(loc='upper right', fontsize=8)
     ax.set_title(title or f'limit cycles and equilibria over {result.parameter}')
+    return save_figure(fig, path)
+
+
+def plot_design(chart, recommended: dict, margin: float, path, title: str | None = None) -> Path:
+    """
+    Plot the design chart (analysis.design.Chart) in the (alpha, r) plane.
+
+    The region with no limit cycle (past the robust fold boundary by the
+    margin) is shaded; the nominal and sampled fold boundaries are lines;
+    lines of equal steady-state error bound [rad] are contours; the
+    recommended gains are a star (None: no recommendation).
+    """
+    fig = Figure(figsize=(9, 6), layout='constrained')
+    ax = fig.add_subplot()
+    top = chart.grid_r[-1]
+    ok = np.isfinite(chart.robust)
+    ax.fill_between(chart.alphas[ok], chart.robust[ok] + margin, top, color='tab:green',
+                    alpha=0.15, label=f'no limit cycle (margin {margin:g} in r)')
+    for curve in chart.curves[1:]:            # inf (cycles past the cap) is left out
+        ax.plot(curve['alpha'], np.where(np.isinf(curve['r']), np.nan, curve['r']), '-',
+                color='tab:grey', lw=0.8, alpha=0.6)
+    if len(chart.curves) > 1:
+        ax.plot([], [], '-', color='tab:grey', lw=0.8,
+                label=f'fold, {len(chart.curves) - 1} arms within +-{chart.uncertainty:.0%}')
+    ax.plot(chart.curves[0]['alpha'], chart.curves[0]['r'], '-', color='black', lw=2,
+            label='fold III (nominal arm): cycles below, none above')
+    levels = np.unique(np.quantile(chart.bounds, [0.1, 0.3, 0.5, 0.7, 0.9]))
+    contours = ax.contour(chart.alphas, chart.grid_r, chart.bounds.T, levels=levels,
+                          colors='tab:blue', linewidths=0.8)
+    ax.clabel(contours, fmt=lambda v: f'{v:.2g} rad', fontsize=7)
+    ax.plot([], [], '-', color='tab:blue', lw=0.8, label='steady-state error bound')
+    if recommended is not None:
+        ax.plot(recommended['alpha'], recommended['r'], '*', color='tab:red', ms=15,
+                label=f"recommended: r = {recommended['r']:.3g}, "
+                      f"alpha = {recommended['alpha']:.3g}")
+    ax.set_xlabel('alpha (observer pole radius / controller pole radius)')
+    ax.set_ylabel('controller pole radius r [1/s]')
+    ax.set_xlim(chart.alphas[0], chart.alphas[-1])
+    ax.set_ylim(chart.grid_r[0], top)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='upper right', fontsize=8)
+    ax.set_title(title or 'design chart: gains without limit cycles')
     return save_figure(fig, path)

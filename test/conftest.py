@@ -1,4 +1,5 @@
-"""Test set-up shared by the node, bag and experiment tests.
+"""
+Test set-up shared by the node, bag and experiment tests.
 
 ROS isolation: every test run gets ROS domains of its own (derived from the
 pid, within Fast DDS's valid range 0..232; a fresh one per test that asks for
@@ -12,6 +13,8 @@ from __future__ import annotations
 import itertools
 import os
 from pathlib import Path
+import shutil
+import time
 
 import pytest
 
@@ -26,13 +29,13 @@ os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
 def next_domain() -> int:
-    """A domain id not used before in this test run."""
+    """Return a domain id not used before in this test run."""
     return _BASE + 1 + next(_DOMAINS) % 80
 
 
 @pytest.fixture
 def ros_domain(monkeypatch) -> int:
-    """A fresh ROS domain for this test, set in the environment its processes inherit."""
+    """Return a fresh ROS domain for this test, set in the environment its processes inherit."""
     domain = next_domain()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -40,8 +43,11 @@ def ros_domain(monkeypatch) -> int:
 
 
 class Nodes:
-    """Node processes of one test (experiment.processes.NodeProcesses), ``-p`` parameters as
-    "name:=value"; all are stopped at the end."""
+    """
+    Node processes of one test (experiment.processes.NodeProcesses).
+
+    Their ``-p`` parameters are given as "name:=value"; all are stopped at the end.
+    """
 
     def __init__(self, tmp_path: Path):
         from friction_arm.experiment.processes import NodeProcesses
@@ -64,6 +70,55 @@ def nodes(tmp_path, ros_domain):
     n.stop_all()
 
 
+@pytest.fixture
+def ros(ros_domain):
+    """Return an rclpy context and node of this test process on the test's domain."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node('test_client', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    class Ros:
+        def __init__(self):
+            self.node, self.executor = node, executor
+
+        def wait(self, future, timeout=30.0):
+            end = time.monotonic() + timeout
+            while not future.done():
+                assert time.monotonic() < end, 'no answer in time'
+                executor.spin_once(timeout_sec=0.05)
+            return future.result()
+
+        def spin(self, seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+
+        def until(self, condition, timeout=60.0, what='condition'):
+            end = time.monotonic() + timeout
+            while not condition():
+                assert time.monotonic() < end, f'timed out waiting for {what}'
+                executor.spin_once(timeout_sec=0.05)
+
+    yield Ros()
+    executor.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def parameter_client(ros, name):
+    """Return a parameter client of node ``name``, once its services are ready."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(ros.node, name)
+    ros.until(client.services_are_ready, 60.0, f'parameter services of {name}')
+    return client
+
+
 def rclpy_available() -> bool:
     try:
         import rclpy  # noqa: F401
@@ -74,7 +129,8 @@ def rclpy_available() -> bool:
 
 @pytest.fixture(scope='session')
 def switch_bag(tmp_path_factory):
-    """One lockstep experiment shared by several tests: config/small_to_large.yaml.
+    """
+    One lockstep experiment shared by several tests: config/small_to_large.yaml.
 
     Row-1 gains on their limit cycle for 7 s, then (through the controller's
     parameter service) large gains past the fold until 10 s. Returns
@@ -93,3 +149,35 @@ def switch_bag(tmp_path_factory):
                              domain_id=next_domain(), quiet=True,
                              log_dir=bag.parent / 'logs')
     return bag, summary, time.monotonic() - t0
+
+
+def seed_kernel_cache(package: Path, cache: Path | None = None) -> None:
+    """
+    Give a copy of the package this process's compiled kernels of the same sources.
+
+    ``package`` is the copy's ``friction_arm`` folder, ``cache`` the
+    NUMBA_CACHE_DIR it will use (default: the one ``import friction_arm``
+    picks there, ``<package>/__pycache__/numba-<kernel hash>``). This only
+    saves the copy a compile: numba names a cache subfolder after the source
+    folder's path, so the files go under the copy's names; numba checks their
+    sources (size and mtime: copy them with their times) and its version
+    before it uses any. A numba that names them otherwise gets no seed (and
+    the copy one more compile).
+    """
+    import friction_arm
+    try:
+        from numba.core.caching import _CacheLocator
+        subpath = _CacheLocator.get_suitable_cache_subpath
+    except (ImportError, AttributeError):
+        return
+    from friction_arm.sim.warmup import warm_up
+
+    warm_up()                              # this process's cache holds the kernels (loads them)
+    ours = Path(os.environ['NUMBA_CACHE_DIR'])
+    own = Path(friction_arm.__file__).parent
+    cache = cache or package / '__pycache__' / f'numba-{friction_arm.kernel_hash()}'
+    for folder in friction_arm.KERNEL_PACKAGES:
+        source = ours / subpath(str(own / folder / 'x.py'))
+        target = cache / subpath(str(package / folder / 'x.py'))
+        if source.is_dir():
+            shutil.copytree(source, target, dirs_exist_ok=True)

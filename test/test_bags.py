@@ -90,7 +90,11 @@ def test_decoding_messages_from_elsewhere():
 
 
 def _unfinished(tmp_path, storage='mcap', flush_every=200, n=1000):
-    """A bag whose writer stopped without closing (as after SIGKILL): flushed every so often."""
+    """
+    Write a bag whose writer stopped without closing (as after SIGKILL).
+
+    The writer flushed every so often.
+    """
     t, x1, u = _series(n)
     writer = BagWriter(tmp_path / 'bag', storage)
     writer.config(0.0, CONFIG_SMALL)

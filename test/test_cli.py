@@ -1,4 +1,5 @@
-"""The simulate, equilibria and demo verbs (issue 2).
+"""
+The simulate, equilibria and demo verbs (issue 2).
 
 In-process calls go through friction_arm.cli.main; the one subprocess call
 runs the installed console script.
@@ -90,6 +91,10 @@ def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
     assert a_peak['value'] == pytest.approx(0.2082, rel=5e-3)
     assert a_period['value'] == pytest.approx(2.2292, rel=5e-3)
     assert {r['quantity']: r['value'] for r in b}['error within bound'] == 'yes'
+    design = {r['quantity']: r['value'] for r in rows[-1]['rows']}
+    assert design['verify on the recommendation'] == 'cycle-free'
+    assert design["verify on the study's large gains"] == 'limit-cycling'
+    assert (out_dir / 'g-design.png').read_bytes()[:8] == PNG
 
 
 @pytest.mark.parametrize('argv, message', [
@@ -119,7 +124,8 @@ def test_bad_input_exits_2_with_one_line_and_no_output(run, tmp_path, argv, mess
 def test_console_script_in_a_subprocess(tmp_path):
     script = Path(sys.executable).with_name('friction-arm')
     out_json = tmp_path / 'run.json'
-    result = subprocess.run([str(script), 'simulate', *ROW1, '--t-end', '5', '--json', str(out_json)],
+    result = subprocess.run([str(script), 'simulate', *ROW1, '--t-end', '5', '--json',
+                             str(out_json)],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert 'switching events' in result.stdout
@@ -127,8 +133,12 @@ def test_console_script_in_a_subprocess(tmp_path):
 
 
 def test_model_file_reaches_simulate_cycle_and_equilibria(run, tmp_path):
-    """--model FILE: the file's arm and effects act in the verbs, and its gains serve when none
-    are given; the JSON numbers are those of the same ModelSpec in Python."""
+    """
+    --model FILE: the file's arm and effects act in the verbs.
+
+    Its gains serve when none are given; the JSON numbers are those of the same ModelSpec
+    in Python.
+    """
     heavy = ModelSpec(gains=Gains((-0.26, -0.06), (2.3077, 1.4793)),
                       effects=Effects(gravity=0.05))
     model = heavy.to_yaml(tmp_path / 'heavy.yaml')

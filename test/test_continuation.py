@@ -1,4 +1,5 @@
-"""Continuation of cycles and the bifurcation diagram of the study's r family (alpha 1.2).
+"""
+Continuation of cycles and the bifurcation diagram of the study's r family (alpha 1.2).
 
 What the tool finds is checked by other methods: shooting at fixed r from the branch's
 points, simulation from many starts, and the multipliers on both sides of each
@@ -29,7 +30,7 @@ def at(r: float) -> ModelSpec:
 
 
 def branches_at(result, r, stable=True):
-    """The branches whose parameter range covers r, with the given stability."""
+    """Return the branches whose parameter range covers r, with the given stability."""
     return [b for b in result.branches if b.points[0].stable == stable
             and min(p.value for p in b.points) < r < max(p.value for p in b.points)]
 
@@ -39,9 +40,12 @@ def point_at(branch, r):
 
 
 def test_fold_of_the_stable_symmetric_branch(result):
-    """III: the stable symmetric cycles without sticking fold with unstable symmetric ones;
-    shooting from the branch finds the stable cycle just below the fold and none just above;
-    no cycle is on the diagram beyond it."""
+    """
+    III: the stable symmetric cycles without sticking fold with unstable symmetric ones.
+
+    Shooting from the branch finds the stable cycle just below the fold and none just above;
+    no cycle is on the diagram beyond it.
+    """
     fold, = [b for b in result.bifurcations if b.kind == 'fold' and b.value > 10]
     assert 17.6 < fold.value < 17.9
     E = [b for b in result.branches if b.label in fold.branches and b.points[0].stable][0]
@@ -58,8 +62,11 @@ def test_fold_of_the_stable_symmetric_branch(result):
 
 
 def test_symmetry_breaking_of_the_stable_symmetric_branch(result):
-    """II: the stable symmetric branch without sticking ends (downwards in r) where a half-map
-    multiplier crosses -1, and two stable asymmetric mirror branches end on it there."""
+    """
+    II: the stable symmetric branch without sticking ends where a half-map multiplier crosses -1.
+
+    It ends there downwards in r, and two stable asymmetric mirror branches end on it there.
+    """
     found = [b for b in result.bifurcations if b.kind == 'symmetry-breaking' and 5 < b.value < 6]
     assert len(found) == 1
     ii = found[0]
@@ -81,9 +88,12 @@ def test_symmetry_breaking_of_the_stable_symmetric_branch(result):
 
 
 def test_stable_symmetric_branch_with_two_stick_phases_at_small_r(result):
-    """A: stable symmetric cycles with two stick phases from the range's start up to a
-    symmetry-breaking bifurcation near r = 3.85, past which the symmetric branch is
-    unstable (checked by shooting on either side)."""
+    """
+    A: stable symmetric cycles with two stick phases from the range's start.
+
+    They last up to a symmetry-breaking bifurcation near r = 3.85, past which the symmetric
+    branch is unstable (checked by shooting on either side).
+    """
     first = [b for b in result.branches if min(p.value for p in b.points) < LO + 0.2
              and b.points[0].symmetric and b.points[0].stable]
     assert len(first) == 1
@@ -101,8 +111,11 @@ def test_stable_symmetric_branch_with_two_stick_phases_at_small_r(result):
 
 @pytest.mark.parametrize('r', [4.3, 8.0, 12.0, 16.0])
 def test_stable_branches_against_simulation(result, r):
-    """Each stable branch at r, simulated from a point of the branch perturbed by 1 %, settles
-    on a cycle of the same peak (to 0.5 %)."""
+    """
+    Each stable branch at r settles on a cycle of the same peak (to 0.5 %).
+
+    Each is simulated from a point of the branch perturbed by 1 %.
+    """
     for branch in branches_at(result, r):
         p = point_at(branch, r)
         spec = at(p.value)
@@ -120,8 +133,12 @@ STARTS = [(s * x, 0.0, 0.0, 0.0) for x in (0.01, 0.05, 0.1, 0.2, 0.3, 0.45) for 
 
 @pytest.mark.parametrize('r', [3.5, 4.3, 5.0, 10.0, 18.5])
 def test_number_of_stable_cycles_matches_simulation(result, r):
-    """Between bifurcations, the stable cycles that simulations from 20 starts settle on
-    (told apart by peak, trough and period) are as many as the diagram's stable branches."""
+    """
+    Between bifurcations, simulations find as many stable cycles as the diagram has branches.
+
+    The stable cycles that simulations from 20 starts settle on (told apart by peak, trough
+    and period) are as many as the diagram's stable branches.
+    """
     spec = at(r)
     seen = []
     for start in STARTS:
@@ -140,9 +157,12 @@ def test_number_of_stable_cycles_matches_simulation(result, r):
 
 
 def test_each_bifurcation_type_on_its_multipliers(result):
-    """On the two located points on either side of every change, the multipliers say what
-    the type says: a fold flips the parameter's direction, symmetry-breaking moves a
-    half-map multiplier across -1, a discontinuous change alters the switching sequence."""
+    """
+    On the two located points either side of every change, the multipliers say what the type says.
+
+    A fold flips the parameter's direction, symmetry-breaking moves a half-map multiplier
+    across -1, a discontinuous change alters the switching sequence.
+    """
     curves = result.curves
     kinds = set()
     for curve in curves:
@@ -168,8 +188,12 @@ def test_tracer_rejects_unknown_parameters():
 
 
 def test_branch_switching_at_symmetry_breaking():
-    """Over 5 <= r <= 19 the simulations seed only symmetric cycles; the asymmetric pair below
-    II comes from branch switching along the half map's critical eigenvector, mirrored."""
+    """
+    Over 5 <= r <= 19 the simulations seed only symmetric cycles.
+
+    The asymmetric pair below II comes from branch switching along the half map's critical
+    eigenvector, mirrored.
+    """
     upper = diagram(FAMILY, 'r', 5.0, 19.0)
     asymmetric = [b for b in upper.branches if not b.points[0].symmetric]
     assert len(asymmetric) == 2 and all(b.points[0].stable for b in asymmetric)
@@ -181,8 +205,11 @@ def test_branch_switching_at_symmetry_breaking():
 
 
 def test_continuation_in_alpha_holds_r():
-    """--parameter alpha: the observer's poles move, the controller's stay; a traced point
-    agrees with shooting at its alpha."""
+    """
+    --parameter alpha: the observer's poles move, the controller's stay.
+
+    A traced point agrees with shooting at its alpha.
+    """
     spec = ModelSpec(gains=radius_gains(10.0, 1.2))
     tracer = Tracer(spec, 'alpha')
     first, half = tracer.first_point(find_cycle(spec))

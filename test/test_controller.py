@@ -1,5 +1,8 @@
-"""The controller's numerical core: the check of the samples' rate and the zero-torque hold
-(issue 12, item 2); the node that uses them is tested in test_nodes.py."""
+"""
+The controller's numerical core: the check of the samples' rate and the zero-torque hold.
+
+Both are issue 12, item 2; the node that uses them is tested in test_nodes.py.
+"""
 
 from friction_arm.model.controller import (
     ControllerSettings, DiscreteController, discretise, RATE_WINDOW, RateCheck
@@ -12,7 +15,7 @@ MS = 1_000_000                      # ns
 
 
 def feed(check, spacings):
-    """The verdict changes (True/False per spacing) of ``check`` for ``spacings`` [ns]."""
+    """Return the verdict changes (True/False per spacing) of ``check`` for ``spacings`` [ns]."""
     return [check.spacing(s) for s in spacings]
 
 

@@ -1,5 +1,8 @@
-"""The repository's own docs: their links resolve, their examples match the code, and nothing
-refers to files outside the repository."""
+"""
+The repository's own docs: their links resolve and their examples match the code.
+
+Nothing in them refers to files outside the repository.
+"""
 
 import contextlib
 import io
@@ -16,12 +19,12 @@ DOCS = [REPO / 'README.md', *sorted((REPO / 'docs').glob('*.md'))]
 OUTSIDE = ('../' + 'shared', 'shared/' + 'reference')
 NOT_SCANNED = {'.git', '.venv', '__pycache__', '.pytest_cache', 'build', 'dist'}
 FENCE = re.compile(r'^```.*?^```[^\n]*$', re.S | re.M)
-LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+LINK = re.compile(r'!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)')
 SCHEME = re.compile(r'^[a-zA-Z][a-zA-Z0-9+.-]*:')
 
 
 def _prose(path: Path) -> str:
-    """The markdown of ``path`` without its fenced code blocks and inline code."""
+    """Return the markdown of ``path`` without its fenced code blocks and inline code."""
     return re.sub(r'`[^`\n]*`', '', FENCE.sub('', path.read_text()))
 
 
@@ -30,13 +33,13 @@ def _code_blocks(path: Path, lang: str) -> list[str]:
 
 
 def _anchors(path: Path) -> set[str]:
-    """GitHub's anchors of the headings of markdown file ``path``."""
+    """Return GitHub's anchors of the headings of markdown file ``path``."""
     headings = re.findall(r'^#{1,6}\s+(.+?)\s*#*$', FENCE.sub('', path.read_text()), re.M)
     return {re.sub(r'[^\w\- ]', '', h.strip().lower()).replace(' ', '-') for h in headings}
 
 
 def _repository_files() -> list[Path]:
-    """The files of the repository: git's (tracked and new, not ignored), else the tree."""
+    """Return the files of the repository: git's (tracked and new, not ignored), else the tree."""
     try:
         names = subprocess.run(['git', 'ls-files', '-co', '--exclude-standard', '-z'], cwd=REPO,
                                capture_output=True, check=True).stdout.decode().split('\0')

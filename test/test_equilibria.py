@@ -32,8 +32,10 @@ def test_line_is_the_reference_formula(case):
     gains, eqset = case
     (n1, n2), (l1, l2) = gains.N, gains.L
     J, D = P.J, P.D
-    assert eqset.line.x1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1 - n1) / (n1 * l1), rel=1e-12)
-    assert eqset.line.xhat1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1) / (n1 * l1), rel=1e-12)
+    assert eqset.line.x1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1 - n1) / (n1 * l1),
+                                                rel=1e-12)
+    assert eqset.line.xhat1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1) / (n1 * l1),
+                                                   rel=1e-12)
 
 
 def test_the_vector_field_vanishes_on_every_segment(case):
@@ -79,11 +81,12 @@ def test_stability_labels(case):
 
 def test_reference_bound():
     assert steady_state_bound(ModelSpec(gains=LARGE)) == pytest.approx(2.6e-6, rel=0.01)
-    assert steady_state_bound(ModelSpec(gains=LARGE)) == pytest.approx(abs(rest_line(P, LARGE).x1_slope) * P.eta)
+    assert steady_state_bound(ModelSpec(gains=LARGE)) == pytest.approx(
+        abs(rest_line(P, LARGE).x1_slope) * P.eta)
 
 
 def test_end_labels_by_simulation():
-    """Past the repelling end the state leaves the segment; past the attracting end it comes back."""
+    """Past the repelling end the state leaves the segment; past the attracting end it returns."""
     eqset = equilibrium_set(ModelSpec(gains=LARGE))
     seg = eqset.others[-1]                          # xhat2 > 0
     past_inner = simulate(ModelSpec(gains=LARGE), eqset.line.state(seg.xhat2_lo * 0.99), 10.0)
@@ -98,7 +101,8 @@ def test_interior_points_are_stable_not_attracting():
     eqset = equilibrium_set(ModelSpec(gains=LARGE))
     seg = eqset.others[-1]
     xi = eqset.line.state(0.5 * (seg.xhat2_lo + seg.xhat2_hi))
-    kicked = simulate(ModelSpec(gains=LARGE), xi + np.array([0.0, 0.0, 1e-4, -1e-4]), 10.0).final_state
+    kicked = simulate(ModelSpec(gains=LARGE), xi + np.array([0.0, 0.0, 1e-4, -1e-4]),
+                      10.0).final_state
     assert abs(kicked[1]) <= P.eta and abs(kicked[3] - xi[3]) < 1e-2     # stays close, rests
     assert kicked[0] == pytest.approx(eqset.line.x1_slope * kicked[3], rel=1e-6)
 

@@ -27,7 +27,11 @@ def write(tmp_path, doc, name='c.yaml'):
     return path
 
 
-@pytest.mark.parametrize('name', sorted(p.name for p in CONFIG.glob('*.yaml')))
+NODE_FILES = {'plant.yaml', 'controller.yaml', 'analyzer.yaml', 'recorder.yaml'}  # params
+
+
+@pytest.mark.parametrize('name', sorted(p.name for p in CONFIG.glob('*.yaml')
+                                        if p.name not in NODE_FILES))
 def test_shipped_configs_are_valid(name):
     cfg = load_config(CONFIG / name)
     assert cfg.duration > 0 and cfg.clock == 'lockstep'
@@ -126,8 +130,12 @@ def test_analyze_bag_on_a_written_bag(tmp_path):
 
 
 def test_analyze_bag_times_from_the_first_sample(tmp_path, monkeypatch, capsys):
-    """A realtime bag is stamped in seconds since 1970: table, JSON and plot count from its
-    first sample, and the JSON's t0 is that sample's absolute time."""
+    """
+    A realtime bag is stamped in seconds since 1970.
+
+    Table, JSON and plot count from its first sample, and the JSON's t0 is that sample's
+    absolute time.
+    """
     from friction_arm import cli as cli_main
     from friction_arm import plots
     from friction_arm.bags import write_experiment

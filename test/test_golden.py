@@ -1,4 +1,5 @@
-"""The package's numbers stay what they were before the ModelSpec refactor.
+"""
+The package's numbers stay what they were before the ModelSpec refactor.
 
 ``data/golden.json`` was written by the code before it (commit 6c6cb70): Table 3
 by shooting, three 40 s simulations, two cycles, a monodromy matrix, the

@@ -1,4 +1,5 @@
-"""numba's kernel cache is keyed on the kernel sources (issue 12, item 7).
+"""
+numba's kernel cache is keyed on the kernel sources (issue 12, item 7).
 
 numba checks only the file of each cached function, and the model functions
 are inlined into the integrator's kernel. ``import friction_arm`` therefore
@@ -16,6 +17,7 @@ import shutil
 import subprocess
 import sys
 
+from conftest import seed_kernel_cache
 import friction_arm
 import numpy as np
 
@@ -37,14 +39,17 @@ print(json.dumps({{"x": [float(v) for v in x], "cache": os.environ["NUMBA_CACHE_
 
 
 def copy_package(root: Path) -> Path:
-    """The package's sources (no caches) copied to root/friction_arm."""
+    """Copy the package's sources (no caches) to root/friction_arm."""
     shutil.copytree(PACKAGE, root / 'friction_arm', ignore=shutil.ignore_patterns('__pycache__'))
     return root / 'friction_arm'
 
 
 def run_in(root: Path, code: str, **env) -> str:
-    """stdout of ``code`` run by a new interpreter that imports the package from ``root``;
-    NUMBA_CACHE_DIR and its marker as in ``env`` (not inherited)."""
+    """
+    Return stdout of ``code`` run by a new interpreter that imports the package from ``root``.
+
+    NUMBA_CACHE_DIR and its marker are as in ``env`` (not inherited).
+    """
     environ = {k: v for k, v in os.environ.items() if k not in ('NUMBA_CACHE_DIR', OURS)}
     environ.update(env, PYTHONPATH=str(root))
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
@@ -65,30 +70,6 @@ def listing(folder: Path) -> dict:
             for p in sorted(folder.rglob('*')) if p.is_file()}
 
 
-def seed_cache(copy: Path, cache: Path) -> None:
-    """Give the copy's cache folder this process's compiled kernels of the same sources.
-
-    Only saves the copy a compile: numba names a cache subfolder after the
-    source folder's path, so the files go under the copy's names; numba
-    checks their sources (and its version) before it uses any. A numba that
-    names them otherwise gets no seed (and the test one more compile).
-    """
-    try:
-        from numba.core.caching import _CacheLocator
-        subpath = _CacheLocator.get_suitable_cache_subpath
-    except (ImportError, AttributeError):
-        return
-    from friction_arm.sim.warmup import warm_up
-
-    warm_up()                              # this process's cache holds the kernels (loads them)
-    ours = Path(os.environ['NUMBA_CACHE_DIR'])
-    for package in friction_arm.KERNEL_PACKAGES:
-        source = ours / subpath(str(PACKAGE / package / 'x.py'))
-        target = cache / subpath(str(copy / package / 'x.py'))
-        if source.is_dir():
-            shutil.copytree(source, target, dirs_exist_ok=True)
-
-
 def test_every_compiled_module_is_hashed():
     """Every module that numba compiles lies in KERNEL_PACKAGES, so its source is in the hash."""
     compiled = {p.relative_to(PACKAGE).parts[0] for p in PACKAGE.rglob('*.py')
@@ -100,9 +81,13 @@ def test_every_compiled_module_is_hashed():
 
 
 def test_cache_folder_follows_the_sources_and_a_user_setting(tmp_path):
-    """The folder's name changes with any kernel source (not with other files); a NUMBA_CACHE_DIR
-    the user set stays; one inherited from the package is keyed again; numba imported
-    first reads it too; an unwritable package folder falls back to XDG_CACHE_HOME."""
+    """
+    The folder's name changes with any kernel source (not with other files).
+
+    A NUMBA_CACHE_DIR the user set stays; one inherited from the package is keyed again;
+    numba imported first reads it too; an unwritable package folder falls back to
+    XDG_CACHE_HOME.
+    """
     copy = copy_package(tmp_path)
     show = ('import numba, friction_arm, os; from numba.core import config; '
             "print(os.environ['NUMBA_CACHE_DIR'], config.CACHE_DIR)")
@@ -127,21 +112,23 @@ def test_cache_folder_follows_the_sources_and_a_user_setting(tmp_path):
 
 
 def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
-    """A copy of the package simulates 0.5 s of row 1; then only the arm's acceleration in
-    model/plant.py changes. That function is inlined into the integrator's kernel, which
-    numba alone would load unchanged from its cache (the result would not move); here the
-    next run compiles afresh into a new folder and the response changes, and a run after it
-    reuses that folder without writing to it.
+    """
+    A copy of the package simulates 0.5 s of row 1.
+
+    Then only the arm's acceleration in model/plant.py changes. That function is inlined
+    into the integrator's kernel, which numba alone would load unchanged from its cache (the
+    result would not move); here the next run compiles afresh into a new folder and the
+    response changes, and a run after it reuses that folder without writing to it.
 
     One compile (one to three minutes): the copy's cache for the unchanged sources is
-    seeded from this process's (seed_cache).
+    seeded from this process's (conftest.seed_kernel_cache).
     """
     from friction_arm import ModelSpec, simulate
 
     copy = copy_package(tmp_path)
     cache = Path(run_in(tmp_path, "import os, friction_arm; print(os.environ['NUMBA_CACHE_DIR'])")
                  .strip())
-    seed_cache(copy, cache)
+    seed_kernel_cache(copy, cache)
     before = simulate_in(tmp_path)
     assert before['cache'] == str(cache)
     assert before['x'] == simulate(ModelSpec(), X0, T_END).final_state.tolist()

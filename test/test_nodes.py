@@ -1,4 +1,5 @@
-"""The nodes as separate processes over DDS (localhost only, a fresh domain per test).
+"""
+The nodes as separate processes over DDS (localhost only, a fresh domain per test).
 
 The shared experiment (conftest.switch_bag: row-1 gains on their limit cycle,
 then large gains at 7 s, all through the real nodes in lockstep at 5 kHz)
@@ -13,7 +14,7 @@ import math
 from pathlib import Path
 import time
 
-from conftest import rclpy_available
+from conftest import parameter_client, rclpy_available
 import numpy as np
 import pytest
 
@@ -24,54 +25,6 @@ RESOLUTION = 3.84e-5
 
 
 # --------------------------------------------------------------------------- helpers
-
-@pytest.fixture
-def ros(ros_domain):
-    """An rclpy context and node of this test process on the test's domain."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    node = rclpy.create_node('test_client', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-
-    class Ros:
-        def __init__(self):
-            self.node, self.executor = node, executor
-
-        def wait(self, future, timeout=30.0):
-            end = time.monotonic() + timeout
-            while not future.done():
-                assert time.monotonic() < end, 'no answer in time'
-                executor.spin_once(timeout_sec=0.05)
-            return future.result()
-
-        def spin(self, seconds):
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
-
-        def until(self, condition, timeout=60.0, what='condition'):
-            end = time.monotonic() + timeout
-            while not condition():
-                assert time.monotonic() < end, f'timed out waiting for {what}'
-                executor.spin_once(timeout_sec=0.05)
-
-    yield Ros()
-    executor.shutdown(timeout_sec=1.0)
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
-
-
-def parameter_client(ros, name):
-    from rclpy.parameter_client import AsyncParameterClient
-
-    client = AsyncParameterClient(ros.node, name)
-    ros.until(client.services_are_ready, 60.0, f'parameter services of {name}')
-    return client
-
 
 def get_doubles(ros, client, names):
     values = ros.wait(client.get_parameters(names)).values
@@ -194,7 +147,8 @@ def test_rejected_update_keeps_gains(nodes, ros):
     n, poles = get_doubles(ros, client, ['N', 'controller_poles'])
     assert n == pytest.approx([-0.026 * 58.0, 0.071 - 0.026 * 14.0])
     assert poles == pytest.approx([-7.0, 3.0])
-    result = ros.wait(client.set_parameters([Parameter('L', value=[10.30723, 15.93829])])).results[0]
+    update = [Parameter('L', value=[10.30723, 15.93829])]
+    result = ros.wait(client.set_parameters(update)).results[0]
     assert result.successful
     assert get_doubles(ros, client, ['observer_poles'])[0] == pytest.approx([-6.519, 1.26],
                                                                             abs=1e-4)
@@ -207,7 +161,7 @@ def test_rejected_update_keeps_gains(nodes, ros):
 
 
 def test_analyzer_answers_for_gains_in_force(nodes, ros):
-    """~/analyze reads the controller's gains live and answers with the shooting result."""
+    """~/analyze and ~/verify read the controller's gains live and answer for them."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
     from std_srvs.srv import Trigger
@@ -256,6 +210,15 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     assert third['cycle'] is False and 'reason' in third
     ros.until(lambda: len(diagnostics) >= 3, 10.0, 'diagnostics')
     assert diagnostics[0].status[0].name == 'friction_arm: limit cycle'
+
+    # ~/verify on the same live gains: past the fold III of the r family (r = 17.735)
+    verify = ros.node.create_client(Trigger, '/analyzer/verify')
+    ros.until(verify.service_is_ready, 10.0, '~/verify')
+    response = ros.wait(verify.call_async(Trigger.Request()), timeout=120.0)
+    checked = json.loads(response.message)
+    assert response.success and checked['verdict'] == 'cycle-free'
+    assert checked['gains']['N'] == third['gains']['N']
+    assert checked['margin'] == pytest.approx(19.0 - 17.735, abs=2e-3)
 
 
 # --------------------------------------------------------------------------- recorder
@@ -350,7 +313,8 @@ def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
     assert all(abs(u) > 0.1 for u in torques[:20])        # x1 = 0.2 rad: a real command
     ros.until(lambda: len(torques) >= 21, 5.0, 'the zero torque')
     assert torques[20] == 0.0
-    ros.until(lambda: 'no encoder samples for 0.3 s: holding zero torque' in nodes.log('controller'),
+    holding = 'no encoder samples for 0.3 s: holding zero torque'
+    ros.until(lambda: holding in nodes.log('controller'),
               5.0, 'the warning')
 
 
@@ -376,10 +340,14 @@ def test_plant_realtime_mode(nodes, ros, tmp_path):
 
 
 def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
-    """Plant at 1 kHz, controller at its default 5 kHz (lockstep, started by hand): the median
-    of the first 10 sample spacings gives 1000 Hz, so from the 11th sample on the controller
-    answers 0 N m, says so on its log (error) and on /diagnostics (ERROR, both rates, repeated
-    while it lasts), and the plant runs on to its end."""
+    """
+    Plant at 1 kHz, controller at its default 5 kHz (lockstep, started by hand).
+
+    The median of the first 10 sample spacings gives 1000 Hz, so from the 11th
+    sample on the controller answers 0 N m, says so on its log (error) and on
+    /diagnostics (ERROR, both rates, repeated while it lasts), and the plant
+    runs on to its end.
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from friction_arm.bags import contract
     from friction_arm.nodes.common import DATA_QOS
@@ -426,9 +394,13 @@ def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
 
 
 def test_lockstep_survives_lost_and_late_torques(nodes, ros):
-    """Lockstep over best-effort loop subscriptions: a torque that never comes and one that
-    comes 1.5 s late both end in the sample being sent again, and the plant steps exactly
-    once per sample (each sample's effort is the answer to the sample before)."""
+    """
+    Lockstep over best-effort loop subscriptions survives lost and late torques.
+
+    A torque that never comes and one that comes 1.5 s late both end in the
+    sample being sent again, and the plant steps exactly once per sample
+    (each sample's effort is the answer to the sample before).
+    """
     from friction_arm.bags import contract
     from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
@@ -468,8 +440,12 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
 # --------------------------------------------------------------------------- parameters
 
 def run_node(name, *ros_args, cwd, domain):
-    """Node ``name`` run to its end with ``ros_args``: the CompletedProcess (stdout and stderr
-    apart); subprocess.TimeoutExpired if it keeps running."""
+    """
+    Run node ``name`` to its end with ``ros_args``.
+
+    Return the CompletedProcess (stdout and stderr apart); raise
+    subprocess.TimeoutExpired if it keeps running.
+    """
     import subprocess
     import sys
 
@@ -487,8 +463,12 @@ def run_node(name, *ros_args, cwd, domain):
     ('recorder', 'RecorderNode', 'storage_plugin:=sqlite3', 'storage'),
 ])
 def test_unknown_parameter_is_refused(ros_domain, tmp_path, name, node_class, given, meant):
-    """A mistyped -p override ends the node before it does anything: exit code 2 and one
-    line on stderr naming the parameter and the one meant (the recorder creates no bag)."""
+    """
+    A mistyped -p override ends the node before it does anything.
+
+    Exit code 2 and one line on stderr naming the parameter and the one meant
+    (the recorder creates no bag).
+    """
     wrong = given.split(':=')[0]
     result = run_node(name, '-p', given, '-p', 'use_sim_time:=false', cwd=tmp_path,
                       domain=ros_domain)
@@ -500,8 +480,13 @@ def test_unknown_parameter_is_refused(ros_domain, tmp_path, name, node_class, gi
 
 
 def test_unknown_parameter_in_a_params_file_is_refused(ros_domain, tmp_path):
-    """--params-file: the node's own section counts (another node's does not); several unknown
-    names in one line, the declared ones listed when a name is like none of them."""
+    """
+    An unknown name in a --params-file is refused too.
+
+    The node's own section counts (another node's does not); several unknown
+    names go in one line, the declared ones listed when a name is like none
+    of them.
+    """
     import yaml
 
     params = tmp_path / 'params.yaml'

@@ -104,9 +104,13 @@ def test_plant_node_applies_effects(tmp_path, nodes):
 
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_plant_node_applies_an_effect_as_the_sampled_model_does(tmp_path):
-    """A lockstep experiment whose arm has a Stribeck exponent of 1.5: the recorded encoder
-    angle follows the sampled loop of the same ModelSpec (plant stepper and discrete
-    controller in this process) to a few encoder counts, and not the nominal arm's."""
+    """
+    A lockstep experiment whose arm has a Stribeck exponent of 1.5.
+
+    The recorded encoder angle follows the sampled loop of the same ModelSpec (plant stepper
+    and discrete controller in this process) to a few encoder counts, and not the nominal
+    arm's.
+    """
     from conftest import next_domain
     from friction_arm.bags import read_bag
     from friction_arm.experiment.config import load_config

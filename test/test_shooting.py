@@ -42,12 +42,13 @@ def test_table3_within_0p3_percent_and_stable(table):
     (radius_gains(2.5), (0.05, 0.0, 0.0, 0.0), 2, True),  # branch A: two stick phases
 ])
 def test_monodromy_matches_finite_differences_only_with_saltation(gains, start, stick_phases,
-                                                                 symmetric):
+                                                                  symmetric):
     guess = None if start is None else search_guess(ModelSpec(gains=gains), [start])
     cycle = find_cycle(ModelSpec(gains=gains), guess)
     assert cycle.stick_phases == stick_phases
     assert cycle.symmetric is symmetric
-    fd = finite_difference_flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12, step=1e-6).jacobian
+    fd = finite_difference_flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12,
+                                step=1e-6).jacobian
     scale = np.abs(fd).max()
     with_jumps = flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12).jacobian
     without = flow(ModelSpec(gains=gains), cycle.state, cycle.period, 1e-12,

@@ -20,7 +20,7 @@ TOL = 1e-9
 ROW1 = Gains((-0.26, -0.06), (2.3077, 1.4793))
 LARGE = Gains((-3.016, -0.449), (21.2677, 101.8901))
 XI0 = np.array([3.1, 0.0, 3.0, 0.0])
-NEAR_CYCLE = np.array([0.05, 0.0, 0.0, 0.0])   # arm displaced, observer at rest: lands on the cycle
+NEAR_CYCLE = np.array([0.05, 0.0, 0.0, 0.0])   # arm displaced, observer at rest: on the cycle
 BAND_MODES = (STICK, BREAK_NEG, BREAK_POS)     # arm branches inside |x2| <= eta
 
 
@@ -35,7 +35,7 @@ def large():
 
 
 def _benchmark():
-    """The benchmark module: its restarted solve_ivp baseline is the independent reference."""
+    """Return the benchmark module: its restarted solve_ivp baseline is the reference."""
     path = Path(__file__).resolve().parents[1] / 'benchmarks' / 'simulate.py'
     spec = importlib.util.spec_from_file_location('benchmark_simulate', path)
     module = importlib.util.module_from_spec(spec)
@@ -45,7 +45,7 @@ def _benchmark():
 
 
 def _modes_at(traj, xi0_mode, times):
-    """The mode in force at each time (after the last event at or before it)."""
+    """Return the mode in force at each time (after the last event at or before it)."""
     i = np.searchsorted(traj.events.t, times, side='right') - 1
     return np.where(i >= 0, traj.events.after[np.clip(i, 0, None)], xi0_mode)
 
@@ -130,7 +130,7 @@ def test_recorded_steps_satisfy_the_ode(row1):
     modes = _modes_at(row1, loop.mode_at(XI0, p), row1.t)
     checked = 0
     for i in range(0, row1.t.size - 1, 7):
-        if row1.t[i + 1] in ends:                   # the step ends with a switch: mode changes there
+        if row1.t[i + 1] in ends:           # the step ends with a switch: mode changes there
             continue
         sol = solve_ivp(field, (row1.t[i], row1.t[i + 1]), row1.xi[i], method='DOP853',
                         rtol=1e-12, atol=1e-12, args=(int(modes[i]),))
@@ -172,7 +172,8 @@ def _encoder(traj, rate=5000.0, resolution=response.ENCODER_RESOLUTION):
 def test_cycle_from_encoder_samples_matches_the_exact_one(row1):
     exact = response.limit_cycle(row1)
     sampled = response.limit_cycle(_encoder(row1))
-    assert sampled['amplitude'] == pytest.approx(exact['amplitude'], abs=2 * response.ENCODER_RESOLUTION)
+    assert sampled['amplitude'] == pytest.approx(exact['amplitude'],
+                                                 abs=2 * response.ENCODER_RESOLUTION)
     assert sampled['period'] == pytest.approx(exact['period'], rel=1e-3)
     t = row1.t
     with_velocity = response.limit_cycle((t, row1.xi[:, 0], row1.xi[:, 1]))
@@ -182,7 +183,8 @@ def test_cycle_from_encoder_samples_matches_the_exact_one(row1):
 def test_settled_encoder_record_has_no_cycle_and_a_steady_error(large):
     t, x1 = _encoder(large)
     assert response.limit_cycle((t, x1)) is None
-    assert response.steady_state_error((t, x1)) == pytest.approx(0.0, abs=response.ENCODER_RESOLUTION)
+    assert response.steady_state_error((t, x1)) == pytest.approx(
+        0.0, abs=response.ENCODER_RESOLUTION)
 
 
 def test_decaying_and_growing_oscillations_are_not_cycles():

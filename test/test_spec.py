@@ -1,5 +1,9 @@
-"""The ModelSpec: named access and variation, validation, YAML and pickle round trips, the
-kernel layout shared by the arm and the loop, and what continuation needs from shooting."""
+"""
+The ModelSpec: named access and variation, validation, YAML and pickle round trips.
+
+Also the kernel layout shared by the arm and the loop, and what continuation needs from
+shooting.
+"""
 
 import math
 import pickle
@@ -120,9 +124,12 @@ def _sampled_x1(spec, xi0, t_end, rate):
     Effects(coulomb_negative=0.05), Effects(torque_offset=0.02),
     Effects(stribeck_exponent=1.5)], ids=lambda e: e.active()[0])
 def test_each_flow_effect_acts_alike_in_the_loop_and_the_sampled_plant(effects):
-    """What an effect changes in x1 over 0.9 s of large motion, in the exact closed loop and in
-    the sampled loop at 20 kHz (plant node's stepper, controller node's discretisation),
-    agrees to 5 % of the change."""
+    """
+    What an effect changes in x1 agrees in the exact and the sampled loop to 5 % of the change.
+
+    The change is over 0.9 s of large motion, in the exact closed loop and in the sampled
+    loop at 20 kHz (plant node's stepper, controller node's discretisation).
+    """
     xi0, t_end, rate = np.array([0.3, 0.0, 0.3, 0.0]), 0.9, 20000.0
     plain, with_effect = ROW1, ROW1.replace(**effects.as_dict())
     t, sampled_plain = _sampled_x1(plain, xi0, t_end, rate)
@@ -158,8 +165,12 @@ def test_no_compensation_is_the_linear_loop_between_arm_switches():
 
 
 def test_bordered_system_and_parameter_derivative_predict_the_period():
-    """The tangent of the cycle branch in r from the bordered system (shooting matrix plus
-    d phi/d r) predicts dT/dr as central differences of cycles found at r +- h do."""
+    """
+    The tangent of the cycle branch in r from the bordered system predicts dT/dr.
+
+    The bordered system is the shooting matrix plus d phi/d r; the tangent predicts dT/dr
+    as central differences of cycles found at r +- h do.
+    """
     spec = ModelSpec(gains=radius_gains(4.0))
     cycle = find_cycle(spec)
     fl = shooting.flow(spec, cycle.state, cycle.period)
@@ -204,9 +215,13 @@ def test_gains_must_be_gains():
 
 
 def test_an_effect_acts_in_simulation_and_shooting_with_its_jumps():
-    """The Stribeck exponent (added as one entry in model/effects.py) changes row 1's cycle,
-    which simulation reaches and shooting finds, with a monodromy matrix that finite
-    differences confirm (its variational part is not error-controlled, hence tol 1e-12)."""
+    """
+    The Stribeck exponent (added as one entry in model/effects.py) changes row 1's cycle.
+
+    Simulation reaches the changed cycle and shooting finds it, with a monodromy matrix that
+    finite differences confirm (its variational part is not error-controlled, hence tol
+    1e-12).
+    """
     spec = ROW1.replace(stribeck_exponent=1.5)
     cycle = find_cycle(spec)
     nominal = find_cycle(ROW1)
@@ -245,9 +260,12 @@ def test_yaml_keeps_the_noise_seed_and_names_the_design_block(tmp_path):
 
 
 def test_an_inaccurate_monodromy_is_refused():
-    """A steep Stribeck curve at the default tolerance: the trivial multiplier is off by
-    more than TRIVIAL_TOL, so shooting says so instead of judging stability; at a tighter
-    tolerance it finds the cycle."""
+    """
+    A steep Stribeck curve at the default tolerance.
+
+    There the trivial multiplier is off by more than TRIVIAL_TOL, so shooting says so instead
+    of judging stability; at a tighter tolerance it finds the cycle.
+    """
     spec = ROW1.replace(stribeck_exponent=0.5)
     with pytest.raises(ShootingError, match='not accurate at tolerance'):
         find_cycle(spec)

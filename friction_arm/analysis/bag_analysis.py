@@ -1,4 +1,5 @@
-"""A recorded experiment, gain segment by gain segment, next to the shooting method.
+"""
+A recorded experiment, gain segment by gain segment, next to the shooting method.
 
 Per segment of a bag (one per ``/arm/controller/config`` message, see
 :mod:`friction_arm.bags`): the limit cycle measured from the encoder samples
@@ -20,14 +21,14 @@ from typing import Literal, TYPE_CHECKING
 
 import numpy as np
 
+from .response import ENCODER_RESOLUTION, limit_cycle, steady_state_error
 from ..bags import read_bag
 from ..model.params import ModelError
-from .response import ENCODER_RESOLUTION, limit_cycle, steady_state_error
 
 if TYPE_CHECKING:
+    from .shooting import Cycle
     from ..bags import Segment
     from ..model.controller import ControllerSettings
-    from .shooting import Cycle
 
 _JSON_CYCLE = {'cycle': True, 'no-cycle': False, 'not-modelled': None}   # predicted.cycle
 
@@ -50,7 +51,8 @@ class MeasuredCycle:
 
 @dataclass(frozen=True)
 class Prediction:
-    """The shooting method's answer for a segment's settings.
+    """
+    The shooting method's answer for a segment's settings.
 
     ``status``: "cycle" (``cycle`` is the shooting Cycle), "no-cycle"
     (shooting found none; ``reason`` says why) or "not-modelled" (the
@@ -62,8 +64,12 @@ class Prediction:
     cycle: Cycle | None = None
 
     def as_dict(self) -> dict:
-        """{"cycle": True, **cycle.as_dict()}, else {"cycle": False (no cycle) or None (not
-        modelled), "reason": ...}."""
+        """
+        Return the prediction as a JSON-ready dict.
+
+        This is {"cycle": True, **cycle.as_dict()} for a cycle, else
+        {"cycle": False (no cycle) or None (not modelled), "reason": ...}.
+        """
         if self.cycle is not None:
             return {'cycle': True, **self.cycle.as_dict()}
         return {'cycle': _JSON_CYCLE[self.status], 'reason': self.reason}
@@ -71,7 +77,8 @@ class Prediction:
 
 @dataclass(frozen=True)
 class SegmentAnalysis:
-    """One gain segment of a bag: what was measured and what shooting predicts.
+    """
+    One gain segment of a bag: what was measured and what shooting predicts.
 
     ``index``: the segment's place in the bag; [t_start, t_end) [s] from the
     bag's first sample, to the microsecond;
@@ -103,8 +110,12 @@ class SegmentAnalysis:
     relative_error: dict | None
 
     def as_dict(self) -> dict:
-        """JSON-ready; keys without a value are left out (poles, config_error, predicted,
-        relative_error)."""
+        """
+        Return the analysis as a JSON-ready dict.
+
+        Keys without a value are left out (poles, config_error, predicted,
+        relative_error).
+        """
         out = {'segment': self.index, 't_start': self.t_start, 't_end': self.t_end,
                'samples': self.samples, 'gains': self.gains, 'compensation': self.compensation}
         if self.config_error is None:
@@ -125,7 +136,8 @@ class SegmentAnalysis:
 
 @dataclass(frozen=True)
 class BagAnalysis:
-    """A bag's analysis: what the bag is, and its segments (:class:`SegmentAnalysis`).
+    """
+    A bag's analysis: what the bag is, and its segments (:class:`SegmentAnalysis`).
 
     ``bag``: the path as given; ``storage``: "mcap" or "sqlite3";
     ``complete``: False for an unfinished bag, which ``note`` describes;
@@ -154,7 +166,8 @@ class BagAnalysis:
 
 
 def analyze(path, tail: float | None = None, predict: bool = True) -> BagAnalysis:
-    """The analysis of bag ``path`` (BagError if it cannot be read).
+    """
+    Analyze bag ``path`` (BagError if it cannot be read).
 
     ``tail``: fraction of each segment taken as settled; None: half of it, or
     2.5 predicted periods if that is more. ``predict``: run the shooting
@@ -171,13 +184,17 @@ def analyze(path, tail: float | None = None, predict: bool = True) -> BagAnalysi
 
 
 def _since(t: float, t0: float) -> float:
-    """t - t0 [s], rounded to the microsecond (a float of seconds since 1970 is not finer)."""
+    """
+    Return t - t0 [s], rounded to the microsecond.
+
+    A float of seconds since 1970 is not finer.
+    """
     return round(t - t0, 6)
 
 
 def _segment(seg: Segment, resolution: float, tail: float | None, predict: bool,
              t0: float) -> SegmentAnalysis:
-    """The analysis of one segment; its times from ``t0`` [s]."""
+    """Analyze one segment; its times count from ``t0`` [s]."""
     try:
         settings = seg.settings
         poles, config_error = (settings.controller_poles, settings.observer_poles), None
@@ -208,8 +225,11 @@ def _segment(seg: Segment, resolution: float, tail: float | None, predict: bool,
 
 
 def _predict(settings: ControllerSettings) -> Prediction:
-    """The shooting method's prediction for a segment's settings (the arm taken to be the
-    controller's model)."""
+    """
+    Return the shooting method's prediction for a segment's settings.
+
+    The arm is taken to be the controller's model.
+    """
     if math.isfinite(settings.torque_limit):
         return Prediction('not-modelled', 'the shooting method does not model a torque limit')
     from .shooting import find_cycle, ShootingError
@@ -222,7 +242,11 @@ def _predict(settings: ControllerSettings) -> Prediction:
 
 
 def _resolution(x1) -> float:
-    """The encoder quantum [rad] the samples show (ENCODER_RESOLUTION when it cannot be told)."""
+    """
+    Return the encoder quantum [rad] that the samples show.
+
+    ENCODER_RESOLUTION is returned when it cannot be told from them.
+    """
     steps = np.abs(np.diff(np.unique(np.round(x1, 12))))
     steps = steps[steps > 1e-12]
     if steps.size == 0:

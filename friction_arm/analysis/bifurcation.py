@@ -1,5 +1,9 @@
-"""The bifurcation diagram: every branch of limit cycles met in a parameter range, and the
-equilibrium sets, with the bifurcations between them found, located and classified.
+"""
+The bifurcation diagram of the loop in one parameter.
+
+It holds every branch of limit cycles met in a parameter range, and the
+equilibrium sets, with the bifurcations between them found, located and
+classified.
 
 :func:`diagram` works in four steps:
 
@@ -35,21 +39,21 @@ import string
 
 import numpy as np
 
-from ..model.params import ModelError
-from ..model.spec import ModelSpec
-from ..sim.hybrid import DEFAULT_TOL
 from .continuation import (
     Branch, BranchPoint, Change, critical_vector, monodromy_directions, Tracer
 )
 from .equilibria import equilibrium_set
 from .shooting import find_cycle, guess_from_simulation, SEARCH_STARTS, ShootingError
+from ..model.params import ModelError
+from ..model.spec import ModelSpec
+from ..sim.hybrid import DEFAULT_TOL
 
 SEED_COUNT = 6             # parameter values where simulations look for cycles
 SEED_STARTS = SEARCH_STARTS + ((0.1, 0.0, 0.0, 0.0), (0.01, 0.0, 0.0, 0.0),
                                (-0.2, 0.0, 0.0, 0.3))
 SAME_CYCLE = 0.02          # relative: a seed this close to a traced curve lies on it
-SYMMETRIC_AT = 1e-2       # |peak + trough| this share of the swing: an asymmetric cycle meets
-                           # the symmetric ones
+# |peak + trough| this share of the swing: an asymmetric cycle meets the symmetric ones
+SYMMETRIC_AT = 1e-2
 SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a change
 SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle's swing
 MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
@@ -59,8 +63,11 @@ BIFURCATION_KINDS = ('fold', 'symmetry-breaking', 'period-doubling', 'discontinu
 
 @dataclass(frozen=True)
 class Segment:
-    """A labelled branch: consecutive points of one curve with one stability and symmetry;
-    ``ends``: how it ends (at its last point)."""
+    """
+    A labelled branch: consecutive points of one curve with one stability and symmetry.
+
+    ``ends``: how it ends (at its last point).
+    """
 
     label: str
     points: tuple
@@ -107,13 +114,21 @@ class Diagram:
 
 
 def _attributes(p: BranchPoint) -> tuple:
-    """What separates branches: stability and symmetry (stick phases may change along one)."""
+    """
+    Return what separates branches: stability and symmetry.
+
+    Stick phases may change along a branch.
+    """
     return (p.stable, p.symmetric)
 
 
 def _on_curve(cycle_point: BranchPoint, curve: Branch) -> bool:
-    """Whether a cycle lies on a traced curve: a pair of consecutive points brackets its
-    parameter value and interpolates its peak, trough and period to SAME_CYCLE."""
+    """
+    Check whether a cycle lies on a traced curve.
+
+    It does when a pair of consecutive points brackets its parameter value
+    and interpolates its peak, trough and period to SAME_CYCLE.
+    """
     pts = curve.points
     for a, b in zip(pts[:-1], pts[1:]):
         lo, hi = sorted((a.value, b.value))
@@ -163,8 +178,12 @@ class _Builder:
         return found
 
     def _stop(self, first: BranchPoint, half: bool):
-        """The ``stop`` test of a curve traced from ``first``: it meets a symmetric cycle (an
-        asymmetric curve), a traced curve, or itself."""
+        """
+        Return the ``stop`` test of a curve traced from ``first``.
+
+        The curve stops when it meets a symmetric cycle (if it is an asymmetric
+        curve), a traced curve, or itself.
+        """
         state = {'away': False}
 
         def stop(point: BranchPoint):
@@ -196,10 +215,14 @@ class _Builder:
         return curve
 
     def switch(self, change: Change, directions, asymmetric_only: bool) -> list[Branch]:
-        """New curves near a located change: cycles shot from its point displaced along each of
-        ``directions`` ((4,) unit vectors), just below and just above it in the parameter,
-        traced (and mirrored when asymmetric); ``asymmetric_only``: symmetric ones are not
-        new (at a symmetry-breaking point)."""
+        """
+        Find the new curves near a located change.
+
+        Cycles are shot from its point displaced along each of ``directions``
+        ((4,) unit vectors), just below and just above it in the parameter, and
+        traced (and mirrored when asymmetric). ``asymmetric_only``: symmetric
+        ones are not new (at a symmetry-breaking point).
+        """
         at = change.at
         out = []
         for offset in SWITCH_OFFSETS:
@@ -251,8 +274,12 @@ def _reindex(change: Change, index: int) -> Change:
 
 
 def _segments(curves: list[Branch]) -> list[tuple[int, int, int]]:
-    """(curve index, first, last point index) of the pieces of every curve between the points
-    where the attributes change (neighbouring pieces share their boundary point)."""
+    """
+    Cut every curve into pieces between the points where the attributes change.
+
+    Return (curve index, first, last point index) of each piece; neighbouring
+    pieces share their boundary point.
+    """
     pieces = []
     for k, curve in enumerate(curves):
         start = 0
@@ -265,8 +292,11 @@ def _segments(curves: list[Branch]) -> list[tuple[int, int, int]]:
 
 
 def _label(curves, pieces) -> dict:
-    """Letters for the pieces, in the order of the parameter where they start (symmetric
-    first, then by peak)."""
+    """
+    Return letters for the pieces, in the order of the parameter where they start.
+
+    Pieces that start together are ordered symmetric first, then by peak.
+    """
     def key(j):
         k, i0, i1 = pieces[j]
         points = curves[k].points[i0:i1 + 1]
@@ -293,8 +323,12 @@ def _equilibria(spec: ModelSpec, name: str, lo: float, hi: float) -> list[dict]:
 
 def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DEFAULT_TOL,
             progress=None) -> Diagram:
-    """The bifurcation diagram of ``spec`` in parameter ``name`` over [lo, hi] (see the module
-    docstring); ``progress(point)`` is called for every continuation point."""
+    """
+    Compute the bifurcation diagram of ``spec`` in parameter ``name`` over [lo, hi].
+
+    See the module docstring. ``progress(point)`` is called for every
+    continuation point.
+    """
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise ModelError(f'need a finite range lo < hi for the parameter, got [{lo}, {hi}]')
     spec.value(name)
@@ -329,8 +363,12 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
 
 
 def _bifurcations(curves, pieces, labels) -> list[Bifurcation]:
-    """The located changes that are bifurcations, each with the labels of the branches that
-    meet there: the pieces holding its located point, and those that end or begin at it."""
+    """
+    Return the located changes that are bifurcations, with the labels of their branches.
+
+    Each comes with the labels of the branches that meet there: the pieces
+    holding its located point, and those that end or begin at it.
+    """
     found = []
     for curve in curves:
         for change in curve.changes:

@@ -1,4 +1,5 @@
-"""Pseudo-arclength continuation of limit cycles in one named parameter, shooting as corrector.
+"""
+Pseudo-arclength continuation of limit cycles in one named parameter, shooting as corrector.
 
 A branch is a curve of solutions z = (xi (4,), T [s], lambda) of
 
@@ -46,14 +47,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..model.loop import N_BRANCHES
-from ..model.params import ModelError
-from ..model.spec import ModelSpec
-from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
 from .shooting import (
     _is_symmetric, _stick_phases, bordered, Cycle, floquet_multipliers, loop_field, NEWTON_TOL,
     parameter_derivative, ShootingError
 )
+from ..model.loop import N_BRANCHES
+from ..model.params import ModelError
+from ..model.spec import ModelSpec
+from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
 
 MAX_CORRECTIONS = 7
 STEP_GROWTH, STEP_SHRINK = 1.3, 0.5
@@ -67,15 +68,17 @@ UNIT_CIRCLE_TOL = 1e-6     # |mu| within this of 1 counts as on the circle (the 
 
 @dataclass(frozen=True)
 class BranchPoint:
-    """One cycle on a branch.
+    """
+    One cycle on a branch.
 
     value: the parameter; state (4,), period [s], peak and trough: max and min
     of x1 over the cycle [rad]; floquet_multipliers (4,) complex (trivial
     first); half_multipliers (3,): the half map's nontrivial ones (symmetric
     branches, else None); stable; symmetric; stick_phases per period;
     signature: ((switching surface, arm mode after, compensation mode after),
-    crossings per period) pairs, which change at a discontinuous bifurcation; tangent (6,): unit, scaled; arclength: s
-    along the traced curve (scaled units).
+    crossings per period) pairs, which change at a discontinuous bifurcation;
+    tangent (6,): unit, scaled; arclength: s along the traced curve (scaled
+    units).
     """
 
     value: float
@@ -98,8 +101,12 @@ class BranchPoint:
 
     @property
     def critical(self) -> np.ndarray:
-        """The multipliers whose crossings the branch watches: the half map's on a symmetric
-        branch, else the nontrivial full ones."""
+        """
+        Return the multipliers whose crossings the branch watches.
+
+        These are the half map's on a symmetric branch, else the nontrivial
+        full ones.
+        """
         return self.half_multipliers if self.half_multipliers is not None \
             else self.floquet_multipliers[1:]
 
@@ -108,7 +115,7 @@ class BranchPoint:
         return int(np.sum(np.abs(self.critical) > 1.0))
 
     def mirrored(self) -> 'BranchPoint':
-        """The mirror image -xi(t) of this cycle (the loop is odd-symmetric)."""
+        """Return the mirror image -xi(t) of this cycle (the loop is odd-symmetric)."""
         return replace(self, state=-self.state, peak=-self.trough, trough=-self.peak)
 
     def as_dict(self) -> dict:
@@ -122,9 +129,11 @@ class BranchPoint:
 
 @dataclass(frozen=True)
 class Change:
-    """A change located between points ``index - 1`` and ``index`` of a branch: the two
-    points within LOCATE_TOL on either side of it, ``before`` and ``after`` in the
-    direction it was traced, are on the branch.
+    """
+    A change located between points ``index - 1`` and ``index`` of a branch.
+
+    The two points within LOCATE_TOL on either side of it, ``before`` and
+    ``after`` in the direction it was traced, are on the branch.
 
     kind: "fold", "symmetry-breaking", "period-doubling", "torus",
     "discontinuous" or "switching" (the switching sequence changed with no
@@ -167,7 +176,7 @@ class Tracer:
         try:
             spec = self._at(z[5])
             fl = flow(spec, z[:4], span, self.tol)
-            dlam = parameter_derivative(spec, self.name, z[:4], span, self.tol)
+            dlam = parameter_derivative(spec, self.name, z[:4], span, self.tol, at=self._at)
         except (SimulationError, ModelError) as err:
             raise ShootingError(f'no flow map there: {err}') from None
         sign = 1.0 if half else -1.0
@@ -184,7 +193,7 @@ class Tracer:
 
     def _point(self, z, jac, fl, spec, half: bool, previous_tangent=None,
                arclength: float = 0.0) -> BranchPoint:
-        """The BranchPoint at a solution z, from the converged Jacobian and flow."""
+        """Build the BranchPoint at a solution z from the converged Jacobian and flow."""
         xi, T = z[:4], z[4]
         f0 = loop_field(spec, xi)
         if half:
@@ -223,8 +232,12 @@ class Tracer:
         return self._point(z, jac, fl, spec, half), half
 
     def correct(self, prev: BranchPoint, ds: float, half: bool) -> tuple[BranchPoint, int]:
-        """(the point at scaled arclength ds from ``prev`` along its tangent, Newton
-        iterations); ShootingError if Newton fails or the point is not the branch's next."""
+        """
+        Find the point at scaled arclength ds from ``prev`` along its tangent by Newton.
+
+        Return (the point, Newton iterations); raise ShootingError if Newton
+        fails or the point is not the branch's next.
+        """
         w = self._scale(prev.peak, prev.trough, prev.period, prev.value)
         tau = prev.tangent
         z_pred = prev.z + ds * tau * w
@@ -262,7 +275,7 @@ class Tracer:
     # ------------------------------------------------------------------ changes
     @staticmethod
     def _crossing(a: BranchPoint, b: BranchPoint, half: bool) -> str | None:
-        """The kind of multiplier crossing between a and b, or None."""
+        """Return the kind of multiplier crossing between a and b, or None."""
         if a.unstable_count == b.unstable_count:
             return None
         outside = b if b.unstable_count > a.unstable_count else a
@@ -277,7 +290,7 @@ class Tracer:
         return 'symmetry-breaking' if half else 'period-doubling'
 
     def _kind(self, a: BranchPoint, b: BranchPoint, half: bool) -> str | None:
-        """What changes between consecutive points a and b (None: nothing)."""
+        """Return what changes between consecutive points a and b (None: nothing)."""
         crossing = self._crossing(a, b, half)
         if a.signature != b.signature:
             return 'discontinuous' if crossing is not None else 'switching'
@@ -286,8 +299,12 @@ class Tracer:
         return crossing
 
     def locate(self, a: BranchPoint, b: BranchPoint, kind: str, half: bool) -> Change:
-        """Bisect in arclength between consecutive points a and b, where ``kind`` changes, until
-        they are LOCATE_TOL apart in the parameter; the Change at the midpoint."""
+        """
+        Bisect in arclength between consecutive points a and b, where ``kind`` changes.
+
+        The bisection goes on until the points are LOCATE_TOL apart in the
+        parameter; return the Change at the midpoint.
+        """
         lo, hi = a, b
         while abs(hi.value - lo.value) > LOCATE_TOL:
             try:
@@ -307,8 +324,11 @@ class Tracer:
     def trace(self, first: BranchPoint, half: bool, lo: float, hi: float, *, direction=1.0,
               ds: float = 0.02, ds_min: float = 1e-5, ds_max: float = 0.08,
               max_points: int = 3000, progress=None, stop=None) -> Branch:
-        """Continue from ``first`` towards increasing (direction > 0) or decreasing parameter
-        while lo <= value <= hi; changes are located as they are passed.
+        """
+        Continue from ``first`` towards increasing (direction > 0) or decreasing parameter.
+
+        The continuation goes on while lo <= value <= hi; changes are located
+        as they are passed.
 
         The branch ends when it leaves [lo, hi] ("left the range"), when Newton
         fails with a step below ds_min ("Newton failed ..."), when ``stop(point)``
@@ -355,8 +375,12 @@ class Tracer:
 
 
 def _signature(events, repeat: int) -> tuple:
-    """((surface, arm mode, compensation mode after), count per period) of the switches on
-    a stretch that ``repeat`` times makes one period."""
+    """
+    Return the switching signature of a stretch that ``repeat`` times makes one period.
+
+    This is ((surface, arm mode, compensation mode after), count per period)
+    of the switches on the stretch.
+    """
     keys = zip(events.surface.tolist(), (events.after // N_BRANCHES).tolist(),
                (events.after % N_BRANCHES).tolist())
     counts = {}
@@ -366,8 +390,12 @@ def _signature(events, repeat: int) -> tuple:
 
 
 def critical_vector(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL):
-    """The eigenvector (4,) of the half map P = -phi_{T/2} at ``point`` whose multiplier is
-    nearest to -1: the direction in which a symmetric cycle breaks its symmetry."""
+    """
+    Return the direction in which a symmetric cycle breaks its symmetry.
+
+    This is the eigenvector (4,) of the half map P = -phi_{T/2} at ``point``
+    whose multiplier is nearest to -1.
+    """
     fl = flow(spec, point.state, point.period / 2, tol)
     values, vectors = np.linalg.eig(-fl.jacobian)
     k = int(np.argmin(np.abs(values + 1.0)))
@@ -376,8 +404,12 @@ def critical_vector(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TO
 
 
 def monodromy_directions(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL):
-    """The real parts of the monodromy matrix's nontrivial eigenvectors at ``point``, unit
-    (4,) each: the directions in which cycles near a non-smooth change may be found."""
+    """
+    Return the directions in which cycles near a non-smooth change may be found.
+
+    These are the real parts of the monodromy matrix's nontrivial
+    eigenvectors at ``point``, unit (4,) each.
+    """
     fl = flow(spec, point.state, point.period, tol)
     values, vectors = np.linalg.eig(fl.jacobian)
     f = loop_field(spec, point.state)
@@ -388,4 +420,3 @@ def monodromy_directions(point: BranchPoint, spec: ModelSpec, tol: float = DEFAU
         if k != trivial and np.linalg.norm(v) > 0:
             out.append(v / np.linalg.norm(v))
     return out
-

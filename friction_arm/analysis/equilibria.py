@@ -1,4 +1,5 @@
-"""The equilibrium set of the observer-based loop.
+"""
+The equilibrium set of the observer-based loop.
 
 Derivation from :func:`friction_arm.model.loop.rhs` with every derivative
 zero. dx1/dt = x2 = 0 puts the arm in its stick band, where J dx2/dt = -D x2
@@ -108,7 +109,7 @@ class EquilibriumSet:
 
     @property
     def bound(self) -> float:
-        """max |x1| over the segment around the origin [rad]: the steady-state error bound."""
+        """Maximum |x1| over the segment around the origin [rad], the steady-state error bound."""
         return max(abs(self.origin.x1_lo), abs(self.origin.x1_hi))
 
     def as_dict(self) -> dict:
@@ -221,7 +222,7 @@ def _nominal(spec: ModelSpec) -> tuple[ArmParams, Gains]:
 
 
 def equilibrium_set(spec: ModelSpec) -> EquilibriumSet:
-    """The equilibrium set of the loop ``spec``, split into segments."""
+    """Compute the equilibrium set of the loop ``spec``, split into segments."""
     params, gains = _nominal(spec)
     line = rest_line(params, gains)
     limit = 2.0 * params.Fs / abs(line.k)
@@ -239,5 +240,5 @@ def equilibrium_set(spec: ModelSpec) -> EquilibriumSet:
 
 
 def steady_state_bound(spec: ModelSpec) -> float:
-    """max |x1| [rad] over the equilibrium segment around the origin."""
+    """Return the maximum of |x1| [rad] over the equilibrium segment around the origin."""
     return equilibrium_set(spec).bound

@@ -1,4 +1,5 @@
-"""The source study's reference results and their reproduction.
+"""
+The source study's reference results and their reproduction.
 
 Table 3 of Putra & Nijmeijer: limit cycles of the loop for four pole
 placements (amplitude = peak of x1 [rad], period [s]), all stable.
@@ -6,9 +7,9 @@ placements (amplitude = peak of x1 [rad], period [s]), all stable.
 
 from __future__ import annotations
 
+from .shooting import find_cycle
 from ..model.gains import gains_from_poles
 from ..model.spec import ModelSpec
-from .shooting import find_cycle
 
 TABLE3 = (
     {'controller_poles': (-2.519, 1.911), 'observer_poles': (-2.519, 1.198),
@@ -27,8 +28,11 @@ def relative_error(value: float, reference: float) -> float:
 
 
 def reproduce_table3(model: ModelSpec = ModelSpec(), **shooting) -> list[dict]:
-    """Each reference row computed by shooting on ``model`` with the row's gains (poles
-    placed with its controller model), with the study's numbers beside it.
+    """
+    Reproduce each reference row by shooting on ``model`` with the row's gains.
+
+    The row's poles are placed with the controller model of ``model``, and the
+    study's numbers are given beside the results.
 
     Keys per row: controller_poles, observer_poles, amplitude, period, stable,
     floquet_multipliers ([re, im], the trivial one first), symmetric,
@@ -53,7 +57,7 @@ def reproduce_table3(model: ModelSpec = ModelSpec(), **shooting) -> list[dict]:
 
 
 def format_table3(rows: list[dict]) -> str:
-    """The rows as a plain-text table."""
+    """Format the rows as a plain-text table."""
     head = (f"{'controller poles':>17} {'observer poles':>17} {'amplitude':>10} {'(study)':>8} "
             f"{'period':>8} {'(study)':>8} {'stable':>6}  |mu| non-trivial")
     lines = [head, '-' * len(head)]

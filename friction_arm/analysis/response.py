@@ -1,4 +1,5 @@
-"""Measuring a response: the settled limit cycle, or the steady-state error.
+"""
+Measuring a response: the settled limit cycle, or the steady-state error.
 
 Every measurement accepts either a simulated
 :class:`~friction_arm.sim.hybrid.Trajectory` or plain arrays:
@@ -13,7 +14,8 @@ Every measurement accepts either a simulated
 - a Trajectory: its exact turning points, the zero crossings of x2 that the
   integrator located to its tolerance.
 
-Only the settled tail is measured: the last ``tail`` fraction of the record.
+Only the settled tail is measured: the last ``tail`` fraction of the record,
+or the record from a given ``start`` time on.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 ENCODER_RESOLUTION = 3.84e-5    # rad per count of the rig's encoder
 SETTLE_COUNTS = 3               # "constant" means within this many tol
 DEFAULT_TAIL = 0.5              # fraction of the record taken as settled
-DEFAULT_REL_TOL = 1e-3          # maxima this close to the peak (relative to the swing) are "at the peak"
+DEFAULT_REL_TOL = 1e-3          # maxima this close to the peak (share of the swing): "at the peak"
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,7 @@ class TurningPoints:
 
 
 def _samples(data):
-    """(t, x1, x2 or None) arrays from a Trajectory or a (t, x1[, x2]) sequence."""
+    """Return (t, x1, x2 or None) arrays from a Trajectory or a (t, x1[, x2]) sequence."""
     if hasattr(data, 'xi'):
         return np.asarray(data.t), np.asarray(data.xi[:, 0]), np.asarray(data.xi[:, 1])
     if len(data) not in (2, 3):
@@ -52,7 +54,8 @@ def _samples(data):
 
 
 def turning_points_of_samples(t, x1, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
-    """Turning points of sampled x1 with hysteresis ``tol`` [rad].
+    """
+    Find the turning points of sampled x1 with hysteresis ``tol`` [rad].
 
     A maximum is confirmed once x1 has fallen more than tol below it (and a
     minimum once x1 has risen more than tol above it); a run of equal
@@ -80,7 +83,7 @@ def turning_points_of_samples(t, x1, tol: float = ENCODER_RESOLUTION) -> Turning
 
 
 def turning_points_of_velocity(t, x1, x2) -> TurningPoints:
-    """Turning points where sampled x2 changes sign, x1 and t interpolated linearly."""
+    """Find the turning points where sampled x2 changes sign, x1 and t interpolated linearly."""
     i = np.flatnonzero((x2[:-1] > 0) != (x2[1:] > 0))
     w = x2[i] / (x2[i] - x2[i + 1])                           # fraction of the sample interval
     return TurningPoints(t[i] + w * (t[i + 1] - t[i]), x1[i] + w * (x1[i + 1] - x1[i]),
@@ -88,7 +91,7 @@ def turning_points_of_velocity(t, x1, x2) -> TurningPoints:
 
 
 def turning_points_of_trajectory(traj) -> TurningPoints:
-    """The exact turning points of a Trajectory: maxima where x2 crosses zero downwards."""
+    """Return the exact turning points of a Trajectory: maxima where x2 crosses zero downwards."""
     before = np.clip(np.searchsorted(traj.t, traj.extrema_t, side='left') - 1, 0, None)
     return TurningPoints(np.asarray(traj.extrema_t), np.asarray(traj.extrema_xi[:, 0]),
                          traj.xi[before, 1] > 0)
@@ -104,12 +107,12 @@ def _turning_points(data, samples, tol: float) -> TurningPoints:
 
 
 def turning_points(data, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
-    """Turning points of x1 by the best method the data allow (see the module docstring)."""
+    """Find the turning points of x1 by the best method the data allow (module docstring)."""
     return _turning_points(data, _samples(data), tol)
 
 
 def tail_start(t, tail: float = DEFAULT_TAIL) -> float:
-    """Start [s] of the last ``tail`` fraction of the record."""
+    """Return the start [s] of the last ``tail`` fraction of the record."""
     if not 0 < tail <= 1:
         raise ValueError(f'tail must be a fraction in (0, 1], got {tail}')
     return float(t[-1] - tail * (t[-1] - t[0]))
@@ -118,7 +121,8 @@ def tail_start(t, tail: float = DEFAULT_TAIL) -> float:
 def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
                               tol: float = ENCODER_RESOLUTION,
                               rel_tol: float = DEFAULT_REL_TOL):
-    """{"amplitude", "period"} of a settled oscillation in [t_start, t_end], or None.
+    """
+    Return {"amplitude", "period"} of a settled oscillation in [t_start, t_end], or None.
 
     The amplitude is the highest maximum; the period the median spacing of the
     maxima within max(rel_tol * swing, 2 tol) of it (so a cycle with several
@@ -146,30 +150,45 @@ def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
     return {'amplitude': peak, 'period': float(np.median(spacing))}
 
 
+def _measured_start(t, tail: float, start: float | None) -> float:
+    """Return ``start`` [s] if given (within the record), else tail_start(t, tail)."""
+    if start is None:
+        return tail_start(t, tail)
+    if not t[0] <= start <= t[-1]:
+        raise ValueError(f'start {start:g} s lies outside the record [{t[0]:g}, {t[-1]:g}] s')
+    return float(start)
+
+
 def limit_cycle(data, *, tail: float = DEFAULT_TAIL, tol: float = ENCODER_RESOLUTION,
-                rel_tol: float = DEFAULT_REL_TOL):
-    """The settled limit cycle {"amplitude": peak x1 [rad], "period": [s]} or None.
+                rel_tol: float = DEFAULT_REL_TOL, start: float | None = None):
+    """
+    Return the settled limit cycle {"amplitude": peak x1 [rad], "period": [s]} or None.
 
     ``data`` is a Trajectory or (t, x1[, x2]) arrays; ``tail`` the fraction
-    of the record measured; ``tol`` [rad] the resolution of x1 (hysteresis
-    for sampled turning points and the "constant" threshold).
+    of the record measured, or ``start`` [s] the time the measured part
+    begins; ``tol`` [rad] the resolution of x1 (hysteresis for sampled
+    turning points and the "constant" threshold).
     """
     samples = _samples(data)
     t = samples[0]
-    return cycle_from_turning_points(_turning_points(data, samples, tol), tail_start(t, tail),
-                                     float(t[-1]), tol, rel_tol)
+    return cycle_from_turning_points(_turning_points(data, samples, tol),
+                                     _measured_start(t, tail, start), float(t[-1]), tol, rel_tol)
 
 
 def is_settled(t, x1, t_start: float, tol: float = ENCODER_RESOLUTION) -> bool:
-    """Whether x1 stays within SETTLE_COUNTS tol [rad] from t_start [s] on."""
+    """Return whether x1 stays within SETTLE_COUNTS tol [rad] from t_start [s] on."""
     tail = x1[t >= t_start]
     return bool(tail.size > 0 and np.ptp(tail) <= SETTLE_COUNTS * tol)
 
 
 def steady_state_error(data, *, tail: float = DEFAULT_TAIL,
-                       tol: float = ENCODER_RESOLUTION):
-    """|x1| [rad] at the end of the record if x1 has settled over the tail, else None."""
+                       tol: float = ENCODER_RESOLUTION, start: float | None = None):
+    """
+    Return |x1| [rad] at the end of the record if x1 has settled over the tail, else None.
+
+    The tail is the last ``tail`` fraction of the record, or from ``start`` [s] on.
+    """
     t, x1, _ = _samples(data)
-    if not is_settled(t, x1, tail_start(t, tail), tol):
+    if not is_settled(t, x1, _measured_start(t, tail, start), tol):
         return None
     return float(abs(x1[-1]))

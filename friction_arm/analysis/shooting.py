@@ -1,4 +1,5 @@
-"""Limit cycles by single shooting, with Floquet multipliers.
+"""
+Limit cycles by single shooting, with Floquet multipliers.
 
 A cycle of the loop ``spec`` (a :class:`~friction_arm.model.spec.ModelSpec`)
 is a solution (xi0, T) of phi_T(xi0) = xi0. Newton's method on the bordered
@@ -28,7 +29,7 @@ from ..model import friction, loop
 from ..model.spec import ModelSpec
 from ..sim import integrator
 from ..sim.hybrid import (
-    DEFAULT_TOL, Events, Flow, flow, loop_parameters, simulate, SimulationError
+    DEFAULT_TOL, Events, Flow, flow, loop_parameters, simulate_chunks, SimulationError
 )
 
 NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
@@ -56,7 +57,8 @@ class ShootingError(RuntimeError):
 
 @dataclass(frozen=True)
 class Cycle:
-    """A limit cycle of the loop.
+    """
+    A limit cycle of the loop.
 
     state: (4,) a point on it (in a smooth mode, away from switches);
     period [s]; amplitude: peak of x1 on the cycle [rad];
@@ -78,11 +80,12 @@ class Cycle:
     events: Events         # the switches along one period from ``state``
 
     def as_dict(self) -> dict:
-        """JSON-ready summary (multipliers as [re, im] pairs, the trivial one first)."""
+        """Return a JSON-ready summary (multipliers as [re, im] pairs, the trivial one first)."""
         return {
             'amplitude': self.amplitude,
             'period': self.period,
-            'floquet_multipliers': [[float(m.real), float(m.imag)] for m in self.floquet_multipliers],
+            'floquet_multipliers': [[float(m.real), float(m.imag)]
+                                    for m in self.floquet_multipliers],
             'stable': self.stable,
             'symmetric': self.symmetric,
             'stick_phases': self.stick_phases,
@@ -93,7 +96,7 @@ class Cycle:
 
 
 def loop_field(spec: ModelSpec, xi, mode: int | None = None) -> np.ndarray:
-    """The loop's vector field f(xi), shape (n,), in ``mode`` (default: the mode at xi)."""
+    """Return the loop's vector field f(xi), shape (n,), in ``mode`` (default: the mode at xi)."""
     p = loop_parameters(spec)
     xi = np.asarray(xi, dtype=float)
     out = np.empty(xi.size)
@@ -102,7 +105,8 @@ def loop_field(spec: ModelSpec, xi, mode: int | None = None) -> np.ndarray:
 
 
 def bordered(matrix, columns=(), rows=(), corner=None) -> np.ndarray:
-    """The bordered matrix [[matrix, columns], [rows, corner]].
+    """
+    Return the bordered matrix [[matrix, columns], [rows, corner]].
 
     matrix (n, n); columns: k arrays (n,) appended as columns; rows: k arrays
     (n + k,) or (n,) (then padded with zeros, or with ``corner`` (k, k))
@@ -122,7 +126,8 @@ def bordered(matrix, columns=(), rows=(), corner=None) -> np.ndarray:
 
 
 def newton_step(monodromy, f_end, f_start, residual) -> tuple[np.ndarray, float]:
-    """(dxi (n,), dT) of one shooting Newton step.
+    """
+    (dxi (n,), dT) of one shooting Newton step.
 
     Solves [[M - I, f_end], [f_start^T, 0]] [dxi, dT] = [-residual, 0] with
     M the Jacobian of the flow map (n, n), f_end = f(phi_T(xi)),
@@ -141,18 +146,23 @@ def newton_step(monodromy, f_end, f_start, residual) -> tuple[np.ndarray, float]
 
 
 def parameter_derivative(spec: ModelSpec, name: str, xi, T: float, tol: float = DEFAULT_TOL,
-                         mode: int | None = None, rel_step: float = PARAMETER_STEP):
-    """d phi_T(xi) / d lambda, shape (n,), for the named parameter lambda of ``spec``.
+                         mode: int | None = None, rel_step: float = PARAMETER_STEP,
+                         at=None):
+    """
+    Return d phi_T(xi) / d lambda, shape (n,), for the named parameter lambda of ``spec``.
 
     Central differences with the step rel_step times the parameter's scale
     (:meth:`ModelSpec.parameter_scale`); valid while both perturbed flows cross
-    the same switching surfaces in the same order.
+    the same switching surfaces in the same order. ``at(value)`` gives the
+    model at another value of lambda (default ``spec.replace(name=value)``;
+    e.g. with a second parameter held at its value).
     """
     h = rel_step * spec.parameter_scale(name)
     value = spec.value(name)
+    at = at or (lambda v: spec.replace(**{name: v}))
     ends = []
     for sign in (1.0, -1.0):
-        varied = spec.replace(**{name: value + sign * h})
+        varied = at(value + sign * h)
         ends.append(flow(varied, xi, T, tol, mode, variational=integrator.STATE_ONLY).xi)
     return (ends[0] - ends[1]) / (2.0 * h)
 
@@ -163,15 +173,14 @@ def _scaled(vector, xi) -> float:
 
 def guess_from_simulation(spec: ModelSpec, xi0=STUDY_START,
                           t_end: float = GUESS_TIME, tol: float = GUESS_TOL):
-    """(xi0, T) on an oscillation that a simulation settles on, or None if it comes to rest.
-
-    The loop is simulated in stretches of GUESS_CHUNK seconds until three
-    successive maxima of x1 agree to SETTLED_SPREAD; the guess only has to be good
-    enough for Newton, which does the rest.
     """
-    t, xi, mode = 0.0, xi0, None
-    while t < t_end:
-        part = simulate(spec, xi, min(t + GUESS_CHUNK, t_end), tol, t0=t, mode=mode)
+    Return (xi0, T) on an oscillation that a simulation settles on, or None if it comes to rest.
+
+    The loop is simulated in stretches of GUESS_CHUNK seconds, only the
+    latest kept, until three successive maxima of x1 agree to SETTLED_SPREAD;
+    the guess only has to be good enough for Newton, which does the rest.
+    """
+    for part in simulate_chunks(spec, xi0, t_end, tol, GUESS_CHUNK):
         x1 = part.extrema_xi[:, 0]
         if x1.size < 4 or np.ptp(x1[-4:]) < 1e3 * spec.arm.eta:
             return None                      # at rest, or nearly
@@ -179,12 +188,11 @@ def guess_from_simulation(spec: ModelSpec, xi0=STUDY_START,
         if maxima.size >= 3 and np.ptp(x1[maxima[-3:]]) <= SETTLED_SPREAD * np.ptp(x1[-4:]):
             t_a, t_b = part.extrema_t[maxima[-2]], part.extrema_t[maxima[-1]]
             return _smooth_point(part, t_a, t_b), float(t_b - t_a)
-        t, xi, mode = part.t[-1], part.final_state, part.mode
     return None
 
 
 def search_guess(spec: ModelSpec, starts=SEARCH_STARTS):
-    """The first oscillation that a simulation from one of ``starts`` settles on."""
+    """Return the first oscillation that a simulation from one of ``starts`` settles on."""
     for xi0 in starts:
         guess = guess_from_simulation(spec, xi0)
         if guess is not None:
@@ -194,7 +202,7 @@ def search_guess(spec: ModelSpec, starts=SEARCH_STARTS):
 
 
 def _smooth_point(traj, t_a: float, t_b: float) -> np.ndarray:
-    """The recorded state nearest the middle of the longest event-free stretch in [t_a, t_b]."""
+    """Return the recorded state nearest the middle of [t_a, t_b]'s longest switch-free part."""
     ev = traj.events.t[(traj.events.t > t_a) & (traj.events.t < t_b)]
     edges = np.concatenate(([t_a], ev, [t_b]))
     k = int(np.argmax(np.diff(edges)))
@@ -203,7 +211,7 @@ def _smooth_point(traj, t_a: float, t_b: float) -> np.ndarray:
 
 
 def _newton(spec, xi, T, tol, variational):
-    """Newton iterations on (xi, T); returns (xi, T, flow at the solution, iterations, residual)."""
+    """Iterate Newton on (xi, T); return (xi, T, flow at the solution, iterations, residual)."""
     p = loop_parameters(spec)
     residual = np.inf
     T_guess = T
@@ -221,8 +229,8 @@ def _newton(spec, xi, T, tol, variational):
         xi, T = xi + dxi, T + dT
         if (not (np.all(np.isfinite(xi)) and np.isfinite(T))
                 or not MIN_PERIOD_FRACTION * T_guess < T < MAX_PERIOD_FACTOR * T_guess):
-            raise ShootingError(f'Newton diverged (period {T:.4g} s from a guess of {T_guess:.4g} s) '
-                                f'after {iteration} iterations')
+            raise ShootingError(f'Newton diverged (period {T:.4g} s from a guess of '
+                                f'{T_guess:.4g} s) after {iteration} iterations')
     raise ShootingError(f'no convergence in {MAX_ITERATIONS} Newton iterations '
                         f'(residual {residual:.2e} > {NEWTON_TOL:.0e})')
 
@@ -240,7 +248,8 @@ def _jacobian_flow(spec, xi, T, tol, mode, variational):
 def finite_difference_flow(spec: ModelSpec, xi, T: float,
                            tol: float = DEFAULT_TOL, mode: int | None = None,
                            step: float = 1e-5) -> Flow:
-    """:func:`flow` with the Jacobian from central differences of the flow map.
+    """
+    :func:`flow` with the Jacobian from central differences of the flow map.
 
     Eight extra integrations, each perturbing one component by ``step``
     (relative, at least absolute); the check on the variational equations and
@@ -270,7 +279,8 @@ def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndar
 
 
 def _is_symmetric(orbit, T: float) -> bool:
-    """Whether xi(t + T/2) = -xi(t) on the cycle, read off its turning points.
+    """
+    Whether xi(t + T/2) = -xi(t) on the cycle, read off its turning points.
 
     Turning points (x2 = 0) are located to the integration tolerance; on a
     symmetric cycle each has its negative half a period later.
@@ -292,7 +302,8 @@ def _stick_phases(events: Events) -> int:
 
 def find_cycle(spec: ModelSpec, guess=None, tol: float = DEFAULT_TOL,
                variational=None) -> Cycle:
-    """The limit cycle near ``guess`` = (xi0 (4,), T [s]), else near a simulated one.
+    """
+    Find the limit cycle near ``guess`` = (xi0 (4,), T [s]), else near a simulated one.
 
     Without a guess, the loop is simulated from SEARCH_STARTS in turn and the
     first settled oscillation seeds the shooting. ``variational`` replaces the

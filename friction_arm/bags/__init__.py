@@ -1,4 +1,5 @@
-"""Experiment bags (the contract: docs/bag-contract.md), written and read with rosbags.
+"""
+Experiment bags (the contract: docs/bag-contract.md), written and read with rosbags.
 
 - :mod:`~friction_arm.bags.contract`: the topics, their types and the
   (de)serialization of their messages; the nodes use it too.

@@ -1,4 +1,5 @@
-"""The bag contract (docs/bag-contract.md): topics, types and their messages.
+"""
+The bag contract (docs/bag-contract.md): topics, types and their messages.
 
 The topic names and message types of an experiment, and the serialization
 and deserialization of the contract's message types with rosbags'
@@ -35,14 +36,14 @@ class BagError(RuntimeError):
 
 @functools.cache
 def typestore():
-    """rosbags' ROS 2 Jazzy types: the one CDR (de)serializer of the bags and the nodes."""
+    """Return rosbags' ROS 2 Jazzy types: the one CDR (de)serializer of the bags and the nodes."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
 
 
 def _deserialize(data, msgtype: str):
-    """rosbags' deserialization of ``data``; ValueError (one line) if it is not a ``msgtype``."""
+    """Deserialize ``data`` with rosbags; ValueError (one line) if it is not a ``msgtype``."""
     from rosbags.serde import SerdeError
 
     try:
@@ -66,7 +67,8 @@ def _values(value: float | None) -> np.ndarray:
 
 def encode_joint_state(t_ns: int, position: float, effort: float | None = None,
                        velocity: float | None = None) -> bytes:
-    """Serialized sensor_msgs/JointState stamped t_ns [ns], name ["arm"].
+    """
+    Serialize a sensor_msgs/JointState stamped t_ns [ns], name ["arm"].
 
     One value per field given: position [rad], effort [N m], velocity [rad/s].
     """
@@ -78,19 +80,19 @@ def encode_joint_state(t_ns: int, position: float, effort: float | None = None,
 
 
 def encode_float64(value: float) -> bytes:
-    """Serialized std_msgs/Float64."""
+    """Serialize a std_msgs/Float64."""
     msg = _message('std_msgs/msg/Float64', data=float(value))
     return bytes(typestore().serialize_cdr(msg, 'std_msgs/msg/Float64'))
 
 
 def encode_string(text: str) -> bytes:
-    """Serialized std_msgs/String."""
+    """Serialize a std_msgs/String."""
     msg = _message('std_msgs/msg/String', data=text)
     return bytes(typestore().serialize_cdr(msg, 'std_msgs/msg/String'))
 
 
 def decode_joint_state(data):
-    """(stamp_ns, names, position, velocity, effort) of a serialized JointState."""
+    """Return (stamp_ns, names, position, velocity, effort) of a serialized JointState."""
     msg = _deserialize(data, 'sensor_msgs/msg/JointState')
     stamp = msg.header.stamp
     return (stamp.sec * 1_000_000_000 + stamp.nanosec, tuple(msg.name),
@@ -98,17 +100,18 @@ def decode_joint_state(data):
 
 
 def decode_float64(data) -> float:
-    """The value of a serialized std_msgs/Float64."""
+    """Return the value of a serialized std_msgs/Float64."""
     return float(_deserialize(data, 'std_msgs/msg/Float64').data)
 
 
 def decode_string(data) -> str:
-    """The text of a serialized std_msgs/String."""
+    """Return the text of a serialized std_msgs/String."""
     return _deserialize(data, 'std_msgs/msg/String').data
 
 
 def stamp_ns(data) -> int:
-    """header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
+    """
+    Return header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
 
     Only the header is deserialized (rosbags' deserializer of std_msgs/Header
     run on the start of the payload, after the 4-byte CDR encapsulation).

@@ -1,4 +1,5 @@
-"""Reading experiment bags: :func:`read_bag` and the :class:`ExperimentBag` it gives.
+"""
+Reading experiment bags: :func:`read_bag` and the :class:`ExperimentBag` it gives.
 
 :func:`read_bag` gives an :class:`ExperimentBag` of numpy arrays and its
 :meth:`~ExperimentBag.segments`, one per ``/arm/controller/config``
@@ -38,7 +39,8 @@ class ConfigMessage:
 
 @dataclass
 class Recording:
-    """The contract's time series; times in seconds (header stamps, else log time).
+    """
+    The contract's time series; times in seconds (header stamps, else log time).
 
     t, x1, effort: one entry per /arm/joint_states sample (effort NaN where
     absent); torque_t, torque: /arm/torque_command; estimate_t, estimate
@@ -54,7 +56,7 @@ class Recording:
     estimate: np.ndarray
 
     def between(self, start: float, end: float) -> dict:
-        """The arrays cut to start <= time < end, by name (keyword arguments of a Recording)."""
+        """Return the arrays cut to start <= time < end as keyword arguments of a Recording."""
         m = (self.t >= start) & (self.t < end)
         mu = (self.torque_t >= start) & (self.torque_t < end)
         me = (self.estimate_t >= start) & (self.estimate_t < end)
@@ -65,7 +67,8 @@ class Recording:
 
 @dataclass
 class Segment(Recording):
-    """The part of a bag under one controller configuration, [t_start, t_end) [s].
+    """
+    The part of a bag under one controller configuration, [t_start, t_end) [s].
 
     The recording cut to the segment; ``config`` is its controller
     configuration document.
@@ -78,7 +81,7 @@ class Segment(Recording):
 
     @property
     def settings(self):
-        """The config as ControllerSettings (ModelError if it is not a valid one)."""
+        """Return the config as ControllerSettings (ModelError if it is not a valid one)."""
         from ..model.controller import ControllerSettings
         return ControllerSettings.from_config(self.config)
 
@@ -89,7 +92,8 @@ class Segment(Recording):
 
 @dataclass
 class ExperimentBag(Recording):
-    """The contract topics of a bag: the recording, and what the bag says about it.
+    """
+    The contract topics of a bag: the recording, and what the bag says about it.
 
     configs: the /arm/controller/config messages in time order; counts:
     messages per topic as stored; parameter_events: their number. Times are
@@ -108,14 +112,18 @@ class ExperimentBag(Recording):
 
     @property
     def t0(self) -> float:
-        """Time [s] of the first sample as stamped (simulated time, or seconds since 1970 on a
-        wall clock); without samples the first config message's, else 0."""
+        """
+        Time [s] of the first sample as stamped.
+
+        The time is simulated time, or seconds since 1970 on a wall clock. Without
+        samples it is the first config message's time, else 0.
+        """
         if self.t.size:
             return float(self.t[0])
         return self.configs[0].t if self.configs else 0.0
 
     def segments(self) -> list[Segment]:
-        """One segment per config message (the first also covers samples before it)."""
+        """Return one segment per config message (the first also covers samples before it)."""
         if not self.configs:
             return []
         starts = [c.t for c in self.configs]
@@ -135,7 +143,7 @@ def _storage_files(path: Path) -> list[Path]:
 
 
 def _iter_rosbags(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
-    """(topic, msgtype, log time ns, data) via rosbags: a bag folder, or a bare .db3 file."""
+    """Yield (topic, msgtype, log time ns, data) via rosbags: a bag folder, or a bare .db3 file."""
     from rosbags.rosbag2 import Reader
 
     with Reader(path) as reader:
@@ -144,7 +152,8 @@ def _iter_rosbags(path: Path) -> Iterator[tuple[str, str, int, bytes]]:
 
 
 def _iter_unfinished_mcap(path: Path):
-    """Messages of an MCAP file without summary or footer, up to its last complete record.
+    """
+    Yield messages of an MCAP file without summary or footer, up to its last complete record.
 
     Read with the ``mcap`` package's stream reader, which goes record by
     record (chunks included) and stops where the data ends.
@@ -208,7 +217,8 @@ def _reading_error(path: Path, err: Exception) -> BagError:
 
 
 def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
-    """Read an experiment bag (see the module docstring).
+    """
+    Read an experiment bag (see the module docstring).
 
     ``require``: topics that must have messages (BagError if one has none).
     """

@@ -1,4 +1,5 @@
-"""``friction-arm analyze-bag DIR [--json FILE] [--plot FILE.png]``: a recorded experiment.
+"""
+``friction-arm analyze-bag DIR [--json FILE] [--plot FILE.png]``: a recorded experiment.
 
 The analysis (:func:`friction_arm.analysis.bag_analysis.analyze`), per gain
 segment: the limit cycle measured from the encoder samples next to the
@@ -23,8 +24,12 @@ def _fmt(value, spec='.5g') -> str:
 
 
 def format_report(report: dict) -> str:
-    """The report (the dict of :meth:`~friction_arm.analysis.bag_analysis.BagAnalysis.as_dict`) as a
-    table, one row per segment, times from the first sample."""
+    """
+    Format the report as a table, one row per segment, times from the first sample.
+
+    ``report`` is the dict of
+    :meth:`~friction_arm.analysis.bag_analysis.BagAnalysis.as_dict`.
+    """
     lines = [f"bag {report['bag']} ({report['storage']}"
              f"{'' if report['complete'] else ', unfinished'}): " +
              ', '.join(f'{t} {n}' for t, n in report['counts'].items())]
@@ -53,7 +58,7 @@ def format_report(report: dict) -> str:
 
 
 def plot_bag(path, report: dict, out) -> Path:
-    """The recorded response of bag ``path`` with the report's segments (plots.plot_recorded)."""
+    """Plot bag ``path``'s recorded response with the report's segments (plots.plot_recorded)."""
     from ..bags import read_bag
     from ..plots import plot_recorded
 

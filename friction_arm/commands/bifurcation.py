@@ -1,4 +1,5 @@
-"""``friction-arm bifurcation``: every branch of limit cycles over a parameter range.
+"""
+``friction-arm bifurcation``: every branch of limit cycles over a parameter range.
 
 The loop is the study's r family (controller poles r exp(+-2 pi i/3), observer
 poles alpha times them) unless gains are given; ``--parameter`` names what
@@ -14,8 +15,8 @@ from __future__ import annotations
 import math
 import sys
 
-from ..cli import add_model_options, CommandError, spec_from_args, write_json
 from .simulate import check_distinct, check_output_path
+from ..cli import add_model_options, CommandError, spec_from_args, write_json
 
 
 def register(subparsers) -> None:
@@ -41,8 +42,12 @@ def register(subparsers) -> None:
 
 
 def base_model(args):
-    """The loop the parameter varies on: the model file's (or the study's) arm with the given
-    gains, or on the r family at --r and --alpha."""
+    """
+    Return the loop the parameter varies on.
+
+    It is the model file's (or the study's) arm with the given gains, or else the
+    r family at --r and --alpha.
+    """
     from ..model.gains import radius_gains
     from ..model.spec import ModelSpec, read_model_file
 
@@ -57,7 +62,7 @@ def base_model(args):
 
 
 def describe(result) -> str:
-    """Branches and bifurcations as two small tables."""
+    """Describe the branches and bifurcations as two small tables."""
     name = result.parameter
     lines = [f"{'branch':<6} {name + ' range':>17} {'peak [rad]':>19} {'stable':>6} "
              f"{'symmetric':>9} {'sticks':>6}  ends"]
@@ -66,7 +71,8 @@ def describe(result) -> str:
         peaks = [p.peak for p in b.points]
         sticks = sorted({p.stick_phases for p in b.points})
         lines.append(f'{b.label:<6} {min(values):>8.4f}-{max(values):<8.4f} '
-                     f"{min(peaks):>9.4g}-{max(peaks):<9.4g} {'yes' if b.points[0].stable else 'no':>6} "
+                     f'{min(peaks):>9.4g}-{max(peaks):<9.4g} '
+                     f"{'yes' if b.points[0].stable else 'no':>6} "
                      f"{'yes' if b.points[0].symmetric else 'no':>9} "
                      f"{'/'.join(map(str, sticks)):>6}  {b.ends}")
     lines.append('')

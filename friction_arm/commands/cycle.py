@@ -14,7 +14,8 @@ def register(subparsers) -> None:
     parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the cycle as JSON')
     parser.add_argument('--plot', metavar='FILE.png',
-                        help='phase plane of the cycle and the multipliers against the unit circle')
+                        help='phase plane of the cycle and the multipliers against the unit '
+                             'circle')
     parser.set_defaults(func=run)
 
 
@@ -39,8 +40,10 @@ def run(args) -> int:
         write_json(args.json, result)
     mus = ', '.join(f'{abs(m):.4g}' for m in cycle.floquet_multipliers[1:])
     print(f'limit cycle: peak x1 {cycle.amplitude:.6g} rad, period {cycle.period:.6g} s, '
-          f"{'stable' if cycle.stable else 'UNSTABLE'}, {'symmetric' if cycle.symmetric else 'asymmetric'}, "
+          f"{'stable' if cycle.stable else 'UNSTABLE'}, "
+          f"{'symmetric' if cycle.symmetric else 'asymmetric'}, "
           f'{cycle.stick_phases} stick phase(s) per period')
-    print(f'non-trivial Floquet multipliers |mu|: {mus} (trivial: {abs(cycle.floquet_multipliers[0]):.6f}); '
+    print(f'non-trivial Floquet multipliers |mu|: {mus} '
+          f'(trivial: {abs(cycle.floquet_multipliers[0]):.6f}); '
           f'Newton: {cycle.newton_iterations} iteration(s), residual {cycle.residual:.1e}')
     return 0

@@ -1,4 +1,5 @@
-"""``friction-arm demo``: the project's main results, printed and plotted in one go.
+"""
+``friction-arm demo``: the project's main results, printed and plotted in one go.
 
 The demo is a list of sections (``SECTIONS``). A section is a function
 ``section(ctx) -> Section``: it computes, saves its own figures under
@@ -15,10 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import time
 
+from .simulate import check_time_and_tol
 from ..cli import CommandError, write_json
 from ..model.params import LARGE_GAINS, ROW1_GAINS
 from ..model.spec import ModelSpec
-from .simulate import check_time_and_tol
 
 XI0 = (3.1, 0.0, 3.0, 0.0)
 T_END = 40.0
@@ -46,7 +47,7 @@ def _row(quantity: str, value, reference, unit: str = '') -> dict:
 
 
 def limit_cycle_section(ctx: Context) -> Section:
-    """(a) Row 1 gains from x(0) = [3.1, 0], xhat(0) = [3, 0]: the limit cycle."""
+    """Compute (a), the limit cycle of the row 1 gains from x(0) = [3.1, 0], xhat(0) = [3, 0]."""
     from ..analysis.reference import TABLE3
     from ..analysis.response import limit_cycle
     from ..plots import plot_response
@@ -103,7 +104,8 @@ def table3_section(ctx: Context) -> Section:
         poles = (f"{row['controller_poles'][0]:g}+-{row['controller_poles'][1]:g}i / "
                  f"{row['observer_poles'][0]:g}+-{row['observer_poles'][1]:g}i")
         mu = max(abs(complex(*m)) for m in row['floquet_multipliers'][1:])
-        rows += [_row(f'{k}: peak x1 ({poles})', row['amplitude'], row['reference']['amplitude'], 'rad'),
+        rows += [_row(f'{k}: peak x1 ({poles})', row['amplitude'],
+                      row['reference']['amplitude'], 'rad'),
                  _row(f'{k}: period', row['period'], row['reference']['period'], 's'),
                  _row(f'{k}: stable (max |mu| {mu:.3f})', 'yes' if row['stable'] else 'no', 'yes')]
     first = ctx.model.with_gains(gains_from_poles(
@@ -181,9 +183,36 @@ def bifurcation_section(ctx: Context) -> Section:
     return Section(title, rows, [figure])
 
 
+def design_section(ctx: Context) -> Section:
+    """(g) The design chart over alpha in [0.8, 3] and one verified recommendation."""
+    from ..analysis.design import design
+    from ..analysis.verify import verify
+    from ..parallel import Sweep
+    from ..plots import plot_design
+
+    title = ('(g) gains without limit cycles: fold III continued in (r, alpha) over '
+             '[0.8, 3]; error bound <= 1e-5 rad, margin 1 in r')
+    with Sweep(workers=2) as sweep:
+        chart, result = design(ctx.model, 0.8, 3.0, 1e-5, sweep, margin=1.0, tol=ctx.tol)
+    rec, checked = result['recommended'], result['verified']
+    figure = plot_design(chart, rec, 1.0, ctx.out / 'g-design.png')
+    large = verify(ctx.model.with_gains(LARGE_GAINS), ctx.tol)
+    rows = [_row(f"fold r at alpha {p['alpha']:.3g}", p['r'], None)
+            for p in result['fold_curve'][::max(1, len(result['fold_curve']) // 4)]]
+    rows += [_row('recommended r', rec['r'], None, '1/s'),
+             _row('recommended alpha', rec['alpha'], None),
+             _row('its steady-state error bound', rec['steady_state_error_bound'], None, 'rad'),
+             _row('verify on the recommendation', checked['verdict'], 'cycle-free'),
+             _row("verify on the study's large gains", large.verdict, None),
+             _row('  their stable cycle: peak x1',
+                  next(f.cycle.amplitude for f in large.limit_cycles if f.cycle.stable), None,
+                  'rad')]
+    return Section(title, rows, [figure])
+
+
 # Sections in print order.
 SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section,
-            experiment_section, bifurcation_section]
+            experiment_section, bifurcation_section, design_section]
 
 
 def register(subparsers) -> None:
@@ -213,7 +242,7 @@ def _deviation(value, reference) -> str:
 
 
 def format_section(section: Section) -> str:
-    """The section's rows as a small table under its title."""
+    """Format the section's rows as a small table under its title."""
     names = [f"{row['quantity']} [{row['unit']}]" if row['unit'] else row['quantity']
              for row in section.rows]
     width = max(26, *(len(name) for name in names))

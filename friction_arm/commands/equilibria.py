@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ..cli import add_model_options, spec_from_args, write_json
 from .simulate import check_distinct, check_output_path
+from ..cli import add_model_options, spec_from_args, write_json
 
 
 def register(subparsers) -> None:
@@ -19,7 +19,7 @@ def register(subparsers) -> None:
 
 
 def describe(eqset) -> str:
-    """The segments as a small table, and the bound."""
+    """Describe the segments as a small table, and the bound."""
     line = eqset.line
     lines = [f'rest line: x1 = {line.x1_slope:.6g} xhat2, xhat1 = {line.xhat1_slope:.6g} xhat2 '
              f'(searched |xhat2| <= {eqset.search_limit:.4g} rad/s)',
@@ -46,8 +46,8 @@ def run(args) -> int:
     print(describe(eqset))
     if plot_path is not None:
         from ..plots import plot_equilibria
-        plot_equilibria(eqset, spec.arm, plot_path, title=f'equilibrium set, N = {list(gains.N)}, '
-                                                        f'L = {list(gains.L)}')
+        plot_equilibria(eqset, spec.arm, plot_path,
+                        title=f'equilibrium set, N = {list(gains.N)}, L = {list(gains.L)}')
         print(f'wrote {plot_path}')
     if json_path is not None:
         write_json(json_path, {'gains': {'N': list(gains.N), 'L': list(gains.L)},

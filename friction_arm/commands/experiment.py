@@ -1,4 +1,5 @@
-"""``friction-arm experiment CONFIG.yaml --bag DIR``: one run of the nodes, one bag.
+"""
+``friction-arm experiment CONFIG.yaml --bag DIR``: one run of the nodes, one bag.
 
 The config format is in :mod:`friction_arm.experiment.config`, the run in
 :mod:`friction_arm.experiment.runner`.
@@ -18,7 +19,7 @@ def register(subparsers) -> None:
                     "controller's parameter service), stop them cleanly, leave one bag. "
                     "Configs: the package's config/ folder.")
     parser.add_argument('config', help='experiment config (YAML), a path or the name of a '
-                                        'shipped one, e.g. small_to_large.yaml')
+                                       'shipped one, e.g. small_to_large.yaml')
     parser.add_argument('--bag', required=True, metavar='DIR', help='bag folder to create')
     parser.add_argument('--domain-id', type=int, help='ROS domain (default: from the pid)')
     parser.add_argument('--log-dir', metavar='DIR', help="keep the nodes' logs here")

@@ -1,4 +1,5 @@
-"""``friction-arm param get|set|list NODE [NAME] [VALUE]``: a node's parameters at runtime.
+"""
+``friction-arm param get|set|list NODE [NAME] [VALUE]``: a node's parameters at runtime.
 
 The ``ros2 param`` tools are not in the pip wheels; this does the same through
 rclpy's :class:`~rclpy.parameter_client.AsyncParameterClient`, on the domain of
@@ -39,13 +40,18 @@ def _format(value) -> str:
 
 
 def coerce(text: str, type_id: int):
-    """The YAML ``text`` as a value of ROS parameter type ``type_id`` (CommandError if it cannot be)."""
+    """
+    Convert the YAML ``text`` to a value of ROS parameter type ``type_id``.
+
+    Raise CommandError if it cannot be converted.
+    """
     from rcl_interfaces.msg import ParameterType as T
 
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
         value = text
+
     def number(v):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise CommandError(f'{text!r} is not a number')
@@ -99,8 +105,8 @@ class _Session:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}
-        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO,
-                   **kwargs)
+        rclpy.init(context=self.context,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO, **kwargs)
         self.node = rclpy.create_node(f'friction_arm_param_{int(time.time() * 1000) % 100000}',
                                       context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -168,7 +174,7 @@ def register(subparsers) -> None:
     parser.add_argument('action', choices=('get', 'set', 'list'))
     parser.add_argument('node', help='node name, e.g. controller')
     parser.add_argument('name', nargs='?', help='parameter (get, set)')
-    parser.add_argument('value', nargs='?', help="new value as YAML (set), e.g. \"[-7, 3]\"")
+    parser.add_argument('value', nargs='?', help='new value as YAML (set), e.g. "[-7, 3]"')
     parser.add_argument('--domain-id', type=int, help='ROS domain (default: ROS_DOMAIN_ID)')
     parser.add_argument('--timeout', type=float, default=10.0,
                         help='s to wait for the node (10)')

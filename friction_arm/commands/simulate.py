@@ -1,4 +1,5 @@
-"""``friction-arm simulate``: one exact simulation of the loop, measured and summarised.
+"""
+``friction-arm simulate``: one exact simulation of the loop, measured and summarised.
 
 Also home of the checks the other simulation verbs share: output paths,
 time spans and tolerances are validated here before anything is computed.
@@ -18,7 +19,9 @@ from ..cli import add_model_options, CommandError, spec_from_args, write_json
 from ..model import loop
 from ..model.params import ArmParams
 
-CHUNK = 1.0     # simulated seconds per progress update
+CHUNK = 1.0             # simulated seconds per progress update
+MEASURED = 200.0        # s: measured is the last half of the run, at most this (kept in full)
+PLOT_INTERVALS = 500    # the plot's envelope of the run: intervals ~2 pixel columns wide
 
 
 def register(subparsers) -> None:
@@ -33,7 +36,8 @@ def register(subparsers) -> None:
     parser.add_argument('--xhat0', nargs=2, type=float, default=[3.0, 0.0],
                         metavar=('XH1', 'XH2'), help='initial observer state (3 0)')
     parser.add_argument('--t-end', type=float, default=40.0, metavar='S',
-                        help='simulated time [s] (40)')
+                        help='simulated time [s] (40); the response is measured over its last '
+                             f'half, at most {MEASURED:g} s')
     parser.add_argument('--tol', type=float, default=1e-9,
                         help='integration and event tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the summary as JSON')
@@ -46,7 +50,7 @@ def register(subparsers) -> None:
 # ---- checks shared by the simulation verbs --------------------------------
 
 def check_output_path(path, figure: bool = False) -> Path | None:
-    """``path`` as a Path if it can be written (folder exists, not a folder itself), else CommandError."""
+    """Return ``path`` as a Path if it can be written (its folder exists), else CommandError."""
     if path is None:
         return None
     path = Path(path)
@@ -64,14 +68,14 @@ def check_output_path(path, figure: bool = False) -> Path | None:
 
 
 def check_distinct(*paths) -> None:
-    """CommandError if two output options name the same file."""
+    """Raise CommandError if two output options name the same file."""
     given = [os.path.abspath(p) for p in paths if p is not None]
     if len(set(given)) != len(given):
         raise CommandError('the output files must differ')
 
 
 def check_initial_state(x0, xhat0) -> np.ndarray:
-    """xi0 = [x1, x2, xhat1, xhat2] from --x0 and --xhat0, all finite."""
+    """Return xi0 = [x1, x2, xhat1, xhat2] from --x0 and --xhat0, all finite."""
     xi0 = np.array([*x0, *xhat0], dtype=float)
     if not np.all(np.isfinite(xi0)):
         raise CommandError(f'initial state must be finite, got --x0 {x0[0]:g} {x0[1]:g} '
@@ -80,46 +84,68 @@ def check_initial_state(x0, xhat0) -> np.ndarray:
 
 
 def check_time_and_tol(t_end: float, tol: float, params: ArmParams) -> None:
-    """t_end > 0 finite; 0 < tol < eta (the stick band must be wider than the tolerance)."""
+    """
+    Check --t-end and --tol; raise CommandError unless the run can be done.
+
+    t_end > 0 finite; 0 < tol < eta (the stick band must be wider than the
+    tolerance); time near t_end representable to tol
+    (:func:`friction_arm.sim.hybrid.time_limit`).
+    """
+    from ..sim.hybrid import time_resolution_problem
+
     if not (math.isfinite(t_end) and t_end > 0):
         raise CommandError(f'--t-end must be a positive number of seconds, got {t_end:g}')
     if not (math.isfinite(tol) and 0 < tol < params.eta):
         raise CommandError(f'--tol must be in (0, eta = {params.eta:g}), got {tol:g}')
+    problem = time_resolution_problem(t_end, tol)
+    if problem:
+        raise CommandError(f'--t-end {t_end:g} s at --tol {tol:g}: {problem}')
 
 
 # ---- the verb ----------------------------------------------------------------
 
-def simulate_with_progress(spec, xi0, t_end: float, tol: float,
-                           progress: bool = True):
-    """hybrid.simulate over [0, t_end] in CHUNK pieces, with a tqdm bar on stderr.
+def measured_from(t_end: float) -> float:
+    """Return the start [s] of the measured stretch: the run's last half, at most MEASURED s."""
+    from ..analysis.response import DEFAULT_TAIL
 
-    Each piece continues from the previous one's final state, time and mode.
-    The bar shows only on a terminal (and never with progress=False).
+    return t_end - min(DEFAULT_TAIL * t_end, MEASURED)
+
+
+def simulate_with_progress(spec, xi0, t_end: float, tol: float, progress: bool = True):
+    """
+    Simulate over [0, t_end] s in CHUNK pieces, with a tqdm bar on stderr.
+
+    The result is a :class:`friction_arm.sim.hybrid.Recording`: the last
+    MEASURED s in full (the whole run if shorter), the envelope of the run
+    over PLOT_INTERVALS intervals and the counts, so that memory does not
+    grow with t_end. The bar shows only on a terminal (and never with
+    progress=False).
     """
     from tqdm import tqdm
 
-    from ..sim.hybrid import concatenate, simulate
+    from ..sim.hybrid import Recording, simulate_chunks
 
-    parts = []
-    state, mode, t = xi0, None, 0.0
+    record = Recording(0.0, t_end, window=MEASURED, intervals=PLOT_INTERVALS)
     with tqdm(total=t_end, unit='s', desc='simulating', file=sys.stderr,
               disable=None if progress else True,
               bar_format='{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s '
                          '[{elapsed}<{remaining}]') as bar:
-        while t < t_end:
-            t_next = min(t + CHUNK, t_end)
-            part = simulate(spec, state, t_next, tol, t0=t, mode=mode)
-            parts.append(part)
-            state, mode = part.final_state, part.mode
-            bar.update(t_next - t)
-            t = t_next
-    return concatenate(parts)
+        for part in simulate_chunks(spec, xi0, t_end, tol, CHUNK):
+            record.add(part)
+            bar.update(part.t[-1] - part.t[0])
+    return record
 
 
-def summarise(spec, xi0, t_end, tol, traj, wall_time=None) -> dict:
-    """The JSON summary of one simulation (measurements from analysis.response)."""
+def summarise(spec, xi0, t_end, tol, record, wall_time=None) -> dict:
+    """
+    Return the JSON summary of one simulation (measurements from analysis.response).
+
+    ``record`` is what :func:`simulate_with_progress` returns; the counts
+    cover the whole run, the measurements the stretch from measured_from(t_end) s.
+    """
     from ..analysis.response import limit_cycle, steady_state_error
 
+    stretch, start = record.last_stretch(), measured_from(t_end)
     return {
         'gains': {'N': list(spec.gains.N), 'L': list(spec.gains.L)},
         'controller_poles': list(spec.controller_poles),
@@ -128,19 +154,20 @@ def summarise(spec, xi0, t_end, tol, traj, wall_time=None) -> dict:
         'initial_state': xi0.tolist(),
         't_end': t_end,
         'tol': tol,
-        'final_state': traj.final_state.tolist(),
-        'final_mode': loop.mode_name(traj.mode),
-        'events': len(traj.events),
-        'turning_points': int(traj.extrema_t.size),
-        'n_steps': traj.n_steps,
-        'limit_cycle': limit_cycle(traj),
-        'steady_state_error': steady_state_error(traj),
+        'final_state': record.final_state.tolist(),
+        'final_mode': loop.mode_name(record.mode),
+        'events': record.n_events,
+        'turning_points': record.n_extrema,
+        'n_steps': record.n_steps,
+        'limit_cycle': limit_cycle(stretch, start=start),
+        'steady_state_error': steady_state_error(stretch, start=start),
+        'measured_from': start,
         'wall_time_s': wall_time,
     }
 
 
 def describe(summary: dict) -> str:
-    """A few lines for people."""
+    """Return a few lines for people."""
     x = summary['final_state']
     lines = [f"simulated {summary['t_end']:g} s at tol {summary['tol']:g}: "
              f"{summary['n_steps']} steps, {summary['events']} switching events",
@@ -158,6 +185,24 @@ def describe(summary: dict) -> str:
     return '\n'.join(lines)
 
 
+def plot(spec, record, summary: dict, path) -> None:
+    """
+    Plot the run in ``record`` to ``path``, titled with the summary's poles.
+
+    The run is drawn from its envelope
+    (:meth:`~friction_arm.sim.hybrid.Recording.overview`) but for the last
+    period of the measured cycle, in full, which the plot highlights.
+    """
+    from ..plots import plot_response
+
+    c, o = summary['controller_poles'], summary['observer_poles']
+    cycle = summary['limit_cycle']
+    plot_response(record.overview(full=cycle['period'] if cycle else 0.0), path, spec=spec,
+                  cycle=cycle,
+                  title=f'controller poles {c[0]:.4g} +- {abs(c[1]):.4g}i, observer poles '
+                        f'{o[0]:.4g} +- {abs(o[1]):.4g}i')
+
+
 def run(args) -> int:
     spec = spec_from_args(args)
     xi0 = check_initial_state(args.x0, args.xhat0)
@@ -167,16 +212,12 @@ def run(args) -> int:
     check_distinct(json_path, plot_path)
 
     start = time.perf_counter()
-    traj = simulate_with_progress(spec, xi0, args.t_end, args.tol,
-                                  progress=not args.no_progress)
-    summary = summarise(spec, xi0, args.t_end, args.tol, traj, time.perf_counter() - start)
+    record = simulate_with_progress(spec, xi0, args.t_end, args.tol,
+                                    progress=not args.no_progress)
+    summary = summarise(spec, xi0, args.t_end, args.tol, record, time.perf_counter() - start)
     print(describe(summary))
     if plot_path is not None:
-        from ..plots import plot_response
-        c, o = summary['controller_poles'], summary['observer_poles']
-        plot_response(traj, plot_path, spec=spec, cycle=summary['limit_cycle'],
-                      title=f'controller poles {c[0]:.4g} +- {abs(c[1]):.4g}i, observer poles '
-                            f'{o[0]:.4g} +- {abs(o[1]):.4g}i')
+        plot(spec, record, summary, plot_path)
         print(f'wrote {plot_path}')
     if json_path is not None:
         write_json(json_path, summary)

@@ -1,4 +1,5 @@
-"""One experiment: the nodes as processes on a ROS domain of their own, one bag.
+"""
+One experiment: the nodes as processes on a ROS domain of their own, one bag.
 
 - :mod:`~friction_arm.experiment.config`: the config format, :func:`load_config`
   (every scheduled change checked before anything starts), the shipped configs.

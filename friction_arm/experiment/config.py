@@ -1,4 +1,5 @@
-"""Experiment configs: the format, :func:`load_config` and the shipped configs.
+"""
+Experiment configs: the format, :func:`load_config` and the shipped configs.
 
 Config (YAML; unknown keys are errors):
 
@@ -48,7 +49,8 @@ TOP_KEYS = {'description', 'duration', 'clock', 'sample_rate', 'encoder_resoluti
 
 @dataclass
 class ExperimentConfig:
-    """A validated experiment: settings at the start and the scheduled changes.
+    """
+    A validated experiment: settings at the start and the scheduled changes.
 
     duration [s] of run time; clock "lockstep" or "realtime"; sample_rate
     [Hz]; encoder_resolution [rad] (0: off); initial_state x(0) of the arm and
@@ -98,7 +100,7 @@ def _number(name, value, positive=True, allow_zero=False):
 
 
 def _changes(entry: dict, where: str) -> dict:
-    """Controller parameter changes of a config block (model: {...} becomes model.X)."""
+    """Return the controller parameter changes of a config block (model: {...} becomes model.X)."""
     changes = {}
     for key, value in entry.items():
         if key == 'model':
@@ -190,8 +192,12 @@ def load_config(path) -> ExperimentConfig:
 
 
 def shipped_config(name) -> Path:
-    """A config of the package's config/ folder, installed (share/friction_arm/config) or in
-    the source tree; ``name`` itself when that is an existing file."""
+    """
+    Find a config of the package's config/ folder, installed or in the source tree.
+
+    The installed folder is share/friction_arm/config. Return ``name`` itself when
+    that is an existing file.
+    """
     path = Path(name)
     if path.is_file():
         return path

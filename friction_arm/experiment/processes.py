@@ -1,4 +1,5 @@
-"""The node processes of an experiment and their ROS environment.
+"""
+The node processes of an experiment and their ROS environment.
 
 Each node runs as ``python -m friction_arm.nodes.<name> --ros-args ...`` with
 its log in a file; a run has a ROS domain of its own, with discovery limited
@@ -20,8 +21,12 @@ STOP_TIMEOUT = 60.0         # s for a node to finish after SIGINT
 
 
 def ros_environment(domain_id: int) -> dict:
-    """This process's environment for nodes on ROS domain ``domain_id``, found on this machine
-    only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), with unbuffered output."""
+    """
+    Return this process's environment for nodes on ROS domain ``domain_id``.
+
+    The nodes are found on this machine only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST),
+    and their output is unbuffered.
+    """
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -31,12 +36,13 @@ def ros_environment(domain_id: int) -> dict:
 
 
 def pick_domain_id() -> int:
-    """A domain for this run (valid ids for Fast DDS's default ports: 0-232)."""
+    """Pick a domain for this run (valid ids for Fast DDS's default ports: 0-232)."""
     return 1 + (os.getpid() * 7919) % 200
 
 
 class NodeProcesses:
-    """Node processes (``python -m friction_arm.nodes.<name> --ros-args ...``).
+    """
+    Node processes (``python -m friction_arm.nodes.<name> --ros-args ...``).
 
     Each logs to ``logs/<name>.log``; ``env`` is their environment (None:
     this process's). :meth:`stop` sends SIGINT, so that the node finishes
@@ -62,18 +68,22 @@ class NodeProcesses:
             return ''
 
     def log_tail(self, name: str, lines: int = 5) -> str:
-        """The last ``lines`` of node ``name``'s log as one line."""
+        """Return the last ``lines`` of node ``name``'s log as one line."""
         return ' | '.join(line.strip() for line in self.log(name).strip().splitlines()[-lines:])
 
     def check_alive(self, allow_exit=()) -> None:
-        """CommandError if a node has exited (one in ``allow_exit``: with a code other than 0)."""
+        """
+        Raise CommandError if a node has exited.
+
+        A node in ``allow_exit`` may exit, but only with code 0.
+        """
         for name, proc in self.procs.items():
             code = proc.poll()
             if code is not None and (name not in allow_exit or code != 0):
                 raise CommandError(f'node {name} exited with code {code}: {self.log_tail(name)}')
 
     def stop(self, name: str, timeout: float = STOP_TIMEOUT) -> int | None:
-        """Stop node ``name``; its exit code (None if it was never started)."""
+        """Stop node ``name`` and return its exit code (None if it was never started)."""
         proc = self.procs.get(name)
         if proc is None:
             return None

@@ -1,4 +1,5 @@
-"""One run of the nodes on a config's schedule: :func:`run_experiment`.
+"""
+One run of the nodes on a config's schedule: :func:`run_experiment`.
 
 The nodes (recorder, controller, plant, optionally the analyzer) run as
 separate processes on a ROS domain of their own (``domain_id``, or one
@@ -22,15 +23,19 @@ import time
 
 import yaml
 
-from ..cli import CommandError
-from ..sim.warmup import warm_up
 from .config import ExperimentConfig
 from .processes import NodeProcesses, pick_domain_id, ros_environment, START_TIMEOUT
+from ..cli import CommandError
+from ..sim.warmup import warm_up
 
 
 def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
                   stats_file: str | None) -> dict[str, Path]:
-    """The nodes' parameter files for ``cfg`` (``<node>.yaml`` in ``folder``), by node name."""
+    """
+    Write the nodes' parameter files for ``cfg`` (``<node>.yaml`` in ``folder``).
+
+    Return their paths by node name.
+    """
     lockstep = cfg.clock == 'lockstep'
     s = cfg.settings
     common = {'use_sim_time': lockstep}
@@ -64,7 +69,8 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
 def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                    log_dir=None, timeout: float | None = None, quiet: bool = False,
                    stats_file: str | None = None) -> dict:
-    """Run ``cfg`` and leave one bag at ``bag``; returns a summary dict.
+    """
+    Run ``cfg`` and leave one bag at ``bag``; return a summary dict.
 
     The summary: bag, domain_id, duration [s], clock, wall_time [s], messages
     (per topic) and the changes applied ({"at" [s], "changes"}). CommandError

@@ -1,4 +1,5 @@
-"""The observer-based controller in discrete time: the numerical core of the controller node.
+"""
+The observer-based controller in discrete time: the numerical core of the controller node.
 
 Continuous law (set point at the origin, docs/model.md):
 
@@ -74,7 +75,8 @@ def _agree(a, b) -> bool:
 
 @dataclass(frozen=True)
 class ControllerSettings:
-    """Model the controller was designed with, its gains and limits (all validated).
+    """
+    Model the controller was designed with, its gains and limits (all validated).
 
     torque_limit [N m]: |u| is clipped to it (inf: no limit); sample_rate [Hz].
     """
@@ -105,8 +107,12 @@ class ControllerSettings:
 
     @property
     def spec(self) -> ModelSpec:
-        """The continuous-time loop of these settings with an arm that is the controller's own
-        model, as a ModelSpec (the torque limit and the sampling are not part of it)."""
+        """
+        Return the continuous-time loop of these settings as a ModelSpec.
+
+        The arm is taken to be the controller's own model; the torque limit and
+        the sampling are not part of it.
+        """
         return ModelSpec(arm=self.params, gains=self.gains, compensation=self.compensation)
 
     @property
@@ -114,7 +120,8 @@ class ControllerSettings:
         return observer_poles(self.gains.L, self.params)
 
     def updated(self, changes: Mapping) -> 'ControllerSettings':
-        """These settings with ``changes`` applied, or ModelError with the reason.
+        """
+        Return these settings with ``changes`` applied, or raise ModelError with the reason.
 
         Keys: ``controller_poles`` / ``observer_poles`` ([re, im] of the pole
         pair) or ``N`` / ``L``; given together, a pole pair and its gain must
@@ -153,7 +160,7 @@ class ControllerSettings:
             sample_rate=self.sample_rate)
 
     def as_config(self) -> dict:
-        """The ``/arm/controller/config`` document of the bag contract (plain types)."""
+        """Return the ``/arm/controller/config`` document of the bag contract (plain types)."""
         return {
             'gains': {'N': list(self.gains.N), 'L': list(self.gains.L)},
             'compensation': self.compensation,
@@ -166,11 +173,12 @@ class ControllerSettings:
 
     @classmethod
     def from_config(cls, doc: Mapping) -> 'ControllerSettings':
-        """Settings from a config document (keys beyond the contract's are ignored)."""
+        """Build settings from a config document (keys beyond the contract's are ignored)."""
         try:
             gains = Gains(N=doc['gains']['N'], L=doc['gains']['L'])
         except (KeyError, TypeError):
-            raise ModelError('controller config has no gains: {N: [n1, n2], L: [l1, l2]}') from None
+            raise ModelError(
+                'controller config has no gains: {N: [n1, n2], L: [l1, l2]}') from None
         model = doc.get('model') or {}
         known = {k: v for k, v in model.items() if k in ArmParams.__dataclass_fields__}
         return cls(params=ArmParams.from_mapping(known), gains=gains,
@@ -193,7 +201,8 @@ def discretise(params: ArmParams, gains: Gains, dt: float):
 
 
 class DiscreteController:
-    """One controller sample per call of :meth:`update`.
+    """
+    One controller sample per call of :meth:`update`.
 
     ``update(y)`` returns (u, xhat1, xhat2): the torque for this sample [N m]
     and the estimate it was computed from; it then advances the estimate with
@@ -226,7 +235,8 @@ class DiscreteController:
     def torque(self) -> tuple[float, float]:
         """(u, fhat) for the current estimate, u clipped to the torque limit."""
         ubar = self._n1 * self.xhat1 + self._n2 * self.xhat2
-        fhat = float(friction.switch_friction(self.xhat2, ubar, self._p, 0)) if self._compensate else 0.0
+        fhat = (float(friction.switch_friction(self.xhat2, ubar, self._p, 0))
+                if self._compensate else 0.0)
         u = ubar + fhat
         if u > self._limit:
             u = self._limit
@@ -235,7 +245,8 @@ class DiscreteController:
         return u, fhat
 
     def update(self, y: float, hold: bool = False) -> tuple[float, float, float]:
-        """(u [N m], xhat1 [rad], xhat2 [rad/s]) of this sample; then the estimate takes y [rad].
+        """
+        (u [N m], xhat1 [rad], xhat2 [rad/s]) of this sample; then the estimate takes y [rad].
 
         ``hold``: command 0 N m instead of the law's torque; the observer
         sees that zero torque (minus the compensation), as it sees a clipped one.
@@ -256,7 +267,8 @@ class DiscreteController:
 
 
 class RateCheck:
-    """Whether the samples come at ``sample_rate`` [Hz], the rate the observer is discretised for.
+    """
+    Whether the samples come at ``sample_rate`` [Hz], the rate the observer is discretised for.
 
     :meth:`spacing` takes the spacing of each two successive sample stamps
     [ns]. Every ``window`` spacings, the rate their median gives

@@ -1,4 +1,5 @@
-"""Physical effects of the true arm beyond the switch model: the one place they live.
+"""
+Physical effects of the true arm beyond the switch model: the one place they live.
 
 Each effect is one field of :class:`Effects` (off at its default) and, if it
 acts inside a sample, its slot in the kernels' parameter vector and its term
@@ -98,6 +99,13 @@ class Effects:
             raise ModelError(f'stribeck_exponent must be positive, got {self.stribeck_exponent}')
 
     @classmethod
+    def description(cls, name: str) -> str:
+        """Return what effect parameter ``name`` is, with its unit and its off value."""
+        f = cls.__dataclass_fields__[name]
+        unit = f' [{f.metadata["unit"]}]' if f.metadata['unit'] else ''
+        return f"{f.metadata['what']}{unit} (off: {f.default})"
+
+    @classmethod
     def from_mapping(cls, mapping) -> 'Effects':
         """From a dict such as the ``effects`` block of a config; unknown keys fail."""
         return from_mapping(cls, mapping, 'effects', 'effect(s)')
@@ -124,7 +132,7 @@ class Effects:
                              f'Coulomb level {fc:g}; it must lie in (0, Fs = {params.Fs:g}]')
 
     def kernel_entries(self) -> np.ndarray:
-        """The effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
+        """Return the effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
         k = 2.0 * math.pi / self.cogging_period if self.cogging_period > 0 else 0.0
         out = np.zeros(EFFECT_SLOTS)
         out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA]) - EFFECTS] = (
@@ -135,7 +143,7 @@ class Effects:
 
 @njit(cache=True, inline='always')
 def torque(x1, u, p):
-    """w [N m]: the command u plus the torques of the effects at angle x1 [rad]."""
+    """Return w [N m], the command u plus the torques of the effects at angle x1 [rad]."""
     w = u
     if p[OFFSET] != 0.0:
         w += p[OFFSET]
@@ -160,7 +168,8 @@ def moves_with_angle(p) -> bool:
 
 @njit(cache=True, inline='always')
 def friction_change(mode, x2, p):
-    """(extra friction [N m], its slope d/dx2) of the arm in friction branch ``mode``.
+    """
+    (extra friction [N m], its slope d/dx2) of the arm in friction branch ``mode``.
 
     The arm slips with s (fc + (Fs - fc) exp(-|v/vs|^delta)), s = sign(v): the
     asymmetric Coulomb level fc = Fc + coulomb_negative for negative velocity,
@@ -179,7 +188,7 @@ def friction_change(mode, x2, p):
         e_delta, e_2 = math.exp(-a ** delta), math.exp(-a * a)
         extra += s * (p[ARM + friction.FS] - fc) * (e_delta - e_2)
         slope += (p[ARM + friction.FS] - fc) * (2.0 * a * e_2
-                                                 - delta * a ** (delta - 1.0) * e_delta) / vs
+                                                - delta * a ** (delta - 1.0) * e_delta) / vs
     return extra, slope
 
 

@@ -1,4 +1,5 @@
-"""The switch friction law (Leine) with its Stribeck curve: the one place it lives.
+"""
+The switch friction law (Leine) with its Stribeck curve: the one place it lives.
 
 The same law serves the arm and the compensation: the arm's friction is
 ``switch_friction(x2, u)``, the controller's estimate ``switch_friction(xhat2, ubar)``
@@ -56,7 +57,11 @@ def stribeck_slope(v, p, b):
 
 @njit(cache=True)
 def mode_of(v, w, p, b):
-    """The branch of the law at velocity v and input torque w (boundaries count as inside the band)."""
+    """
+    Return the branch of the law at velocity v and input torque w.
+
+    Boundaries count as inside the band.
+    """
     if v > p[b + ETA]:
         return SLIP_POS
     if v < -p[b + ETA]:
@@ -96,7 +101,7 @@ def branch_slopes(mode, v, p, b):
 
 @njit(cache=True)
 def switch_friction(v, w, p, b):
-    """The switch model f(v, w) [N m]: the branch that the state selects."""
+    """Evaluate the switch model f(v, w) [N m], the branch that the state selects."""
     return branch(mode_of(v, w, p, b), v, w, p, b)
 
 
@@ -111,7 +116,8 @@ def guard_values(v, w, p, b, out, start):
 
 @njit(cache=True)
 def sides(g, k, sign, keep, near):
-    """Signs of the switching functions g, as classification should read them.
+    """
+    Signs of the switching functions g, as classification should read them.
 
     Function k (none if k < 0) has just been crossed and takes ``sign``; any
     other within ``near`` of zero stays on the side ``keep`` requires (the

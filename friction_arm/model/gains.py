@@ -1,4 +1,5 @@
-"""Gains from poles and poles from gains.
+"""
+Gains from poles and poles from gains.
 
 Controller poles are the eigenvalues of A + B N, observer poles those of
 A - L C, with A = [[0, 1], [0, -D/J]], B = [0, 1/J]^T, C = [1, 0].
@@ -62,7 +63,8 @@ def observer_poly(L, params: ArmParams) -> tuple[float, float]:
 
 def scaled_gains(gains: Gains, params: ArmParams, controller: float,
                  observer: float) -> Gains:
-    """Gains whose controller and observer poles are those of ``gains`` times the factors.
+    """
+    Gains whose controller and observer poles are those of ``gains`` times the factors.
 
     Scaling both poles of a pair by s maps s^2 + a1 s + a0 to s^2 + s a1 s + s^2 a0;
     the pole angles (and real pairs' ratio) stay.
@@ -74,7 +76,8 @@ def scaled_gains(gains: Gains, params: ArmParams, controller: float,
 
 
 def pole_radius(gains: Gains, params: ArmParams) -> tuple[float, float]:
-    """(r, alpha): the controller poles' radius sqrt(a0) [1/s] and the observer's over it.
+    """
+    (r, alpha): the controller poles' radius sqrt(a0) [1/s] and the observer's over it.
 
     For a complex pair r is the poles' modulus; on the study's family
     (:func:`radius_gains`) these are its r and alpha.
@@ -88,11 +91,13 @@ def pole_radius(gains: Gains, params: ArmParams) -> tuple[float, float]:
 
 def gains_from_poles(controller_pair, observer_pair, params: ArmParams = ArmParams()) -> Gains:
     """Gains for controller and observer pole pairs (re, im)."""
-    return Gains(N=controller_gain(controller_pair, params), L=observer_gain(observer_pair, params))
+    return Gains(N=controller_gain(controller_pair, params),
+                 L=observer_gain(observer_pair, params))
 
 
 def _pair(a1: float, a0: float) -> tuple[float, float]:
-    """(re, im) of the roots of s^2 + a1 s + a0, the upper one for complex roots.
+    """
+    (re, im) of the roots of s^2 + a1 s + a0, the upper one for complex roots.
 
     For real roots im is returned as the negative half-distance, so that
     re +- im reproduces both roots; poles_from_gains(gains_from_poles(p)) == p
@@ -115,7 +120,7 @@ def observer_poles(L, params: ArmParams = ArmParams()) -> tuple[float, float]:
 
 
 def eigenvalues(pair) -> np.ndarray:
-    """The two poles of a (re, im) pair as a complex array, shape (2,)."""
+    """Return the two poles of a (re, im) pair as a complex array, shape (2,)."""
     re, im = pair
     if im >= 0:
         return np.array([complex(re, im), complex(re, -im)])
@@ -133,7 +138,11 @@ def check_stable(gains: Gains, params: ArmParams = ArmParams()) -> None:
 
 
 def radius_gains(r: float, alpha: float = 1.2, params: ArmParams = ArmParams()) -> Gains:
-    """The study's one-parameter family: controller poles r exp(+-2 pi i/3), observer alpha times that.
+    """
+    Return the gains of the study's one-parameter family.
+
+    The controller poles are r exp(+-2 pi i/3), the observer poles alpha
+    times those:
 
     N = [-J r^2, D - J r], l1 = alpha r - D/J, l2 = alpha^2 r^2 - l1 D/J.
     """

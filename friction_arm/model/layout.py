@@ -1,4 +1,5 @@
-"""The compiled kernels' parameter vector: one layout for the arm, its effects and the controller.
+"""
+The compiled kernels' parameter vector: one layout for the arm, its effects and the controller.
 
 Every kernel (the arm alone in :mod:`~friction_arm.model.plant`, the closed
 loop in :mod:`~friction_arm.model.loop`, the effects in
@@ -38,7 +39,7 @@ SIZE = L2 + 1
 
 
 def pack(spec) -> np.ndarray:
-    """The parameter vector (SIZE,) of ModelSpec ``spec`` (the held torque U zero)."""
+    """Return the parameter vector (SIZE,) of ModelSpec ``spec`` (the held torque U zero)."""
     p = np.zeros(SIZE)
     p[ARM:ARM + BLOCK] = spec.arm.as_array()
     p[EFFECTS:EFFECTS + EFFECT_SLOTS] = spec.effects.kernel_entries()

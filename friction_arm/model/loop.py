@@ -1,4 +1,5 @@
-"""The observer-based closed loop: the one place its vector field lives.
+"""
+The observer-based closed loop: the one place its vector field lives.
 
 State xi = [x1, x2, xhat1, xhat2] (rad, rad/s, rad, rad/s), shape (4,).
 ``p`` is the vector of :mod:`friction_arm.model.layout`: the true arm and its
@@ -32,7 +33,8 @@ N_BRANCHES = friction.N_MODES
 N_MODES = N_BRANCHES * N_BRANCHES
 N_GUARDS = 2 * _G
 REQUIRED_SIGN = np.array(
-    [np.concatenate((friction.REQUIRED_SIGN[m // N_BRANCHES], friction.REQUIRED_SIGN[m % N_BRANCHES]))
+    [np.concatenate((friction.REQUIRED_SIGN[m // N_BRANCHES],
+                     friction.REQUIRED_SIGN[m % N_BRANCHES]))
      for m in range(N_MODES)], dtype=np.int8)
 NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
@@ -48,13 +50,13 @@ GUARD_NAMES = ('x2=+eta', 'x2=-eta', 'u=+Fs', 'u=-Fs',
 
 @njit(cache=True, inline='always')
 def nominal_control(xi, p):
-    """ubar = N xhat [N m]."""
+    """Return the nominal control ubar = N xhat [N m]."""
     return p[N1] * xi[2] + p[N2] * xi[3]
 
 
 @njit(cache=True, inline='always')
 def torque(comp, xi, p):
-    """u = ubar + fhat [N m] with the compensation in branch ``comp``."""
+    """Return the command u = ubar + fhat [N m] with the compensation in branch ``comp``."""
     ubar = nominal_control(xi, p)
     return ubar + p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
 
@@ -80,7 +82,8 @@ def rhs(mode, xi, p, out, with_effects):
 
 @njit(cache=True, inline='always')
 def tangent(mode, y, p, out, with_effects):
-    """The variational equation dPhi/dt = Df(xi) Phi in ``mode``.
+    """
+    Evaluate the variational equation dPhi/dt = Df(xi) Phi in ``mode``.
 
     y = [xi, vec(Phi)] with Phi (4, 4) row-major after the state; writes
     vec(dPhi/dt) into out[4:20]. The Jacobian Df is applied row by row with
@@ -139,7 +142,8 @@ def guard_grad(mode, xi, p, k, out):
 
 @njit(cache=True)
 def classify(xi, p, k, sign, prev, near):
-    """Mode at xi after switching function k (none if k < 0) was crossed to ``sign``.
+    """
+    Mode at xi after switching function k (none if k < 0) was crossed to ``sign``.
 
     Functions within ``near`` of zero keep the side mode ``prev`` (none if
     < 0) required; see :func:`friction.sides`. The compensation branch is
@@ -163,6 +167,6 @@ def mode_at(xi, p):
 
 @njit(cache=True)
 def command(xi, p):
-    """u [N m] at xi with the compensation in the branch the state selects."""
+    """Return the command u [N m] at xi with the compensation in the branch the state selects."""
     ubar = nominal_control(xi, p)
     return ubar + p[COMPENSATE] * friction.switch_friction(xi[3], ubar, p, DESIGN)

@@ -1,4 +1,5 @@
-"""Arm parameters and controller gains, validated.
+"""
+Arm parameters and controller gains, validated.
 
 Units are SI throughout: J in kg m^2, D in N m s/rad, Fc and Fs in N m,
 vs and eta in rad/s.
@@ -29,8 +30,12 @@ def finite(name: str, value) -> float:
 
 
 def read_yaml(path, what: str):
-    """The YAML document in file ``path``; ModelError of one line naming ``what`` it should be
-    (e.g. "config", "model file") when it cannot be read or is not YAML."""
+    """
+    Return the YAML document in file ``path``.
+
+    Raise a ModelError of one line naming ``what`` it should be (e.g.
+    "config", "model file") when it cannot be read or is not YAML.
+    """
     import yaml
 
     try:
@@ -44,7 +49,8 @@ def read_yaml(path, what: str):
 
 
 def from_mapping(cls, mapping, block: str, what: str):
-    """Dataclass ``cls`` from the config block ``mapping`` (None: the defaults).
+    """
+    Dataclass ``cls`` from the config block ``mapping`` (None: the defaults).
 
     A block that is not a mapping, or has keys ``cls`` does not know, fails
     with a ModelError that names them (``what``: how to call the keys).
@@ -56,13 +62,15 @@ def from_mapping(cls, mapping, block: str, what: str):
     known = {f.name for f in fields(cls)}
     unknown = sorted(map(str, set(mapping) - known))
     if unknown:
-        raise ModelError(f"unknown {what}: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        raise ModelError(
+            f"unknown {what}: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
     return cls(**mapping)
 
 
 @dataclass(frozen=True)
 class ArmParams:
-    """Rotating arm with switch-model friction (defaults: the source study).
+    """
+    Rotating arm with switch-model friction (defaults: the source study).
 
     J: inertia [kg m^2]; D: viscous coefficient [N m s/rad]; Fc: Coulomb
     level [N m]; Fs: static (break-away) level [N m]; vs: Stribeck velocity
@@ -92,8 +100,11 @@ class ArmParams:
 
     @classmethod
     def from_mapping(cls, mapping, block: str = 'model') -> 'ArmParams':
-        """Build from a dict such as the ``model`` block of a config (named ``block`` in
-        errors); unknown keys fail."""
+        """
+        Build from a dict such as the ``model`` block of a config.
+
+        The dict is named ``block`` in errors; unknown keys fail.
+        """
         return from_mapping(cls, mapping, block, f'{block} parameter(s)')
 
     def as_dict(self) -> dict:

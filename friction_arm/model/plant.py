@@ -1,4 +1,5 @@
-"""The arm: J dx2/dt = w - D x2 - f(x2, w), dx1/dt = x2, with w = u + effect torques.
+"""
+The arm: J dx2/dt = w - D x2 - f(x2, w), dx1/dt = x2, with w = u + effect torques.
 
 State x = [x1 (rad), x2 (rad/s)], shape (2,). The arm's dynamics live here
 once: the closed loop (:mod:`friction_arm.model.loop`) calls
@@ -33,7 +34,11 @@ NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 @njit(cache=True, inline='always')
 def torque_on_arm(x1, u, p, with_effects):
-    """w [N m]: the command u plus the effect torques at angle x1 (u alone without effects)."""
+    """
+    Return w [N m], the command u plus the effect torques at angle x1.
+
+    Without effects, w is u alone.
+    """
     return effects.torque(x1, u, p) if with_effects else u
 
 
@@ -92,7 +97,8 @@ def guard_grad(mode, x, p, k, out):
 
 @njit(cache=True)
 def classify(x, p, k, sign, prev, near):
-    """Mode at x after guard k (none if k < 0) was crossed to ``sign``.
+    """
+    Mode at x after guard k (none if k < 0) was crossed to ``sign``.
 
     Guards within ``near`` of zero keep the side mode ``prev`` (none if < 0)
     required; see :func:`friction.sides`.

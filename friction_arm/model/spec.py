@@ -1,4 +1,5 @@
-"""One model of the loop that can be passed around and varied: :class:`ModelSpec`.
+"""
+One model of the loop that can be passed around and varied: :class:`ModelSpec`.
 
 A ModelSpec is an immutable, picklable value holding everything the
 simulator, the shooting method, continuation and the plant node need:
@@ -81,7 +82,7 @@ class ModelSpec:
     # ---------------------------------------------------------------- views
     @property
     def controller_model(self) -> ArmParams:
-        """The parameters the controller was designed with (compensation and observer)."""
+        """Return the parameters the controller was designed with (compensation and observer)."""
         return self.arm if self.design is None else self.design
 
     @property
@@ -96,7 +97,11 @@ class ModelSpec:
 
     @functools.cached_property
     def kernel_parameters(self) -> np.ndarray:
-        """The compiled kernels' parameter vector (model.layout), computed once; do not modify."""
+        """
+        Return the compiled kernels' parameter vector (model.layout), computed once.
+
+        Do not modify it.
+        """
         return layout.pack(self)
 
     @functools.cached_property
@@ -115,7 +120,7 @@ class ModelSpec:
 
     # ---------------------------------------------------------------- names
     def value(self, name: str) -> float:
-        """The value of the named parameter (see the module docstring for the names)."""
+        """Return the value of the named parameter (see the module docstring for the names)."""
         if name in ARM_NAMES:
             return getattr(self.arm, name)
         if name.startswith(DESIGN_PREFIX) and name[len(DESIGN_PREFIX):] in ARM_NAMES:
@@ -129,10 +134,12 @@ class ModelSpec:
         raise ModelError(_unknown(name))
 
     def replace(self, **changes) -> 'ModelSpec':
-        """This model with the named parameters changed (validated; see the module docstring).
+        """
+        Return this model with the named parameters changed (validated).
 
-        Arm, design, gain and effect parameters are set first, then ``r`` and
-        ``alpha`` scale the poles of the resulting gains.
+        See the module docstring for the names. Arm, design, gain and effect
+        parameters are set first, then ``r`` and ``alpha`` scale the poles of
+        the resulting gains.
         """
         unknown = [name for name in changes if name not in PARAMETER_NAMES]
         if unknown:
@@ -164,12 +171,16 @@ class ModelSpec:
         return spec
 
     def with_gains(self, gains: Gains) -> 'ModelSpec':
-        """This model with other gains (validated)."""
+        """Return this model with other gains (validated)."""
         return dataclasses.replace(self, gains=gains)
 
     def parameter_scale(self, name: str) -> float:
-        """A typical size of the named parameter (for finite-difference steps): its magnitude,
-        or the study's value of an arm parameter, or 1 when it is zero."""
+        """
+        Return a typical size of the named parameter (for finite-difference steps).
+
+        This is its magnitude, or, when that is zero, the study's value of an
+        arm parameter, or else 1.
+        """
         value = abs(self.value(name))
         if value > 0:
             return value
@@ -178,7 +189,7 @@ class ModelSpec:
 
     # ---------------------------------------------------------------- YAML
     def as_mapping(self) -> dict:
-        """The YAML document of this model (plain types; effects only where on)."""
+        """Return the YAML document of this model (plain types; effects only where on)."""
         doc = {'model': self.arm.as_dict(),
                'effects': {n: getattr(self.effects, n) for n in self.effects.active()
                            + (['seed'] if self.effects.seed else [])},
@@ -225,14 +236,17 @@ class ModelSpec:
 
 
 def read_model_file(path) -> tuple[ModelSpec, dict]:
-    """(ModelSpec, the document as read) of a YAML model file; ModelError (one line) if it
-    is not one."""
+    """
+    Read a YAML model file as (ModelSpec, the document as read).
+
+    Raise a ModelError (one line) if it is not one.
+    """
     doc = read_yaml(path, 'model file')
     return ModelSpec.from_mapping(doc, where=f'model file {path}'), doc
 
 
 def load_model(path) -> ModelSpec:
-    """The ModelSpec of a YAML model file (ModelError with one line if it is not one)."""
+    """Load the ModelSpec of a YAML model file (ModelError with one line if it is not one)."""
     return read_model_file(path)[0]
 
 

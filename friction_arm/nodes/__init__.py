@@ -1,4 +1,5 @@
-"""The loop as ROS 2 nodes: plant, controller, analyzer, recorder (one module and entry point each).
+"""
+The loop as ROS 2 nodes: plant, controller, analyzer, recorder (one module and entry point each).
 
 These are the only modules that import rclpy; each wraps a numerical core that
 does not (:mod:`friction_arm.sim.sampled`, :mod:`friction_arm.model.controller`,

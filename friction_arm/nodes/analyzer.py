@@ -1,28 +1,34 @@
-"""``analyzer``: the shooting method on the gains the controller has now, as a service.
+"""
+``analyzer``: the analyses of the gains the controller has now, as services.
 
-``~/analyze`` (``std_srvs/srv/Trigger``) reads the controller's parameters
+Each service (``std_srvs/srv/Trigger``) reads the controller's parameters
 (``N``, ``L``, ``model.*``, ``compensation``; node ``controller_node``) through
-its parameter service, finds the limit cycle of the loop with those gains
-(:func:`friction_arm.analysis.shooting.find_cycle`) and answers with JSON in
-``message``:
+its parameter service and answers with JSON in ``message``; every answer
+starts with the loop it is about:
 
     {"gains": {"N": [..], "L": [..]}, "controller_poles": [re, im],
-     "observer_poles": [re, im], "compensation": "switch", "model": {...},
-     "cycle": true, "amplitude": rad, "period": s,
-     "floquet_multipliers": [[re, im], ...], "stable": true, ...,
+     "observer_poles": [re, im], "compensation": "switch", "model": {...}, ...,
      "elapsed": s}
 
-or ``"cycle": false`` with ``"reason"`` when shooting finds none (the large
-gains). ``success`` is false only when the analysis could not be done (no
-controller). The loop is the controller's: its gains, its model as the arm's,
-and its compensation (switch law or none). Each answer is also published on
-``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``): level WARN when a
-stable limit cycle exists, OK when none was found.
+- ``~/analyze``: the limit cycle shooting finds from simulations
+  (:func:`friction_arm.analysis.shooting.find_cycle`): ``"cycle": true``,
+  ``"amplitude"`` rad, ``"period"`` s, ``"floquet_multipliers"``,
+  ``"stable"``, ... or ``"cycle": false`` with ``"reason"``. Each answer is
+  also published on ``/diagnostics`` (level WARN when a stable limit cycle
+  exists, OK when none was found).
+- ``~/verify``: whether these gains can limit-cycle at all
+  (:func:`friction_arm.analysis.verify.verify`: many starts, shooting and
+  continuation), the keys of ``friction-arm verify --json``.
 
-The computation runs in a separate worker process, so a long analysis does
+``success`` is false only when the analysis could not be done (no
+controller). The loop is the controller's: its gains, its model as the arm's,
+and its compensation (switch law or none).
+
+The computations run in a separate worker process, so a long analysis does
 not hold the Python interpreter of this node: its other services (parameters,
 further requests) keep answering, and the controller, a process of its own,
-is never involved beyond one parameter read. Results are cached per gain set.
+is never involved beyond one parameter read. Results are cached per service
+and gain set.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ READ = ['N', 'L', 'compensation'] + [f'model.{k}' for k in ArmParams().as_dict()
 
 
 def analyse(spec: ModelSpec, tol: float) -> dict:
-    """Worker: the shooting result for one loop (plain types, JSON-ready)."""
+    """Compute, in a worker, the shooting result for one loop (plain types, JSON-ready)."""
     from ..analysis.shooting import find_cycle, ShootingError
 
     t0 = time.perf_counter()
@@ -59,6 +65,16 @@ def analyse(spec: ModelSpec, tol: float) -> dict:
     out = {'cycle': True, **cycle.as_dict()}
     out['elapsed'] = time.perf_counter() - t0
     return out
+
+
+def verify_gains(spec: ModelSpec, tol: float) -> dict:
+    """Compute, in a worker, :func:`friction_arm.analysis.verify.verify` as JSON-ready data."""
+    from ..analysis.verify import verify
+
+    return verify(spec, tol).as_dict()
+
+
+SERVICES = {'analyze': analyse, 'verify': verify_gains}    # service: worker function
 
 
 class AnalyzerNode(Node):
@@ -77,13 +93,18 @@ class AnalyzerNode(Node):
         self.lock = threading.Lock()
         self.clients_ = {}
         self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS, 10)
-        self.srv = self.create_service(Trigger, '~/analyze', self._on_analyze,
-                                       callback_group=ReentrantCallbackGroup())
+        group = ReentrantCallbackGroup()
+        self.services_ = [
+            self.create_service(Trigger, f'~/{name}',
+                                lambda request, response, name=name:
+                                self._answer(name, response), callback_group=group)
+            for name in SERVICES]
         from rclpy.executors import MultiThreadedExecutor
 
         self.executor_ = MultiThreadedExecutor(num_threads=4)
         self.executor_.add_node(self)
-        self.get_logger().info(f'ready: /{self.get_name()}/analyze analyses the gains of '
+        names = ', '.join(f'/{self.get_name()}/{name}' for name in SERVICES)
+        self.get_logger().info(f'ready: {names} analyse the gains of '
                                f"/{self.get_parameter('controller_node').value}")
 
     def _client(self, name: str) -> AsyncParameterClient:
@@ -107,9 +128,10 @@ class AnalyzerNode(Node):
         got = dict(zip(READ, (parameter_value_to_python(v) for v in values)))
         return {'N': [float(v) for v in got['N']], 'L': [float(v) for v in got['L']],
                 'compensation': got['compensation'],
-                'model': {k.split('.', 1)[1]: float(got[k]) for k in READ if k.startswith('model.')}}
+                'model': {k.split('.', 1)[1]: float(got[k])
+                          for k in READ if k.startswith('model.')}}
 
-    def _on_analyze(self, _request, response):
+    def _answer(self, service: str, response):
         t0 = time.perf_counter()
         try:
             live = self.read_controller()
@@ -125,23 +147,24 @@ class AnalyzerNode(Node):
                   'observer_poles': list(spec.observer_poles),
                   'compensation': live['compensation'], 'model': live['model']}
         with self.lock:
-            cached = self.cache.get(spec)
+            cached = self.cache.get((service, spec))
         if cached is None:
             tol = float(self.get_parameter('tol').value)
             try:
-                cached = self.pool.submit(analyse, spec, tol).result()
+                cached = self.pool.submit(SERVICES[service], spec, tol).result()
             except Exception as err:  # noqa: BLE001
                 response.success = False
                 result['error'] = f'analysis failed: {err}'
                 response.message = json.dumps(result)
                 return response
             with self.lock:
-                self.cache[spec] = cached
+                self.cache[(service, spec)] = cached
         result.update(cached)
         result['elapsed'] = time.perf_counter() - t0
         response.success = True
         response.message = json.dumps(result)
-        self.publish_diagnostics(result)
+        if service == 'analyze':
+            self.publish_diagnostics(result)
         return response
 
     def publish_diagnostics(self, result: dict) -> None:

@@ -1,4 +1,5 @@
-"""Pieces the nodes share: topics, QoS, parameters, signals and the spin loop.
+"""
+Pieces the nodes share: topics, QoS, parameters, signals and the spin loop.
 
 Every node runs the same way (:func:`run`): rclpy without its own signal
 handlers, SIGINT and SIGTERM setting a flag that the node's loop checks, so
@@ -68,7 +69,7 @@ class Stop:
     def __bool__(self) -> bool:
         return self._event.is_set()
 
-    def set(self, signum=None) -> None:
+    def trigger(self, signum=None) -> None:
         self.signal = signum
         self._event.set()
 
@@ -82,7 +83,7 @@ def install_stop_handlers() -> Stop:
     def handler(signum, _frame):
         if stop:                       # a second signal: leave at once
             raise KeyboardInterrupt
-        stop.set(signum)
+        stop.trigger(signum)
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
@@ -90,11 +91,12 @@ def install_stop_handlers() -> Stop:
 
 
 def run(node_class, args=None) -> int:
-    """Create ``node_class(stop)``, call its ``run()``, clean up; returns the exit code.
+    """
+    Create ``node_class(stop)``, run it and clean up; return the exit code.
 
-    A ValueError (ModelError, bad parameters, an unknown parameter: see
-    :func:`refuse_unknown_parameters`) raised while the node starts ends it
-    with one line on stderr and exit code 2.
+    The node is run by calling its ``run()`` method. A ValueError (ModelError,
+    bad parameters, an unknown parameter: see :func:`refuse_unknown_parameters`)
+    raised while the node starts ends it with one line on stderr and exit code 2.
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.signals import SignalHandlerOptions
@@ -126,7 +128,7 @@ def run(node_class, args=None) -> int:
 
 
 def events_executor(node: Node):
-    """rclpy's EventsExecutor (the fast one) with ``node`` added."""
+    """Return rclpy's EventsExecutor (the fast one) with ``node`` added."""
     from rclpy.experimental import EventsExecutor
 
     executor = EventsExecutor()
@@ -135,7 +137,8 @@ def events_executor(node: Node):
 
 
 def tap_node(node: Node, role: str = 'tap') -> Node:
-    """A hidden helper node ``_<name>_<role>`` whose subscriptions no executor spins.
+    """
+    Create a hidden helper node ``_<name>_<role>`` whose subscriptions no executor spins.
 
     Their messages are taken with rclpy's non-blocking take (:func:`take`), the
     way ``rclpy.wait_for_message`` does it, by a loop that knows when to look.
@@ -145,13 +148,14 @@ def tap_node(node: Node, role: str = 'tap') -> Node:
 
 
 def take(sub):
-    """(serialized message, message info) waiting on raw subscription ``sub``, or None."""
+    """Take the (serialized message, message info) waiting on raw subscription ``sub``, or None."""
     with sub.handle:
         return sub.handle.take_message(sub.msg_type, True)
 
 
 class Inbox:
-    """The one subscription a node's loop waits on, handed to ``callback`` by :meth:`serve`.
+    """
+    The one subscription a node's loop waits on, handed to ``callback`` by :meth:`serve`.
 
     In realtime mode it is reliable (DATA_QOS); in ``lockstep`` it is best
     effort (LOCKSTEP_QOS) and polled if ``busy_poll``.
@@ -216,11 +220,12 @@ class Inbox:
 
 
 def never(_data) -> None:
-    """Callback of tapped subscriptions: they are taken, never spun."""
+    """Do nothing: the callback of tapped subscriptions, whose messages are taken, never spun."""
 
 
 def refuse_unknown_parameters(node: Node) -> None:
-    """ValueError (one line) if ``node`` was given overrides of parameters it does not declare.
+    """
+    Raise ValueError (one line) if ``node`` was given overrides of parameters it does not declare.
 
     Overrides come from ``-p name:=value`` and ``--params-file``; rclpy keeps
     those it has no declaration for without a word (in
@@ -247,7 +252,7 @@ def descriptor(text: str, read_only: bool = False, **kw) -> ParameterDescriptor:
 
 
 def declare_model(node: Node, read_only: bool, prefix: str = 'model') -> None:
-    """model.J ... model.eta, defaults from ArmParams (the study's arm)."""
+    """Declare model.J ... model.eta, defaults from ArmParams (the study's arm)."""
     docs = {'J': 'inertia [kg m^2]', 'D': 'viscous coefficient [N m s/rad]',
             'Fc': 'Coulomb friction level [N m]', 'Fs': 'static friction level [N m]',
             'vs': 'Stribeck velocity [rad/s]', 'eta': 'half width of the stick band [rad/s]'}
@@ -262,7 +267,7 @@ def model_from(node: Node, prefix: str = 'model') -> ArmParams:
 
 
 def optional_array(node: Node, name: str):
-    """Value of a parameter declared by type only, None when it was never set."""
+    """Return the value of a parameter declared by type only, None when it was never set."""
     param = node.get_parameter_or(name, None)
     if param is None or param.type_ == Parameter.Type.NOT_SET:
         return None
@@ -291,8 +296,12 @@ def finite_positive(name: str, value, allow_inf: bool = False) -> float:
 
 
 def diagnostic(node: Node, name: str, level: bytes, message: str, values: dict) -> DiagnosticArray:
-    """A DiagnosticArray of one status of the arm (``hardware_id`` "arm"), stamped now by
-    ``node``'s clock; ``level`` a DiagnosticStatus level, ``values`` {key: value} (as str)."""
+    """
+    Return a DiagnosticArray of one status of the arm, stamped now by ``node``'s clock.
+
+    The status has ``hardware_id`` "arm"; ``level`` is a DiagnosticStatus level and
+    ``values`` is a {key: value} mapping, its values converted to str.
+    """
     status = DiagnosticStatus(level=level, name=name, message=message, hardware_id='arm',
                               values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     msg = DiagnosticArray(status=[status])

@@ -1,4 +1,5 @@
-"""``controller``: the observer-based controller with friction compensation.
+"""
+``controller``: the observer-based controller with friction compensation.
 
 For every ``/arm/joint_states`` sample it publishes the torque
 (``/arm/torque_command``) computed from its estimate, and the estimate itself
@@ -260,7 +261,7 @@ class ControllerNode(Node):
         self.last_ns, self.last_reply = stamp, reply
 
     def rate_judged(self) -> None:
-        """A new verdict on the samples' rate: hold zero torque (ERROR) or go on (OK)."""
+        """Act on a new verdict on the samples' rate: hold zero torque (ERROR) or go on (OK)."""
         held, self.hold = self.hold, not self.rate.agrees
         if self.hold:
             self.get_logger().error(self.rate_message())
@@ -269,7 +270,7 @@ class ControllerNode(Node):
         self.publish_rate_status()
 
     def rate_message(self) -> str:
-        """The verdict in words, naming both rates [Hz]."""
+        """Return the verdict in words, naming both rates [Hz]."""
         r = self.rate
         if self.hold:
             return (f"samples arrive at {r.measured:.6g} Hz, but sample_rate (the observer's "
@@ -277,7 +278,7 @@ class ControllerNode(Node):
         return f'samples arrive at {r.measured:.6g} Hz, as sample_rate {r.sample_rate:g} Hz says'
 
     def publish_rate_status(self) -> None:
-        """The rate verdict on /diagnostics (ERROR while holding zero torque, else OK)."""
+        """Publish the rate verdict on /diagnostics (ERROR while holding zero torque, else OK)."""
         level = DiagnosticStatus.ERROR if self.hold else DiagnosticStatus.OK
         values = {'measured_rate': f'{self.rate.measured:.6g}',
                   'sample_rate': f'{self.rate.sample_rate:g}', 'holding_zero_torque': self.hold}

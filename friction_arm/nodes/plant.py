@@ -1,4 +1,5 @@
-"""``plant``: the true arm, integrated exactly between samples, sampled by its encoder.
+"""
+``plant``: the true arm, integrated exactly between samples, sampled by its encoder.
 
 Publishes ``/arm/joint_states`` (position = the encoder angle, quantised to
 ``encoder_resolution``; effort = the torque that acted on the arm over the
@@ -94,9 +95,7 @@ class PlantNode(Node):
                                  'loop, one core busy)', True))
         self.declare_parameter('stats_file', '', d('JSON file for loop statistics at exit', True))
         for name, value in Effects().as_dict().items():
-            self.declare_parameter(f'effects.{name}', value,
-                                   d(f'optional physical effect {name} (see model/effects.py)',
-                                     True))
+            self.declare_parameter(f'effects.{name}', value, d(Effects.description(name), True))
         common.refuse_unknown_parameters(self)
 
         self.params = common.model_from(self)
@@ -169,7 +168,8 @@ class PlantNode(Node):
         return x1
 
     def actuate(self, u: float) -> float:
-        """The command the actuator applies now (after the transport delay).
+        """
+        Return the command the actuator applies now (after the transport delay).
 
         The stepper adds the torque offset; ``applied`` (the effort published)
         includes it: the torque that acted on the arm.
@@ -304,7 +304,8 @@ class PlantNode(Node):
         self.sent_at.append(time.perf_counter())
 
     def reply(self, resend: bool) -> float | None:
-        """The torque answering the sample published last (None if stopped first).
+        """
+        Return the torque answering the sample published last (None if stopped first).
 
         The sample is sent again right away if ``resend``, and every
         RESEND_AFTER s without an answer: the loop's subscriptions are best

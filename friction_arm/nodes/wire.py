@@ -1,4 +1,5 @@
-"""The loop's own messages on the wire, packed and unpacked fast.
+"""
+The loop's own messages on the wire, packed and unpacked fast.
 
 The plant and the controller exchange three messages per sample, 5000 times
 a second. rosbags' typestore (:mod:`friction_arm.bags.contract`, the serializer
@@ -14,6 +15,10 @@ rosbags.
 - ``/arm/joint_states`` sample: name ["arm"], position [x1], effort [u]
 - ``/arm/state_estimate``: name ["arm"], position [xhat1], velocity [xhat2]
 - ``/arm/torque_command``: std_msgs/Float64
+
+The recorder reads the ``header.stamp`` of every stamped message it writes,
+10 000 a second, with :func:`stamp_ns` (0.2 us against 1.8 us with rosbags'
+deserializer of the header).
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ _SAMPLE = struct.Struct(_HEAD + 'Id' + 'I' + 'Id')          # position [p], velo
 _ESTIMATE = struct.Struct(_HEAD + 'Id' + 'I4xd' + 'I')      # position [p], velocity [v], effort []
 _FLOAT64 = struct.Struct('<4sd')
 _NAMES = (b'\x00\x00\x00\x00', 1, 4, b'arm\x00')           # frame_id "", name ["arm"]
+# builtin_interfaces/Time (int32 sec, uint32 nanosec) by the CDR byte-order flag (data[1])
+_STAMP = {0: struct.Struct('>iI'), 1: struct.Struct('<iI')}
 
 
 def _head(t_ns: int) -> tuple:
@@ -37,22 +44,23 @@ def _head(t_ns: int) -> tuple:
 
 
 def sample(t_ns: int, position: float, effort: float) -> bytes:
-    """Serialized /arm/joint_states sample stamped t_ns [ns]: angle [rad], applied torque [N m]."""
+    """Serialize an /arm/joint_states sample stamped t_ns [ns]: angle [rad], torque [N m]."""
     return _SAMPLE.pack(*_head(t_ns), 1, position, 0, 1, effort)
 
 
 def estimate(t_ns: int, xhat1: float, xhat2: float) -> bytes:
-    """Serialized /arm/state_estimate: position [xhat1 rad], velocity [xhat2 rad/s]."""
+    """Serialize an /arm/state_estimate: position [xhat1 rad], velocity [xhat2 rad/s]."""
     return _ESTIMATE.pack(*_head(t_ns), 1, xhat1, 1, xhat2, 0)
 
 
 def torque(u: float) -> bytes:
-    """Serialized /arm/torque_command (std_msgs/Float64) [N m]."""
+    """Serialize an /arm/torque_command (std_msgs/Float64) [N m]."""
     return _FLOAT64.pack(_CDR_LE, u)
 
 
 def read_sample(data) -> tuple[int, float]:
-    """(stamp [ns], angle of joint "arm" [rad]) of a serialized JointState.
+    """
+    Return (stamp [ns], angle of joint "arm" [rad]) of a serialized JointState.
 
     ValueError if it is no JointState or has no position for "arm" (or for
     its only joint, when it names none "arm").
@@ -69,8 +77,22 @@ def read_sample(data) -> tuple[int, float]:
 
 
 def read_torque(data) -> float:
-    """The value of a serialized std_msgs/Float64 (ValueError if it is none)."""
+    """Return the value of a serialized std_msgs/Float64 (ValueError if it is none)."""
     if len(data) == _FLOAT64.size and data[:4] == _CDR_LE:
         return _FLOAT64.unpack(data)[1]
     return contract.decode_float64(data)
 
+
+def stamp_ns(data) -> int:
+    """
+    Return header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
+
+    The stamp is the first thing after the 4-byte CDR encapsulation header,
+    in the byte order that header gives, so it is read there directly; the
+    rest of the message is not looked at. ValueError if ``data`` is no plain
+    CDR payload (XCDR1, either byte order) long enough to hold a stamp.
+    """
+    if len(data) < 12 or data[0] != 0 or data[1] not in _STAMP:
+        raise ValueError('not a CDR payload that starts with a header')
+    sec, nanosec = _STAMP[data[1]].unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec

@@ -1,4 +1,5 @@
-"""Event-driven Dormand-Prince 5(4) integration of a piecewise-smooth system.
+"""
+Event-driven Dormand-Prince 5(4) integration of a piecewise-smooth system.
 
 Each smooth mode is integrated with error control (rtol, atol) and a
 continuous extension; after every accepted step the switching functions
@@ -43,10 +44,11 @@ With n states, G switching functions and M modes, it provides:
 numba caches only kernels that name their callees statically, so systems
 are not passed as functions: each has a number here (``LOOP``, ``PLANT``;
 and ``LOOP_WITH_EFFECTS``, the loop's kernel with the effect terms, which
-:func:`integrate` picks when an effect slot is on) and the ``_rhs`` ... ``_classify`` dispatchers below
-are the one place that maps a number to its module. A new system is a
-module with the six items above and its lines in each dispatcher. The hot
-three (2-4) take a last argument ``with_effects``, a constant here.
+:func:`integrate` picks when an effect slot is on) and the ``_rhs`` ...
+``_classify`` dispatchers below are the one place that maps a number to its
+module. A new system is a module with the six items above and its lines in
+each dispatcher. The hot three (2-4) take a last argument ``with_effects``,
+a constant here.
 """
 
 from __future__ import annotations
@@ -85,8 +87,11 @@ _MAX_SAME_INSTANT = 16
 
 
 def system_number(system: int, p) -> int:
-    """The kernel for ``system`` (LOOP or PLANT) with parameters ``p``: LOOP_WITH_EFFECTS for
-    the loop when an effect slot of ``p`` is on."""
+    """
+    Return the kernel for ``system`` (LOOP or PLANT) with parameters ``p``.
+
+    This is LOOP_WITH_EFFECTS for the loop when an effect slot of ``p`` is on.
+    """
     if system == LOOP and p[layout.EFFECTS:layout.EFFECTS + layout.EFFECT_SLOTS].any():
         return LOOP_WITH_EFFECTS
     return system
@@ -144,10 +149,12 @@ def _classify(system, x, p, k, sign, prev, near):
 
 @njit(cache=True, inline='always')
 def _field(system, mode, y, p, n, variational, out):
-    """Derivative of [x, vec(Phi)] in ``mode`` (the first n entries alone if not variational).
+    """
+    Evaluate the derivative of [x, vec(Phi)] in ``mode``.
 
-    The model functions read and write only their own entries, so no slices
-    (each a reference-counted view) are made on this hot path.
+    Only the first n entries are computed if not ``variational``. The model
+    functions read and write only their own entries, so no slices (each a
+    reference-counted view) are made on this hot path.
     """
     _rhs(system, mode, y, p, out)
     if variational:
@@ -157,7 +164,7 @@ def _field(system, mode, y, p, n, variational, out):
 # reassociation lets LLVM vectorise the stage sums; NaN and inf keep their IEEE meaning
 @njit(cache=True, inline='always', fastmath={'reassoc', 'contract'})
 def _combine(y, h, coef, K, count, out):
-    """out = y + h * sum over j < count of coef[j] K[j]; all (m,) but K (stages, m)."""
+    """Set out = y + h * sum over j < count of coef[j] K[j]; all (m,) but K (stages, m)."""
     m = y.size
     for i in range(m):
         out[i] = 0.0
@@ -171,7 +178,8 @@ def _combine(y, h, coef, K, count, out):
 
 @njit(cache=True, fastmath={'reassoc', 'contract'})
 def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
-    """One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
+    """
+    One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
 
     tmp and stage (m,) are scratch space.
     """
@@ -204,7 +212,11 @@ def _error_norm(K, h, y, y_new, rtol, atol, m):
 
 @njit(cache=True)
 def _dense(y, K, h, theta, out, count):
-    """Continuous extension of the first ``count`` components at t_old + theta h, 0 <= theta <= 1."""
+    """
+    Evaluate the continuous extension of the first ``count`` components at t_old + theta h.
+
+    Here 0 <= theta <= 1; the result is written into out[:count].
+    """
     for i in range(count):
         acc = 0.0
         for j in range(_STAGES + 1):
@@ -277,7 +289,8 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
 @njit(cache=True)
 def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g,
             tmp, stage, K_x):
-    """Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
+    """
+    Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
 
     The continuous extension is only 4th order, so its root can sit on the
     wrong side of a narrow band; here each trial point is a full step from
@@ -324,7 +337,8 @@ def _grow(arr, size):
 
 @njit(cache=True)
 def _apply_saltation(system, mode_old, mode_new, k, y, p, n):
-    """Phi <- S Phi across guard k, in place on y = [x, vec(Phi)].
+    """
+    Phi <- S Phi across guard k, in place on y = [x, vec(Phi)].
 
     S = I + (F+ - F-) n^T / (n^T F-) is a rank-one update, so S Phi is
     Phi + (F+ - F-) (n^T Phi) / (n^T F-), formed without building S.
@@ -351,7 +365,8 @@ def _apply_saltation(system, mode_old, mode_new, k, y, p, n):
 
 @dataclass(frozen=True)
 class Integration:
-    """What :func:`integrate` returns.
+    """
+    What :func:`integrate` returns.
 
     status: OK or the reason it stopped (STATUS_MESSAGES); t: the time reached
     [s]; y: [x, vec(Phi)] there ((n,) or (n + n*n,)); mode: the mode there;
@@ -386,7 +401,8 @@ class Integration:
 def integrate(system: int, x0, mode0: int, t0: float, t_end: float, p, required, rtol: float,
               atol: float, variational: int = STATE_ONLY, record: bool = False,
               max_events: int = 1_000_000, marker: int = -1) -> Integration:
-    """Integrate ``system`` (LOOP or PLANT) from (t0, x0 (n,)) in ``mode0`` to t_end [s].
+    """
+    Integrate ``system`` (LOOP or PLANT) from (t0, x0 (n,)) in ``mode0`` to t_end [s].
 
     ``p`` is the parameter vector, ``required`` the system's REQUIRED_SIGN;
     ``variational`` is STATE_ONLY, WITH_JACOBIAN or WITHOUT_SALTATION; the
@@ -402,7 +418,7 @@ def integrate(system: int, x0, mode0: int, t0: float, t_end: float, p, required,
 @njit(cache=True)
 def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational,
                record, max_events, marker):
-    """The compiled integration behind :func:`integrate`; returns its fields as a tuple."""
+    """Run the compiled integration behind :func:`integrate`; return its fields as a tuple."""
     n = x0.size
     m = n + n * n if variational else n
     y = np.empty(m)

@@ -5,15 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from . import integrator
+from .hybrid import DEFAULT_TOL, SimulationError
 from ..model import layout, plant
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
-from .hybrid import DEFAULT_TOL, SimulationError
 
 
 class PlantStepper:
-    """Exact hybrid integration of the arm of ``spec`` (its parameters and effects) between
-    samples.
+    """
+    Exact hybrid integration of the arm of ``spec`` between samples.
+
+    The arm has the parameters and effects of ``spec``.
 
     ``x`` is [x1 (rad), x2 (rad/s)]; ``step(u, dt)`` advances it by dt seconds
     under the constant command u [N m] and returns the new state. The effects
@@ -37,8 +39,12 @@ class PlantStepper:
         self.n_events = 0
 
     def _start_mode(self) -> int:
-        """Branch at the sample start: at a band edge the branch before stays, inside the band
-        the new torque decides."""
+        """
+        Return the branch at the sample start.
+
+        At a band edge the branch before stays; inside the band the new torque
+        decides.
+        """
         if self._mode < 0:
             return plant.mode_at(self.x, self._p)
         return plant.classify(self.x, self._p, -1, 0.0, self._mode, self.tol)

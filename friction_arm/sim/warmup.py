@@ -1,4 +1,5 @@
-"""One warm-up of the compiled kernels, for every process that runs them.
+"""
+One warm-up of the compiled kernels, for every process that runs them.
 
 numba compiles a kernel on its first call and caches the machine code on
 disk, in a folder keyed on the kernel sources (NUMBA_CACHE_DIR, set by

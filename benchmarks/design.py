@@ -1,0 +1,48 @@
+"""
+Benchmark: the design chart for alpha in [0.8, 3] with the uncertainty study, on 1 and 2 workers.
+
+The chart (nominal fold boundary, one boundary per sampled arm with Fs, Fc,
+vs and D within +-10 %, and the grid of steady-state error bounds) and the
+recommendation with its verification, computed through the package's Dask
+map on an embedded cluster of one and then of two worker processes. Reports
+both wall times and their ratio (the speed-up of the second worker; at most
+2 on this 2-core machine, less where one task is longer than the rest).
+
+    python benchmarks/design.py [--samples N]
+"""
+
+import argparse
+import time
+
+from friction_arm.analysis.design import design
+from friction_arm.model.spec import ModelSpec
+from friction_arm.parallel import Sweep
+
+
+def run(workers: int, samples: int) -> tuple[float, float, dict]:
+    """Return (cluster start-up s, design wall s, recommended) on ``workers`` processes."""
+    t0 = time.perf_counter()
+    with Sweep(workers=workers) as sweep:
+        t1 = time.perf_counter()
+        _, result = design(ModelSpec(), 0.8, 3.0, 1e-5, sweep, uncertainty=0.1, margin=1.0,
+                           samples=samples)
+        t2 = time.perf_counter()
+    return t1 - t0, t2 - t1, result['recommended']
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--samples', type=int, default=8, help='sampled arms (8)')
+    args = parser.parse_args()
+    times = {}
+    for workers in (1, 2):
+        start, wall, rec = run(workers, args.samples)
+        times[workers] = wall
+        print(f'{workers} worker(s): design {wall:.1f} s (+ {start:.1f} s to start the cluster); '
+              f"recommended r = {rec['r']:.4f}, alpha = {rec['alpha']:.3f}")
+    print(f'speed-up of 2 workers over 1: {times[1] / times[2]:.2f}x')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

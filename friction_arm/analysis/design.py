@@ -1,0 +1,305 @@
+"""
+Gains that avoid limit cycling: the design chart and a recommendation.
+
+The design family is the study's: controller poles r exp(+-2 pi i / 3) and
+observer poles alpha times those (:func:`friction_arm.model.gains.radius_gains`,
+with the controller's model of the arm). Its limit cycles end at the fold
+III; past it, in the pole radius, the loop has none. The chart holds
+
+- the fold boundary r_fold(alpha), continued in (r, alpha)
+  (:func:`friction_arm.analysis.two_parameter.fold_boundary`), for the nominal
+  arm; under uncertainty u, the fold of each sample of the arm (Fs, Fc, vs
+  and D each within +-u of nominal, a Latin hypercube; the controller's
+  model kept nominal) at each alpha of the chart, found by shooting the
+  nominal fold cycle at the sample's arm just below the nominal fold and
+  tracing its branch in r until it turns; the robust boundary is their
+  maximum at each alpha (not defined where a sample's fold is not found);
+- the steady-state error bound (:func:`~.equilibria.steady_state_bound`,
+  the widest rest position of the arm) over a grid of (alpha, r).
+
+The recommendation, for an allowed steady-state error E and a margin M in the
+pole radius, is at each alpha the smallest radius that is at least M past
+the robust boundary and whose bound (the largest over the samples) is at
+most E; of those, the one of least control effort. Control effort is the
+controller pole radius r: the feedback gains grow with it (n1 = -J r^2,
+n2 = D - J r), and with them the torque per unit error and the noise the
+encoder feeds into the torque. Ties go to the smaller alpha (the slower
+observer). The recommended gains are then checked by
+:func:`~.verify.verify`.
+
+Every fold boundary is one task of the package's parallel map
+(:class:`friction_arm.parallel.Sweep`), and so is every grid point.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+from scipy.stats import qmc
+
+from .equilibria import steady_state_bound
+from .shooting import find_cycle, ShootingError
+from .two_parameter import fold_boundary
+from .verify import simulated_cycles, trace_up, verify
+from ..model.gains import radius_gains
+from ..model.params import ModelError
+from ..model.spec import ModelSpec
+from ..sim.hybrid import DEFAULT_TOL, SimulationError
+
+UNCERTAIN = ('Fs', 'Fc', 'vs', 'D')     # arm parameters varied by the uncertainty study
+START_ALPHA = 1.2                        # the boundary is first located here (where III is found)
+R_RANGE = (2.0, 30.0)                    # r over which the fold is first located
+GRID = (13, 15)                          # (alpha, r) points of the error-bound grid
+SAMPLE_SHARES = (0.98, 0.9)   # of the nominal fold r, where a sample's fold cycle is sought
+CAP = 3.0                     # a sample's branch still there at CAP x the nominal fold: no fold
+
+
+def check_settings(alpha_lo: float, alpha_hi: float, max_error: float, margin: float,
+                   uncertainty: float) -> None:
+    """Raise a one-line ModelError for a setting of the design that cannot be used."""
+    if not (np.isfinite(alpha_lo) and np.isfinite(alpha_hi) and 0 < alpha_lo < alpha_hi):
+        raise ModelError(f'need 0 < alpha-min < alpha-max, got [{alpha_lo}, {alpha_hi}]')
+    if not (np.isfinite(max_error) and max_error > 0):
+        raise ModelError(f'the allowed steady-state error must be positive, got {max_error}')
+    if not (np.isfinite(margin) and margin >= 0):
+        raise ModelError(f'the margin must be >= 0 in the pole radius, got {margin}')
+    if not (np.isfinite(uncertainty) and 0 <= uncertainty < 1):
+        raise ModelError(f'uncertainty must be in [0, 1), got {uncertainty}')
+
+
+def family(spec: ModelSpec, r: float, alpha: float) -> ModelSpec:
+    """Return ``spec`` with the design family's gains at pole radius r and ratio alpha."""
+    return spec.with_gains(radius_gains(r, alpha, spec.controller_model))
+
+
+def uncertainty_samples(spec: ModelSpec, share: float, count: int, seed: int = 0) -> list:
+    """
+    Return ``count`` arms around ``spec``'s: Fs, Fc, vs, D each within +-share of nominal.
+
+    A Latin hypercube (seeded), so that every parameter is spread over its
+    whole interval; the controller's model stays the nominal arm. Samples
+    with Fs <= Fc (no Stribeck drop) are moved to Fs = Fc * 1.001.
+    """
+    if count < 1 or share == 0:
+        return []
+    nominal = dataclasses.replace(spec, design=spec.controller_model)
+    unit = qmc.LatinHypercube(d=len(UNCERTAIN), seed=seed).random(count)
+    samples = []
+    for row in unit:
+        values = {name: nominal.value(name) * (1 + share * (2 * u - 1))
+                  for name, u in zip(UNCERTAIN, row)}
+        values['Fs'] = max(values['Fs'], 1.001 * values['Fc'])
+        samples.append(nominal.replace(**values))
+    return samples
+
+
+def boundary_task(task) -> dict:
+    """
+    Return the nominal fold boundary and its fold cycles at the chart's alphas (a map task).
+
+    {"alpha": [..], "r": [..]} with every point, and "folds": [(state, period,
+    r)] at each of ``alphas``.
+    """
+    spec, alpha_lo, alpha_hi, alphas, tol = task
+    boundary = fold_boundary(family(spec, 6.9, START_ALPHA), alpha_lo, alpha_hi, *R_RANGE,
+                             alphas=alphas, tol=tol)
+    points = boundary.points()
+    return {'alpha': [p['alpha'] for p in points], 'r': [p['r'] for p in points],
+            'folds': [boundary.fold_cycle(a) for a in alphas]}
+
+
+def sample_fold_task(task) -> float:
+    """
+    Return the largest fold radius of a sampled arm's cycles at one alpha (a map task).
+
+    The sample's cycles near the nominal fold are those that shooting finds
+    from the nominal fold cycle at SAMPLE_SHARES of its radius and those that
+    simulations from :func:`~.verify.starts` settle on at the nominal fold
+    radius; each is traced towards larger r until its branch turns. Returns
+    inf when a branch is still there at CAP times the nominal fold radius
+    (the cycles outlive every gain the chart covers), NaN when no cycle is
+    found near the nominal fold (the sample's fold lies lower, and the
+    nominal one bounds it).
+    """
+    arm, alpha, (state, period, r_fold), tol = task
+    cycles = [cycle for cycle in (_shoot_at(arm, alpha, share * r_fold, (state, period), tol)
+                                  for share in SAMPLE_SHARES) if cycle is not None]
+    at_fold = family(arm, r_fold, alpha)
+    cycles += [(at_fold, found.cycle) for found in simulated_cycles(at_fold, tol)]
+    folds = []
+    for spec, cycle in cycles:
+        branch = trace_up(spec, cycle, CAP * r_fold, np.inf, tol)
+        if branch.ends != 'folded':
+            return float('inf')
+        folds += [c.at.value for c in branch.changes if c.kind == 'fold']
+    return max(folds, default=float('nan'))
+
+
+def _shoot_at(arm: ModelSpec, alpha: float, r: float, guess, tol: float):
+    """Return (spec, cycle) shot from ``guess`` at the family's (r, alpha), or None."""
+    spec = family(arm, r, alpha)
+    try:
+        return spec, find_cycle(spec, guess, tol)
+    except (ShootingError, SimulationError):
+        return None
+
+
+def bound_task(task) -> float:
+    """Return the steady-state error bound [rad] of one (spec, r, alpha) (a map task)."""
+    spec, r, alpha = task
+    return steady_state_bound(family(spec, r, alpha))
+
+
+@dataclass
+class Chart:
+    """
+    The design chart over [alpha_lo, alpha_hi] (see the module docstring).
+
+    alphas (m,): the grid of alpha; fold (m,): the nominal boundary r_fold
+    there; robust (m,): the largest boundary over nominal and samples (NaN
+    where a boundary does not reach); grid_r (k,), bounds (m, k): the
+    nominal steady-state error bound [rad] at (alpha, r); curves: every
+    boundary as {alpha: [..], r: [..]}, nominal first.
+    """
+
+    spec: ModelSpec
+    alphas: np.ndarray
+    fold: np.ndarray
+    robust: np.ndarray
+    grid_r: np.ndarray
+    bounds: np.ndarray
+    curves: list
+    samples: list = field(default_factory=list)
+    uncertainty: float = 0.0
+
+
+def chart(spec: ModelSpec, alpha_lo: float, alpha_hi: float, sweep, *, uncertainty: float = 0.0,
+          samples: int = 8, tol: float = DEFAULT_TOL) -> Chart:
+    """
+    Compute the design chart of ``spec``'s arm over alpha in [alpha_lo, alpha_hi].
+
+    ``sweep`` is a :class:`friction_arm.parallel.Sweep`; every fold
+    boundary (nominal and one per uncertainty sample) and every grid point
+    of the error bound is one of its tasks.
+    """
+    alphas = np.linspace(alpha_lo, alpha_hi, GRID[0])
+    arms = uncertainty_samples(spec, uncertainty, samples)
+    nominal, = sweep.run(boundary_task, [(spec, alpha_lo, alpha_hi, tuple(alphas), tol)],
+                         progress='fold boundary')
+    folds = sweep.run(sample_fold_task, [(arm, a, fold, tol) for arm in arms
+                                         for a, fold in zip(alphas, nominal['folds'])],
+                      progress='fold under uncertainty')
+    on_grid = np.vstack([[fold[2] for fold in nominal['folds']],
+                         np.reshape(folds, (len(arms), alphas.size))])
+    robust = np.nanmax(on_grid, axis=0)       # NaN: no sample cycle near the nominal fold
+    curves = [{'alpha': nominal['alpha'], 'r': nominal['r']}] + \
+        [{'alpha': alphas.tolist(), 'r': row.tolist()} for row in on_grid[1:]]
+    finite = np.where(np.isfinite(on_grid), on_grid, np.nan)
+    grid_r = np.linspace(0.5 * on_grid[0].min(), 1.25 * np.nanmax(finite), GRID[1])
+    bounds = np.array(sweep.run(bound_task, [(spec, r, a) for a in alphas for r in grid_r],
+                                progress='error bounds')).reshape(alphas.size, grid_r.size)
+    return Chart(spec, alphas, on_grid[0], robust, grid_r, bounds, curves, arms, uncertainty)
+
+
+def worst_bound(chart_: Chart, r: float, alpha: float) -> float:
+    """Return the largest steady-state error bound [rad] over the nominal arm and the samples."""
+    return max(steady_state_bound(family(s, r, alpha)) for s in [chart_.spec] + chart_.samples)
+
+
+def smallest_radius(chart_: Chart, alpha: float, r_min: float, max_error: float) -> float:
+    """
+    Return the smallest r >= r_min whose worst steady-state error bound is at most max_error.
+
+    The bound falls as r grows (the gains hold the arm closer); the radius is
+    found by doubling, then by Brent's method to 1e-6 relative.
+    """
+    def excess(r):
+        return worst_bound(chart_, r, alpha) - max_error
+    if excess(r_min) <= 0:
+        return r_min
+    hi = r_min
+    for _ in range(20):
+        hi *= 2.0
+        if excess(hi) <= 0:
+            return brentq(excess, hi / 2, hi, rtol=1e-6)
+    raise ModelError(f'no pole radius up to {hi:.4g} keeps the steady-state error bound within '
+                     f'{max_error:g} rad at alpha {alpha:g}')
+
+
+def recommend(chart_: Chart, max_error: float, margin: float) -> dict | None:
+    """
+    Return the recommended gains: least pole radius past the robust boundary by ``margin``.
+
+    Keys: r, alpha, N, L, controller_poles, observer_poles,
+    steady_state_error_bound (the worst over the samples, <= max_error).
+    None when at every alpha some sampled arm keeps limit cycles up to CAP
+    times the nominal fold radius (see :func:`infeasible`).
+    """
+    usable = np.flatnonzero(np.isfinite(chart_.robust))
+    if usable.size == 0:
+        return None
+    best = (np.inf, np.nan)
+    for k in sorted(usable, key=lambda k: (chart_.robust[k], chart_.alphas[k])):
+        lowest = chart_.robust[k] + margin            # no radius below this is allowed here
+        if lowest >= best[0]:
+            break
+        best = min(best, (smallest_radius(chart_, chart_.alphas[k], lowest, max_error),
+                          chart_.alphas[k]))
+    r, alpha = best
+    spec = family(chart_.spec, r, alpha)
+    return {'r': r, 'alpha': float(alpha), 'N': list(spec.gains.N), 'L': list(spec.gains.L),
+            'controller_poles': list(spec.controller_poles),
+            'observer_poles': list(spec.observer_poles),
+            'steady_state_error_bound': worst_bound(chart_, r, alpha)}
+
+
+def infeasible(chart_: Chart) -> list[dict]:
+    """
+    Return the sampled arms whose cycles outlive CAP times the nominal fold, with where.
+
+    Each {"parameters": {Fs, Fc, vs, D}, "alphas": [..]}: at those alphas a
+    branch of the arm's cycles was still there at CAP times the nominal fold
+    radius (in the study's arm, those with a static level Fs below the one
+    the compensation uses: it pushes harder than friction holds).
+    """
+    out = []
+    for arm, curve in zip(chart_.samples, chart_.curves[1:]):
+        alphas = [a for a, r in zip(curve['alpha'], curve['r']) if r == np.inf]
+        if alphas:
+            out.append({'parameters': {name: arm.value(name) for name in UNCERTAIN},
+                        'alphas': alphas})
+    return out
+
+
+def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, sweep, *,
+           uncertainty: float = 0.0, margin: float = 1.0, samples: int = 8,
+           tol: float = DEFAULT_TOL) -> tuple[Chart, dict]:
+    """
+    Compute the chart, the recommendation and its verification: (chart, JSON-ready dict).
+
+    The dict has the keys ``fold_curve`` ([{alpha, r}], nominal),
+    ``robust_fold_curve`` (the same under uncertainty), ``recommended`` and
+    ``verified`` (:func:`~.verify.verify` of the recommendation; both None
+    when no alpha is robust), ``cycling_arms`` (:func:`infeasible`) and the
+    settings.
+    """
+    check_settings(alpha_lo, alpha_hi, max_error, margin, uncertainty)
+    chart_ = chart(spec, alpha_lo, alpha_hi, sweep, uncertainty=uncertainty, samples=samples,
+                   tol=tol)
+    recommended = recommend(chart_, max_error, margin)
+    verified = None if recommended is None else \
+        verify(family(spec, recommended['r'], recommended['alpha']), tol).as_dict()
+    points = [{'alpha': a, 'r': r} for a, r in zip(chart_.curves[0]['alpha'],
+                                                   chart_.curves[0]['r'])]
+    robust = [{'alpha': float(a), 'r': float(r)} for a, r in zip(chart_.alphas, chart_.robust)
+              if np.isfinite(r)]
+    return chart_, {
+        'fold_curve': points, 'robust_fold_curve': robust, 'recommended': recommended,
+        'verified': verified, 'cycling_arms': infeasible(chart_),
+        'settings': {'alpha_range': [alpha_lo, alpha_hi], 'max_steady_state_error': max_error,
+                     'margin': margin, 'uncertainty': uncertainty,
+                     'samples': len(chart_.samples), 'uncertain_parameters': list(UNCERTAIN)},
+    }

@@ -1,0 +1,83 @@
+"""``friction-arm design``: the design chart and gains that avoid limit cycling."""
+
+import math
+
+from .simulate import check_output_path
+from .verify import margin_text
+from .. import parallel
+from ..cli import CommandError, write_json
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        'design', help='gains without limit cycles: the design chart and a recommendation',
+        description="Continue the fold III of the study's pole family in (r, alpha), under "
+                    'friction uncertainty too, and recommend the gains of least control effort '
+                    '(smallest controller pole radius) that are past the fold by the margin '
+                    'and keep the steady-state error bound within the allowed value; the '
+                    'recommendation is checked by verify.')
+    parser.add_argument('--alpha-min', type=float, required=True, metavar='A',
+                        help='smallest observer/controller pole radius ratio')
+    parser.add_argument('--alpha-max', type=float, required=True, metavar='B',
+                        help='largest ratio')
+    parser.add_argument('--max-steady-state-error', type=float, required=True, metavar='E',
+                        help='allowed steady-state error bound [rad]')
+    parser.add_argument('--uncertainty', type=float, default=0.0, metavar='U',
+                        help='relative uncertainty of Fs, Fc, vs and D (e.g. 0.1: +-10 %%)')
+    parser.add_argument('--samples', type=int, default=8, metavar='N',
+                        help='arms sampled under uncertainty (8)')
+    parser.add_argument('--margin', type=float, default=1.0, metavar='M',
+                        help='distance past the fold, in the pole radius [1/s] (1)')
+    parser.add_argument('--model', metavar='FILE',
+                        help="model file (the arm; default: the study's arm)")
+    parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
+    parser.add_argument('--json', metavar='FILE', help='write the design as JSON')
+    parser.add_argument('--plot', metavar='FILE.png', help='draw the design chart')
+    parallel.add_options(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..analysis.design import CAP, check_settings, design
+    from ..model.spec import ModelSpec, read_model_file
+
+    check_output_path(args.json)
+    check_output_path(args.plot, figure=True)
+    if not (math.isfinite(args.tol) and 0 < args.tol < 1e-2):
+        raise CommandError(f'--tol must be in (0, 1e-2), got {args.tol}')
+    if args.samples < 1:
+        raise CommandError(f'--samples must be at least 1, got {args.samples}')
+    spec = read_model_file(args.model)[0] if args.model else ModelSpec()
+    check_settings(args.alpha_min, args.alpha_max, args.max_steady_state_error, args.margin,
+                   args.uncertainty)
+    try:
+        sweep = parallel.Sweep(args.scheduler, args.workers)
+    except ValueError as err:
+        raise CommandError(str(err)) from None
+    with sweep:
+        chart, result = design(spec, args.alpha_min, args.alpha_max,
+                               args.max_steady_state_error, sweep,
+                               uncertainty=args.uncertainty, margin=args.margin,
+                               samples=args.samples, tol=args.tol)
+    result['model'] = spec.as_mapping()
+    if args.plot:
+        from ..plots import plot_design
+        plot_design(chart, result['recommended'], args.margin, args.plot)
+    if args.json:
+        write_json(args.json, result)
+    for arm in result['cycling_arms']:
+        values = ', '.join(f'{k} {v:.4g}' for k, v in arm['parameters'].items())
+        print(f'arm with {values}: limit cycles past {CAP:g} x the nominal fold at alpha '
+              f"{', '.join(f'{a:.3g}' for a in arm['alphas'])}")
+    rec, checked = result['recommended'], result['verified']
+    if rec is None:
+        print(f'no recommendation: at every alpha in [{args.alpha_min:g}, {args.alpha_max:g}] '
+              f'a sampled arm keeps limit cycles past {CAP:g} x the nominal fold radius')
+        return 0
+    print(f"recommended: r = {rec['r']:.6g}, alpha = {rec['alpha']:.4g}: N = "
+          f"[{rec['N'][0]:.6g}, {rec['N'][1]:.6g}], L = [{rec['L'][0]:.6g}, "
+          f"{rec['L'][1]:.6g}]; steady-state error bound {rec['steady_state_error_bound']:.3g} "
+          f'rad')
+    print(f"verified: {checked['verdict']} ({checked['starts_tried']} starts, continuation; "
+          f"margin past the last fold: {margin_text(checked['margin'])})")
+    return 0

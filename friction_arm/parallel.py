@@ -1,0 +1,126 @@
+"""
+The package's one parallel map, on Dask: every sweep runs through it.
+
+Sweeps over gains, fold curves over many alpha values, uncertainty samples
+and candidate fits are independent tasks. :class:`Sweep` maps a function
+over them on a Dask cluster: by default an embedded ``LocalCluster`` of
+worker processes (one thread each: the kernels hold the GIL), or a running
+scheduler given by its address. Every worker loads the compiled kernels
+once, when it joins (:func:`friction_arm.sim.warmup.warm_up`), from the
+cache this process filled before the cluster started, so no task compiles.
+
+    with Sweep(workers=2) as sweep:
+        cycles = sweep.run(find_cycle_at, radii, progress='fold curve')
+
+Results come back in the order of the items; a task that raises ends the
+sweep with that exception (the other tasks are cancelled).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+from .sim.warmup import warm_up
+
+CONNECT_TIMEOUT = 10.0      # s to reach a running scheduler
+
+
+def add_options(parser) -> None:
+    """Add --scheduler and --workers to a command's argument parser."""
+    group = parser.add_argument_group('parallel sweep (Dask)')
+    group.add_argument('--scheduler', metavar='ADDRESS',
+                       help='address of a running Dask scheduler (default: an embedded local '
+                            'cluster of worker processes)')
+    group.add_argument('--workers', type=int, metavar='N',
+                       help='worker processes of the embedded cluster (default: one per core)')
+
+
+def _warm_up_plugin():
+    """Return a Dask worker plugin that loads the compiled kernels when a worker starts."""
+    from dask.distributed import WorkerPlugin
+
+    class WarmUp(WorkerPlugin):
+        name = 'friction_arm-warm-up'
+
+        def setup(self, worker) -> None:
+            warm_up()
+
+    return WarmUp()
+
+
+class Sweep:
+    """
+    A Dask client for mapping tasks (a context manager).
+
+    scheduler: address of a running scheduler (``tcp://host:8786``), or None
+    for an embedded LocalCluster with ``workers`` processes (default: the
+    number of cores). The embedded cluster listens on this machine only and
+    is closed with the sweep. timeout: s to reach a running scheduler.
+    """
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None,
+                 timeout: float = CONNECT_TIMEOUT):
+        from dask.distributed import Client, LocalCluster
+
+        if workers is not None and workers < 1:
+            raise ValueError(f'--workers must be at least 1, got {workers}')
+        logging.getLogger('distributed').setLevel(logging.WARNING)     # no INFO chatter
+        warm_up()                  # fill the cache here, so that workers only load from it
+        self.cluster = None
+        if scheduler is None:
+            self.cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                        threads_per_worker=1, processes=True,
+                                        host='127.0.0.1', dashboard_address=None)
+            scheduler = self.cluster
+        try:
+            self.client = Client(scheduler, timeout=timeout)
+        except OSError as error:
+            self._close_cluster()
+            raise ValueError(f'cannot reach the Dask scheduler at {scheduler}: {error}') from None
+        self.client.register_plugin(_warm_up_plugin())
+
+    @property
+    def workers(self) -> int:
+        """Return the number of workers the scheduler has now."""
+        return len(self.client.scheduler_info()['workers'])
+
+    def run(self, function, items, progress: str | None = None) -> list:
+        """
+        Return ``[function(item) for item in items]``, computed on the workers.
+
+        ``function`` and the items must be picklable (a module-level function,
+        a ModelSpec, numbers). ``progress``: the label of a progress bar
+        (shown on a terminal only).
+        """
+        from dask.distributed import as_completed
+        from tqdm import tqdm
+
+        items = list(items)
+        futures = self.client.map(function, items, pure=False)
+        with tqdm(total=len(futures), desc=progress, leave=False,
+                  disable=None if progress else True) as bar:
+            try:
+                for future in as_completed(futures):
+                    future.result()                    # raises the task's exception
+                    bar.update()
+            except BaseException:
+                self.client.cancel(futures)
+                raise
+        return self.client.gather(futures)
+
+    def _close_cluster(self) -> None:
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+
+    def close(self) -> None:
+        """Close the client and the embedded cluster (a running scheduler stays)."""
+        self.client.close()
+        self._close_cluster()
+
+    def __enter__(self) -> 'Sweep':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

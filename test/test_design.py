@@ -1,0 +1,128 @@
+"""
+``design``: gains that avoid limit cycling, nominal and under friction uncertainty (issue 11).
+
+The chart is computed once, on a real Dask cluster of two worker processes.
+The recommendation is checked by methods other than the one that chose it:
+``verify`` (many starts, shooting, continuation) must call it cycle-free,
+and simulations at the recommended gains from the starts of verify and from
+points on the cycles just below the boundary must all end with the arm
+still to within a quarter of an encoder count. (The exact model keeps a
+micro-cycle of a few micro-rad around the origin there, which reaches up to
+a quarter past the extent of the equilibrium set: a finding, stated here and
+in the README, not a steady state within that bound.)
+"""
+
+import json
+import subprocess
+import sys
+
+from friction_arm import simulate
+from friction_arm.analysis.design import design, family, UNCERTAIN, uncertainty_samples
+from friction_arm.analysis.verify import starts, verify
+from friction_arm.model.spec import ModelSpec
+from friction_arm.parallel import Sweep
+import numpy as np
+import pytest
+
+ALPHAS = (1.0, 1.4)
+MAX_ERROR = 1e-5          # rad: row 1's own bound
+MARGIN = 0.5
+ENCODER_COUNT = 3.84e-5    # rad
+
+
+@pytest.fixture(scope='module')
+def designed():
+    """Return (chart, result) over alpha in [1, 1.4] for the nominal arm."""
+    with Sweep(workers=2) as sweep:
+        return design(ModelSpec(), *ALPHAS, MAX_ERROR, sweep, margin=MARGIN)
+
+
+def test_uncertainty_samples_spread_over_the_box():
+    """A Latin hypercube: each parameter within +-u, each of n strata of it used once."""
+    arms = uncertainty_samples(ModelSpec(), 0.1, 5, seed=1)
+    nominal = ModelSpec()
+    for name in UNCERTAIN:
+        shares = sorted(arm.value(name) / nominal.value(name) - 1 for arm in arms)
+        assert all(-0.1 <= x <= 0.1 for x in shares)
+        assert [int((x + 0.1) / 0.04) for x in shares] == [0, 1, 2, 3, 4]
+    assert all(arm.controller_model == nominal.arm for arm in arms)     # the design is kept
+
+
+def test_the_recommendation_is_past_the_robust_boundary(designed):
+    """Least radius past the worst fold by the margin, error bound within the allowed one."""
+    chart, result = designed
+    rec = result['recommended']
+    assert np.array_equal(chart.robust, chart.fold)            # no samples: the nominal fold
+    k = int(np.argmin(np.abs(chart.alphas - rec['alpha'])))
+    assert rec['r'] >= chart.robust[k] + MARGIN - 1e-9
+    assert rec['r'] <= np.nanmin(chart.robust + MARGIN) + 1e-6 or \
+        rec['steady_state_error_bound'] == pytest.approx(MAX_ERROR, rel=1e-4)
+    assert rec['steady_state_error_bound'] <= MAX_ERROR
+    spec = family(ModelSpec(), rec['r'], rec['alpha'])
+    assert list(spec.gains.N) == pytest.approx(rec['N']) and \
+        list(spec.controller_poles) == pytest.approx(rec['controller_poles'])
+
+
+def test_verify_says_cycle_free_for_the_recommendation(designed):
+    """The recommendation's own verification: no cycle, past the fold by the margin."""
+    _, result = designed
+    assert result['verified']['verdict'] == 'cycle-free'
+    assert result['verified']['margin'] >= MARGIN - 1e-3
+
+
+def test_the_recommendation_never_limit_cycles_from_many_starts(designed):
+    """From verify's starts and from the cycles just below the boundary: still, to 1/4 count."""
+    chart, result = designed
+    rec = result['recommended']
+    k = int(np.argmin(np.abs(chart.alphas - rec['alpha'])))
+    below = verify(family(ModelSpec(), 0.97 * chart.fold[k], chart.alphas[k]))
+    assert below.verdict == 'limit-cycling'
+    on_cycles = [simulate(below.spec, f.cycle.state, f.cycle.period).xi[::50]
+                 for f in below.limit_cycles]
+    tried = list(starts()) + [xi for orbit in on_cycles for xi in orbit[:6]]
+    spec = family(ModelSpec(), rec['r'], rec['alpha'])
+    for xi0 in tried:
+        traj = simulate(spec, xi0, 20.0)
+        late = traj.xi[traj.t > 15.0, 0]
+        # what is left is a micro-cycle around the origin (2.7e-6 rad at alpha 1.4 against
+        # the equilibrium set's 2.2e-6): no motion of a quarter of an encoder count
+        assert np.abs(late).max() < 0.25 * ENCODER_COUNT, f'from {xi0}'
+        assert np.ptp(late) < 0.25 * ENCODER_COUNT, f'from {xi0}'
+
+
+def test_design_command_writes_json_and_chart(tmp_path):
+    """The verb: the JSON keys of the issue and the chart."""
+    out, chart = tmp_path / 'design.json', tmp_path / 'chart.png'
+    run = subprocess.run([sys.executable, '-m', 'friction_arm.cli', 'design', '--alpha-min', '1.1',
+                          '--alpha-max', '1.3', '--max-steady-state-error', '1e-5', '--workers',
+                          '2', '--json', str(out), '--plot', str(chart)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(out.read_text())
+    assert {'fold_curve', 'recommended', 'verified'} <= set(result)
+    assert {'r', 'alpha', 'N', 'L', 'controller_poles', 'observer_poles',
+            'steady_state_error_bound'} <= set(result['recommended'])
+    assert all({'alpha', 'r'} == set(p) for p in result['fold_curve'])
+    assert result['verified']['verdict'] == 'cycle-free'
+    assert chart.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert run.stdout.startswith('recommended: r = ')
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--alpha-min', '2', '--alpha-max', '1', '--max-steady-state-error', '1e-5'],
+     'need 0 < alpha-min < alpha-max, got [2.0, 1.0]'),
+    (['--alpha-min', '1', '--alpha-max', '2', '--max-steady-state-error', '-1'],
+     'the allowed steady-state error must be positive, got -1.0'),
+    (['--alpha-min', '1', '--alpha-max', '2', '--max-steady-state-error', '1e-5',
+      '--uncertainty', '1.5'], 'uncertainty must be in [0, 1), got 1.5'),
+    (['--alpha-min', '1', '--alpha-max', '2', '--max-steady-state-error', '1e-5',
+      '--workers', '0'], '--workers must be at least 1, got 0'),
+])
+def test_design_refuses_bad_input_in_one_line(tmp_path, args, message):
+    """Bad settings: one line, exit 2, nothing written."""
+    out = tmp_path / 'design.json'
+    run = subprocess.run([sys.executable, '-m', 'friction_arm.cli', 'design', *args,
+                          '--json', str(out)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip() == f'friction-arm design: error: {message}'
+    assert not out.exists()
