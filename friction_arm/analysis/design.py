@@ -41,13 +41,12 @@ from scipy.optimize import brentq
 from scipy.stats import qmc
 
 from .equilibria import steady_state_bound
-from .shooting import find_cycle, ShootingError
 from .two_parameter import fold_boundary
-from .verify import simulated_cycles, trace_up, verify
+from .verify import folds_on, shoot, simulated_cycles, trace_up, verify
 from ..model.gains import radius_gains
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
-from ..sim.hybrid import DEFAULT_TOL, SimulationError
+from ..sim.hybrid import DEFAULT_TOL
 
 UNCERTAIN = ('Fs', 'Fc', 'vs', 'D')     # arm parameters varied by the uncertainty study
 START_ALPHA = 1.2                        # the boundary is first located here (where III is found)
@@ -125,26 +124,17 @@ def sample_fold_task(task) -> float:
     nominal one bounds it).
     """
     arm, alpha, (state, period, r_fold), tol = task
-    cycles = [cycle for cycle in (_shoot_at(arm, alpha, share * r_fold, (state, period), tol)
-                                  for share in SAMPLE_SHARES) if cycle is not None]
+    cycles = []
+    for share in SAMPLE_SHARES:
+        spec = family(arm, share * r_fold, alpha)
+        cycle = shoot(spec, (state, period), tol)
+        cycles += [] if cycle is None else [(spec, cycle)]
     at_fold = family(arm, r_fold, alpha)
     cycles += [(at_fold, found.cycle) for found in simulated_cycles(at_fold, tol)]
-    folds = []
-    for spec, cycle in cycles:
-        branch = trace_up(spec, cycle, CAP * r_fold, np.inf, tol)
-        if branch.ends != 'folded':
-            return float('inf')
-        folds += [c.at.value for c in branch.changes if c.kind == 'fold']
-    return max(folds, default=float('nan'))
-
-
-def _shoot_at(arm: ModelSpec, alpha: float, r: float, guess, tol: float):
-    """Return (spec, cycle) shot from ``guess`` at the family's (r, alpha), or None."""
-    spec = family(arm, r, alpha)
-    try:
-        return spec, find_cycle(spec, guess, tol)
-    except (ShootingError, SimulationError):
-        return None
+    branches = [trace_up(spec, cycle, CAP * r_fold, np.inf, tol) for spec, cycle in cycles]
+    if any(branch.ends != 'folded' for branch in branches):
+        return float('inf')
+    return max(folds_on(branches), default=float('nan'))
 
 
 def bound_task(task) -> float:

@@ -125,7 +125,7 @@ def _known(cycle: Cycle, found: list) -> bool:
                <= SAME * max(abs(cycle.amplitude), 1e-3) for f in found)
 
 
-def _shoot(spec: ModelSpec, guess, tol: float) -> Cycle | None:
+def shoot(spec: ModelSpec, guess, tol: float = DEFAULT_TOL) -> Cycle | None:
     """Return the cycle shooting finds from ``guess``, or None when it fails."""
     try:
         return find_cycle(spec, guess, tol)
@@ -148,7 +148,7 @@ def simulated_cycles(spec: ModelSpec, tol: float = DEFAULT_TOL) -> list[FoundCyc
     found: list[FoundCycle] = []
     for xi0 in starts():
         guess = guess_from_simulation(spec, xi0)
-        cycle = guess and _shoot(spec, guess, tol)
+        cycle = guess and shoot(spec, guess, tol)
         if cycle is not None and not _known(cycle, found):
             found.append(FoundCycle(cycle, 'simulation and shooting', tuple(xi0)))
     return found
@@ -173,7 +173,7 @@ def trace_up(spec: ModelSpec, cycle: Cycle, hi: float, back_to: float,
     return tracer.trace(first, half, LOW * spec.value('r'), hi, direction=1.0, stop=came_back)
 
 
-def _folds(curves) -> list[float]:
+def folds_on(curves) -> list[float]:
     """Return the radii of the folds located on ``curves``."""
     return [change.at.value for curve in curves for change in curve.changes
             if change.kind == 'fold']
@@ -204,7 +204,7 @@ def _branches_from_fold(spec: ModelSpec, fold, tol: float) -> list:
     state, period, r_fold = fold
     radius = spec.value('r')
     near = spec.replace(r=r_fold * (1 - 1e-3))
-    cycle = _shoot(near, (state, period), tol)
+    cycle = shoot(near, (state, period), tol)
     if cycle is None:
         return []
     tracer = Tracer(near, 'r', tol)
@@ -243,20 +243,20 @@ def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None) -> Verifica
                for curve in diagram(spec, 'r', lo, hi, tol=tol).curves]
     for origin, curve in curves:
         for guess in _crossings(curve, radius):
-            cycle = _shoot(spec, guess, tol)
+            cycle = shoot(spec, guess, tol)
             if cycle is not None and not _known(cycle, found):
                 found.append(FoundCycle(cycle, origin, None))
-    folds = _folds(curve for _, curve in curves) + ([fold[2]] if fold is not None else [])
+    folds = folds_on(curve for _, curve in curves) + ([fold[2]] if fold is not None else [])
     if found:
         say(f'continuing {len(found)} cycle(s) towards larger r, past their folds')
         above = [trace_up(spec, f.cycle, UP * radius, radius, tol) for f in found]
         for branch in above:
             for guess in _crossings(branch, radius):
-                cycle = _shoot(spec, guess, tol)
+                cycle = shoot(spec, guess, tol)
                 if cycle is not None and not _known(cycle, found):
                     found.append(FoundCycle(cycle, 'continuation in r past the fold of a '
                                             'cycle found', None))
-        folds = _folds(above) + ([fold[2]] if fold is not None else []) \
+        folds = folds_on(above) + ([fold[2]] if fold is not None else []) \
             if all(b.ends == 'folded' for b in above) else []
     return Verification(spec, found, len(starts()), steady_state_bound(spec), radius, (lo, hi),
                         tuple(sorted(folds)))

@@ -1,8 +1,6 @@
 """``friction-arm design``: the design chart and gains that avoid limit cycling."""
 
-import math
-
-from .simulate import check_output_path
+from .simulate import check_output_path, check_tolerance
 from .verify import margin_text
 from .. import parallel
 from ..cli import CommandError, write_json
@@ -43,8 +41,7 @@ def run(args) -> int:
 
     check_output_path(args.json)
     check_output_path(args.plot, figure=True)
-    if not (math.isfinite(args.tol) and 0 < args.tol < 1e-2):
-        raise CommandError(f'--tol must be in (0, 1e-2), got {args.tol}')
+    check_tolerance(args.tol)
     if args.samples < 1:
         raise CommandError(f'--samples must be at least 1, got {args.samples}')
     spec = read_model_file(args.model)[0] if args.model else ModelSpec()

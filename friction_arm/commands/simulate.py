@@ -83,6 +83,12 @@ def check_initial_state(x0, xhat0) -> np.ndarray:
     return xi0
 
 
+def check_tolerance(tol: float) -> None:
+    """Raise CommandError unless 0 < --tol < 1e-2 (the integrator's own range)."""
+    if not (math.isfinite(tol) and 0 < tol < 1e-2):
+        raise CommandError(f'--tol must be in (0, 1e-2), got {tol}')
+
+
 def check_time_and_tol(t_end: float, tol: float, params: ArmParams) -> None:
     """
     Check --t-end and --tol; raise CommandError unless the run can be done.

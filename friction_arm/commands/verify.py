@@ -2,8 +2,8 @@
 
 import sys
 
-from .simulate import check_output_path
-from ..cli import add_model_options, CommandError, spec_from_args, write_json
+from .simulate import check_output_path, check_tolerance
+from ..cli import add_model_options, spec_from_args, write_json
 
 
 def register(subparsers) -> None:
@@ -47,8 +47,7 @@ def run(args) -> int:
 
     spec = spec_from_args(args)
     check_output_path(args.json)
-    if not 0 < args.tol < 1e-2:
-        raise CommandError(f'--tol must be in (0, 1e-2), got {args.tol}')
+    check_tolerance(args.tol)
     say = None if args.no_progress else (lambda text: print(text + ' ...', file=sys.stderr))
     result = verify(spec, args.tol, say).as_dict()
     result['model'] = spec.as_mapping()
