@@ -20,14 +20,14 @@ from friction_arm.parallel import Sweep
 
 
 def run(workers: int, samples: int) -> tuple[float, float, dict]:
-    """Return (cluster start-up s, design wall s, recommended) on ``workers`` processes."""
+    """Return (cluster start-up s, design wall s, design JSON) on ``workers`` processes."""
     t0 = time.perf_counter()
     with Sweep(workers=workers) as sweep:
         t1 = time.perf_counter()
         _, result = design(ModelSpec(), 0.8, 3.0, 1e-5, sweep, uncertainty=0.1, margin=1.0,
                            samples=samples)
         t2 = time.perf_counter()
-    return t1 - t0, t2 - t1, result['recommended']
+    return t1 - t0, t2 - t1, result
 
 
 def main() -> int:
@@ -36,10 +36,16 @@ def main() -> int:
     args = parser.parse_args()
     times = {}
     for workers in (1, 2):
-        start, wall, rec = run(workers, args.samples)
+        start, wall, result = run(workers, args.samples)
         times[workers] = wall
+        rec = result['recommended']
+        if rec is None:
+            found = (f"no recommendation: {len(result['cycling_arms'])} of {args.samples} "
+                     'sampled arms keep limit cycles past the cap')
+        else:
+            found = f"recommended r = {rec['r']:.4f}, alpha = {rec['alpha']:.3f}"
         print(f'{workers} worker(s): design {wall:.1f} s (+ {start:.1f} s to start the cluster); '
-              f"recommended r = {rec['r']:.4f}, alpha = {rec['alpha']:.3f}")
+              + found)
     print(f'speed-up of 2 workers over 1: {times[1] / times[2]:.2f}x')
     return 0
 

@@ -12,15 +12,16 @@ The closed loop over DDS: plant, controller (and recorder) as separate processes
 The nodes run as they do in an experiment (``python -m friction_arm.nodes.X``;
 in lockstep the plant and the controller poll their input, see
 ``friction_arm.nodes.common.Inbox``). The numbers come from the plant's
-``stats_file``. ``--pin`` runs the plant on core 0 and the controller on core 1
-(``os.sched_setaffinity``; the recorder is left to the scheduler), which makes
-the lockstep rate steadier from run to run. The machine may be busy with other
+``stats_file``. As in an experiment, the plant and the controller run on a
+core each (``friction_arm.experiment.processes.loop_cores``; the recorder is
+left to the scheduler); ``--no-pin`` leaves all to the scheduler, for the
+comparison. The machine may be busy with other
 work: each lockstep run reports how many cores other processes kept busy
 meanwhile (from ``/proc``), and ``--repeat`` runs each lockstep case several
 times, alternately. A benchmark reports; it never fails on a timing.
 
     python benchmarks/loop_rate.py [--seconds 10] [--realtime-seconds 10] [--repeat 3]
-                                   [--pin] [--no-recorder] [--json out.json]
+                                   [--no-pin] [--no-recorder] [--json out.json]
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import sys
 import tempfile
 import time
 
-from friction_arm.experiment.processes import NodeProcesses, ros_environment
+from friction_arm.experiment.processes import loop_cores, NodeProcesses, ros_environment
 import numpy as np
 
 POLL = 0.05                 # s between looks at the running plant
@@ -102,7 +103,7 @@ def check_bag(bag: Path, n: int, rate: float) -> dict:
 
 
 def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
-             busy_poll: bool = True, pin: bool = False, record: bool = False) -> dict:
+             busy_poll: bool = True, pin: bool = True, record: bool = False) -> dict:
     """
     Run plant and controller (and the recorder if ``record``) once; return the plant's stats.
 
@@ -113,19 +114,16 @@ def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
     run.mkdir()
     stats, bag = run / 'stats.json', run / 'bag'
     lockstep, poll = str(mode == 'lockstep').lower(), str(busy_poll).lower()
-    nodes = NodeProcesses(run, ros_environment(domain))
+    nodes = NodeProcesses(run, ros_environment(domain), loop_cores() if pin else None)
     try:
         if record:
             nodes.start('recorder', '-p', f'bag:={bag}')
-        controller = nodes.start('controller', '-p', f'sample_rate:={rate}',
-                                 '-p', f'use_sim_time:={lockstep}', '-p', f'busy_poll:={poll}')
+        nodes.start('controller', '-p', f'sample_rate:={rate}',
+                    '-p', f'use_sim_time:={lockstep}', '-p', f'busy_poll:={poll}')
         plant = nodes.start('plant', '-p', f'clock_mode:={mode}', '-p', f'sample_rate:={rate}',
                             '-p', f'duration:={float(seconds)}', '-p', f'stats_file:={stats}',
                             '-p', f'busy_poll:={poll}',
                             '-p', f'wait_subscribers:={2 if record else 1}')
-        if pin:      # before the nodes start their threads, which inherit it
-            os.sched_setaffinity(plant.pid, {0})
-            os.sched_setaffinity(controller.pid, {1})
         load = OtherLoad(p.pid for p in nodes.procs.values())
         load.start()
         deadline = time.monotonic() + 120 + 20 * seconds
@@ -177,14 +175,15 @@ def main(argv=None) -> int:
                         help='lockstep without the recorder only')
     parser.add_argument('--no-busy-poll', action='store_true',
                         help='lockstep loops sleep in the executor instead of polling')
-    parser.add_argument('--pin', action='store_true',
-                        help='plant on core 0, controller on core 1')
+    parser.add_argument('--no-pin', action='store_true',
+                        help='leave plant and controller to the scheduler (an experiment pins '
+                             'them to a core each)')
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
     args = parser.parse_args(argv)
     domain = 1 + (os.getpid() * 13) % 200
     cases = {'lockstep': False} if args.no_recorder else {'lockstep': False,
                                                           'lockstep_recorded': True}
-    results = {'cpus': os.cpu_count(), 'domain_id': domain, 'pin': args.pin,
+    results = {'cpus': os.cpu_count(), 'domain_id': domain, 'pin': not args.no_pin,
                **{case: [] for case in cases}}
     with tempfile.TemporaryDirectory(prefix='loop-rate-') as tmp:
         folder = Path(tmp)
@@ -192,12 +191,13 @@ def main(argv=None) -> int:
         for _ in range(args.repeat):
             for case, record in cases.items():
                 results[case].append(run_loop('lockstep', 5000.0, args.seconds, domain, folder,
-                                              busy_poll=not args.no_busy_poll, pin=args.pin,
+                                              busy_poll=not args.no_busy_poll, pin=not args.no_pin,
                                               record=record))
-        rt = run_loop('realtime', 1000.0, args.realtime_seconds, domain, folder, pin=args.pin)
+        rt = run_loop('realtime', 1000.0, args.realtime_seconds, domain, folder,
+                      pin=not args.no_pin)
         results['realtime'] = rt
         results['benchmark_wall_time'] = time.perf_counter() - t0
-    print(f"machine: {results['cpus']} cores{', plant and controller pinned' * args.pin}")
+    print(f"machine: {results['cpus']} cores{', plant and controller pinned' * (not args.no_pin)}")
     titles = {'lockstep': 'the loop alone', 'lockstep_recorded': 'with the recorder'}
     for case in cases:
         print(f'lockstep 5 kHz, {args.seconds:g} s simulated, {titles[case]}: '

@@ -1,4 +1,5 @@
-# The limit-cycle analyzer: ~/analyze shoots for the cycles of the live gains.
+# The limit-cycle analyzer: ~/analyze shoots for the cycles of the live gains, ~/verify checks
+# whether they can limit-cycle at all, ~/recommend designs gains that cannot.
 #
 # Every parameter analyzer declares, at its default. Start the node from this file:
 #   ros2 run friction_arm analyzer --ros-args --params-file $(ros2 pkg prefix friction_arm)/share/friction_arm/config/analyzer.yaml
@@ -11,3 +12,19 @@ analyzer:
     timeout: 5.0
     # integration tolerance of the shooting method
     tol: 1.0e-09
+    # ~/recommend: smallest observer/controller pole radius ratio
+    recommend.alpha_min: 0.8
+    # ~/recommend: largest observer/controller pole radius ratio
+    recommend.alpha_max: 3.0
+    # ~/recommend: allowed steady-state error bound [rad]
+    recommend.max_steady_state_error: 1.0e-05
+    # ~/recommend: distance past the fold, in the pole radius [1/s]
+    recommend.margin: 1.0
+    # ~/recommend: relative uncertainty of Fs, Fc, vs and D (0.1: +-10 %)
+    recommend.uncertainty: 0.0
+    # ~/recommend: arms sampled under uncertainty
+    recommend.samples: 8
+    # ~/recommend: worker processes of the embedded Dask cluster
+    recommend.workers: 1
+    # ~/recommend: address of a running Dask scheduler (empty: embedded)
+    recommend.scheduler: ''

@@ -28,6 +28,13 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
+def pytest_collection_finish(session) -> None:
+    """Start test_kernel_cache's compile at once, so that it runs beside the other tests."""
+    for item in session.items:
+        if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
+            item.module.CHANGED_COPY.start()
+
+
 def next_domain() -> int:
     """Return a domain id not used before in this test run."""
     return _BASE + 1 + next(_DOMAINS) % 80

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -189,6 +190,32 @@ def test_analyze_bag_on_the_experiment(switch_bag, tmp_path):
     assert small['relative_error']['period'] < 0.02
     assert large['measured'] is None and large['predicted']['cycle'] is False
     assert large['steady_state_error'] is not None and large['steady_state_error'] < 1e-3
+
+
+def test_the_experiment_reports_its_loop_rate(switch_bag):
+    """The summary carries the plant's measured rate (a number, not a target: CI may be busy)."""
+    _, summary, _ = switch_bag
+    assert 0 < summary['samples_per_second'] < 1e6
+
+
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+def test_loop_nodes_are_pinned_to_their_cores(tmp_path, ros_domain):
+    """Plant and controller get a core each from loop_cores; a node not named is left free."""
+    from friction_arm.experiment.processes import loop_cores, NodeProcesses
+
+    cores = loop_cores()
+    if len(os.sched_getaffinity(0)) < 2:
+        assert cores == {}
+        return
+    assert cores['plant'] != cores['controller'] and all(len(c) == 1 for c in cores.values())
+    nodes = NodeProcesses(tmp_path, cores={'controller': cores['controller']})
+    try:
+        pinned = nodes.start('controller')
+        free = nodes.start('recorder', '-p', f"bag:={tmp_path / 'bag'}")
+        assert os.sched_getaffinity(pinned.pid) == cores['controller']
+        assert os.sched_getaffinity(free.pid) == os.sched_getaffinity(0)
+    finally:
+        nodes.stop_all()
 
 
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')

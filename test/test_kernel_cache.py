@@ -9,6 +9,7 @@ subprocesses: a change to ``model/plant.py`` alone changes what the
 integrator computes, and without a change a run reuses the cache untouched.
 """
 
+import atexit
 import json
 import os
 from pathlib import Path
@@ -16,6 +17,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 
 from conftest import seed_kernel_cache
 import friction_arm
@@ -44,24 +46,77 @@ def copy_package(root: Path) -> Path:
     return root / 'friction_arm'
 
 
+def environment(root: Path, **env) -> dict:
+    """Return an environment that imports the package from ``root``, NUMBA_CACHE_DIR as in env."""
+    environ = {k: v for k, v in os.environ.items() if k not in ('NUMBA_CACHE_DIR', OURS)}
+    environ.update(env, PYTHONPATH=str(root))
+    return environ
+
+
 def run_in(root: Path, code: str, **env) -> str:
     """
     Return stdout of ``code`` run by a new interpreter that imports the package from ``root``.
 
     NUMBA_CACHE_DIR and its marker are as in ``env`` (not inherited).
     """
-    environ = {k: v for k, v in os.environ.items() if k not in ('NUMBA_CACHE_DIR', OURS)}
-    environ.update(env, PYTHONPATH=str(root))
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                            env=environ, cwd=root, timeout=900)
+                            env=environment(root, **env), cwd=root, timeout=900)
     assert result.returncode == 0, result.stderr
     return result.stdout
 
 
-def simulate_in(root: Path) -> dict:
-    out = json.loads(run_in(root, SIMULATE))
+def simulated(root: Path, stdout: str) -> dict:
+    out = json.loads(stdout)
     assert Path(out['package']).parent == root / 'friction_arm'        # the copy ran
     return out
+
+
+def simulate_in(root: Path) -> dict:
+    return simulated(root, run_in(root, SIMULATE))
+
+
+class ChangedCopy:
+    """
+    A copy of the package with the arm's viscous term doubled, simulating in the background.
+
+    Its run is the suite's one compile besides the first one of this process;
+    ``conftest.pytest_collection_finish`` starts it as soon as the test is
+    collected, so that it compiles beside the other tests rather than after them.
+    """
+
+    def __init__(self):
+        self.root = self.proc = None
+
+    def start(self) -> None:
+        """Copy, change and start the simulation (once)."""
+        if self.proc is not None:
+            return
+        self.root = Path(tempfile.mkdtemp(prefix='friction-arm-changed-'))
+        plant = copy_package(self.root) / 'model' / 'plant.py'
+        source = plant.read_text()
+        assert source.count(VISCOUS) == 1
+        plant.write_text(source.replace(VISCOUS, CHANGED))
+        self.proc = subprocess.Popen([sys.executable, '-c', SIMULATE], stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True,
+                                     env=environment(self.root), cwd=self.root)
+
+    def result(self) -> dict:
+        """Wait for the simulation and return its output."""
+        self.start()
+        stdout, stderr = self.proc.communicate(timeout=900)
+        assert self.proc.returncode == 0, stderr
+        return simulated(self.root, stdout)
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        if self.root is not None:
+            shutil.rmtree(self.root, ignore_errors=True)
+
+
+CHANGED_COPY = ChangedCopy()
+atexit.register(CHANGED_COPY.close)      # also when the test never runs
 
 
 def listing(folder: Path) -> dict:
@@ -113,35 +168,35 @@ def test_cache_folder_follows_the_sources_and_a_user_setting(tmp_path):
 
 def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
     """
-    A copy of the package simulates 0.5 s of row 1.
+    Copies of the package simulate 0.5 s of row 1: one as it is, one changed.
 
-    Then only the arm's acceleration in model/plant.py changes. That function is inlined
-    into the integrator's kernel, which numba alone would load unchanged from its cache (the
-    result would not move); here the next run compiles afresh into a new folder and the
-    response changes, and a run after it reuses that folder without writing to it.
+    In the changed copy only the arm's acceleration in model/plant.py differs. That
+    function is inlined into the integrator's kernel, which numba alone would load
+    unchanged from its cache (the result would not move); here the changed copy compiles
+    afresh into a folder of another name and the response changes, and a run after it
+    reuses that folder without writing to it.
 
-    One compile (one to three minutes): the copy's cache for the unchanged sources is
-    seeded from this process's (conftest.seed_kernel_cache).
+    One compile (one to three minutes, :class:`ChangedCopy`, started at collection): the
+    unchanged copy's cache is seeded from this process's (conftest.seed_kernel_cache).
     """
     from friction_arm import ModelSpec, simulate
 
-    copy = copy_package(tmp_path)
-    cache = Path(run_in(tmp_path, "import os, friction_arm; print(os.environ['NUMBA_CACHE_DIR'])")
-                 .strip())
-    seed_kernel_cache(copy, cache)
-    before = simulate_in(tmp_path)
-    assert before['cache'] == str(cache)
-    assert before['x'] == simulate(ModelSpec(), X0, T_END).final_state.tolist()
+    try:
+        copy = copy_package(tmp_path)
+        show = "import os, friction_arm; print(os.environ['NUMBA_CACHE_DIR'])"
+        cache = Path(run_in(tmp_path, show).strip())
+        seed_kernel_cache(copy, cache)
+        before = simulate_in(tmp_path)
+        assert before['cache'] == str(cache)
+        assert before['x'] == simulate(ModelSpec(), X0, T_END).final_state.tolist()
 
-    plant = copy / 'model' / 'plant.py'
-    source = plant.read_text()
-    assert source.count(VISCOUS) == 1
-    plant.write_text(source.replace(VISCOUS, CHANGED))
-    after = simulate_in(tmp_path)                          # the one compile
-    assert after['cache'] != before['cache']
-    assert np.max(np.abs(np.subtract(after['x'], before['x']))) > 1e-3
+        after = CHANGED_COPY.result()                      # the one compile
+        assert Path(after['cache']).name != cache.name     # keyed on the changed source
+        assert np.max(np.abs(np.subtract(after['x'], before['x']))) > 1e-3
 
-    kept = listing(Path(after['cache']))
-    assert any('integrator._integrate' in name for name in kept)
-    again = simulate_in(tmp_path)
-    assert again == after and listing(Path(after['cache'])) == kept
+        kept = listing(Path(after['cache']))
+        assert any('integrator._integrate' in name for name in kept)
+        again = simulate_in(CHANGED_COPY.root)
+        assert again == after and listing(Path(after['cache'])) == kept
+    finally:
+        CHANGED_COPY.close()

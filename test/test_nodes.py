@@ -161,7 +161,7 @@ def test_rejected_update_keeps_gains(nodes, ros):
 
 
 def test_analyzer_answers_for_gains_in_force(nodes, ros):
-    """~/analyze and ~/verify read the controller's gains live and answer for them."""
+    """~/analyze, ~/verify and ~/recommend read the controller's loop live and answer for it."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
     from std_srvs.srv import Trigger
@@ -220,6 +220,23 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     assert checked['gains']['N'] == third['gains']['N']
     assert checked['margin'] == pytest.approx(19.0 - 17.735, abs=2e-3)
 
+    # ~/recommend for the controller's arm, settings set at runtime: over alpha in [1, 1.5]
+    # the fold III is lowest at 1.5 (r 13.217, docs/model.md), so with a loose error bound
+    # the least effort is 13.217 + margin there
+    assert ros.wait(analyzer.set_parameters_atomically(
+        [Parameter('recommend.alpha_min', value=1.0), Parameter('recommend.alpha_max', value=1.5),
+         Parameter('recommend.max_steady_state_error', value=1e-3),
+         Parameter('recommend.margin', value=0.5)])).result.successful
+    recommend = ros.node.create_client(Trigger, '/analyzer/recommend')
+    response = ros.wait(recommend.call_async(Trigger.Request()), timeout=240.0)
+    design = json.loads(response.message)
+    assert response.success, design
+    assert design['recommended']['alpha'] == pytest.approx(1.5)
+    assert design['recommended']['r'] == pytest.approx(13.217 + 0.5, abs=2e-3)
+    assert design['recommended']['steady_state_error_bound'] <= 1e-3
+    assert design['verified']['verdict'] == 'cycle-free'
+    assert design['settings']['alpha_range'] == [1.0, 1.5]
+
 
 # --------------------------------------------------------------------------- recorder
 
@@ -248,6 +265,7 @@ def test_recorder_killed_mid_run_leaves_readable_bag(nodes, ros, tmp_path):
     nodes.start('controller', 'use_sim_time:=true')
     nodes.start('plant', 'duration:=60.0', 'wait_subscribers:=2')
     _wait_for_bag_data(bag)
+    ros.until(lambda: sim, what='/clock at this test node')   # discovery may lag under load
     ros.spin(2.0)
     recorder.kill()
     t_kill = time.monotonic()

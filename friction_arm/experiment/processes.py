@@ -35,6 +35,23 @@ def ros_environment(domain_id: int) -> dict:
     return env
 
 
+def loop_cores() -> dict[str, set[int]]:
+    """
+    Return the cores to pin the loop's nodes to: plant and controller on one each.
+
+    In lockstep the two hand every sample back and forth; on cores of their
+    own neither waits for the other to be scheduled, and the recorder and
+    the rest share what is left (on a 2-core machine this takes a lockstep
+    experiment with the recorder from about 4400 to about 5200 samples/s,
+    see ``benchmarks/loop_rate.py``). Empty (no pinning) with fewer than two
+    usable cores.
+    """
+    usable = sorted(os.sched_getaffinity(0))
+    if len(usable) < 2:
+        return {}
+    return {'plant': {usable[0]}, 'controller': {usable[1]}}
+
+
 def pick_domain_id() -> int:
     """Pick a domain for this run (valid ids for Fast DDS's default ports: 0-232)."""
     return 1 + (os.getpid() * 7919) % 200
@@ -45,21 +62,30 @@ class NodeProcesses:
     Node processes (``python -m friction_arm.nodes.<name> --ros-args ...``).
 
     Each logs to ``logs/<name>.log``; ``env`` is their environment (None:
-    this process's). :meth:`stop` sends SIGINT, so that the node finishes
-    cleanly, and SIGKILL only after ``timeout`` s.
+    this process's); ``cores`` maps a node's name to the set of cores it
+    runs on (see :func:`loop_cores`; others are left to the scheduler).
+    :meth:`stop` sends SIGINT, so that the node finishes cleanly, and
+    SIGKILL only after ``timeout`` s.
     """
 
-    def __init__(self, logs: Path, env: dict | None = None):
-        self.logs, self.env = Path(logs), env
+    def __init__(self, logs: Path, env: dict | None = None,
+                 cores: dict[str, set[int]] | None = None):
+        self.logs, self.env, self.cores = Path(logs), env, cores or {}
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, *ros_args: str) -> subprocess.Popen:
-        """Start node ``name`` with ``ros_args`` (after ``--ros-args``)."""
+        """Start node ``name`` with ``ros_args`` (after ``--ros-args``), on its cores if pinned."""
         cmd = [sys.executable, '-m', f'friction_arm.nodes.{name}', '--ros-args', *ros_args]
         with open(self.logs / f'{name}.log', 'w') as log:
-            self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                                stdin=subprocess.DEVNULL, env=self.env)
-        return self.procs[name]
+            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, env=self.env)
+        if name in self.cores:   # while Python starts up: the node's threads inherit it
+            try:
+                os.sched_setaffinity(proc.pid, self.cores[name])
+            except ProcessLookupError:     # exited already: check_alive reports it
+                pass
+        self.procs[name] = proc
+        return proc
 
     def log(self, name: str) -> str:
         try:

@@ -14,6 +14,7 @@ the recorder closes the bag.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 import shutil
@@ -24,13 +25,13 @@ import time
 import yaml
 
 from .config import ExperimentConfig
-from .processes import NodeProcesses, pick_domain_id, ros_environment, START_TIMEOUT
+from .processes import loop_cores, NodeProcesses, pick_domain_id, ros_environment, START_TIMEOUT
 from ..cli import CommandError
 from ..sim.warmup import warm_up
 
 
 def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
-                  stats_file: str | None) -> dict[str, Path]:
+                  stats_file: Path) -> dict[str, Path]:
     """
     Write the nodes' parameter files for ``cfg`` (``<node>.yaml`` in ``folder``).
 
@@ -48,8 +49,7 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
              'wait_subscribers': 2, 'use_sim_time': False}
     if lockstep and cfg.schedule:
         plant['pause_at'] = [float(at) for at, _, _ in cfg.schedule]
-    if stats_file:
-        plant['stats_file'] = stats_file
+    plant['stats_file'] = str(stats_file)
     controller = {**common, **{f'model.{k}': float(v) for k, v in s.params.as_dict().items()},
                   'sample_rate': float(cfg.sample_rate), 'N': [float(v) for v in s.gains.N],
                   'L': [float(v) for v in s.gains.L], 'compensation': s.compensation,
@@ -73,7 +73,8 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     Run ``cfg`` and leave one bag at ``bag``; return a summary dict.
 
     The summary: bag, domain_id, duration [s], clock, wall_time [s], messages
-    (per topic) and the changes applied ({"at" [s], "changes"}). CommandError
+    (per topic), the changes applied ({"at" [s], "changes"}) and the loop's
+    samples_per_second (from the plant's stats, while it ran). CommandError
     on failure (the nodes are stopped; a partial bag stays for inspection).
     ``timeout``: wall seconds for the whole run (default: generous);
     ``log_dir``: keep the nodes' logs there; ``stats_file``: the plant's.
@@ -97,10 +98,11 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     tmp = Path(tempfile.mkdtemp(prefix='friction-arm-experiment-'))
     logs = Path(log_dir) if log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)
-    files = _params_files(cfg, bag.absolute(), tmp, stats_file)
+    stats = Path(stats_file) if stats_file else tmp / 'plant-stats.json'
+    files = _params_files(cfg, bag.absolute(), tmp, stats.absolute())
     if timeout is None:
         timeout = START_TIMEOUT + 30.0 * cfg.duration + 60.0
-    run = NodeProcesses(logs, ros_environment(domain_id))
+    run = NodeProcesses(logs, ros_environment(domain_id), loop_cores())
 
     def say(text):
         if not quiet:
@@ -200,6 +202,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
         code = run.procs['plant'].returncode
         if code != 0:
             raise CommandError(f"node plant exited with code {code}: {run.log_tail('plant')}")
+        rate = json.loads(stats.read_text())['samples_per_second']     # None: no sample
         for name in ('analyzer', 'controller', 'recorder'):
             code = run.stop(name)
             if code not in (None, 0):
@@ -223,7 +226,8 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
               for t in meta['topics_with_message_count']}
     wall = time.monotonic() - t_start
     summary = {'bag': str(bag), 'domain_id': domain_id, 'duration': cfg.duration,
-               'clock': cfg.clock, 'wall_time': wall, 'messages': counts, 'changes': applied}
+               'clock': cfg.clock, 'wall_time': wall, 'messages': counts, 'changes': applied,
+               'samples_per_second': rate}
     say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
-        f'in {wall:.1f} s')
+        f"in {wall:.1f} s{'' if rate is None else f' (the loop ran at {rate:.0f} samples/s)'}")
     return summary

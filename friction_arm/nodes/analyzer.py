@@ -19,6 +19,12 @@ starts with the loop it is about:
 - ``~/verify``: whether these gains can limit-cycle at all
   (:func:`friction_arm.analysis.verify.verify`: many starts, shooting and
   continuation), the keys of ``friction-arm verify --json``.
+- ``~/recommend``: the design chart of the controller's arm and the gains it
+  recommends (:func:`friction_arm.analysis.design.design`), the keys of
+  ``friction-arm design --json``, for the settings in the ``recommend.*``
+  parameters (alpha range, allowed steady-state error, margin, uncertainty);
+  its sweeps run on an embedded Dask cluster of ``recommend.workers``
+  processes, or on the running scheduler ``recommend.scheduler``.
 
 ``success`` is false only when the analysis could not be done (no
 controller). The loop is the controller's: its gains, its model as the arm's,
@@ -27,8 +33,8 @@ and its compensation (switch law or none).
 The computations run in a separate worker process, so a long analysis does
 not hold the Python interpreter of this node: its other services (parameters,
 further requests) keep answering, and the controller, a process of its own,
-is never involved beyond one parameter read. Results are cached per service
-and gain set.
+is never involved beyond one parameter read. Results are cached per service,
+loop and settings.
 """
 
 from __future__ import annotations
@@ -74,7 +80,23 @@ def verify_gains(spec: ModelSpec, tol: float) -> dict:
     return verify(spec, tol).as_dict()
 
 
-SERVICES = {'analyze': analyse, 'verify': verify_gains}    # service: worker function
+def recommend_gains(spec: ModelSpec, tol: float, alpha_min: float, alpha_max: float,
+                    max_error: float, margin: float, uncertainty: float, samples: int,
+                    workers: int, scheduler: str) -> dict:
+    """Compute, in a worker, :func:`friction_arm.analysis.design.design` as JSON-ready data."""
+    from ..analysis.design import check_settings, design
+    from ..parallel import Sweep
+
+    check_settings(alpha_min, alpha_max, max_error, margin, uncertainty)
+    with Sweep(scheduler or None, workers) as sweep:
+        return design(spec, alpha_min, alpha_max, max_error, sweep, uncertainty=uncertainty,
+                      margin=margin, samples=samples, tol=tol)[1]
+
+
+SERVICES = {'analyze': analyse, 'verify': verify_gains,       # service: worker function
+            'recommend': recommend_gains}
+RECOMMEND = ('alpha_min', 'alpha_max', 'max_steady_state_error', 'margin', 'uncertainty',
+             'samples', 'workers', 'scheduler')      # recommend.* parameters, in argument order
 
 
 class AnalyzerNode(Node):
@@ -85,6 +107,16 @@ class AnalyzerNode(Node):
         self.declare_parameter('controller_node', 'controller', d('node whose gains to analyse'))
         self.declare_parameter('timeout', 5.0, d("s to wait for the controller's parameters"))
         self.declare_parameter('tol', 1e-9, d('integration tolerance of the shooting method'))
+        for name, default, text in [
+                ('alpha_min', 0.8, 'smallest observer/controller pole radius ratio'),
+                ('alpha_max', 3.0, 'largest observer/controller pole radius ratio'),
+                ('max_steady_state_error', 1e-5, 'allowed steady-state error bound [rad]'),
+                ('margin', 1.0, 'distance past the fold, in the pole radius [1/s]'),
+                ('uncertainty', 0.0, 'relative uncertainty of Fs, Fc, vs and D (0.1: +-10 %)'),
+                ('samples', 8, 'arms sampled under uncertainty'),
+                ('workers', 1, 'worker processes of the embedded Dask cluster'),
+                ('scheduler', '', 'address of a running Dask scheduler (empty: embedded)')]:
+            self.declare_parameter(f'recommend.{name}', default, d(f'~/recommend: {text}'))
         common.refuse_unknown_parameters(self)
         self.pool = ProcessPoolExecutor(max_workers=1,
                                         mp_context=multiprocessing.get_context('spawn'))
@@ -146,19 +178,19 @@ class AnalyzerNode(Node):
                   'controller_poles': list(spec.controller_poles),
                   'observer_poles': list(spec.observer_poles),
                   'compensation': live['compensation'], 'model': live['model']}
+        settings = self.settings(service)
         with self.lock:
-            cached = self.cache.get((service, spec))
+            cached = self.cache.get((service, spec, settings))
         if cached is None:
-            tol = float(self.get_parameter('tol').value)
             try:
-                cached = self.pool.submit(SERVICES[service], spec, tol).result()
+                cached = self.pool.submit(SERVICES[service], spec, *settings).result()
             except Exception as err:  # noqa: BLE001
                 response.success = False
                 result['error'] = f'analysis failed: {err}'
                 response.message = json.dumps(result)
                 return response
             with self.lock:
-                self.cache[(service, spec)] = cached
+                self.cache[(service, spec, settings)] = cached
         result.update(cached)
         result['elapsed'] = time.perf_counter() - t0
         response.success = True
@@ -166,6 +198,13 @@ class AnalyzerNode(Node):
         if service == 'analyze':
             self.publish_diagnostics(result)
         return response
+
+    def settings(self, service: str) -> tuple:
+        """Return the arguments of ``service``'s worker after the loop: tol, then its own."""
+        tol = float(self.get_parameter('tol').value)
+        if service != 'recommend':
+            return (tol,)
+        return (tol, *(self.get_parameter(f'recommend.{name}').value for name in RECOMMEND))
 
     def publish_diagnostics(self, result: dict) -> None:
         if result.get('cycle'):
