@@ -24,6 +24,8 @@ analyzer:
     recommend.uncertainty: 0.0
     # ~/recommend: arms sampled under uncertainty
     recommend.samples: 8
+    # ~/recommend: compensate the nominal friction, or (lower) Fs, Fc, vs at (1 - uncertainty) times it
+    recommend.compensation: 'nominal'
     # ~/recommend: worker processes of the embedded Dask cluster
     recommend.workers: 1
     # ~/recommend: address of a running Dask scheduler (empty: embedded)

@@ -19,7 +19,6 @@ from .analysis import response
 from .analysis.equilibria import stick_condition
 from .cli import atomic_output
 from .model import friction
-from .model.params import ArmParams
 
 FORMATS = ('png', 'pdf', 'svg')
 CYCLE_STYLE = {'color': 'tab:red', 'lw': 2.0, 'zorder': 3}
@@ -138,14 +137,17 @@ def plot_response(traj, path, title: str | None = None, spec=None,
     return save_figure(fig, path)
 
 
-def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) -> Path:
+def plot_equilibria(eqset, spec, path, title: str | None = None) -> Path:
     """
     Plot the stick condition along the rest line and the segments of the equilibrium set.
 
-    Top: u = c(xhat2) on the rest line against +-Fs, segments shaded. Bottom:
+    ``spec``: the loop (a ModelSpec) the set ``eqset`` belongs to. Top: u =
+    c(xhat2) (the controller's torque) on the rest line against the arm's +-Fs,
+    segments shaded. Bottom:
     the segments on the x1 axis (symmetric-log scale, so the tiny origin
     segment shows next to the outer ones) with the steady-state bound.
     """
+    params = spec.controller_model
     fig = Figure(figsize=(10, 6.5), layout='constrained')
     top, bottom = fig.subplots(2, 1, height_ratios=(2, 1))
     limit = eqset.search_limit
@@ -155,7 +157,7 @@ def plot_equilibria(eqset, params: ArmParams, path, title: str | None = None) ->
     v.sort()
     c = np.array([stick_condition(x, eqset.line, params) for x in v])
     top.plot(v, c, color='k', lw=1, label='u on the rest line')
-    for level in (params.Fs, -params.Fs):
+    for level in (spec.arm.Fs, -spec.arm.Fs):
         top.axhline(level, color='tab:gray', ls='--', lw=1)
     colours = {'stable': 'tab:green', 'unstable': 'tab:orange'}
     for seg in eqset.segments:
@@ -370,7 +372,8 @@ def plot_design(chart, recommended: dict, margin: float, path, title: str | None
     Plot the design chart (analysis.design.Chart) in the (alpha, r) plane.
 
     The region with no limit cycle (past the robust fold boundary by the
-    margin) is shaded; the nominal and sampled fold boundaries are lines;
+    margin; nothing when the chart has no boundary, ``chart.no_fold``) is
+    shaded; the nominal and sampled fold boundaries are lines;
     lines of equal steady-state error bound [rad] are contours; the
     recommended gains are a star (None: no recommendation).
     """
@@ -386,8 +389,9 @@ def plot_design(chart, recommended: dict, margin: float, path, title: str | None
     if len(chart.curves) > 1:
         ax.plot([], [], '-', color='tab:grey', lw=0.8,
                 label=f'fold, {len(chart.curves) - 1} arms within +-{chart.uncertainty:.0%}')
-    ax.plot(chart.curves[0]['alpha'], chart.curves[0]['r'], '-', color='black', lw=2,
-            label='fold III (nominal arm): cycles below, none above')
+    for curve in chart.curves[:1]:
+        ax.plot(curve['alpha'], curve['r'], '-', color='black', lw=2,
+                label='fold III (nominal arm): cycles below, none above')
     levels = np.unique(np.quantile(chart.bounds, [0.1, 0.3, 0.5, 0.7, 0.9]))
     contours = ax.contour(chart.alphas, chart.grid_r, chart.bounds.T, levels=levels,
                           colors='tab:blue', linewidths=0.8)
@@ -400,7 +404,7 @@ def plot_design(chart, recommended: dict, margin: float, path, title: str | None
     ax.set_xlabel('alpha (observer pole radius / controller pole radius)')
     ax.set_ylabel('controller pole radius r [1/s]')
     ax.set_xlim(chart.alphas[0], chart.alphas[-1])
-    ax.set_ylim(chart.grid_r[0], top)
+    ax.set_ylim(chart.grid_r[0], top if recommended is None else max(top, 1.1 * recommended['r']))
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper right', fontsize=8)
     ax.set_title(title or 'design chart: gains without limit cycles')

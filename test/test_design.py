@@ -12,12 +12,14 @@ a quarter past the extent of the equilibrium set: a finding, stated here and
 in the README, not a steady state within that bound.)
 """
 
+import dataclasses
 import json
 import subprocess
 import sys
 
 from friction_arm import simulate
-from friction_arm.analysis.design import design, family, UNCERTAIN, uncertainty_samples
+from friction_arm.analysis.design import (design, family, lower_compensation, UNCERTAIN,
+                                          uncertainty_samples)
 from friction_arm.analysis.verify import starts, verify
 from friction_arm.model.spec import ModelSpec
 from friction_arm.parallel import Sweep
@@ -90,22 +92,72 @@ def test_the_recommendation_never_limit_cycles_from_many_starts(designed):
         assert np.ptp(late) < 0.25 * ENCODER_COUNT, f'from {xi0}'
 
 
-def test_design_command_writes_json_and_chart(tmp_path):
-    """The verb: the JSON keys of the issue and the chart."""
-    out, chart = tmp_path / 'design.json', tmp_path / 'chart.png'
-    run = subprocess.run([sys.executable, '-m', 'friction_arm.cli', 'design', '--alpha-min', '1.1',
-                          '--alpha-max', '1.3', '--max-steady-state-error', '1e-5', '--workers',
-                          '2', '--json', str(out), '--plot', str(chart)],
+# a sampled arm of the +-10 % box (seed 0) whose static level lies below the nominal 0.5005
+OVER_COMPENSATED = {'Fs': 0.466, 'Fc': 0.407, 'vs': 0.157, 'D': 0.078}
+
+
+def test_an_over_compensated_arm_cycles_past_the_fold_until_compensated_lower():
+    """
+    Nominal compensation on an arm with less friction: a stable cycle at 1.8 x the fold.
+
+    Shown by simulation (the study's start settles on it) and by verify (shooting gives
+    its multipliers); with the compensation at the box's low end verify finds no cycle.
+    """
+    nominal = ModelSpec()
+    arm = dataclasses.replace(nominal, design=nominal.arm).replace(**OVER_COMPENSATED)
+    over = family(arm, 40.0, 1.0)                  # the fold III at alpha 1: r = 21.754
+    late = simulate(over, [3.1, 0.0, 3.0, 0.0], 25.0)
+    x1 = late.xi[late.t > 15.0, 0]
+    assert np.ptp(x1) > 0.005                      # peak 0.0052 rad: a cycle, not a rest
+    found = verify(over)
+    assert found.verdict == 'limit-cycling'
+    stable = [c.cycle for c in found.limit_cycles if c.cycle.stable]
+    assert stable and max(c.amplitude for c in stable) == pytest.approx(np.ptp(x1) / 2, rel=0.02)
+
+    lowered = family(lower_compensation(arm, 0.1), 40.0, 1.0)
+    assert lowered.controller_model.Fs == pytest.approx(0.9 * 0.5005)
+    assert lowered.arm == over.arm
+    assert verify(lowered).verdict == 'cycle-free'
+
+
+def test_compensating_the_low_end_makes_the_design_robust(tmp_path):
+    """
+    +-10 %: with Fs, Fc, vs compensated at 0.9 x nominal no fold is left to bound r.
+
+    The error bound alone sets the radius; verify clears the nominal arm and every sample
+    at it, and each sample, simulated from the study's start, rests within the bound.
+    """
+    out, plot = tmp_path / 'design.json', tmp_path / 'chart.png'
+    run = subprocess.run([sys.executable, '-m', 'friction_arm.cli', 'design', '--alpha-min',
+                          str(ALPHAS[0]), '--alpha-max', str(ALPHAS[1]),
+                          '--max-steady-state-error', '1e-3', '--uncertainty', '0.1',
+                          '--samples', '3', '--compensation', 'lower', '--workers', '2',
+                          '--json', str(out), '--plot', str(plot)],
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     result = json.loads(out.read_text())
-    assert {'fold_curve', 'recommended', 'verified'} <= set(result)
-    assert {'r', 'alpha', 'N', 'L', 'controller_poles', 'observer_poles',
-            'steady_state_error_bound'} <= set(result['recommended'])
-    assert all({'alpha', 'r'} == set(p) for p in result['fold_curve'])
+    assert 'no fold of limit cycles' in result['no_fold'] and result['fold_curve'] == []
+    rec = result['recommended']
+    assert rec['controller_model']['Fs'] == pytest.approx(0.9 * 0.5005)
+    assert result['model']['design']['Fs'] == pytest.approx(0.9 * 0.5005)
+    assert rec['steady_state_error_bound'] == pytest.approx(1e-3, rel=1e-4)
+    assert (rec['r'], rec['alpha']) == pytest.approx((82.80, 1.4), rel=1e-3)    # the README's
     assert result['verified']['verdict'] == 'cycle-free'
-    assert chart.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
-    assert run.stdout.startswith('recommended: r = ')
+    assert [c['verdict'] for c in result['verified_samples']] == ['cycle-free'] * 3
+    assert result['robust'] and result['cycling_arms'] == []
+    assert {'robust_fold_curve', 'settings', 'model'} <= set(result)
+    assert {'r', 'alpha', 'N', 'L', 'controller_poles', 'observer_poles',
+            'steady_state_error_bound'} <= set(rec)
+    assert run.stdout.startswith('no fold boundary: no fold of limit cycles')
+    assert 'robust: yes' in run.stdout and plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    arms = uncertainty_samples(lower_compensation(ModelSpec(), 0.1), 0.1, 3)
+    assert [arm.value('Fs') for arm in arms] == \
+        pytest.approx([c['parameters']['Fs'] for c in result['verified_samples']])
+    for arm in arms:
+        traj = simulate(family(arm, rec['r'], rec['alpha']), [3.1, 0.0, 3.0, 0.0], 20.0)
+        late = traj.xi[traj.t > 15.0, 0]
+        assert np.abs(late).max() <= rec['steady_state_error_bound'] * (1 + 1e-6)
+        assert np.ptp(late) < 0.25 * ENCODER_COUNT
 
 
 @pytest.mark.parametrize('args, message', [

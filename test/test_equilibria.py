@@ -126,3 +126,41 @@ def test_negative_l1_extends_the_origin_segment_into_slip():
     assert eqset.origin.stability == 'stable'
     for xhat2 in np.linspace(-eqset.origin.xhat2_hi, eqset.origin.xhat2_hi, 7):
         assert np.abs(_field(gains, eqset.line.state(xhat2))[1]).max() <= 1e-12
+
+
+# the controller designed with other friction than the arm's: compensating 10 % less friction
+# (the low end of an uncertainty box), and an arm with 7 % less static friction than compensated
+MISMATCHED = {
+    'lower compensation': ModelSpec(gains=LARGE).replace(
+        **{'design.Fs': 0.9 * P.Fs, 'design.Fc': 0.9 * P.Fc, 'design.vs': 0.9 * P.vs}),
+    'over-compensated arm': ModelSpec(gains=LARGE, design=P).replace(Fs=0.466, Fc=0.407),
+}
+
+
+@pytest.mark.parametrize('name', MISMATCHED)
+def test_the_set_of_a_mismatched_controller_is_where_the_loop_rests(name):
+    """The kernel's field vanishes on every segment and the arm breaks away just past each end."""
+    spec = MISMATCHED[name]
+    assert spec.controller_model != spec.arm
+    eqset = equilibrium_set(spec)
+    p = spec.kernel_parameters
+    out = np.empty(4)
+    for seg in eqset.segments:
+        for xhat2 in np.linspace(seg.xhat2_lo, seg.xhat2_hi, 9):
+            xi = eqset.line.state(xhat2)
+            mode = loop.mode_at(xi, p)
+            loop.rhs(mode, xi, p, out, True)
+            assert mode // loop.N_BRANCHES == STICK
+            assert np.abs(out).max() <= 1e-12 * (1 + abs(xhat2))
+        for end, outward in ((seg.xhat2_lo, -1.0), (seg.xhat2_hi, 1.0)):
+            xi = eqset.line.state(end + outward * 1e-7 * max(abs(end), P.eta))
+            mode = loop.mode_at(xi, p)
+            loop.rhs(mode, xi, p, out, True)
+            assert mode // loop.N_BRANCHES in (BREAK_NEG, BREAK_POS) and abs(out[1]) > 0
+
+
+def test_compensating_less_friction_widens_the_origin_segment():
+    """Less compensated than the arm holds: the arm also sticks just outside the band."""
+    lower = equilibrium_set(MISMATCHED['lower compensation'])
+    assert lower.origin.xhat2_hi > 10 * P.eta
+    assert lower.bound > 10 * steady_state_bound(ModelSpec(gains=LARGE))

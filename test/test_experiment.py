@@ -215,7 +215,9 @@ def test_loop_nodes_are_pinned_to_their_cores(tmp_path, ros_domain):
         assert os.sched_getaffinity(pinned.pid) == cores['controller']
         assert os.sched_getaffinity(free.pid) == os.sched_getaffinity(0)
     finally:
-        nodes.stop_all()
+        for proc in nodes.procs.values():      # only their placement matters here
+            proc.kill()
+            proc.wait()
 
 
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')

@@ -17,10 +17,26 @@ III; past it, in the pole radius, the loop has none. The chart holds
 - the steady-state error bound (:func:`~.equilibria.steady_state_bound`,
   the widest rest position of the arm) over a grid of (alpha, r).
 
+With the compensation at the nominal arm, an arm whose static level Fs lies
+below the compensated one is over-compensated: the compensation can push
+harder than its friction holds, and its loop limit-cycles at every radius the
+chart covers (:func:`infeasible` lists such arms). ``compensation="lower"``
+designs the compensation for the low end of the uncertainty box instead
+(:func:`lower_compensation`: Fs, Fc and vs at (1 - u) times nominal), so that
+no sampled arm is over-compensated; the price is the friction left
+uncompensated, which widens the equilibrium set and so the steady-state
+error bound.
+
 The recommendation, for an allowed steady-state error E and a margin M in the
 pole radius, is at each alpha the smallest radius that is at least M past
 the robust boundary and whose bound (the largest over the samples) is at
-most E; of those, the one of least control effort. Control effort is the
+most E; of those, the one of least control effort. When the diagram at
+START_ALPHA has no fold at all (so no boundary to continue; with the
+compensation lowered the loop may have no cycles left), only the error bound
+limits the radius, from R_RANGE's lower end up. Either way the recommended
+gains are verified (:func:`~.verify.verify`) for the nominal arm and for
+every sampled one, and the design is ``robust`` only when all of them come
+out cycle-free. Control effort is the
 controller pole radius r: the feedback gains grow with it (n1 = -J r^2,
 n2 = D - J r), and with them the torque per unit error and the noise the
 encoder feeds into the torque. Ties go to the smaller alpha (the slower
@@ -41,7 +57,7 @@ from scipy.optimize import brentq
 from scipy.stats import qmc
 
 from .equilibria import steady_state_bound
-from .two_parameter import fold_boundary
+from .two_parameter import fold_boundary, NoFold
 from .verify import folds_on, shoot, simulated_cycles, trace_up, verify
 from ..model.gains import radius_gains
 from ..model.params import ModelError
@@ -49,6 +65,8 @@ from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL
 
 UNCERTAIN = ('Fs', 'Fc', 'vs', 'D')     # arm parameters varied by the uncertainty study
+LOWERED = ('Fs', 'Fc', 'vs')            # compensated at the box's low end by compensation="lower"
+COMPENSATIONS = ('nominal', 'lower')
 START_ALPHA = 1.2                        # the boundary is first located here (where III is found)
 R_RANGE = (2.0, 30.0)                    # r over which the fold is first located
 GRID = (13, 15)                          # (alpha, r) points of the error-bound grid
@@ -57,8 +75,11 @@ CAP = 3.0                     # a sample's branch still there at CAP x the nomin
 
 
 def check_settings(alpha_lo: float, alpha_hi: float, max_error: float, margin: float,
-                   uncertainty: float) -> None:
+                   uncertainty: float, compensation: str = 'nominal') -> None:
     """Raise a one-line ModelError for a setting of the design that cannot be used."""
+    if compensation not in COMPENSATIONS:
+        raise ModelError(f"compensation must be one of {', '.join(COMPENSATIONS)}, got "
+                         f'{compensation!r}')
     if not (np.isfinite(alpha_lo) and np.isfinite(alpha_hi) and 0 < alpha_lo < alpha_hi):
         raise ModelError(f'need 0 < alpha-min < alpha-max, got [{alpha_lo}, {alpha_hi}]')
     if not (np.isfinite(max_error) and max_error > 0):
@@ -72,6 +93,19 @@ def check_settings(alpha_lo: float, alpha_hi: float, max_error: float, margin: f
 def family(spec: ModelSpec, r: float, alpha: float) -> ModelSpec:
     """Return ``spec`` with the design family's gains at pole radius r and ratio alpha."""
     return spec.with_gains(radius_gains(r, alpha, spec.controller_model))
+
+
+def lower_compensation(spec: ModelSpec, share: float) -> ModelSpec:
+    """
+    Return ``spec`` with the controller's Fs, Fc and vs at (1 - share) times its own.
+
+    The arm stays; the controller (its compensation and its observer's
+    friction model) is designed for the least friction of the box, so that
+    no arm within +-share is compensated with more friction than it has.
+    """
+    model = spec.controller_model
+    return spec.replace(**{f'design.{name}': (1 - share) * getattr(model, name)
+                           for name in LOWERED})
 
 
 def uncertainty_samples(spec: ModelSpec, share: float, count: int, seed: int = 0) -> list:
@@ -100,11 +134,15 @@ def boundary_task(task) -> dict:
     Return the nominal fold boundary and its fold cycles at the chart's alphas (a map task).
 
     {"alpha": [..], "r": [..]} with every point, and "folds": [(state, period,
-    r)] at each of ``alphas``.
+    r)] at each of ``alphas``; {"no_fold": reason} when the diagram in r at
+    START_ALPHA has no fold.
     """
     spec, alpha_lo, alpha_hi, alphas, tol = task
-    boundary = fold_boundary(family(spec, 6.9, START_ALPHA), alpha_lo, alpha_hi, *R_RANGE,
-                             alphas=alphas, tol=tol)
+    try:
+        boundary = fold_boundary(family(spec, 6.9, START_ALPHA), alpha_lo, alpha_hi, *R_RANGE,
+                                 alphas=alphas, tol=tol)
+    except NoFold as reason:
+        return {'no_fold': str(reason)}
     points = boundary.points()
     return {'alpha': [p['alpha'] for p in points], 'r': [p['r'] for p in points],
             'folds': [boundary.fold_cycle(a) for a in alphas]}
@@ -137,6 +175,12 @@ def sample_fold_task(task) -> float:
     return max(folds_on(branches), default=float('nan'))
 
 
+def verify_task(task) -> dict:
+    """Return :func:`~.verify.verify` of one (spec, tol) as JSON-ready data (a map task)."""
+    spec, tol = task
+    return verify(spec, tol).as_dict()
+
+
 def bound_task(task) -> float:
     """Return the steady-state error bound [rad] of one (spec, r, alpha) (a map task)."""
     spec, r, alpha = task
@@ -152,7 +196,8 @@ class Chart:
     there; robust (m,): the largest boundary over nominal and samples (NaN
     where a boundary does not reach); grid_r (k,), bounds (m, k): the
     nominal steady-state error bound [rad] at (alpha, r); curves: every
-    boundary as {alpha: [..], r: [..]}, nominal first.
+    boundary as {alpha: [..], r: [..]}, nominal first (none without a fold);
+    no_fold: why there is no boundary (None when there is one).
     """
 
     spec: ModelSpec
@@ -164,6 +209,7 @@ class Chart:
     curves: list
     samples: list = field(default_factory=list)
     uncertainty: float = 0.0
+    no_fold: str | None = None
 
 
 def chart(spec: ModelSpec, alpha_lo: float, alpha_hi: float, sweep, *, uncertainty: float = 0.0,
@@ -179,6 +225,8 @@ def chart(spec: ModelSpec, alpha_lo: float, alpha_hi: float, sweep, *, uncertain
     arms = uncertainty_samples(spec, uncertainty, samples)
     nominal, = sweep.run(boundary_task, [(spec, alpha_lo, alpha_hi, tuple(alphas), tol)],
                          progress='fold boundary')
+    if 'no_fold' in nominal:
+        return _chart_without_fold(spec, alphas, arms, sweep, uncertainty, nominal['no_fold'])
     folds = sweep.run(sample_fold_task, [(arm, a, fold, tol) for arm in arms
                                          for a, fold in zip(alphas, nominal['folds'])],
                       progress='fold under uncertainty')
@@ -189,9 +237,23 @@ def chart(spec: ModelSpec, alpha_lo: float, alpha_hi: float, sweep, *, uncertain
         [{'alpha': alphas.tolist(), 'r': row.tolist()} for row in on_grid[1:]]
     finite = np.where(np.isfinite(on_grid), on_grid, np.nan)
     grid_r = np.linspace(0.5 * on_grid[0].min(), 1.25 * np.nanmax(finite), GRID[1])
-    bounds = np.array(sweep.run(bound_task, [(spec, r, a) for a in alphas for r in grid_r],
-                                progress='error bounds')).reshape(alphas.size, grid_r.size)
+    bounds = _bounds(spec, alphas, grid_r, sweep)
     return Chart(spec, alphas, on_grid[0], robust, grid_r, bounds, curves, arms, uncertainty)
+
+
+def _bounds(spec: ModelSpec, alphas: np.ndarray, grid_r: np.ndarray, sweep) -> np.ndarray:
+    """Return the nominal steady-state error bounds (alphas.size, grid_r.size) [rad]."""
+    return np.array(sweep.run(bound_task, [(spec, r, a) for a in alphas for r in grid_r],
+                              progress='error bounds')).reshape(alphas.size, grid_r.size)
+
+
+def _chart_without_fold(spec: ModelSpec, alphas: np.ndarray, arms: list, sweep,
+                        uncertainty: float, reason: str) -> Chart:
+    """Return the chart when there is no fold boundary: error bounds over R_RANGE only."""
+    grid_r = np.linspace(*R_RANGE, GRID[1])
+    none = np.full(alphas.size, np.nan)
+    return Chart(spec, alphas, none, none.copy(), grid_r, _bounds(spec, alphas, grid_r, sweep),
+                 [], arms, uncertainty, reason)
 
 
 def worst_bound(chart_: Chart, r: float, alpha: float) -> float:
@@ -224,16 +286,21 @@ def recommend(chart_: Chart, max_error: float, margin: float) -> dict | None:
     Return the recommended gains: least pole radius past the robust boundary by ``margin``.
 
     Keys: r, alpha, N, L, controller_poles, observer_poles,
-    steady_state_error_bound (the worst over the samples, <= max_error).
+    steady_state_error_bound (the worst over the samples, <= max_error),
+    controller_model (the arm parameters the controller is to be designed
+    with: its model.* parameters).
     None when at every alpha some sampled arm keeps limit cycles up to CAP
-    times the nominal fold radius (see :func:`infeasible`).
+    times the nominal fold radius (see :func:`infeasible`). Without a fold
+    boundary (``chart_.no_fold``) the radius starts at R_RANGE's lower end.
     """
-    usable = np.flatnonzero(np.isfinite(chart_.robust))
+    lowest_r = np.full(chart_.alphas.size, R_RANGE[0]) if chart_.no_fold else \
+        chart_.robust + margin                         # no radius below this is allowed
+    usable = np.flatnonzero(np.isfinite(lowest_r))
     if usable.size == 0:
         return None
     best = (np.inf, np.nan)
-    for k in sorted(usable, key=lambda k: (chart_.robust[k], chart_.alphas[k])):
-        lowest = chart_.robust[k] + margin            # no radius below this is allowed here
+    for k in sorted(usable, key=lambda k: (lowest_r[k], chart_.alphas[k])):
+        lowest = lowest_r[k]
         if lowest >= best[0]:
             break
         best = min(best, (smallest_radius(chart_, chart_.alphas[k], lowest, max_error),
@@ -243,7 +310,8 @@ def recommend(chart_: Chart, max_error: float, margin: float) -> dict | None:
     return {'r': r, 'alpha': float(alpha), 'N': list(spec.gains.N), 'L': list(spec.gains.L),
             'controller_poles': list(spec.controller_poles),
             'observer_poles': list(spec.observer_poles),
-            'steady_state_error_bound': worst_bound(chart_, r, alpha)}
+            'steady_state_error_bound': worst_bound(chart_, r, alpha),
+            'controller_model': chart_.spec.controller_model.as_dict()}
 
 
 def infeasible(chart_: Chart) -> list[dict]:
@@ -266,30 +334,47 @@ def infeasible(chart_: Chart) -> list[dict]:
 
 def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, sweep, *,
            uncertainty: float = 0.0, margin: float = 1.0, samples: int = 8,
-           tol: float = DEFAULT_TOL) -> tuple[Chart, dict]:
+           compensation: str = 'nominal', tol: float = DEFAULT_TOL) -> tuple[Chart, dict]:
     """
     Compute the chart, the recommendation and its verification: (chart, JSON-ready dict).
 
-    The dict has the keys ``fold_curve`` ([{alpha, r}], nominal),
-    ``robust_fold_curve`` (the same under uncertainty), ``recommended`` and
-    ``verified`` (:func:`~.verify.verify` of the recommendation; both None
-    when no alpha is robust), ``cycling_arms`` (:func:`infeasible`) and the
-    settings.
+    The dict has the keys ``fold_curve`` ([{alpha, r}], nominal; empty and
+    ``no_fold`` the reason when there is none), ``robust_fold_curve`` (the
+    same under uncertainty), ``recommended`` and ``verified``
+    (:func:`~.verify.verify` of the recommendation for the nominal arm; both
+    None when no alpha is robust), ``verified_samples`` (the verdict of
+    verify for each sampled arm at the recommended gains), ``robust`` (all
+    of them cycle-free), ``cycling_arms`` (:func:`infeasible`) and the
+    settings. ``compensation``: "nominal" (the controller's model as in
+    ``spec``) or "lower" (:func:`lower_compensation` by ``uncertainty``);
+    the chart's ``spec`` is the model designed for.
     """
-    check_settings(alpha_lo, alpha_hi, max_error, margin, uncertainty)
+    check_settings(alpha_lo, alpha_hi, max_error, margin, uncertainty, compensation)
+    if compensation == 'lower':
+        spec = lower_compensation(spec, uncertainty)
     chart_ = chart(spec, alpha_lo, alpha_hi, sweep, uncertainty=uncertainty, samples=samples,
                    tol=tol)
     recommended = recommend(chart_, max_error, margin)
-    verified = None if recommended is None else \
-        verify(family(spec, recommended['r'], recommended['alpha']), tol).as_dict()
-    points = [{'alpha': a, 'r': r} for a, r in zip(chart_.curves[0]['alpha'],
-                                                   chart_.curves[0]['r'])]
+    checks = []
+    if recommended is not None:
+        r, alpha = recommended['r'], recommended['alpha']
+        checks = sweep.run(verify_task, [(family(arm, r, alpha), tol)
+                                         for arm in [chart_.spec] + chart_.samples],
+                           progress='verify the recommendation')
+    points = [{'alpha': a, 'r': r} for curve in chart_.curves[:1]
+              for a, r in zip(curve['alpha'], curve['r'])]
     robust = [{'alpha': float(a), 'r': float(r)} for a, r in zip(chart_.alphas, chart_.robust)
               if np.isfinite(r)]
     return chart_, {
-        'fold_curve': points, 'robust_fold_curve': robust, 'recommended': recommended,
-        'verified': verified, 'cycling_arms': infeasible(chart_),
+        'fold_curve': points, 'robust_fold_curve': robust, 'no_fold': chart_.no_fold,
+        'recommended': recommended, 'verified': checks[0] if checks else None,
+        'verified_samples': [{'parameters': {name: arm.value(name) for name in UNCERTAIN},
+                              'verdict': check['verdict'],
+                              'peaks': [c['peak'] for c in check['limit_cycles']]}
+                             for arm, check in zip(chart_.samples, checks[1:])],
+        'robust': bool(checks) and all(c['verdict'] == 'cycle-free' for c in checks),
+        'cycling_arms': infeasible(chart_),
         'settings': {'alpha_range': [alpha_lo, alpha_hi], 'max_steady_state_error': max_error,
-                     'margin': margin, 'uncertainty': uncertainty,
+                     'margin': margin, 'uncertainty': uncertainty, 'compensation': compensation,
                      'samples': len(chart_.samples), 'uncertain_parameters': list(UNCERTAIN)},
     }

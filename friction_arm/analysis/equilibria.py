@@ -3,10 +3,15 @@ The equilibrium set of the observer-based loop.
 
 Derivation from :func:`friction_arm.model.loop.rhs` with every derivative
 zero. dx1/dt = x2 = 0 puts the arm in its stick band, where J dx2/dt = -D x2
-vanishes as long as the arm sticks, i.e. |u| <= Fs. With e = x1 - xhat1:
+vanishes as long as the arm sticks, i.e. |u| <= Fs (the arm's static level).
+The observer and the compensation use the controller's model (J, D and the
+friction law written with a hat below; the arm's own when the controller was
+designed with it). With e = x1 - xhat1:
 
     dxhat1/dt = xhat2 + l1 e = 0                  ->  e = -xhat2 / l1
     dxhat2/dt = (ubar - D xhat2)/J + l2 e = 0     ->  ubar = k xhat2,  k = J l2/l1 + D
+
+(J, D here the controller's)
 
 and ubar = n1 xhat1 + n2 xhat2, so the set is a line parametrised by xhat2:
 
@@ -14,19 +19,21 @@ and ubar = n1 xhat1 + n2 xhat2, so the set is a line parametrised by xhat2:
     x1    = (J l2 + D l1 - n2 l1 - n1) / (n1 l1) * xhat2 = xhat1 - xhat2/l1
 
 cut down to the pieces where the arm sticks: with the compensation
-fhat = switch_friction(xhat2, ubar) and u = ubar + fhat,
+fhat = switch_friction(xhat2, ubar) (the controller's law) and u = ubar + fhat,
 
     c(xhat2) = k xhat2 + fhat(xhat2, k xhat2),   -Fs <= c(xhat2) <= Fs.
 
 c is odd, so the set is mirror-symmetric. Inside the estimate's band
-|xhat2| <= eta the compensation is ubar clipped to +-Fs, so c = 2 k xhat2
+|xhat2| <= eta^ the compensation is ubar clipped to +-Fs^, so c = 2 k xhat2
 there: that band is the segment around the origin. Outside it c = k xhat2 +
-g(xhat2) sign(xhat2) with g the Stribeck curve, and further segments appear
-where the Stribeck dip pulls c back under Fs. Since |g| <= Fs,
-|c| >= |k| |xhat2| - Fs > Fs once |xhat2| > 2 Fs / |k|: the search range
-[0, 2 Fs/|k|] of xhat2 therefore contains the whole set (k = 0 would make
-it unbounded, but k = 0 is an observer pole at the origin, which ModelSpec
-refuses).
+g^(xhat2) sign(xhat2) with g^ the controller's Stribeck curve, and further
+segments appear where the Stribeck dip pulls c back under Fs. Since
+|g^| <= Fs^, |c| >= |k| |xhat2| - Fs^ > Fs once |xhat2| > (Fs + Fs^) / |k|:
+that search range of xhat2 therefore contains the whole set (k = 0 would
+make it unbounded, but k = 0 is an observer pole at the origin, which
+ModelSpec refuses). A controller that compensates less friction than the
+arm has (Fs^ < Fs) widens the origin's segment: the arm sticks wherever
+|c| <= Fs, and c there is the controller's own torque.
 
 Stability. Every point of the set is an equilibrium; with the arm stuck the
 observer is linear (u - fhat = ubar), dxhat/dt = (A - L C + B N) xhat + L x1,
@@ -128,7 +135,7 @@ def rest_line(params: ArmParams, gains: Gains) -> Line:
 
 
 def stick_condition(xhat2: float, line: Line, params: ArmParams) -> float:
-    """c(xhat2) = u on the rest line [N m]; the arm sticks where |c| <= Fs."""
+    """c(xhat2) = u on the rest line [N m], params the controller's; sticks where |c| <= Fs."""
     ubar = line.k * xhat2
     return ubar + friction.switch_friction(xhat2, ubar, params.as_array(), 0)
 
@@ -140,7 +147,7 @@ def _branch_condition(mode: int, xhat2: float, line: Line, p: np.ndarray) -> flo
 
 
 def _smooth_pieces(line: Line, params: ArmParams, limit: float):
-    """(lo, hi, branch) pieces of [0, limit] on which c is smooth, for xhat2 >= 0."""
+    """(lo, hi, branch) pieces of [0, limit] where c is smooth, xhat2 >= 0 (controller's model)."""
     eta, fs, k = params.eta, params.Fs, abs(line.k)
     cuts = [0.0]
     if k * eta > fs:    # inside the band, ubar reaches Fs before xhat2 reaches eta
@@ -155,10 +162,10 @@ def _smooth_pieces(line: Line, params: ArmParams, limit: float):
     return pieces
 
 
-def _inside_intervals(lo: float, hi: float, mode: int, line: Line, params: ArmParams):
-    """Sub-intervals of [lo, hi] where |c| <= Fs in one branch, ends found by brentq."""
+def _inside_intervals(lo: float, hi: float, mode: int, line: Line, params: ArmParams,
+                      fs: float):
+    """Sub-intervals of [lo, hi] where |c| <= fs (the arm's Fs) in one branch, by brentq."""
     p = params.as_array()
-    fs = params.Fs
     grid = np.unique(np.concatenate((np.linspace(lo, hi, GRID_POINTS),
                                      np.geomspace(max(lo, 1e-12), hi, GRID_POINTS))))
     grid = grid[(grid >= lo) & (grid <= hi)]
@@ -207,28 +214,25 @@ def _segment(lo: float, hi: float, line: Line, params: ArmParams) -> Segment:
                    'stable' if ends == ('attracting', 'attracting') else 'unstable')
 
 
-def _nominal(spec: ModelSpec) -> tuple[ArmParams, Gains]:
-    """(arm, gains) of a loop the derivation above covers; ModelError naming what it does not."""
+def _covered(spec: ModelSpec) -> None:
+    """Raise a ModelError naming what the derivation above does not cover in ``spec``."""
     unsupported = spec.effects.active()
     if unsupported:
         raise ModelError(f'the equilibrium set is derived for the loop without effects; '
                          f"{', '.join(unsupported)} on")
-    if spec.controller_model != spec.arm:
-        raise ModelError('the equilibrium set is derived for a controller designed with the '
-                         "arm's own parameters")
     if spec.compensation != 'switch':
         raise ModelError('the equilibrium set is derived for the switch-law compensation')
-    return spec.arm, spec.gains
 
 
 def equilibrium_set(spec: ModelSpec) -> EquilibriumSet:
     """Compute the equilibrium set of the loop ``spec``, split into segments."""
-    params, gains = _nominal(spec)
-    line = rest_line(params, gains)
-    limit = 2.0 * params.Fs / abs(line.k)
+    _covered(spec)
+    params, fs = spec.controller_model, spec.arm.Fs
+    line = rest_line(params, spec.gains)
+    limit = (fs + params.Fs) / abs(line.k)
     positive = []
     for lo, hi, mode in _smooth_pieces(line, params, limit):
-        positive += _inside_intervals(lo, hi, mode, line, params)
+        positive += _inside_intervals(lo, hi, mode, line, params, fs)
     positive = _merge(positive, gap=params.eta * 1e-9)
     if not positive or positive[0][0] > 0.0:
         raise ModelError('the origin is not an equilibrium for these gains')

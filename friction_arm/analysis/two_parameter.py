@@ -563,18 +563,22 @@ def _continue(spec: ModelSpec, kind: str, first: str, second: str, start, lo: fl
     return curve, {direction: (line[-1], reason) for direction, (line, reason) in traced.items()}
 
 
+class NoFold(ShootingError):
+    """The one-parameter diagram in r has no fold of limit cycles."""
+
+
 def last_fold(spec: ModelSpec, r_lo: float, r_hi: float, tol: float = DEFAULT_TOL) -> Change:
     """
     Return the fold of cycles at the largest r in [r_lo, r_hi] of the one-parameter diagram.
 
     In the study's r family this is III, beyond which the diagram has no
-    limit cycle. Raise ShootingError if the diagram has no fold.
+    limit cycle. Raise NoFold if the diagram has no fold.
     """
     folds = [change for curve in diagram(spec, 'r', r_lo, r_hi, tol=tol).curves
              for change in curve.changes if change.kind == 'fold']
     if not folds:
-        raise ShootingError(f'no fold of limit cycles in r over [{r_lo:g}, {r_hi:g}] at '
-                            f"alpha = {spec.value('alpha'):.6g}")
+        raise NoFold(f'no fold of limit cycles in r over [{r_lo:g}, {r_hi:g}] at '
+                     f"alpha = {spec.value('alpha'):.6g}")
     return max(folds, key=lambda change: change.at.value)
 
 

@@ -79,7 +79,7 @@ def large_gains_section(ctx: Context) -> Section:
     eqset = equilibrium_set(spec)
     figures = [plot_response(traj, ctx.out / 'b-large-gains.png', title=title, spec=spec,
                              cycle=cycle),
-               plot_equilibria(eqset, spec.arm, ctx.out / 'b-equilibria.png',
+               plot_equilibria(eqset, spec, ctx.out / 'b-equilibria.png',
                                title='equilibrium set for the large gains')]
     rows = [_row('limit cycle', 'none' if cycle is None else 'found', 'none'),
             _row('steady-state error', error, 1.57e-6, 'rad'),

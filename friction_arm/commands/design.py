@@ -24,6 +24,11 @@ def register(subparsers) -> None:
                         help='relative uncertainty of Fs, Fc, vs and D (e.g. 0.1: +-10 %%)')
     parser.add_argument('--samples', type=int, default=8, metavar='N',
                         help='arms sampled under uncertainty (8)')
+    parser.add_argument('--compensation', choices=('nominal', 'lower'), default='nominal',
+                        help='friction levels the controller compensates: those of the model '
+                             "(nominal), or Fs, Fc, vs at (1 - U) x the model's (lower: no "
+                             'sampled arm is over-compensated, at the cost of a wider '
+                             'steady-state error bound)')
     parser.add_argument('--margin', type=float, default=1.0, metavar='M',
                         help='distance past the fold, in the pole radius [1/s] (1)')
     parser.add_argument('--model', metavar='FILE',
@@ -46,7 +51,7 @@ def run(args) -> int:
         raise CommandError(f'--samples must be at least 1, got {args.samples}')
     spec = read_model_file(args.model)[0] if args.model else ModelSpec()
     check_settings(args.alpha_min, args.alpha_max, args.max_steady_state_error, args.margin,
-                   args.uncertainty)
+                   args.uncertainty, args.compensation)
     try:
         sweep = parallel.Sweep(args.scheduler, args.workers)
     except ValueError as err:
@@ -55,8 +60,9 @@ def run(args) -> int:
         chart, result = design(spec, args.alpha_min, args.alpha_max,
                                args.max_steady_state_error, sweep,
                                uncertainty=args.uncertainty, margin=args.margin,
-                               samples=args.samples, tol=args.tol)
-    result['model'] = spec.as_mapping()
+                               samples=args.samples, compensation=args.compensation,
+                               tol=args.tol)
+    result['model'] = chart.spec.as_mapping()
     if args.plot:
         from ..plots import plot_design
         plot_design(chart, result['recommended'], args.margin, args.plot)
@@ -66,6 +72,8 @@ def run(args) -> int:
         values = ', '.join(f'{k} {v:.4g}' for k, v in arm['parameters'].items())
         print(f'arm with {values}: limit cycles past {CAP:g} x the nominal fold at alpha '
               f"{', '.join(f'{a:.3g}' for a in arm['alphas'])}")
+    if result['no_fold']:
+        print(f"no fold boundary: {result['no_fold']} (only the error bound limits r)")
     rec, checked = result['recommended'], result['verified']
     if rec is None:
         print(f'no recommendation: at every alpha in [{args.alpha_min:g}, {args.alpha_max:g}] '
@@ -75,6 +83,14 @@ def run(args) -> int:
           f"[{rec['N'][0]:.6g}, {rec['N'][1]:.6g}], L = [{rec['L'][0]:.6g}, "
           f"{rec['L'][1]:.6g}]; steady-state error bound {rec['steady_state_error_bound']:.3g} "
           f'rad')
+    if args.compensation == 'lower':
+        model = rec['controller_model']
+        print("with the compensation (the controller's model) at "
+              + ', '.join(f'{k} {model[k]:.4g}' for k in ('Fs', 'Fc', 'vs')))
     print(f"verified: {checked['verdict']} ({checked['starts_tried']} starts, continuation; "
           f"margin past the last fold: {margin_text(checked['margin'])})")
+    if result['verified_samples']:
+        free = sum(c['verdict'] == 'cycle-free' for c in result['verified_samples'])
+        print(f"sampled arms at these gains: {free} of {len(result['verified_samples'])} "
+              f"cycle-free by verify; robust: {'yes' if result['robust'] else 'NO'}")
     return 0

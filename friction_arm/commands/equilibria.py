@@ -46,7 +46,7 @@ def run(args) -> int:
     print(describe(eqset))
     if plot_path is not None:
         from ..plots import plot_equilibria
-        plot_equilibria(eqset, spec.arm, plot_path,
+        plot_equilibria(eqset, spec, plot_path,
                         title=f'equilibrium set, N = {list(gains.N)}, L = {list(gains.L)}')
         print(f'wrote {plot_path}')
     if json_path is not None:

@@ -82,21 +82,21 @@ def verify_gains(spec: ModelSpec, tol: float) -> dict:
 
 def recommend_gains(spec: ModelSpec, tol: float, alpha_min: float, alpha_max: float,
                     max_error: float, margin: float, uncertainty: float, samples: int,
-                    workers: int, scheduler: str) -> dict:
+                    compensation: str, workers: int, scheduler: str) -> dict:
     """Compute, in a worker, :func:`friction_arm.analysis.design.design` as JSON-ready data."""
     from ..analysis.design import check_settings, design
     from ..parallel import Sweep
 
-    check_settings(alpha_min, alpha_max, max_error, margin, uncertainty)
+    check_settings(alpha_min, alpha_max, max_error, margin, uncertainty, compensation)
     with Sweep(scheduler or None, workers) as sweep:
         return design(spec, alpha_min, alpha_max, max_error, sweep, uncertainty=uncertainty,
-                      margin=margin, samples=samples, tol=tol)[1]
+                      margin=margin, samples=samples, compensation=compensation, tol=tol)[1]
 
 
 SERVICES = {'analyze': analyse, 'verify': verify_gains,       # service: worker function
             'recommend': recommend_gains}
-RECOMMEND = ('alpha_min', 'alpha_max', 'max_steady_state_error', 'margin', 'uncertainty',
-             'samples', 'workers', 'scheduler')      # recommend.* parameters, in argument order
+RECOMMEND = ('alpha_min', 'alpha_max', 'max_steady_state_error', 'margin',   # recommend.*
+             'uncertainty', 'samples', 'compensation', 'workers', 'scheduler')  # in arg order
 
 
 class AnalyzerNode(Node):
@@ -114,6 +114,8 @@ class AnalyzerNode(Node):
                 ('margin', 1.0, 'distance past the fold, in the pole radius [1/s]'),
                 ('uncertainty', 0.0, 'relative uncertainty of Fs, Fc, vs and D (0.1: +-10 %)'),
                 ('samples', 8, 'arms sampled under uncertainty'),
+                ('compensation', 'nominal', 'compensate the nominal friction, or (lower) Fs, '
+                                            'Fc, vs at (1 - uncertainty) times it'),
                 ('workers', 1, 'worker processes of the embedded Dask cluster'),
                 ('scheduler', '', 'address of a running Dask scheduler (empty: embedded)')]:
             self.declare_parameter(f'recommend.{name}', default, d(f'~/recommend: {text}'))
