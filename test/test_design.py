@@ -7,9 +7,9 @@ The recommendation is checked by methods other than the one that chose it:
 and simulations at the recommended gains from the starts of verify and from
 points on the cycles just below the boundary must all end with the arm
 still to within a quarter of an encoder count. (The exact model keeps a
-micro-cycle of a few micro-rad around the origin there, which reaches up to
-a quarter past the extent of the equilibrium set: a finding, stated here and
-in the README, not a steady state within that bound.)
+stable micro-cycle of a few micro-rad around the origin there, which reaches
+up to a quarter past the extent of the equilibrium set: a finding, shown by
+simulation and shooting, stated here and in the README.)
 """
 
 import dataclasses
@@ -70,6 +70,11 @@ def test_verify_says_cycle_free_for_the_recommendation(designed):
     _, result = designed
     assert result['verified']['verdict'] == 'cycle-free'
     assert result['verified']['margin'] >= MARGIN - 1e-3
+    # what is left is a stable micro-cycle, found by simulation and shot: a tenth of an
+    # encoder count, yet past the equilibrium set's bound (a finding, in the README)
+    micro, = result['verified']['micro_cycles']
+    assert micro['stable'] and 2 * micro['peak'] < result['verified']['swing_resolution']
+    assert micro['peak'] > result['verified']['steady_state_error_bound']
 
 
 def test_the_recommendation_never_limit_cycles_from_many_starts(designed):
@@ -118,6 +123,26 @@ def test_an_over_compensated_arm_cycles_past_the_fold_until_compensated_lower():
     assert lowered.controller_model.Fs == pytest.approx(0.9 * 0.5005)
     assert lowered.arm == over.arm
     assert verify(lowered).verdict == 'cycle-free'
+
+
+def test_simulation_sees_cycles_of_a_few_encoder_counts():
+    """
+    The over-compensated arm at r = 100: a cycle of peak 6.7e-4 rad (17 counts), stable.
+
+    Simulation settles on it (a swing above REST_SWING is not rest: the old threshold of
+    0.01 rad called it rest) and shooting from there converges, to the swing simulated.
+    """
+    from friction_arm.analysis.shooting import find_cycle, guess_from_simulation, REST_SWING
+
+    nominal = ModelSpec()
+    spec = family(dataclasses.replace(nominal, design=nominal.arm).replace(**OVER_COMPENSATED),
+                  100.0, 1.0)
+    late = simulate(spec, [3.1, 0.0, 3.0, 0.0], 25.0)
+    swing = np.ptp(late.xi[late.t > 15.0, 0])
+    assert REST_SWING < swing < 0.01
+    cycle = find_cycle(spec, guess_from_simulation(spec, (3.1, 0.0, 3.0, 0.0)))
+    assert cycle.stable and cycle.amplitude == pytest.approx(swing / 2, rel=0.01)
+    assert cycle.amplitude == pytest.approx(6.69e-4, rel=0.01)
 
 
 def test_compensating_the_low_end_makes_the_design_robust(tmp_path):

@@ -48,6 +48,10 @@ GUESS_TOL = 1e-8         # loose enough to be quick, tight against the band eta 
 GUESS_TIME = 30.0        # s of simulated time per start, at most
 GUESS_CHUNK = 10.0       # s simulated between looks at the response
 SETTLED_SPREAD = 0.02    # successive maxima this close (share of the swing): settled
+# rad: last swings of x1 smaller than this count as rest (2.6 counts of the rig's encoder;
+# above the micro-oscillation of some 5e-6 rad the exact model keeps around its equilibrium
+# set past the fold III)
+REST_SWING = 1e-4
 PARAMETER_STEP = 1e-6    # relative step of the parameter finite differences
 
 
@@ -172,17 +176,21 @@ def _scaled(vector, xi) -> float:
 
 
 def guess_from_simulation(spec: ModelSpec, xi0=STUDY_START,
-                          t_end: float = GUESS_TIME, tol: float = GUESS_TOL):
+                          t_end: float = GUESS_TIME, tol: float = GUESS_TOL,
+                          rest_swing: float = REST_SWING):
     """
     Return (xi0, T) on an oscillation that a simulation settles on, or None if it comes to rest.
 
     The loop is simulated in stretches of GUESS_CHUNK seconds, only the
     latest kept, until three successive maxima of x1 agree to SETTLED_SPREAD;
     the guess only has to be good enough for Newton, which does the rest.
+    A response whose last four turning points of x1 lie within
+    ``rest_swing`` [rad] (or that turns fewer than four times in a stretch)
+    is at rest.
     """
     for part in simulate_chunks(spec, xi0, t_end, tol, GUESS_CHUNK):
         x1 = part.extrema_xi[:, 0]
-        if x1.size < 4 or np.ptp(x1[-4:]) < 1e3 * spec.arm.eta:
+        if x1.size < 4 or np.ptp(x1[-4:]) < rest_swing:
             return None                      # at rest, or nearly
         maxima = np.flatnonzero(x1 > np.mean(x1[-4:]))
         if maxima.size >= 3 and np.ptp(x1[maxima[-3:]]) <= SETTLED_SPREAD * np.ptp(x1[-4:]):

@@ -25,10 +25,17 @@ can miss:
 
 The verdict is ``limit-cycling`` when any method found a cycle at the gains,
 else ``cycle-free``: no cycle from any start, and no continued branch
-reaching r0. ``margin`` is r0 minus the largest fold radius found
-(positive: the gains lie past every fold found, by that much in the pole
-radius; negative: a fold above r0 ends the cycles found); None when no fold
-was found, or when a cycle found keeps going up to UP r0.
+reaching r0. Simulations count a swing of x1 below REST_SWING (1e-4 rad) as
+rest; what they settle on below it is sought separately
+(:func:`micro_cycles`): past the fold III the exact loop keeps a stable
+micro-cycle around its equilibrium set, a few micro-rad, a tenth of an
+encoder count, whose peak can exceed the set's steady-state error bound. It
+is reported (``micro_cycles``), not counted in the verdict.
+
+``margin`` is r0 minus the largest fold radius found (positive: the gains
+lie past every fold found, by that much in the pole radius; negative: a fold
+above r0 ends the cycles found); None when no fold was found, or when a
+cycle found keeps going up to UP r0.
 """
 
 from __future__ import annotations
@@ -38,7 +45,8 @@ from dataclasses import dataclass, field
 from .bifurcation import diagram
 from .continuation import Tracer
 from .equilibria import steady_state_bound
-from .shooting import Cycle, find_cycle, guess_from_simulation, ShootingError, STUDY_START
+from .shooting import (Cycle, find_cycle, guess_from_simulation, REST_SWING, ShootingError,
+                       STUDY_START)
 from .two_parameter import fold_boundary
 from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL, SimulationError
@@ -80,6 +88,7 @@ class Verification:
     radius: float
     continued: tuple
     folds: tuple = field(default=())
+    micro_cycles: tuple = field(default=())
 
     @property
     def verdict(self) -> str:
@@ -106,6 +115,9 @@ class Verification:
             'alpha': self.spec.value('alpha'),
             'continuation': {'parameter': 'r', 'range': list(self.continued),
                              'folds': list(self.folds)},
+            'swing_resolution': REST_SWING,
+            'micro_cycles': [{'peak': c.amplitude, 'period': c.period, 'stable': c.stable}
+                             for c in self.micro_cycles],
         }
 
 
@@ -152,6 +164,19 @@ def simulated_cycles(spec: ModelSpec, tol: float = DEFAULT_TOL) -> list[FoundCyc
         if cycle is not None and not _known(cycle, found):
             found.append(FoundCycle(cycle, 'simulation and shooting', tuple(xi0)))
     return found
+
+
+def micro_cycles(spec: ModelSpec, tol: float = DEFAULT_TOL) -> list[Cycle]:
+    """
+    Return the cycle with a swing below REST_SWING that the study's start settles on, if any.
+
+    The simulation is read with no rest threshold; an oscillation it settles
+    on is shot, and kept if its swing (twice its peak, the cycles here being
+    symmetric) is below REST_SWING (a larger one is a cycle of the verdict).
+    """
+    guess = guess_from_simulation(spec, STUDY_START, rest_swing=0.0)
+    cycle = guess and shoot(spec, guess, tol)
+    return [cycle] if cycle is not None and 2 * cycle.amplitude < REST_SWING else []
 
 
 def trace_up(spec: ModelSpec, cycle: Cycle, hi: float, back_to: float,
@@ -258,5 +283,6 @@ def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None) -> Verifica
                                             'cycle found', None))
         folds = folds_on(above) + ([fold[2]] if fold is not None else []) \
             if all(b.ends == 'folded' for b in above) else []
+    say('looking for a micro-cycle around the equilibrium set')
     return Verification(spec, found, len(starts()), steady_state_bound(spec), radius, (lo, hi),
-                        tuple(sorted(folds)))
+                        tuple(sorted(folds)), tuple(micro_cycles(spec, tol)))
