@@ -316,16 +316,20 @@ BIFURCATION_MARKERS = {'fold': 's', 'symmetry-breaking': 'D', 'period-doubling':
                        'discontinuous': 'X', 'torus': 'o'}
 
 
-def plot_bifurcation(result, path, title: str | None = None) -> Path:
+def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Path:
     """
     Plot the bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter.
 
     Stable branches are solid, unstable ones dashed, all labelled; bifurcations are
     marked by type; the equilibrium sets' extent in x1 is shaded (stable: the origin's,
-    unstable: the outer ones).
+    unstable: the outer ones). ``curves`` (the JSON of ``bifurcation --continue``):
+    a second panel with each continued bifurcation in the plane of the two parameters.
     """
-    fig = Figure(figsize=(11, 6.2), layout='constrained')
-    ax = fig.add_subplot()
+    fig = Figure(figsize=(11, 6.2) if not curves else (17, 6.2), layout='constrained')
+    ax, *plane = fig.subplots(1, 2 if curves else 1, squeeze=False,
+                              width_ratios=[11, 6] if curves else None)[0]
+    if curves:
+        _plot_curves(plane[0], curves, result.parameter)
     colours = {}
     palette = [f'C{i}' for i in range(10)]
     for branch in result.branches:
@@ -365,6 +369,20 @@ def plot_bifurcation(result, path, title: str | None = None) -> Path:
     ax.legend(loc='upper right', fontsize=8)
     ax.set_title(title or f'limit cycles and equilibria over {result.parameter}')
     return save_figure(fig, path)
+
+
+def _plot_curves(ax, curves, first: str) -> None:
+    """Draw continued bifurcation curves (``bifurcation --continue`` JSON) in (second, first)."""
+    for curve in (c for c in curves if 'points' in c):
+        second = curve['parameters'][1]
+        ax.plot([p[second] for p in curve['points']], [p[first] for p in curve['points']],
+                BIFURCATION_MARKERS.get(curve['kind'], 'o') + '-', ms=2, lw=1.2,
+                label=f"{curve['kind']} from {first} = {curve[first]:.4g}")
+        ax.set_xlabel(second)
+    ax.set_ylabel(first)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best', fontsize=7)
+    ax.set_title('bifurcations continued in two parameters', fontsize='medium')
 
 
 def plot_design(chart, recommended: dict, margin: float, path, title: str | None = None) -> Path:

@@ -28,11 +28,32 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
+_CHANGED_COPY = []       # test_kernel_cache's ChangedCopy, when its test is to run here
+
+
 def pytest_collection_finish(session) -> None:
-    """Start test_kernel_cache's compile at once, so that it runs beside the other tests."""
-    for item in session.items:
-        if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
-            item.module.CHANGED_COPY.start()
+    """Note whether test_kernel_cache's compile is to run in this session (not under xdist)."""
+    if session.config.option.collectonly or os.environ.get('PYTEST_XDIST_WORKER'):
+        return
+    _CHANGED_COPY[:] = [item.module.CHANGED_COPY for item in session.items if item.name ==
+                        'test_a_changed_model_function_reaches_the_compiled_integrator']
+
+
+def pytest_runtest_setup(item) -> None:
+    """
+    Start test_kernel_cache's compile once this process has compiled its integrator.
+
+    It then runs beside the rest of the suite, and its copy can be seeded with
+    this process's kernel (which a copy with a broken cache key would load).
+    """
+    if _CHANGED_COPY and not _CHANGED_COPY[0].started and kernel_compiled():
+        _CHANGED_COPY[0].start()
+
+
+def kernel_compiled() -> bool:
+    """Return whether this process's numba cache holds the integrator's kernel."""
+    folder = os.environ.get('NUMBA_CACHE_DIR')
+    return bool(folder) and any(Path(folder).rglob('integrator._integrate*.nbi'))
 
 
 def next_domain() -> int:
@@ -158,7 +179,7 @@ def switch_bag(tmp_path_factory):
     return bag, summary, time.monotonic() - t0
 
 
-def seed_kernel_cache(package: Path, cache: Path | None = None) -> None:
+def seed_kernel_cache(package: Path, cache: Path | None = None, warm: bool = True) -> None:
     """
     Give a copy of the package this process's compiled kernels of the same sources.
 
@@ -169,7 +190,8 @@ def seed_kernel_cache(package: Path, cache: Path | None = None) -> None:
     folder's path, so the files go under the copy's names; numba checks their
     sources (size and mtime: copy them with their times) and its version
     before it uses any. A numba that names them otherwise gets no seed (and
-    the copy one more compile).
+    the copy one more compile). ``warm``: first compile or load every kernel
+    here (else only what this process's cache holds already is copied).
     """
     import friction_arm
     try:
@@ -179,7 +201,8 @@ def seed_kernel_cache(package: Path, cache: Path | None = None) -> None:
         return
     from friction_arm.sim.warmup import warm_up
 
-    warm_up()                              # this process's cache holds the kernels (loads them)
+    if warm:
+        warm_up()                          # this process's cache holds the kernels (loads them)
     ours = Path(os.environ['NUMBA_CACHE_DIR'])
     own = Path(friction_arm.__file__).parent
     cache = cache or package / '__pycache__' / f'numba-{friction_arm.kernel_hash()}'

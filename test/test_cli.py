@@ -176,9 +176,16 @@ def test_bad_model_file_is_one_line(run, tmp_path, text, message):
 def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     out_json, out_png = tmp_path / 'bif.json', tmp_path / 'bif.png'
     code, out, err = run('bifurcation', '--r-min', 14, '--r-max', 19, '--no-progress',
+                         '--continue', 'alpha', 1.0, 1.5, '--kinds', 'fold',
                          '--json', out_json, '--plot', out_png)
     assert code == 0, err
     doc = json.loads(out_json.read_text())
+    # the fold III continued in (r, alpha): docs/model.md's 21.754 at alpha 1, 13.217 at 1.5
+    curve, = doc['curves']
+    assert curve['kind'] == 'fold' and curve['parameters'] == ['r', 'alpha']
+    at = {p['alpha']: p['r'] for p in curve['points']}
+    assert at[1.0] == pytest.approx(21.754, abs=1e-3)
+    assert at[1.5] == pytest.approx(13.217, abs=1e-3)
     assert doc['parameter'] == 'r' and doc['range'] == [14.0, 19.0]
     fold, = [b for b in doc['bifurcations'] if b['type'] == 'fold']
     assert 17.6 < fold['r'] < 17.9 and len(fold['branches']) == 2
@@ -194,6 +201,10 @@ def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     (['--parameter', 'zeta'], "unknown model parameter 'zeta' (did you mean eta?)"),
     (['--r-min', '5', '--r-max', '3'], 'need --r-min < --r-max'),
     (['--alpha', '-1'], '--alpha must be positive'),
+    (['--continue', 'r', '1', '2'], '--continue needs a second parameter other than r'),
+    (['--continue', 'alpha', 'one', '2'], '--continue needs SECOND LO HI with numbers'),
+    (['--continue', 'alpha', '1.3', '1.5'], 'the start has alpha = 1.2, outside [1.3, 1.5]'),
+    (['--continue', 'zeta', '1', '2'], "unknown model parameter 'zeta'"),
 ])
 def test_bifurcation_bad_input_is_one_line(run, tmp_path, argv, message):
     code, out, err = run('bifurcation', *argv, '--json', tmp_path / 'b.json')

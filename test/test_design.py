@@ -73,8 +73,11 @@ def test_verify_says_cycle_free_for_the_recommendation(designed):
     # what is left is a stable micro-cycle, found by simulation and shot: a tenth of an
     # encoder count, yet past the equilibrium set's bound (a finding, in the README)
     micro, = result['verified']['micro_cycles']
-    assert micro['stable'] and 2 * micro['peak'] < result['verified']['swing_resolution']
-    assert micro['peak'] > result['verified']['steady_state_error_bound']
+    assert micro['stable'] and micro['peak'] > result['verified']['steady_state_error_bound']
+    rec = result['recommended']
+    late = simulate(family(ModelSpec(), rec['r'], rec['alpha']), [3.1, 0.0, 3.0, 0.0], 30.0)
+    turns = late.extrema_xi[late.extrema_t > 25.0, 0]  # the simulation settles on it
+    assert np.abs(turns).max() == pytest.approx(micro['peak'], rel=1e-3)
 
 
 def test_the_recommendation_never_limit_cycles_from_many_starts(designed):
@@ -119,7 +122,7 @@ def test_an_over_compensated_arm_cycles_past_the_fold_until_compensated_lower():
     stable = [c.cycle for c in found.limit_cycles if c.cycle.stable]
     assert stable and max(c.amplitude for c in stable) == pytest.approx(np.ptp(x1) / 2, rel=0.02)
 
-    lowered = family(lower_compensation(arm, 0.1), 40.0, 1.0)
+    lowered = family(lower_compensation(nominal, 0.1).replace(**OVER_COMPENSATED), 40.0, 1.0)
     assert lowered.controller_model.Fs == pytest.approx(0.9 * 0.5005)
     assert lowered.arm == over.arm
     assert verify(lowered).verdict == 'cycle-free'
@@ -169,7 +172,7 @@ def test_compensating_the_low_end_makes_the_design_robust(tmp_path):
     assert (rec['r'], rec['alpha']) == pytest.approx((82.80, 1.4), rel=1e-3)    # the README's
     assert result['verified']['verdict'] == 'cycle-free'
     assert [c['verdict'] for c in result['verified_samples']] == ['cycle-free'] * 3
-    assert result['robust'] and result['cycling_arms'] == []
+    assert result['robust'] and result['rejected'] is None
     assert {'robust_fold_curve', 'settings', 'model'} <= set(result)
     assert {'r', 'alpha', 'N', 'L', 'controller_poles', 'observer_poles',
             'steady_state_error_bound'} <= set(rec)

@@ -163,4 +163,13 @@ def test_compensating_less_friction_widens_the_origin_segment():
     """Less compensated than the arm holds: the arm also sticks just outside the band."""
     lower = equilibrium_set(MISMATCHED['lower compensation'])
     assert lower.origin.xhat2_hi > 10 * P.eta
-    assert lower.bound > 10 * steady_state_bound(ModelSpec(gains=LARGE))
+    assert lower.bound == pytest.approx(0.1639, rel=1e-3)      # docs/model.md: 0.16 rad
+
+
+@pytest.mark.parametrize('r, bound', [(2.5, 0.7679), (20.0, 0.02186)])
+def test_the_lowered_compensation_bounds_of_the_readme(r, bound):
+    """The r family at alpha 1.2, Fs, Fc, vs compensated at 0.9 x the arm's (README)."""
+    from friction_arm.analysis.design import family, lower_compensation
+
+    spec = family(lower_compensation(ModelSpec(), 0.1), r, 1.2)
+    assert steady_state_bound(spec) == pytest.approx(bound, rel=1e-3)

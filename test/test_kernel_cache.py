@@ -79,22 +79,33 @@ class ChangedCopy:
     """
     A copy of the package with the arm's viscous term doubled, simulating in the background.
 
-    Its run is the suite's one compile besides the first one of this process;
-    ``conftest.pytest_collection_finish`` starts it as soon as the test is
-    collected, so that it compiles beside the other tests rather than after them.
+    Before the change, the copy's cache folder for the unchanged sources is
+    seeded with this process's compiled kernels: a cache keyed as numba
+    alone keys it would load the stale integrator from there. The run is the
+    suite's one compile besides this process's first;
+    ``conftest.pytest_runtest_setup`` starts it as soon as this process has
+    compiled its integrator, so that it compiles beside the other tests.
     """
 
     def __init__(self):
-        self.root = self.proc = None
+        self.root = self.proc = self.error = None
+
+    @property
+    def started(self) -> bool:
+        return self.root is not None
 
     def start(self) -> None:
-        """Copy, change and start the simulation (once)."""
-        if self.proc is not None:
+        """Copy, seed, change and start the simulation (once; a problem is kept for result)."""
+        if self.started:
             return
         self.root = Path(tempfile.mkdtemp(prefix='friction-arm-changed-'))
-        plant = copy_package(self.root) / 'model' / 'plant.py'
+        copy = copy_package(self.root)
+        seed_kernel_cache(copy, warm=False)
+        plant = copy / 'model' / 'plant.py'
         source = plant.read_text()
-        assert source.count(VISCOUS) == 1
+        if source.count(VISCOUS) != 1:
+            self.error = f'model/plant.py has {source.count(VISCOUS)} copies of {VISCOUS!r}'
+            return
         plant.write_text(source.replace(VISCOUS, CHANGED))
         self.proc = subprocess.Popen([sys.executable, '-c', SIMULATE], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True,
@@ -103,6 +114,7 @@ class ChangedCopy:
     def result(self) -> dict:
         """Wait for the simulation and return its output."""
         self.start()
+        assert self.error is None, self.error
         stdout, stderr = self.proc.communicate(timeout=900)
         assert self.proc.returncode == 0, stderr
         return simulated(self.root, stdout)
@@ -176,8 +188,9 @@ def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
     afresh into a folder of another name and the response changes, and a run after it
     reuses that folder without writing to it.
 
-    One compile (one to three minutes, :class:`ChangedCopy`, started at collection): the
-    unchanged copy's cache is seeded from this process's (conftest.seed_kernel_cache).
+    One compile (one to three minutes, :class:`ChangedCopy`, started in the background): the
+    caches of both copies for the unchanged sources are seeded from this process's
+    (conftest.seed_kernel_cache), so the changed copy compiles only if the key changed.
     """
     from friction_arm import ModelSpec, simulate
 
@@ -192,6 +205,8 @@ def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
 
         after = CHANGED_COPY.result()                      # the one compile
         assert Path(after['cache']).name != cache.name     # keyed on the changed source
+        seeded = CHANGED_COPY.root / 'friction_arm' / '__pycache__' / cache.name
+        assert any(seeded.rglob('integrator._integrate*.nbi'))   # the stale kernel was there
         assert np.max(np.abs(np.subtract(after['x'], before['x']))) > 1e-3
 
         kept = listing(Path(after['cache']))

@@ -36,7 +36,9 @@ compensation lowered the loop may have no cycles left), only the error bound
 limits the radius, from R_RANGE's lower end up. Either way the recommended
 gains are verified (:func:`~.verify.verify`) for the nominal arm and for
 every sampled one, and the design is ``robust`` only when all of them come
-out cycle-free. Control effort is the
+out cycle-free; a recommendation that verify finds a cycle for (the
+nominal arm or a sample) is withheld (``recommended`` None, the gains it
+would have been under ``rejected``). Control effort is the
 controller pole radius r: the feedback gains grow with it (n1 = -J r^2,
 n2 = D - J r), and with them the torque per unit error and the noise the
 encoder feeds into the torque. Ties go to the smaller alpha (the slower
@@ -97,14 +99,14 @@ def family(spec: ModelSpec, r: float, alpha: float) -> ModelSpec:
 
 def lower_compensation(spec: ModelSpec, share: float) -> ModelSpec:
     """
-    Return ``spec`` with the controller's Fs, Fc and vs at (1 - share) times its own.
+    Return ``spec`` with the controller's Fs, Fc and vs at (1 - share) times the arm's.
 
-    The arm stays; the controller (its compensation and its observer's
-    friction model) is designed for the least friction of the box, so that
-    no arm within +-share is compensated with more friction than it has.
+    The arm stays (it is the centre of the uncertainty box); the controller
+    (its compensation and its observer's friction model; its J, D and eta
+    as they were) is designed for the least friction of the box, so that no
+    arm within +-share is compensated with more friction than it has.
     """
-    model = spec.controller_model
-    return spec.replace(**{f'design.{name}': (1 - share) * getattr(model, name)
+    return spec.replace(**{f'design.{name}': (1 - share) * getattr(spec.arm, name)
                            for name in LOWERED})
 
 
@@ -340,14 +342,20 @@ def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, 
 
     The dict has the keys ``fold_curve`` ([{alpha, r}], nominal; empty and
     ``no_fold`` the reason when there is none), ``robust_fold_curve`` (the
-    same under uncertainty), ``recommended`` and ``verified``
-    (:func:`~.verify.verify` of the recommendation for the nominal arm; both
-    None when no alpha is robust), ``verified_samples`` (the verdict of
-    verify for each sampled arm at the recommended gains), ``robust`` (all
-    of them cycle-free), ``cycling_arms`` (:func:`infeasible`) and the
-    settings. ``compensation``: "nominal" (the controller's model as in
-    ``spec``) or "lower" (:func:`lower_compensation` by ``uncertainty``);
-    the chart's ``spec`` is the model designed for.
+    same under uncertainty), ``recommended`` (None when no alpha is robust
+    or verify rejects it), ``rejected`` (the gains recommended and withheld
+    because verify found a cycle for an arm, else None), ``verified``
+    (:func:`~.verify.verify` of those gains for the nominal arm; None when
+    there was nothing to verify), ``verified_samples`` (verify's verdict
+    for each sampled arm at those gains), ``robust`` (a recommendation
+    stands: verify found no cycle for the nominal arm or any sample; with
+    no uncertainty, for the nominal arm only), ``cycling_arms``
+    (:func:`infeasible`), ``model`` (the model designed for, with the
+    controller's part) and the settings.
+
+    ``compensation``: "nominal" (the controller's model as in ``spec``) or
+    "lower" (:func:`lower_compensation` by ``uncertainty``); the chart's
+    ``spec`` is the model designed for.
     """
     check_settings(alpha_lo, alpha_hi, max_error, margin, uncertainty, compensation)
     if compensation == 'lower':
@@ -355,25 +363,29 @@ def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, 
     chart_ = chart(spec, alpha_lo, alpha_hi, sweep, uncertainty=uncertainty, samples=samples,
                    tol=tol)
     recommended = recommend(chart_, max_error, margin)
-    checks = []
+    checks, rejected = [], None
     if recommended is not None:
         r, alpha = recommended['r'], recommended['alpha']
         checks = sweep.run(verify_task, [(family(arm, r, alpha), tol)
                                          for arm in [chart_.spec] + chart_.samples],
                            progress='verify the recommendation')
+        if any(check['verdict'] != 'cycle-free' for check in checks):
+            recommended, rejected = None, recommended
     points = [{'alpha': a, 'r': r} for curve in chart_.curves[:1]
               for a, r in zip(curve['alpha'], curve['r'])]
     robust = [{'alpha': float(a), 'r': float(r)} for a, r in zip(chart_.alphas, chart_.robust)
               if np.isfinite(r)]
     return chart_, {
         'fold_curve': points, 'robust_fold_curve': robust, 'no_fold': chart_.no_fold,
-        'recommended': recommended, 'verified': checks[0] if checks else None,
+        'recommended': recommended, 'rejected': rejected,
+        'verified': checks[0] if checks else None,
         'verified_samples': [{'parameters': {name: arm.value(name) for name in UNCERTAIN},
                               'verdict': check['verdict'],
                               'peaks': [c['peak'] for c in check['limit_cycles']]}
                              for arm, check in zip(chart_.samples, checks[1:])],
-        'robust': bool(checks) and all(c['verdict'] == 'cycle-free' for c in checks),
+        'robust': recommended is not None,
         'cycling_arms': infeasible(chart_),
+        'model': chart_.spec.as_mapping(),
         'settings': {'alpha_range': [alpha_lo, alpha_hi], 'max_steady_state_error': max_error,
                      'margin': margin, 'uncertainty': uncertainty, 'compensation': compensation,
                      'samples': len(chart_.samples), 'uncertain_parameters': list(UNCERTAIN)},

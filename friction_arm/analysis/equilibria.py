@@ -25,7 +25,11 @@ fhat = switch_friction(xhat2, ubar) (the controller's law) and u = ubar + fhat,
 
 c is odd, so the set is mirror-symmetric. Inside the estimate's band
 |xhat2| <= eta^ the compensation is ubar clipped to +-Fs^, so c = 2 k xhat2
-there: that band is the segment around the origin. Outside it c = k xhat2 +
+there, and the segment around the origin starts there: with matched
+compensation it is that band. (A controller compensating more static
+friction than the arm has, Fs^ > Fs, ends it inside the band, where 2 k xhat2
+reaches Fs; one compensating less extends it into slip, see below.)
+Outside it c = k xhat2 +
 g^(xhat2) sign(xhat2) with g^ the controller's Stribeck curve, and further
 segments appear where the Stribeck dip pulls c back under Fs. Since
 |g^| <= Fs^, |c| >= |k| |xhat2| - Fs^ > Fs once |xhat2| > (Fs + Fs^) / |k|:
@@ -44,7 +48,8 @@ an end |u| > Fs, so the arm breaks away in the direction of u and x1
 moves; the observer then heads for the equilibrium xhat2 = x1 / (dx1/dxhat2).
 An end *attracts* when that motion leads back into the segment and *repels*
 when it leads away from it. A segment is labelled stable when both ends
-attract (the origin segment: c jumps past Fs at |xhat2| = eta and the arm is
+attract (the origin segment: past its end |c| > Fs, with matched
+compensation because c jumps past Fs at |xhat2| = eta, and the arm is
 pushed back), unstable when an end repels (the outer segments: the inner
 end, where the Stribeck dip starts, sends the state away, in practice to the
 origin segment). This is a first-order argument; test_equilibria checks it
@@ -158,7 +163,8 @@ def _smooth_pieces(line: Line, params: ArmParams, limit: float):
     for lo, hi in zip(cuts[:-1], cuts[1:]):
         mid = 0.5 * (lo + hi)
         pieces.append((lo, hi, friction.mode_of(mid, line.k * mid, p, 0)))
-    pieces.append((eta, limit, friction.SLIP_POS))
+    if limit > eta:
+        pieces.append((eta, limit, friction.SLIP_POS))
     return pieces
 
 

@@ -484,8 +484,8 @@ def _half_map(kind: str, spec: ModelSpec, xi, period: float, half, tol: float) -
     return bool(np.linalg.norm(end + xi) / max(1.0, np.linalg.norm(xi)) < SYMMETRIC_TOL)
 
 
-def _check_plane(spec: ModelSpec, kind: str, first: str, second: str, lo: float,
-                 hi: float) -> None:
+def check_plane(spec: ModelSpec, kind: str, first: str, second: str, lo: float,
+                hi: float) -> None:
     """Raise a ModelError (one line) unless the kind, the two names and [lo, hi] make sense."""
     if kind not in KINDS:
         raise ModelError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
@@ -541,7 +541,7 @@ def _continue(spec: ModelSpec, kind: str, first: str, second: str, start, lo: fl
     curve ended there), 1.0: (the same towards higher second)}; the reason
     is None at an end of the range where the start lies.
     """
-    _check_plane(spec, kind, first, second, lo, hi)
+    check_plane(spec, kind, first, second, lo, hi)
     xi, period, value, start_half = _start_values(start)
     half = _half_map(kind, spec.replace(**{first: value}), xi, period,
                      start_half if half is None else half, tol)

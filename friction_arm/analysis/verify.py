@@ -26,11 +26,11 @@ can miss:
 The verdict is ``limit-cycling`` when any method found a cycle at the gains,
 else ``cycle-free``: no cycle from any start, and no continued branch
 reaching r0. Simulations count a swing of x1 below REST_SWING (1e-4 rad) as
-rest; what they settle on below it is sought separately
-(:func:`micro_cycles`): past the fold III the exact loop keeps a stable
-micro-cycle around its equilibrium set, a few micro-rad, a tenth of an
-encoder count, whose peak can exceed the set's steady-state error bound. It
-is reported (``micro_cycles``), not counted in the verdict.
+rest; what the study's start settles on below it is sought separately
+(:func:`settled_cycle`): past the fold III the exact loop keeps a stable
+micro-cycle around its equilibrium set, a few micro-rad, under a tenth of
+an encoder count, whose peak can exceed the set's steady-state error bound.
+It is reported (``micro_cycles``), not counted in the verdict.
 
 ``margin`` is r0 minus the largest fold radius found (positive: the gains
 lie past every fold found, by that much in the pole radius; negative: a fold
@@ -42,6 +42,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from .bifurcation import diagram
 from .continuation import Tracer
 from .equilibria import steady_state_bound
@@ -49,7 +51,7 @@ from .shooting import (Cycle, find_cycle, guess_from_simulation, REST_SWING, Sho
                        STUDY_START)
 from .two_parameter import fold_boundary
 from ..model.spec import ModelSpec
-from ..sim.hybrid import DEFAULT_TOL, SimulationError
+from ..sim.hybrid import DEFAULT_TOL, simulate, SimulationError
 
 AMPLITUDES = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 3.1)    # rad, displaced starts
 SPEEDS = (0.05, 0.2, 1.0)     # rad/s, starts in motion from x1 = 0
@@ -166,17 +168,22 @@ def simulated_cycles(spec: ModelSpec, tol: float = DEFAULT_TOL) -> list[FoundCyc
     return found
 
 
-def micro_cycles(spec: ModelSpec, tol: float = DEFAULT_TOL) -> list[Cycle]:
+def settled_cycle(spec: ModelSpec, tol: float = DEFAULT_TOL) -> Cycle | None:
     """
-    Return the cycle with a swing below REST_SWING that the study's start settles on, if any.
+    Return the cycle the study's start settles on, however small its swing (None: rest).
 
-    The simulation is read with no rest threshold; an oscillation it settles
-    on is shot, and kept if its swing (twice its peak, the cycles here being
-    symmetric) is below REST_SWING (a larger one is a cycle of the verdict).
+    The simulation is read with no rest threshold (``rest_swing=0``) and an
+    oscillation it settles on is shot.
     """
     guess = guess_from_simulation(spec, STUDY_START, rest_swing=0.0)
-    cycle = guess and shoot(spec, guess, tol)
-    return [cycle] if cycle is not None and 2 * cycle.amplitude < REST_SWING else []
+    return guess and shoot(spec, guess, tol)
+
+
+def is_micro(spec: ModelSpec, cycle: Cycle, tol: float = DEFAULT_TOL) -> bool:
+    """Return whether the swing of x1 over one period of ``cycle`` is below REST_SWING."""
+    period = simulate(spec, cycle.state, cycle.period, tol)
+    x1 = np.concatenate((period.xi[:, 0], period.extrema_xi[:, 0]))
+    return bool(np.ptp(x1) < REST_SWING)
 
 
 def trace_up(spec: ModelSpec, cycle: Cycle, hi: float, back_to: float,
@@ -249,6 +256,13 @@ def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None) -> Verifica
     say = progress or (lambda text: None)
     say(f'simulating from {len(starts())} starts')
     found = simulated_cycles(spec, tol)
+    say("looking for what the study's start settles on, however small")
+    micro = settled_cycle(spec, tol)
+    if micro is not None and not is_micro(spec, micro, tol):
+        if not _known(micro, found):
+            found.append(FoundCycle(micro, 'simulation without a rest threshold and shooting',
+                                    STUDY_START))
+        micro = None
     radius = spec.value('r')
     curves = []                       # (origin, branch) of every continued curve
     for share in NEARBY:
@@ -283,6 +297,5 @@ def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None) -> Verifica
                                             'cycle found', None))
         folds = folds_on(above) + ([fold[2]] if fold is not None else []) \
             if all(b.ends == 'folded' for b in above) else []
-    say('looking for a micro-cycle around the equilibrium set')
     return Verification(spec, found, len(starts()), steady_state_bound(spec), radius, (lo, hi),
-                        tuple(sorted(folds)), tuple(micro_cycles(spec, tol)))
+                        tuple(sorted(folds)), () if micro is None else (micro,))

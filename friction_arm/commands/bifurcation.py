@@ -8,6 +8,12 @@ name of :mod:`friction_arm.model.spec`), the others held. The range is
 ``--r-min`` .. ``--r-max`` whatever the parameter (the JSON calls its value
 "r" too). See :mod:`friction_arm.analysis.bifurcation` for how branches are
 found, traced, switched and labelled.
+
+``--continue SECOND LO HI`` then continues every fold, symmetry-breaking and
+period-doubling point of the diagram (``--kinds`` picks some) in the plane of
+the parameter and SECOND, over SECOND in [LO, HI]
+(:func:`friction_arm.analysis.two_parameter.continue_bifurcation`); the JSON
+gains "curves", one per bifurcation point, and the plot a second panel.
 """
 
 from __future__ import annotations
@@ -34,6 +40,12 @@ def register(subparsers) -> None:
                              "6.9; for r itself the range's middle)")
     parser.add_argument('--r-min', type=float, default=2.5, help='start of the range (2.5)')
     parser.add_argument('--r-max', type=float, default=19.0, help='end of the range (19)')
+    parser.add_argument('--continue', dest='second', nargs=3, metavar=('SECOND', 'LO', 'HI'),
+                        help='continue the bifurcations found in the plane (parameter, '
+                             'SECOND) over SECOND in [LO, HI]')
+    parser.add_argument('--kinds', nargs='+', metavar='KIND',
+                        choices=('fold', 'symmetry-breaking', 'period-doubling'),
+                        help='with --continue: only these kinds (default: all three)')
     parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the diagram as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='draw the diagram')
@@ -82,6 +94,65 @@ def describe(result) -> str:
     return '\n'.join(lines)
 
 
+def plane(args) -> tuple[str, float, float] | None:
+    """Return --continue as (second parameter, lo, hi), checked; None without it."""
+    if args.second is None:
+        return None
+    name, lo, hi = args.second
+    try:
+        lo, hi = float(lo), float(hi)
+    except ValueError:
+        raise CommandError(f'--continue needs SECOND LO HI with numbers, got {lo} {hi}') \
+            from None
+    if name == args.parameter:
+        raise CommandError(f'--continue needs a second parameter other than {name}')
+    return name, lo, hi
+
+
+def bifurcation_points(result, kinds) -> list:
+    """Return the located changes of ``kinds`` on the diagram's curves, one per value."""
+    points = {}
+    for curve in result.curves:
+        for change in curve.changes:
+            if change.kind in kinds:
+                points.setdefault((change.kind, round(change.at.value, 6)), change)
+    return [points[key] for key in sorted(points, key=lambda key: key[1])]
+
+
+def continue_points(spec, result, second: str, lo: float, hi: float, kinds, tol: float):
+    """Return one JSON-ready curve per bifurcation point, or its reason when it cannot go."""
+    from ..analysis.shooting import ShootingError
+    from ..analysis.two_parameter import continue_bifurcation
+    from ..sim.hybrid import SimulationError
+
+    curves = []
+    for change in bifurcation_points(result, kinds):
+        start = {'kind': change.kind, result.parameter: change.at.value}
+        try:
+            curve = continue_bifurcation(spec, change.kind, result.parameter, second, change,
+                                         lo, hi, tol=tol)
+        except (ShootingError, SimulationError) as err:
+            curves.append({**start, 'error': str(err)})
+            continue
+        curves.append({**start, **curve.as_dict()})
+    return curves
+
+
+def describe_curves(curves, first: str, second: str) -> str:
+    """Describe the continued curves as one line each."""
+    lines = []
+    for c in curves:
+        head = f"{c['kind']} at {first} = {c[first]:.6g}"
+        if 'error' in c:
+            lines.append(f"{head}: not continued ({c['error']})")
+            continue
+        seconds = [p[second] for p in c['points']]
+        lines.append(f'{head}: {len(seconds)} points over {second} in [{min(seconds):.6g}, '
+                     f"{max(seconds):.6g}], {first} from {c['points'][0][first]:.6g} to "
+                     f"{c['points'][-1][first]:.6g}")
+    return '\n'.join(lines)
+
+
 def run(args) -> int:
     from tqdm import tqdm
 
@@ -94,15 +165,26 @@ def run(args) -> int:
     check_distinct(json_path, plot_path)
     spec = base_model(args)
     spec.value(args.parameter)                  # an unknown name fails before any work
+    second = plane(args)
+    if second is not None:
+        from ..analysis.two_parameter import check_plane
+
+        check_plane(spec, 'fold', args.parameter, *second)    # names and range, at once
     with tqdm(desc='continuation', unit=' points', file=sys.stderr,
               disable=True if args.no_progress else None) as bar:
         result = diagram(spec, args.parameter, args.r_min, args.r_max, tol=args.tol,
                          progress=lambda point: bar.update(1))
     print(describe(result))
+    doc = result.as_dict()
+    if second is not None:
+        doc['curves'] = continue_points(spec, result, *second,
+                                        args.kinds or ('fold', 'symmetry-breaking',
+                                                       'period-doubling'), args.tol)
+        print(describe_curves(doc['curves'], args.parameter, second[0]))
     if plot_path is not None:
         from ..plots import plot_bifurcation
-        print(f'wrote {plot_bifurcation(result, plot_path)}')
+        print(f"wrote {plot_bifurcation(result, plot_path, curves=doc.get('curves'))}")
     if json_path is not None:
-        write_json(json_path, result.as_dict())
+        write_json(json_path, doc)
         print(f'wrote {json_path}')
     return 0

@@ -62,7 +62,6 @@ def run(args) -> int:
                                uncertainty=args.uncertainty, margin=args.margin,
                                samples=args.samples, compensation=args.compensation,
                                tol=args.tol)
-    result['model'] = chart.spec.as_mapping()
     if args.plot:
         from ..plots import plot_design
         plot_design(chart, result['recommended'], args.margin, args.plot)
@@ -75,6 +74,12 @@ def run(args) -> int:
     if result['no_fold']:
         print(f"no fold boundary: {result['no_fold']} (only the error bound limits r)")
     rec, checked = result['recommended'], result['verified']
+    if rec is None and result['rejected'] is not None:
+        gains = result['rejected']
+        print(f"no recommendation: verify finds a limit cycle at r = {gains['r']:.6g}, alpha = "
+              f"{gains['alpha']:.4g} (the nominal arm: {checked['verdict']}); see verified, "
+              'verified_samples')
+        return 0
     if rec is None:
         print(f'no recommendation: at every alpha in [{args.alpha_min:g}, {args.alpha_max:g}] '
               f'a sampled arm keeps limit cycles past {CAP:g} x the nominal fold radius')

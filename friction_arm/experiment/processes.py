@@ -79,10 +79,12 @@ class NodeProcesses:
         with open(self.logs / f'{name}.log', 'w') as log:
             proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, env=self.env)
-        if name in self.cores:   # while Python starts up: the node's threads inherit it
+        if name in self.cores:
+            # set while the interpreter starts up (the child has just exec'd; Popen returns
+            # after that), before the node creates a thread: every thread inherits it
             try:
                 os.sched_setaffinity(proc.pid, self.cores[name])
-            except ProcessLookupError:     # exited already: check_alive reports it
+            except OSError:                # exited already: check_alive reports it
                 pass
         self.procs[name] = proc
         return proc

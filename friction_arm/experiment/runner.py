@@ -66,6 +66,14 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
     return files
 
 
+def _loop_rate(stats: Path) -> float | None:
+    """Return the samples per second of wall time in the plant's stats (None: not there)."""
+    try:
+        return float(json.loads(stats.read_text())['samples_per_second'])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                    log_dir=None, timeout: float | None = None, quiet: bool = False,
                    stats_file: str | None = None) -> dict:
@@ -74,7 +82,8 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
 
     The summary: bag, domain_id, duration [s], clock, wall_time [s], messages
     (per topic), the changes applied ({"at" [s], "changes"}) and the loop's
-    samples_per_second (from the plant's stats, while it ran). CommandError
+    samples_per_second (from the plant's stats: samples over the wall time
+    of its run, pauses for scheduled changes included; None if it wrote none). CommandError
     on failure (the nodes are stopped; a partial bag stays for inspection).
     ``timeout``: wall seconds for the whole run (default: generous);
     ``log_dir``: keep the nodes' logs there; ``stats_file``: the plant's.
@@ -202,11 +211,11 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
         code = run.procs['plant'].returncode
         if code != 0:
             raise CommandError(f"node plant exited with code {code}: {run.log_tail('plant')}")
-        rate = json.loads(stats.read_text())['samples_per_second']     # None: no sample
         for name in ('analyzer', 'controller', 'recorder'):
             code = run.stop(name)
             if code not in (None, 0):
                 raise CommandError(f'node {name} ended with code {code}: {run.log_tail(name)}')
+        rate = _loop_rate(stats)
     except BaseException:
         run.stop_all()
         raise

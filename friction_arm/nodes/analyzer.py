@@ -22,12 +22,14 @@ starts with the loop it is about:
 - ``~/recommend``: the design chart of the controller's arm and the gains it
   recommends (:func:`friction_arm.analysis.design.design`), the keys of
   ``friction-arm design --json``, for the settings in the ``recommend.*``
-  parameters (alpha range, allowed steady-state error, margin, uncertainty);
+  parameters (alpha range, allowed steady-state error, margin, uncertainty,
+  samples, compensation; ``model`` is then the model designed for);
   its sweeps run on an embedded Dask cluster of ``recommend.workers``
   processes, or on the running scheduler ``recommend.scheduler``.
 
-``success`` is false only when the analysis could not be done (no
-controller). The loop is the controller's: its gains, its model as the arm's,
+``success`` is false when the analysis could not be done (no controller,
+settings it refuses, a loop it does not cover), with the reason in
+``error``. The loop is the controller's: its gains, its model as the arm's,
 and its compensation (switch law or none).
 
 The computations run in a separate worker process, so a long analysis does
