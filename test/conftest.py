@@ -28,32 +28,17 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
-_CHANGED_COPY = []       # test_kernel_cache's ChangedCopy, when its test is to run here
-
-
 def pytest_collection_finish(session) -> None:
-    """Note whether test_kernel_cache's compile is to run in this session (not under xdist)."""
+    """
+    Start test_kernel_cache's compile at once, so that it runs beside this process's first.
+
+    Not for --collect-only, and not under xdist (there the test starts it itself).
+    """
     if session.config.option.collectonly or os.environ.get('PYTEST_XDIST_WORKER'):
         return
-    _CHANGED_COPY[:] = [item.module.CHANGED_COPY for item in session.items if item.name ==
-                        'test_a_changed_model_function_reaches_the_compiled_integrator']
-
-
-def pytest_runtest_setup(item) -> None:
-    """
-    Start test_kernel_cache's compile once this process has compiled its integrator.
-
-    It then runs beside the rest of the suite, and its copy can be seeded with
-    this process's kernel (which a copy with a broken cache key would load).
-    """
-    if _CHANGED_COPY and not _CHANGED_COPY[0].started and kernel_compiled():
-        _CHANGED_COPY[0].start()
-
-
-def kernel_compiled() -> bool:
-    """Return whether this process's numba cache holds the integrator's kernel."""
-    folder = os.environ.get('NUMBA_CACHE_DIR')
-    return bool(folder) and any(Path(folder).rglob('integrator._integrate*.nbi'))
+    for item in session.items:
+        if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
+            item.module.CHANGED_COPY.start()
 
 
 def next_domain() -> int:

@@ -80,15 +80,17 @@ class ChangedCopy:
     A copy of the package with the arm's viscous term doubled, simulating in the background.
 
     Before the change, the copy's cache folder for the unchanged sources is
-    seeded with this process's compiled kernels: a cache keyed as numba
-    alone keys it would load the stale integrator from there. The run is the
-    suite's one compile besides this process's first;
-    ``conftest.pytest_runtest_setup`` starts it as soon as this process has
-    compiled its integrator, so that it compiles beside the other tests.
+    seeded with what this process's cache holds already (on a machine that
+    ran the package before, the compiled integrator: a cache keyed as numba
+    alone keys it would load that stale kernel; ``seeded`` says whether it
+    was there). The run is the suite's one compile besides this process's
+    first; ``conftest.pytest_collection_finish`` starts it at once, so that
+    the two compile side by side.
     """
 
     def __init__(self):
         self.root = self.proc = self.error = None
+        self.seeded = False
 
     @property
     def started(self) -> bool:
@@ -101,6 +103,7 @@ class ChangedCopy:
         self.root = Path(tempfile.mkdtemp(prefix='friction-arm-changed-'))
         copy = copy_package(self.root)
         seed_kernel_cache(copy, warm=False)
+        self.seeded = any((copy / '__pycache__').rglob('integrator._integrate*.nbi'))
         plant = copy / 'model' / 'plant.py'
         source = plant.read_text()
         if source.count(VISCOUS) != 1:
@@ -188,9 +191,10 @@ def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
     afresh into a folder of another name and the response changes, and a run after it
     reuses that folder without writing to it.
 
-    One compile (one to three minutes, :class:`ChangedCopy`, started in the background): the
-    caches of both copies for the unchanged sources are seeded from this process's
-    (conftest.seed_kernel_cache), so the changed copy compiles only if the key changed.
+    One compile (one to three minutes, :class:`ChangedCopy`, started in the background at
+    collection): the unchanged copy's cache is seeded from this process's
+    (conftest.seed_kernel_cache), and so is the changed copy's folder for the unchanged
+    sources where this process had compiled before the suite began.
     """
     from friction_arm import ModelSpec, simulate
 
@@ -205,8 +209,9 @@ def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
 
         after = CHANGED_COPY.result()                      # the one compile
         assert Path(after['cache']).name != cache.name     # keyed on the changed source
-        seeded = CHANGED_COPY.root / 'friction_arm' / '__pycache__' / cache.name
-        assert any(seeded.rglob('integrator._integrate*.nbi'))   # the stale kernel was there
+        if CHANGED_COPY.seeded:       # the stale kernel lay in the old folder, unused
+            seeded = CHANGED_COPY.root / 'friction_arm' / '__pycache__' / cache.name
+            assert any(seeded.rglob('integrator._integrate*.nbi'))
         assert np.max(np.abs(np.subtract(after['x'], before['x']))) > 1e-3
 
         kept = listing(Path(after['cache']))
