@@ -400,7 +400,8 @@ def plot_design(chart, recommended: dict, margin: float, path, title: str | None
     top = chart.grid_r[-1]
     ok = np.isfinite(chart.robust)
     ax.fill_between(chart.alphas[ok], chart.robust[ok] + margin, top, color='tab:green',
-                    alpha=0.15, label=f'no limit cycle (margin {margin:g} in r)')
+                    alpha=0.15, label=f'past the fold by the margin ({margin:g} in r): '
+                                      'no limit cycle found')
     for curve in chart.curves[1:]:            # inf (cycles past the cap) is left out
         ax.plot(curve['alpha'], np.where(np.isinf(curve['r']), np.nan, curve['r']), '-',
                 color='tab:grey', lw=0.8, alpha=0.6)

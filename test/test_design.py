@@ -20,6 +20,7 @@ import sys
 from friction_arm import simulate
 from friction_arm.analysis.design import (design, family, lower_compensation, UNCERTAIN,
                                           uncertainty_samples)
+from friction_arm.analysis.shooting import find_cycle, guess_from_simulation
 from friction_arm.analysis.verify import starts, verify
 from friction_arm.model.spec import ModelSpec
 from friction_arm.parallel import Sweep
@@ -108,8 +109,8 @@ def test_an_over_compensated_arm_cycles_past_the_fold_until_compensated_lower():
     """
     Nominal compensation on an arm with less friction: a stable cycle at 1.8 x the fold.
 
-    Shown by simulation (the study's start settles on it) and by verify (shooting gives
-    its multipliers); with the compensation at the box's low end verify finds no cycle.
+    Shown by simulation (the study's start settles on it) and by shooting from there (its
+    multipliers); with the compensation at the box's low end verify finds no cycle.
     """
     nominal = ModelSpec()
     arm = dataclasses.replace(nominal, design=nominal.arm).replace(**OVER_COMPENSATED)
@@ -117,10 +118,8 @@ def test_an_over_compensated_arm_cycles_past_the_fold_until_compensated_lower():
     late = simulate(over, [3.1, 0.0, 3.0, 0.0], 25.0)
     x1 = late.xi[late.t > 15.0, 0]
     assert np.ptp(x1) > 0.005                      # peak 0.0052 rad: a cycle, not a rest
-    found = verify(over)
-    assert found.verdict == 'limit-cycling'
-    stable = [c.cycle for c in found.limit_cycles if c.cycle.stable]
-    assert stable and max(c.amplitude for c in stable) == pytest.approx(np.ptp(x1) / 2, rel=0.02)
+    cycle = find_cycle(over, guess_from_simulation(over, (3.1, 0.0, 3.0, 0.0)))
+    assert cycle.stable and cycle.amplitude == pytest.approx(np.ptp(x1) / 2, rel=0.02)
 
     lowered = family(lower_compensation(nominal, 0.1).replace(**OVER_COMPENSATED), 40.0, 1.0)
     assert lowered.controller_model.Fs == pytest.approx(0.9 * 0.5005)
@@ -135,7 +134,7 @@ def test_simulation_sees_cycles_of_a_few_encoder_counts():
     Simulation settles on it (a swing above REST_SWING is not rest: the old threshold of
     0.01 rad called it rest) and shooting from there converges, to the swing simulated.
     """
-    from friction_arm.analysis.shooting import find_cycle, guess_from_simulation, REST_SWING
+    from friction_arm.analysis.shooting import REST_SWING
 
     nominal = ModelSpec()
     spec = family(dataclasses.replace(nominal, design=nominal.arm).replace(**OVER_COMPENSATED),

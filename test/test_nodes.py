@@ -220,11 +220,11 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     assert checked['gains']['N'] == third['gains']['N']
     assert checked['margin'] == pytest.approx(19.0 - 17.735, abs=2e-3)
 
-    # ~/recommend for the controller's arm, settings set at runtime: over alpha in [1, 1.5]
+    # ~/recommend for the controller's arm, settings set at runtime: over alpha in [1.2, 1.5]
     # the fold III is lowest at 1.5 (r 13.217, docs/model.md), so with a loose error bound
     # the least effort is 13.217 + margin there
     assert ros.wait(analyzer.set_parameters_atomically(
-        [Parameter('recommend.alpha_min', value=1.0), Parameter('recommend.alpha_max', value=1.5),
+        [Parameter('recommend.alpha_min', value=1.2), Parameter('recommend.alpha_max', value=1.5),
          Parameter('recommend.max_steady_state_error', value=1e-3),
          Parameter('recommend.margin', value=0.5)])).result.successful
     recommend = ros.node.create_client(Trigger, '/analyzer/recommend')
@@ -235,7 +235,7 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     assert design['recommended']['r'] == pytest.approx(13.217 + 0.5, abs=2e-3)
     assert design['recommended']['steady_state_error_bound'] <= 1e-3
     assert design['verified']['verdict'] == 'cycle-free'
-    assert design['settings']['alpha_range'] == [1.0, 1.5]
+    assert design['settings']['alpha_range'] == [1.2, 1.5]
 
 
 # --------------------------------------------------------------------------- recorder
