@@ -69,9 +69,13 @@ class Sweep:
         warm_up()                  # fill the cache here, so that workers only load from it
         self.cluster = None
         if scheduler is None:
+            # silence_logs: the workers' own log lines (such as a heartbeat that meets a
+            # scheduler already closing) are not for the user; a task's error comes back
+            # through its future
             self.cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                         threads_per_worker=1, processes=True,
-                                        host='127.0.0.1', dashboard_address=None)
+                                        host='127.0.0.1', dashboard_address=None,
+                                        silence_logs=logging.CRITICAL)
             scheduler = self.cluster
         try:
             self.client = Client(scheduler, timeout=timeout)
