@@ -267,23 +267,18 @@ def one_line(error) -> str:
     return message
 
 
-def test_bad_input_fails_with_one_line(fold_iii):
+@pytest.mark.parametrize('kind, second, lo, hi, message', [
+    ('fold', 'alpah', 1.0, 2.0, "unknown model parameter 'alpah' (did you mean alpha?)"),
+    ('fold', 'alpha', 2.0, 1.0, 'lo < hi'),
+    ('fold', 'alpha', 1.5, 2.0, 'outside [1.5, 2.0]'),
+    ('cusp', 'alpha', 1.0, 2.0, 'kind must be one of'),
+    ('fold', 'n1', -20.0, 0.0, 'cannot be set independently'),
+])
+def test_bad_input_fails_with_one_line(fold_iii, kind, second, lo, hi, message):
     start = FAMILY.replace(r=fold_iii.at.value)
     with pytest.raises(ModelError) as error:
-        continue_bifurcation(start, 'fold', 'r', 'alpah', fold_iii, 1.0, 2.0)
-    assert "unknown model parameter 'alpah' (did you mean alpha?)" in one_line(error)
-    with pytest.raises(ModelError) as error:
-        continue_bifurcation(start, 'fold', 'r', 'alpha', fold_iii, 2.0, 1.0)
-    assert 'lo < hi' in one_line(error)
-    with pytest.raises(ModelError) as error:
-        continue_bifurcation(start, 'fold', 'r', 'alpha', fold_iii, 1.5, 2.0)
-    assert 'outside [1.5, 2.0]' in one_line(error)
-    with pytest.raises(ModelError) as error:
-        continue_bifurcation(start, 'cusp', 'r', 'alpha', fold_iii, 1.0, 2.0)
-    assert 'kind must be one of' in one_line(error)
-    with pytest.raises(ModelError) as error:
-        continue_bifurcation(start, 'fold', 'r', 'n1', fold_iii, -20.0, 0.0)
-    assert 'cannot be set independently' in one_line(error)
+        continue_bifurcation(start, kind, 'r', second, fold_iii, lo, hi)
+    assert message in one_line(error)
 
 
 def test_a_start_away_from_the_bifurcation_fails(fold_iii, sb_i):

@@ -28,10 +28,10 @@ c is odd, so the set is mirror-symmetric. Inside the estimate's band
 there, and the segment around the origin starts there: with matched
 compensation it is that band. (A controller compensating more static
 friction than the arm has, Fs^ > Fs, ends it inside the band, where 2 k xhat2
-reaches Fs; one compensating less extends it into slip, see below.)
-Outside it c = k xhat2 +
-g^(xhat2) sign(xhat2) with g^ the controller's Stribeck curve, and further
-segments appear where the Stribeck dip pulls c back under Fs. Since
+reaches Fs; one compensating less extends it into slip, see below.) Outside
+it c = k xhat2 + g^(xhat2) sign(xhat2) with g^ the controller's Stribeck
+curve, and further segments appear where the Stribeck dip pulls c back
+under Fs. Since
 |g^| <= Fs^, |c| >= |k| |xhat2| - Fs^ > Fs once |xhat2| > (Fs + Fs^) / |k|:
 that search range of xhat2 therefore contains the whole set (k = 0 would
 make it unbounded, but k = 0 is an observer pole at the origin, which

@@ -177,9 +177,9 @@ def run(args) -> int:
     print(describe(result))
     doc = result.as_dict()
     if second is not None:
-        doc['curves'] = continue_points(spec, result, *second,
-                                        args.kinds or ('fold', 'symmetry-breaking',
-                                                       'period-doubling'), args.tol)
+        from ..analysis.two_parameter import KINDS
+
+        doc['curves'] = continue_points(spec, result, *second, args.kinds or KINDS, args.tol)
         print(describe_curves(doc['curves'], args.parameter, second[0]))
     if plot_path is not None:
         from ..plots import plot_bifurcation
