@@ -389,8 +389,10 @@ def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
     plant = nodes.start('plant', 'sample_rate:=1000.0', 'duration:=0.3', 'wait_subscribers:=2')
     ros.until(lambda: plant.poll() is not None, 120.0, 'the plant to finish')
     assert plant.returncode == 0, nodes.log('plant')
-    ros.until(lambda: len(statuses) >= 2 and len(efforts) == 301, 10.0,
-              'the ERROR status twice and every sample')
+    # every torque too: a datagram lost on the way is repaired at the writer's next
+    # heartbeat (Fast DDS: every 3 s), and the torques are counted below
+    ros.until(lambda: len(statuses) >= 2 and len(efforts) == 301 and len(torques) >= 301, 10.0,
+              'the ERROR status twice, every sample and a torque for each')
     error = statuses[0]
     assert error.level == DiagnosticStatus.ERROR and error.hardware_id == 'arm'
     assert '1000 Hz' in error.message and '5000 Hz' in error.message

@@ -57,6 +57,10 @@ SPIN_TIMEOUT = 0.05      # s: how long a loop may sleep before it looks at its s
 SERVICE_PERIOD = 0.002   # s: a polling loop gives its executor a turn this often
 IDLE_AFTER = 0.1         # s without messages after which a polling loop polls gently,
 IDLE_POLL = 0.001        # every this many s
+# s at most a stopping node waits for its subscribers to acknowledge what it sent:
+# longer than Fast DDS's heartbeat period (3 s), which paces the repair of a lost
+# datagram at the end of a stream; a writer gone before that repair loses the tail
+LINGER = 5.0
 
 
 class Stop:
@@ -88,6 +92,28 @@ def install_stop_handlers() -> Stop:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
+
+
+def linger(node: Node, publishers) -> None:
+    """
+    Wait until every subscriber has acknowledged what ``publishers`` sent (LINGER s at most).
+
+    A publisher still waiting after that is named on the node's log (warning):
+    a reliable subscriber may miss its last messages.
+    """
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + LINGER
+    for pub in publishers:
+        left = max(0.0, deadline - time.monotonic())
+        try:
+            acked = pub.wait_for_all_acked(Duration(seconds=left))
+        except Exception:  # noqa: BLE001 - not every RMW implements it
+            continue
+        if not acked:
+            node.get_logger().warning(
+                f'{pub.topic_name}: not every subscriber acknowledged the last messages '
+                f'within {LINGER:g} s; a recorder may miss them')
 
 
 def run(node_class, args=None) -> int:

@@ -309,13 +309,7 @@ class ControllerNode(Node):
         return 0
 
     def close(self) -> None:
-        from rclpy.duration import Duration
-
-        for pub in (self.torque_pub, self.estimate_pub, self.config_pub):
-            try:
-                pub.wait_for_all_acked(Duration(seconds=2.0))
-            except Exception:  # noqa: BLE001
-                pass
+        common.linger(self, (self.torque_pub, self.estimate_pub, self.config_pub))
         self.inbox.destroy()
 
 

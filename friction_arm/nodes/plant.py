@@ -60,7 +60,6 @@ DRAIN_AFTER_RESEND = 0.3  # s to swallow duplicate replies after a resend
 # loop (common.Inbox) keeps up with it with one executor turn per SERVICE_PERIOD
 CLOCK_PERIOD = 0.01       # s of simulated time
 MIN_CLOCK_PERIOD = 2.5 * common.SERVICE_PERIOD
-LINGER = 5.0              # s at most to wait for subscribers to acknowledge the last samples
 
 
 class PlantNode(Node):
@@ -376,13 +375,7 @@ class PlantNode(Node):
         return out
 
     def close(self) -> None:
-        # let subscribers (the recorder) acknowledge what was sent before the writer goes
-        from rclpy.duration import Duration
-
-        try:
-            self.pub.wait_for_all_acked(Duration(seconds=LINGER))
-        except Exception:  # noqa: BLE001 - not every RMW implements it
-            pass
+        common.linger(self, (self.pub,))
         if self.stats_file:
             with open(self.stats_file, 'w') as fh:
                 json.dump(self.stats(), fh, indent=1)
