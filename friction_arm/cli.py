@@ -32,6 +32,8 @@ VERBS = {  # verb: (module in friction_arm.commands, summary)
     'experiment': ('experiment', 'run the ROS 2 nodes on a schedule and record one bag'),
     'analyze-bag': ('analyze_bag',
                     'measured limit cycles of a bag next to the shooting prediction'),
+    'explain-gap': ('explain_gap',
+                    'find where model and data disagree and name the missing effect'),
     'param': ('param', "get, set or list a running node's parameters"),
     'demo': ('demo', "the study's main results, printed and plotted"),
 }

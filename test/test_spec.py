@@ -198,7 +198,8 @@ def test_newton_step_solves_the_bordered_system():
 
 
 def test_every_documented_name_reads_back():
-    spec = ModelSpec(gains=radius_gains(5.0), effects=Effects(cogging_period=0.1))
+    spec = ModelSpec(gains=radius_gains(5.0), effects=Effects(cogging_period=0.1,
+                                                              torque_saturation=2.0))
     for name in PARAMETER_NAMES:
         value = spec.value(name)
         assert math.isfinite(value)

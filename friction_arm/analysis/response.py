@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ENCODER_RESOLUTION = 3.84e-5    # rad per count of the rig's encoder
+from ..model.params import ENCODER_RESOLUTION
+
 SETTLE_COUNTS = 3               # "constant" means within this many tol
 DEFAULT_TAIL = 0.5              # fraction of the record taken as settled
 DEFAULT_REL_TOL = 1e-3          # maxima this close to the peak (share of the swing): "at the peak"

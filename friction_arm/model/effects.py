@@ -20,15 +20,20 @@ the shooting method. How each one enters:
   g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta); the switch model has delta = 2.
 - ``torque_delay`` [samples]: the actuator applies the command of that many
   samples ago (transport delay).
+- ``torque_saturation`` [N m]: the actuator delivers at most this much torque
+  (the command is clipped to +-torque_saturation before the offset is added;
+  inf: no limit).
 - ``encoder_noise`` [rad]: white Gaussian noise (standard deviation) on the
   measured angle before quantisation, drawn from a generator seeded with
   ``seed`` so that runs repeat.
 
 The first five act in the flow (kind ``"flow"``): they are part of the exact
-hybrid integration, in the plant and in the closed loop alike. Delay and
-noise act on the sampled loop only (kind ``"sample"``): the plant node
-applies them, and the continuous-time loop cannot represent them. Encoder
-quantisation is not an effect: the plant node's ``encoder_resolution`` does it.
+hybrid integration, in the plant and in the closed loop alike. Delay,
+saturation and noise act on the sampled loop only (kind ``"sample"``):
+:class:`friction_arm.sim.sampled.SampledArm` applies them (in the plant node
+and in the sampled-loop simulation), and the continuous-time loop cannot
+represent them. Encoder quantisation is the sampled arm's ``resolution`` (the
+plant node's ``encoder_resolution``).
 
 Kernel functions read ``p``, the vector of :mod:`friction_arm.model.layout`;
 with every slot zero they return exactly zero, so results without effects
@@ -62,6 +67,8 @@ class Effects:
 
     torque_offset: float = _effect(0.0, 'flow', 'N m', 'constant torque added to the command')
     torque_delay: int = _effect(0, 'sample', 'samples', 'samples between command and actuator')
+    torque_saturation: float = _effect(math.inf, 'sample', 'N m',
+                                       'largest torque the actuator delivers')
     gravity: float = _effect(0.0, 'flow', 'N m', 'unbalance torque -gravity sin(x1)')
     cogging_amplitude: float = _effect(0.0, 'flow', 'N m', 'cogging torque amplitude')
     cogging_period: float = _effect(0.0, 'flow', 'rad', 'angle of one cogging period')
@@ -84,11 +91,14 @@ class Effects:
                     value = float(value)
                 except (TypeError, ValueError):
                     raise ModelError(f'effect {f.name} must be a number, got {value!r}') from None
-                if not math.isfinite(value):
+                if not (math.isfinite(value) or f.name == 'torque_saturation' and value > 0):
                     raise ModelError(f'effect {f.name} must be finite, got {value}')
             object.__setattr__(self, f.name, value)
         if self.torque_delay < 0:
             raise ModelError(f'torque_delay must be >= 0 samples, got {self.torque_delay}')
+        if not self.torque_saturation > 0:
+            raise ModelError(f'torque_saturation must be positive (inf: none), got '
+                             f'{self.torque_saturation}')
         if self.encoder_noise < 0:
             raise ModelError(f'encoder_noise must be >= 0, got {self.encoder_noise}')
         if self.cogging_period < 0:

@@ -151,5 +151,6 @@ class Gains:
 # The study's gains: its first reference row (controller poles -2.519 +- 1.911i, observer
 # poles -2.519 +- 1.198i, rounded as the study gives them) and the large gains it reports
 # free of limit cycling (controller poles -10 +- 4i, observer poles -12 +- 4i).
+ENCODER_RESOLUTION = 3.84e-5    # rad per count of the rig's encoder
 ROW1_GAINS = Gains(N=(-0.26, -0.06), L=(2.3077, 1.4793))
 LARGE_GAINS = Gains(N=(-3.016, -0.449), L=(21.2677, 101.8901))

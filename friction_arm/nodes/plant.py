@@ -47,13 +47,12 @@ from std_msgs.msg import Float64
 from . import common, wire
 from ..bags import contract
 from ..model.effects import Effects
-from ..model.params import ModelError
+from ..model.params import ENCODER_RESOLUTION, ModelError
 from ..model.spec import ModelSpec
-from ..sim.sampled import PlantStepper
+from ..sim.sampled import SampledArm
 from ..sim.warmup import warm_up
 
 MODES = ('lockstep', 'realtime')
-ENCODER_RESOLUTION = 3.84e-5
 RESEND_AFTER = 1.0        # lockstep: s without a reply before the sample is sent again
 DRAIN_AFTER_RESEND = 0.3  # s to swallow duplicate replies after a resend
 # /clock: often enough for rclpy timers under use_sim_time, rarely enough that a polling
@@ -101,9 +100,6 @@ class PlantNode(Node):
         x0 = list(self.get_parameter('initial_state').value)
         self.rate = common.finite_positive('sample_rate', self.get_parameter('sample_rate').value)
         self.dt = 1.0 / self.rate
-        self.resolution = float(self.get_parameter('encoder_resolution').value)
-        if not (math.isfinite(self.resolution) and self.resolution >= 0):
-            raise ModelError(f'encoder_resolution must be >= 0, got {self.resolution}')
         self.mode = self.get_parameter('clock_mode').value
         if self.mode not in MODES:
             raise ModelError(f'clock_mode must be lockstep or realtime, got {self.mode!r}')
@@ -126,9 +122,8 @@ class PlantNode(Node):
             {name: self.get_parameter(f'effects.{name}').value
              for name in Effects().as_dict()})
         warm_up()                                # compile or load the kernels before the loop
-        self.stepper = PlantStepper(ModelSpec(arm=self.params, effects=self.effects), x0)
-        self.delay = deque([0.0] * self.effects.torque_delay)
-        self.rng = np.random.default_rng(self.effects.seed)
+        self.arm = SampledArm(ModelSpec(arm=self.params, effects=self.effects), x0,
+                              float(self.get_parameter('encoder_resolution').value))
         self.start_ns = round(float(self.get_parameter('start_time').value) * 1e9)
 
         self.pub = self.create_publisher(JointState, contract.JOINT_STATES, common.DATA_QOS)
@@ -158,29 +153,9 @@ class PlantNode(Node):
     def stamp_ns(self, k: int) -> int:
         return self.start_ns + round(k * 1e9 / self.rate)
 
-    def measure(self) -> float:
-        x1 = float(self.stepper.x[0])
-        if self.effects.encoder_noise > 0:
-            x1 += self.effects.encoder_noise * float(self.rng.standard_normal())
-        if self.resolution > 0:
-            x1 = round(x1 / self.resolution) * self.resolution
-        return x1
-
-    def actuate(self, u: float) -> float:
-        """
-        Return the command the actuator applies now (after the transport delay).
-
-        The stepper adds the torque offset; ``applied`` (the effort published)
-        includes it: the torque that acted on the arm.
-        """
-        if self.delay:
-            self.delay.append(u)
-            u = self.delay.popleft()
-        return u
-
     def publish_sample(self) -> None:
         t_ns = self.stamp_ns(self.k)
-        self.sample = wire.sample(t_ns, self.measure(), self.applied)
+        self.sample = wire.sample(t_ns, self.arm.measure(), self.applied)
         self.pub.publish(self.sample)
         self.sent_at.append(time.perf_counter())
         if self.clock_pub is not None and self.k % self.clock_every == 0:
@@ -214,7 +189,7 @@ class PlantNode(Node):
         if self.mode == 'realtime':
             if self.phase == 'run':
                 self.advance_to(now)
-                self.u_hold = self.actuate(u)
+                self.u_hold = self.arm.actuate(u)
             return
         if self.phase == 'wait':
             self.replies.append(u)
@@ -227,9 +202,7 @@ class PlantNode(Node):
         if self.last_k is not None and self.k >= self.last_k:
             self.phase = 'done'
             return
-        command = self.actuate(u)
-        self.stepper.step(command, self.dt)
-        self.applied = command + self.effects.torque_offset
+        self.applied = self.arm.step(u, self.dt)
         self.k += 1
         t = self.stamp_ns(self.k) * 1e-9 - self.start_ns * 1e-9
         if self.pauses and t >= self.pauses[0] - 0.25 * self.dt:
@@ -245,16 +218,16 @@ class PlantNode(Node):
     def advance_to(self, wall: float) -> None:
         """Integrate the arm up to wall time ``wall`` under the torque held."""
         target = wall - self.t_wall0
-        h = target - self.stepper.t
+        h = target - self.arm.stepper.t
         if h > 1e-9:
-            self.stepper.step(self.u_hold, h)
+            self.arm.hold(self.u_hold, h)
 
     def run_realtime(self) -> int:
         ex = self.executor_
         if not self.wait_for_peers():
             return 0 if self.stop else 1
         self.start_ns = self.get_clock().now().nanoseconds
-        self.get_logger().info(f'realtime at {self.rate:g} Hz from x = {self.stepper.x.tolist()}')
+        self.get_logger().info(f'realtime at {self.rate:g} Hz from x = {self.arm.x.tolist()}')
         self.t_wall0 = time.perf_counter()
         self.phase = 'run'
         while not self.stop:
@@ -264,7 +237,7 @@ class PlantNode(Node):
                 self.advance_to(due)
                 if now - due > self.dt:
                     self.late += 1
-                self.applied = self.u_hold + self.effects.torque_offset
+                self.applied = self.arm.on_arm(self.u_hold)
                 self.publish_sample()
                 if self.last_k is not None and self.k >= self.last_k:
                     break
@@ -335,7 +308,7 @@ class PlantNode(Node):
         ex = self.executor_
         if not self.wait_for_peers():
             return 0 if self.stop else 1
-        self.get_logger().info(f'lockstep at {self.rate:g} Hz from x = {self.stepper.x.tolist()}')
+        self.get_logger().info(f'lockstep at {self.rate:g} Hz from x = {self.arm.x.tolist()}')
         self.publish_sample()
         u = self.reply(resend=False)
         if u is None:

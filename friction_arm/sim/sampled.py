@@ -1,13 +1,28 @@
-"""The arm stepped one controller sample at a time, torque held over the sample."""
+"""
+The arm stepped one controller sample at a time, torque held over the sample.
+
+Three layers, each used by the plant node and by the in-process sampled loop:
+
+- :class:`PlantStepper`: the exact hybrid flow of the arm between samples;
+- :class:`SampledArm`: that flow behind the sampled-loop effects of
+  :mod:`friction_arm.model.effects` (actuator delay and saturation, encoder
+  noise) and the encoder's quantisation;
+- :func:`sampled_loop`: a SampledArm closed by the discrete controller
+  (:class:`friction_arm.model.controller.DiscreteController`), sample for
+  sample what a lockstep experiment of plant and controller nodes records.
+"""
 
 from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
 from ..model import layout, plant
-from ..model.params import ModelError
+from ..model.params import ENCODER_RESOLUTION, ModelError
 from ..model.spec import ModelSpec
 
 
@@ -20,10 +35,10 @@ class PlantStepper:
     ``x`` is [x1 (rad), x2 (rad/s)]; ``step(u, dt)`` advances it by dt seconds
     under the constant command u [N m] and returns the new state. The effects
     that act in the flow (model.effects) act here exactly as in the closed
-    loop; those that act per sample (delay, noise) are the caller's (the plant
-    node's). The friction branch is carried from sample to sample, so a slip
-    phase that meets the band edge exactly at a sample boundary is not
-    mistaken for stick.
+    loop; those that act per sample (delay, saturation, noise) are
+    :class:`SampledArm`'s. The friction branch is carried from sample to
+    sample, so a slip phase that meets the band edge exactly at a sample
+    boundary is not mistaken for stick.
     """
 
     def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
@@ -66,3 +81,106 @@ class PlantStepper:
         self.n_events += out.event_t.size
         self.t += dt
         return self.x.copy()
+
+
+class SampledArm:
+    """
+    The arm of ``spec`` as a sampled-data loop meets it: actuator, flow and encoder.
+
+    ``actuate(u)`` turns a command [N m] into what the actuator delivers now
+    (the command of ``torque_delay`` samples ago, clipped to
+    ``torque_saturation``); ``step(u, dt)`` actuates u and advances the arm by
+    dt [s], returning the torque on the arm over the step (the effort the
+    plant node publishes: delivered command plus ``torque_offset``);
+    ``measure()`` is the encoder angle [rad] (noise drawn from a generator
+    seeded with the effects' ``seed``, then quantised to ``resolution`` [rad],
+    0: not quantised).
+    """
+
+    def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), resolution: float = ENCODER_RESOLUTION,
+                 tol: float = DEFAULT_TOL):
+        if not (np.isfinite(resolution) and resolution >= 0):
+            raise ModelError(f'encoder_resolution must be >= 0, got {resolution}')
+        self.effects = spec.effects
+        self.resolution = float(resolution)
+        self.stepper = PlantStepper(spec, x0, tol)
+        self._delay = deque([0.0] * self.effects.torque_delay)
+        self._rng = np.random.default_rng(self.effects.seed)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The arm's state [x1 (rad), x2 (rad/s)]."""
+        return self.stepper.x
+
+    def measure(self) -> float:
+        x1 = float(self.stepper.x[0])
+        if self.effects.encoder_noise > 0:
+            x1 += self.effects.encoder_noise * float(self._rng.standard_normal())
+        if self.resolution > 0:
+            x1 = round(x1 / self.resolution) * self.resolution
+        return x1
+
+    def actuate(self, u: float) -> float:
+        if self._delay:
+            self._delay.append(u)
+            u = self._delay.popleft()
+        limit = self.effects.torque_saturation
+        return min(max(u, -limit), limit)
+
+    def on_arm(self, delivered: float) -> float:
+        """Return the torque on the arm [N m] while the actuator delivers ``delivered``."""
+        return delivered + self.effects.torque_offset
+
+    def hold(self, delivered: float, dt: float) -> float:
+        """Advance dt [s] under the delivered torque; return the torque on the arm [N m]."""
+        self.stepper.step(delivered, dt)
+        return self.on_arm(delivered)
+
+    def step(self, u: float, dt: float) -> float:
+        """Actuate command u [N m] and advance dt [s]; return the torque on the arm [N m]."""
+        return self.hold(self.actuate(u), dt)
+
+
+@dataclass(frozen=True)
+class SampledRun:
+    """
+    What a sampled loop recorded, one entry per sample, all (n,).
+
+    t [s]; y: the encoder angle [rad]; torque: the command answering the
+    sample [N m]; effort: the torque on the arm over the step before [N m];
+    estimate (n, 2): the observer's estimate the command was computed from;
+    x (n, 2): the arm's true state at the sample.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    torque: np.ndarray
+    effort: np.ndarray
+    estimate: np.ndarray
+    x: np.ndarray
+
+
+def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float,
+                 resolution: float = ENCODER_RESOLUTION) -> SampledRun:
+    """
+    Run arm ``spec`` under the discrete controller ``settings`` for ``duration`` [s].
+
+    The arm starts at x0 [rad, rad/s], the observer at xhat0; the controller
+    runs at ``settings.sample_rate``. Sample k is measured, answered and then
+    held for one sample, as in a lockstep experiment (docs/bag-contract.md).
+    """
+    from ..model.controller import DiscreteController
+
+    arm = SampledArm(spec, x0, resolution)
+    controller = DiscreteController(settings, xhat0)
+    dt = 1.0 / settings.sample_rate
+    n = int(round(duration * settings.sample_rate)) + 1
+    y, torque, effort = np.empty(n), np.empty(n), np.zeros(n)
+    estimate, x = np.empty((n, 2)), np.empty((n, 2))
+    for k in range(n):
+        x[k] = arm.x
+        y[k] = arm.measure()
+        torque[k], *estimate[k] = controller.update(y[k])
+        if k + 1 < n:
+            effort[k + 1] = arm.step(torque[k], dt)
+    return SampledRun(np.arange(n) * dt, y, torque, effort, estimate, x)

@@ -1,0 +1,123 @@
+"""``friction-arm explain-gap``: where model and data disagree, and the missing effect."""
+
+from pathlib import Path
+
+from .simulate import check_distinct, check_output_path
+from .. import parallel
+from ..cli import CommandError, write_json
+
+AUGMENTED = 'augmented_model.yaml'
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        'explain-gap', help='find where model and data disagree and name the missing effect',
+        description='Replay the recorded commands through the model over short horizons, fit '
+                    'every candidate effect of the library to half of them and score it on the '
+                    'other half; name the missing effect only when one closes the gap to the '
+                    'encoder noise and clearly beats the others (effect-found), else say '
+                    'no-gap or unexplained. Writes the augmented model (YAML), the JSON and a '
+                    'Markdown report with figures.')
+    parser.add_argument('bags', nargs='+', metavar='BAG_DIR', help='recorded experiment bags')
+    parser.add_argument('--model', metavar='FILE',
+                        help="the model to explain the data with (default: the controller's "
+                             'own model, from the bag)')
+    parser.add_argument('--candidates', nargs='+', metavar='NAME',
+                        help='candidates to try (default: the whole library)')
+    parser.add_argument('--exclude', nargs='+', metavar='NAME', default=[],
+                        help='candidates not to try')
+    parser.add_argument('--json', metavar='FILE', help='write the result as JSON')
+    parser.add_argument('--report', metavar='DIR', help='write a Markdown report with figures')
+    parser.add_argument('--augmented', metavar='FILE.yaml',
+                        help=f'where to write the augmented model (default: {AUGMENTED} in '
+                             'the report folder, else beside the JSON, else in the current '
+                             'folder); written only when an effect is found')
+    parallel.add_options(parser)
+    parser.set_defaults(func=run)
+
+
+def _augmented_path(args) -> Path:
+    """Return where the augmented model goes (see --augmented)."""
+    if args.augmented:
+        return Path(args.augmented)
+    if args.report:
+        return Path(args.report) / AUGMENTED
+    if args.json:
+        return Path(args.json).parent / AUGMENTED
+    return Path(AUGMENTED)
+
+
+def _names(args) -> list:
+    from ..gap.candidates import library
+
+    known = library()
+    names = args.candidates or list(known)
+    for name in names + args.exclude:
+        if name not in known:
+            raise CommandError(f"unknown candidate {name!r}; known: {', '.join(known)}")
+    names = [n for n in names if n not in args.exclude]
+    if not names:
+        raise CommandError('no candidate left to try')
+    return names
+
+
+def summary(result: dict) -> str:
+    """Return the text summary of an explain-gap JSON ``result``."""
+    main = result['main_metric']
+    lines = [f"{result['verdict']}: {result['reason']}"]
+    if result['missing_effect']:
+        params = ', '.join(f'{k} = {v:.5g}' for k, v in result['effect_parameters'].items())
+        lines.append(f"missing effect: {result['missing_effect']} ({params})")
+    where = result['where']
+    lines.append(f"the gap sits mostly in {where['phase']}, direction {where['direction']}, "
+                 f"angles [{where['angle_range'][0]:.4g}, {where['angle_range'][1]:.4g}] rad")
+    lines.append(f"{main}: {result['gap_before'][main]:.3g} rad -> "
+                 f"{result['gap_after'][main]:.3g} rad (encoder noise "
+                 f"{result['noise_floor']:.3g} rad)")
+    if result['augmented_model']:
+        lines.append(f"augmented model: {result['augmented_model']}")
+    return '\n'.join(lines)
+
+
+def run(args) -> int:
+    from ..bags.contract import BagError
+    from ..gap.report import write_report
+    from ..gap.runs import runs_from_bags
+    from ..gap.selection import explain
+    from ..model.spec import load_model
+
+    check_output_path(args.json)
+    augmented_path = _augmented_path(args)
+    if not args.report or args.augmented:
+        check_output_path(augmented_path)
+    if args.report:
+        folder = Path(args.report)
+        if not folder.absolute().parent.is_dir() or (folder.exists() and not folder.is_dir()):
+            raise CommandError(f'cannot write the report into {folder}')
+    check_distinct(args.json, augmented_path)
+    names = _names(args)
+    nominal = load_model(args.model) if args.model else None
+    try:
+        runs = runs_from_bags(args.bags)
+    except BagError as err:
+        raise CommandError(str(err)) from None
+    try:
+        sweep = parallel.Sweep(args.scheduler, args.workers)
+    except ValueError as err:
+        raise CommandError(str(err)) from None
+    with sweep:
+        try:
+            explanation = explain(runs, nominal, names, sweep)
+        except ValueError as err:
+            raise CommandError(str(err)) from None
+    result = explanation.as_dict()
+    if args.report:
+        result['report'] = str(write_report(explanation, runs, args.report,
+                                            [str(b) for b in args.bags]))
+    if explanation.augmented is not None:
+        augmented = explanation.augmented.with_gains(runs[0].settings.gains)
+        result['augmented_model'] = str(augmented.to_yaml(augmented_path))
+    if args.json:
+        write_json(args.json, result)
+    print(summary(result))
+    return 0

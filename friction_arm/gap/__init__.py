@@ -1,0 +1,12 @@
+"""
+The model-gap workflow: where model and data disagree, which effect is missing, and the fix.
+
+- :mod:`~friction_arm.gap.runs`: the recorded runs (bag segments) the workflow reads;
+- :mod:`~friction_arm.gap.horizons`: short-horizon replays anchored to the data, and
+  the noise floor a perfect model would reach;
+- :mod:`~friction_arm.gap.metrics`: the named metrics of the gap and where it sits;
+- :mod:`~friction_arm.gap.candidates`: the candidate effects and their fits;
+- :mod:`~friction_arm.gap.selection`: fitting every candidate, scoring on held-out
+  horizons and the verdict;
+- :mod:`~friction_arm.gap.report`: the Markdown report with its figures.
+"""

@@ -1,0 +1,162 @@
+"""
+The candidates for what the model misses, and how each is fitted to the data.
+
+A candidate is an effect of :mod:`friction_arm.model.effects` (or the
+re-identification of the arm's own parameters) with the parameters a fit
+may move, their physical bounds and a start grid. :func:`fit` fits one
+candidate to the fit horizons (a grid search, then bounded least squares
+from the best grid point; an integer parameter is searched on its grid only)
+and scores it on the test horizons, which it has not seen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import itertools
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import horizons as hz, metrics
+from ..model.params import ModelError
+from ..sim.hybrid import SimulationError
+
+MAX_DELAY = 40        # samples
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """
+    One candidate effect.
+
+    name: the effect's name (``reidentify``: the arm's J, D, Fc, Fs, vs);
+    parameters: the ModelSpec parameters it moves; lower, upper: their bounds
+    (None: relative to the nominal value, ``relative`` times it); grids: the
+    start values searched per parameter; integer: searched on the grid only.
+    """
+
+    name: str
+    parameters: tuple
+    lower: tuple
+    upper: tuple
+    grids: tuple
+    integer: bool = False
+    relative: bool = False
+
+    def bounds(self, nominal) -> tuple[np.ndarray, np.ndarray]:
+        """Return (lower, upper) of the parameters, (k,) each, around ModelSpec ``nominal``."""
+        lo, hi = np.array(self.lower, float), np.array(self.upper, float)
+        if self.relative:
+            base = np.array([nominal.value(n) for n in self.parameters])
+            lo, hi = lo * base, hi * base
+        return lo, hi
+
+    def starts(self, nominal) -> list[np.ndarray]:
+        """Return the grid of start points, each (k,)."""
+        if self.relative:
+            base = np.array([nominal.value(n) for n in self.parameters])
+            return [base * np.array(g) for g in itertools.product(*self.grids)]
+        return [np.array(g, float) for g in itertools.product(*self.grids)]
+
+    def apply(self, nominal, theta):
+        """Return ModelSpec ``nominal`` with the parameters set to ``theta`` (k,)."""
+        values = [int(round(v)) if self.integer else float(v) for v in theta]
+        return nominal.replace(**dict(zip(self.parameters, values)))
+
+
+def library() -> dict[str, Candidate]:
+    """Return every candidate of the library by name (module docstring)."""
+    return {c.name: c for c in (
+        Candidate('reidentify', ('J', 'D', 'Fc', 'Fs', 'vs'), (0.5,) * 5, (2.0,) * 5,
+                  ((1.0,),) * 5, relative=True),
+        Candidate('torque_offset', ('torque_offset',), (-0.3,), (0.3,),
+                  (np.linspace(-0.2, 0.2, 9),)),
+        Candidate('gravity', ('gravity',), (-1.0,), (1.0,), (np.linspace(-0.6, 0.6, 9),)),
+        Candidate('cogging', ('cogging_amplitude', 'cogging_period'), (0.0, 0.01), (0.3, 2.0),
+                  ((0.02, 0.06), np.geomspace(0.02, 1.0, 18))),
+        Candidate('coulomb_negative', ('coulomb_negative',), (-0.3, ), (0.08,),
+                  (np.linspace(-0.2, 0.06, 9),)),
+        Candidate('stribeck_exponent', ('stribeck_exponent',), (0.5,), (6.0,),
+                  ((0.75, 1.0, 1.5, 2.5, 3.5, 5.0),)),
+        Candidate('torque_delay', ('torque_delay',), (0,), (MAX_DELAY,),
+                  (np.arange(MAX_DELAY + 1),), integer=True),
+        Candidate('torque_saturation', ('torque_saturation',), (0.01,), (20.0,),
+                  (np.geomspace(0.05, 5.0, 12),)),
+    )}
+
+
+@dataclass(frozen=True)
+class Fit:
+    """
+    A candidate fitted: name, parameters {name: value}, fit and test RMS [rad].
+
+    The score is the test RMS: the short-horizon error on horizons the fit has
+    not seen. gap_after: the metrics of the fitted model
+    (:func:`friction_arm.gap.metrics.gap`). ``error`` says why a fit failed
+    (score inf then).
+    """
+
+    name: str
+    parameters: dict
+    fit_rms: float
+    score: float
+    gap_after: dict | None = None
+    error: str | None = None
+
+    def as_dict(self) -> dict:
+        return {'name': self.name, 'score': self.score, 'parameters': self.parameters,
+                'gap_after': self.gap_after, 'fit_error': self.fit_rms, 'error': self.error}
+
+
+@dataclass(frozen=True)
+class Task:
+    """
+    Everything one fit needs (picklable: it travels to a worker).
+
+    data: the runs' features (metrics.data_features); J: the inertia the
+    friction maps are estimated with.
+    """
+
+    candidate: Candidate
+    nominal: object
+    runs: list
+    fit: hz.Horizons
+    test: hz.Horizons
+    data: list
+    J: float
+
+
+def _residuals(task: Task, theta) -> np.ndarray:
+    try:
+        spec = task.candidate.apply(task.nominal, theta)
+        return hz.residuals(spec, task.runs, task.fit)
+    except (ModelError, SimulationError):
+        return np.full(task.fit.measured.size, 1.0)      # 1 rad: far worse than any fit
+
+
+def _cost(task: Task, theta) -> float:
+    return float(np.mean(_residuals(task, theta) ** 2))
+
+
+def fit(task: Task) -> Fit:
+    """Fit ``task.candidate`` on the fit horizons and score it on the test horizons."""
+    c = task.candidate
+    lo, hi = c.bounds(task.nominal)
+    starts = [np.clip(s, lo, hi) for s in c.starts(task.nominal)]
+    costs = [_cost(task, s) for s in starts]
+    best = starts[int(np.argmin(costs))]
+    if not c.integer:
+        scale = np.maximum(np.abs(best), 1e-3 * (hi - lo))
+        result = least_squares(lambda th: _residuals(task, th), best, bounds=(lo, hi),
+                               x_scale=scale, diff_step=1e-4, xtol=1e-6, ftol=1e-8, max_nfev=60)
+        if _cost(task, result.x) <= min(costs):
+            best = result.x
+    parameters = {n: (int(round(v)) if c.integer else float(v))
+                  for n, v in zip(c.parameters, best)}
+    try:
+        spec = c.apply(task.nominal, best)
+        after = metrics.gap(spec, task.runs, task.test, task.data, task.J)
+        return Fit(c.name, parameters, float(np.sqrt(_cost(task, best))), after[metrics.MAIN],
+                   after)
+    except (ModelError, SimulationError) as err:
+        return Fit(c.name, parameters, np.inf, np.inf, error=str(err))

@@ -1,0 +1,181 @@
+"""
+Short horizons over the runs: the replay problem, and the floor a perfect model reaches.
+
+Each run is cut into horizons of ``HORIZON`` seconds. A horizon starts from
+the state the data give at its first sample (angle and velocity from a
+Savitzky-Golay fit over ``WINDOW`` samples) and predicts the angle of the
+next samples by replaying the recorded commands through the model
+(:func:`friction_arm.sim.replay.replay`). Horizons alternate between a fit
+set and a test set, so that a candidate is scored on data it was not fitted
+to. The horizons are short enough that no phase drift builds up (the
+prediction is open loop, under the commands the controller actually sent),
+and long enough for a torque error to show: a torque error dT moves the
+angle by dT tau^2 / (2 J) after tau seconds (0.05 s: 1e-3 rad for 0.02 N m).
+
+The start state carries the encoder's noise too. Its error shows in the
+prediction as an offset plus a drift growing linearly in time, which
+:func:`residuals` takes out of every horizon (a least-squares line); what a
+missing torque causes grows at least quadratically and stays. A perfect
+model then leaves about the encoder's noise and quantisation:
+:attr:`Horizons.floor` is that level, :func:`encoder_noise` of the data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from ..sim.replay import replay
+
+HORIZON = 0.1         # s predicted from each start
+WINDOW = 41           # samples of the Savitzky-Golay fit giving a start state
+POLYORDER = 3
+MAX_PER_SET = 80      # horizons per set (fit or test), spread evenly over the runs
+
+
+@dataclass(frozen=True)
+class Horizons:
+    """
+    A set of horizons over a list of runs.
+
+    run, starts, lengths (h,): the run, first sample and number of predicted
+    samples of each; states (h, 2): the start state [rad, rad/s];
+    measured, tau (m,): the measured angle [rad] of every predicted sample,
+    horizon after horizon, and its time since the horizon's start [s];
+    floor: the encoder's noise [rad] (about the RMS error a perfect model leaves).
+    """
+
+    run: np.ndarray
+    starts: np.ndarray
+    lengths: np.ndarray
+    states: np.ndarray
+    measured: np.ndarray
+    tau: np.ndarray
+    floor: float
+
+    @property
+    def size(self) -> int:
+        return int(self.starts.size)
+
+    def sample_index(self) -> list[np.ndarray]:
+        """Return per horizon the sample indices (in its run) of its predicted samples."""
+        return [s + 1 + np.arange(n) for s, n in zip(self.starts, self.lengths)]
+
+
+def encoder(y) -> tuple[float, float]:
+    """
+    Return (resolution, noise) [rad] of the encoder seen in samples ``y``.
+
+    The resolution is the smallest step between sample values (0 if none);
+    the noise the standard deviation of its white part, from the second
+    differences (which the motion leaves nearly untouched at the sample
+    rate): 1.4826 MAD / sqrt(6).
+    """
+    y = np.asarray(y, dtype=float)
+    steps = np.abs(np.diff(np.unique(np.round(y, 12))))
+    steps = steps[steps > 1e-12]
+    q = float(steps.min()) if steps.size else 0.0
+    d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
+    spread = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0)
+    return q, spread
+
+
+def encoder_noise(y) -> float:
+    """Return the encoder's error [rad] in ``y``: white noise and quantisation (q^2 / 12)."""
+    q, white = encoder(y)
+    return float(np.sqrt(white ** 2 + q ** 2 / 12.0))
+
+
+def start_states(y, dt: float) -> np.ndarray:
+    """Return (n, 2): angle [rad] and velocity [rad/s] at samples ``y`` (n,) dt [s] apart."""
+    window = min(WINDOW, y.size - (1 - y.size % 2))
+    x1 = savgol_filter(y, window, POLYORDER)
+    x2 = savgol_filter(y, window, POLYORDER, deriv=1, delta=dt)
+    return np.column_stack([x1, x2])
+
+
+def split(runs, horizon: float = HORIZON) -> tuple[Horizons, Horizons]:
+    """
+    Return the (fit, test) horizons of ``runs``: consecutive horizons alternate.
+
+    Each set holds at most MAX_PER_SET horizons, taken evenly.
+    """
+    per_run = []
+    for i, run in enumerate(runs):
+        length = max(1, int(round(horizon / run.dt)))
+        first = WINDOW // 2
+        starts = np.arange(first, run.y.size - length - 1, length)
+        per_run.append((i, starts, length))
+    sets = []
+    for parity in (0, 1):
+        chosen = [(i, s[parity::2], n) for i, s, n in per_run]
+        total = sum(s.size for _, s, _ in chosen)
+        keep = max(1, int(np.ceil(total / MAX_PER_SET)))
+        sets.append(_horizons(runs, [(i, s[::keep], n) for i, s, n in chosen]))
+    if sets[0].size == 0 or sets[1].size == 0:
+        raise ValueError(f'the runs are too short for horizons of {horizon:g} s')
+    return sets[0], sets[1]
+
+
+def _horizons(runs, chosen) -> Horizons:
+    run_of, starts, lengths, states, measured, tau = [], [], [], [], [], []
+    noise = []
+    for i, s, n in chosen:
+        run = runs[i]
+        x = start_states(run.y, run.dt)
+        noise.append(encoder_noise(run.y))
+        for k in s:
+            run_of.append(i)
+            starts.append(k)
+            lengths.append(n)
+            states.append(x[k])
+            measured.append(run.y[k + 1:k + 1 + n])
+            tau.append(run.dt * np.arange(1, n + 1))
+    if not starts:
+        return Horizons(*(np.empty(0),) * 6, floor=0.0)
+    tau = np.concatenate(tau)
+    return Horizons(run=np.array(run_of), starts=np.array(starts), lengths=np.array(lengths),
+                    states=np.array(states), measured=np.concatenate(measured), tau=tau,
+                    floor=float(np.median(noise)))
+
+
+def predict(spec, runs, horizons: Horizons) -> np.ndarray:
+    """Return the angles [rad] model ``spec`` predicts for every sample of ``horizons``, (m,)."""
+    out = []
+    for i in np.unique(horizons.run):
+        mine = horizons.run == i
+        run = runs[i]
+        out.append((np.flatnonzero(mine), replay(spec, run.commands, run.dt,
+                                                 horizons.starts[mine], horizons.states[mine],
+                                                 horizons.lengths[mine])))
+    # back to the horizons' order
+    pieces = [None] * horizons.size
+    for index, values in out:
+        cuts = np.cumsum(horizons.lengths[index])[:-1]
+        for j, piece in zip(index, np.split(values, cuts)):
+            pieces[j] = piece
+    return np.concatenate(pieces)
+
+
+def residuals(spec, runs, horizons: Horizons) -> np.ndarray:
+    """
+    Return prediction minus measurement [rad] on every sample of ``horizons``, (m,).
+
+    Per horizon, the part an error of the start state explains (an offset
+    plus a drift linear in time, fitted by least squares) is taken out.
+    """
+    raw = predict(spec, runs, horizons) - horizons.measured
+    out = np.empty_like(raw)
+    cuts = np.concatenate([[0], np.cumsum(horizons.lengths)])
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        basis = np.column_stack([np.ones(b - a), horizons.tau[a:b]])
+        coef = np.linalg.lstsq(basis, raw[a:b], rcond=None)[0]
+        out[a:b] = raw[a:b] - basis @ coef
+    return out
+
+
+def rms(spec, runs, horizons: Horizons) -> float:
+    """Return the RMS short-horizon error [rad] of model ``spec`` on ``horizons``."""
+    return float(np.sqrt(np.mean(residuals(spec, runs, horizons) ** 2)))

@@ -1,0 +1,136 @@
+"""
+The gap report: Markdown with four figures, written into a folder at once.
+
+The figures overlay the data, the nominal model and the augmented one (when
+one was found) on the first run: the angle over time, the phase plane, the
+friction-velocity map, and a bar chart of every metric before and after.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import shutil
+import tempfile
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+import numpy as np
+
+from . import horizons as hz, metrics
+
+FIGURES = ('time_series.png', 'phase_plane.png', 'friction_map.png', 'metrics.png')
+STYLES = {'data': {'color': 'black', 'lw': 1.0}, 'nominal': {'color': 'tab:blue', 'lw': 1.0},
+          'augmented': {'color': 'tab:red', 'lw': 1.0, 'ls': '--'}}
+
+
+def _save(fig: Figure, path: Path) -> None:
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
+
+
+def _traces(explanation, run) -> dict:
+    """{label: (t, y, commands)} of the data and the models' sampled loops from its start."""
+    out = {'data': (run.t, run.y, run.commands)}
+    for label, spec in (('nominal', explanation.nominal), ('augmented', explanation.augmented)):
+        if spec is not None:
+            sim = metrics.simulate_run(spec, run)
+            out[label] = (sim.t, sim.y, sim.torque)
+    return out
+
+
+def _time_series(traces, path: Path) -> None:
+    fig = Figure(figsize=(8, 3.6), layout='constrained')
+    ax = fig.add_subplot()
+    for label, (t, y, _) in traces.items():
+        ax.plot(t, y, label=label, **STYLES[label])
+    ax.set(xlabel='t [s]', ylabel='x1 [rad]', title='angle: data and models, same start')
+    ax.legend()
+    _save(fig, path)
+
+
+def _phase_plane(traces, dt: float, path: Path) -> None:
+    fig = Figure(figsize=(5, 4.4), layout='constrained')
+    ax = fig.add_subplot()
+    for label, (_, y, _) in traces.items():
+        v = hz.start_states(y, dt)[:, 1]
+        ax.plot(y, v, label=label, **STYLES[label])
+    ax.set(xlabel='x1 [rad]', ylabel='x2 [rad/s] (from the samples)', title='phase plane')
+    ax.legend()
+    _save(fig, path)
+
+
+def _friction_map(traces, dt: float, J: float, path: Path) -> None:
+    fig = Figure(figsize=(6, 4.2), layout='constrained')
+    ax = fig.add_subplot()
+    centres = np.sign(metrics.VELOCITY_BINS[:-1]) * np.sqrt(
+        np.abs(metrics.VELOCITY_BINS[:-1] * metrics.VELOCITY_BINS[1:]))
+    for label, (_, y, u) in traces.items():
+        ax.plot(centres, metrics.friction_map(y, u, dt, J), marker='o', ms=3, label=label,
+                **STYLES[label])
+    ax.set_xscale('symlog', linthresh=0.01)
+    ax.set(xlabel='x2 [rad/s]', ylabel='u - J dx2/dt [N m]', title='friction-velocity map')
+    ax.legend()
+    _save(fig, path)
+
+
+def _bars(explanation, path: Path) -> None:
+    names = list(metrics.METRICS)
+    before = np.array([explanation.gap_before[n] for n in names])
+    after = np.array([explanation.gap_after[n] for n in names])
+    ref = np.where(before > 0, before, 1.0)
+    fig = Figure(figsize=(8, 3.8), layout='constrained')
+    ax = fig.add_subplot()
+    x = np.arange(len(names))
+    ax.bar(x - 0.2, before / ref, 0.4, label='nominal', color='tab:blue')
+    ax.bar(x + 0.2, after / ref, 0.4, label='augmented' if explanation.augmented else 'after',
+           color='tab:red')
+    ax.set_xticks(x, names, rotation=25, ha='right')
+    ax.set_yscale('log')
+    ax.set(ylabel='gap / gap of the nominal model', title='each metric before and after')
+    ax.legend()
+    _save(fig, path)
+
+
+def _markdown(explanation, sources) -> str:
+    e = explanation
+    lines = ['# Model gap report', '', f'Data: {", ".join(sources)}', '',
+             f'**Verdict: {e.verdict}**: {e.reason}.', '']
+    if e.missing_effect:
+        params = ', '.join(f'{k} = {v:.5g}' for k, v in e.effect_parameters.items())
+        lines += [f'Missing effect: **{e.missing_effect}** ({params}).', '']
+    w = e.where
+    lines += [f"Where the gap sits: mostly in **{w['phase']}**, direction {w['direction']}, "
+              f"angles {w['angle_range'][0]:.4g} to {w['angle_range'][1]:.4g} rad.", '',
+              '| metric | nominal | after |', '|---|---|---|']
+    lines += [f'| {n} | {e.gap_before[n]:.4g} | {e.gap_after[n]:.4g} |' for n in metrics.METRICS]
+    lines += ['', f'Encoder noise (the floor of {metrics.MAIN}): {e.floor:.3g} rad.', '',
+              '| candidate | score [rad] | parameters |', '|---|---|---|']
+    for c in e.candidates:
+        params = ', '.join(f'{k} = {v:.4g}' for k, v in c.parameters.items())
+        lines.append(f'| {c.name} | {c.score:.3g} | {params} |')
+    lines += ['']
+    for name in FIGURES:
+        lines += [f'![{name[:-4]}]({name})', '']
+    return '\n'.join(lines)
+
+
+def write_report(explanation, runs, folder, sources) -> Path:
+    """Write report.md and FIGURES into ``folder`` (replaced whole, or left as it was)."""
+    folder = Path(folder)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f'.{folder.name}-'))
+    try:
+        run = runs[0]
+        traces = _traces(explanation, run)
+        J = explanation.nominal.controller_model.J
+        _time_series(traces, tmp / FIGURES[0])
+        _phase_plane(traces, run.dt, tmp / FIGURES[1])
+        _friction_map(traces, run.dt, J, tmp / FIGURES[2])
+        _bars(explanation, tmp / FIGURES[3])
+        (tmp / 'report.md').write_text(_markdown(explanation, sources))
+        if folder.exists():
+            shutil.rmtree(folder)
+        tmp.rename(folder)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return folder / 'report.md'

@@ -1,0 +1,75 @@
+"""
+Recorded commands replayed through the arm: short-horizon predictions.
+
+A horizon starts at a sample from a state taken from the data (the angle and
+velocity there) and runs the arm alone, open loop, under the torques the
+controller actually commanded, for a given number of samples.
+The prediction therefore does not drift in phase the way a closed-loop
+simulation does: every horizon is anchored to the data. The arm's flow is
+the exact hybrid integration of :class:`~friction_arm.sim.sampled.PlantStepper`
+(effects acting in the flow included); the actuator's delay and saturation
+act on the commands as in :class:`~friction_arm.sim.sampled.SampledArm`.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+import numpy as np
+
+from . import integrator
+from .hybrid import DEFAULT_TOL, SimulationError
+from ..model import layout, plant
+from ..model.spec import ModelSpec
+
+
+def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
+           tol: float = DEFAULT_TOL) -> np.ndarray:
+    """
+    Return the angle [rad] predicted for the samples after each horizon's start.
+
+    ``commands`` (n,): the torque [N m] answering sample i, held over
+    [t_i, t_i + dt]; ``starts``, ``lengths`` (h,) and ``states`` (h, 2):
+    horizon j starts at sample starts[j] in state states[j] [rad, rad/s] and
+    predicts samples starts[j] + 1 ... starts[j] + lengths[j]. The result is
+    those predictions, horizon after horizon, (sum(lengths),).
+    """
+    starts = np.asarray(starts, dtype=np.int64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    out = np.empty(int(lengths.sum()))
+    p = layout.pack(spec)
+    states = np.ascontiguousarray(states, dtype=float).reshape(-1, 2)
+    status = _replay(p, np.ascontiguousarray(commands, dtype=float), float(dt), starts, states,
+                     lengths, spec.effects.torque_delay, float(spec.effects.torque_saturation),
+                     float(tol), out)
+    if status != integrator.OK:
+        raise SimulationError(f'replay failed: {integrator.STATUS_MESSAGES[status]}')
+    return out
+
+
+@njit(cache=True)
+def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, out):
+    """Run the horizons of :func:`replay` into ``out``; return the integrator's status."""
+    x = np.empty(2)
+    pos = 0
+    for j in range(starts.size):
+        x[0] = states[j, 0]
+        x[1] = states[j, 1]
+        mode = -1
+        for k in range(lengths[j]):
+            i = starts[j] + k - delay
+            u = commands[i] if i >= 0 else 0.0
+            p[layout.U] = min(max(u, -limit), limit)
+            if mode < 0:
+                mode = plant.mode_at(x, p)
+            else:
+                mode = plant.classify(x, p, -1, 0.0, mode, tol)
+            status, _, y, mode, _, _, _, _, _, _, _ = integrator._integrate(
+                integrator.PLANT, x, mode, 0.0, dt, p, plant.REQUIRED_SIGN, tol, tol,
+                integrator.STATE_ONLY, False, 10_000, -1)
+            if status != integrator.OK:
+                return status
+            x[0] = y[0]
+            x[1] = y[1]
+            out[pos] = x[0]
+            pos += 1
+    return integrator.OK
