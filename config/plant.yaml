@@ -18,6 +18,8 @@ plant:
     encoder_resolution: 3.84e-05
     # x(0) = [angle rad, velocity rad/s] (read only)
     initial_state: [3.1, 0.0]
+    # model file (model: and effects:, as explain-gap writes it) giving the arm and its effects instead of model.* and effects.* (read only)
+    model_file: ''
     # lockstep: simulated times [s] to pause at (read only)
     # pause_at: [10.0, 20.0]   (unset by default: no pauses)
     # lockstep: paused (set false to go on)
@@ -51,6 +53,8 @@ plant:
       torque_delay: 0
       # constant torque added to the command [N m] (off: 0.0) (read only)
       torque_offset: 0.0
+      # largest torque the actuator delivers [N m] (off: inf) (read only)
+      torque_saturation: .inf
     model:
       # viscous coefficient [N m s/rad] (read only)
       D: 0.071

@@ -17,11 +17,12 @@ import numpy as np
 
 from ..cli import add_model_options, CommandError, spec_from_args, write_json
 from ..model import loop
-from ..model.params import ArmParams
+from ..model.params import ArmParams, ENCODER_RESOLUTION
 
 CHUNK = 1.0             # simulated seconds per progress update
 MEASURED = 200.0        # s: measured is the last half of the run, at most this (kept in full)
 PLOT_INTERVALS = 500    # the plot's envelope of the run: intervals ~2 pixel columns wide
+SAMPLE_RATE = 5000.0    # Hz: the rig's, for a model with effects that act per sample
 
 
 def register(subparsers) -> None:
@@ -40,6 +41,15 @@ def register(subparsers) -> None:
                              f'half, at most {MEASURED:g} s')
     parser.add_argument('--tol', type=float, default=1e-9,
                         help='integration and event tolerance (1e-9)')
+    parser.add_argument('--sample-rate', type=float, metavar='HZ',
+                        help='simulate the sampled-data loop the nodes run (discrete '
+                             'controller at HZ, encoder quantised) instead of the continuous '
+                             f'one; implied at {SAMPLE_RATE:g} Hz by a model with effects '
+                             'that act per sample (torque_delay, torque_saturation, '
+                             'encoder_noise)')
+    parser.add_argument('--encoder-resolution', type=float, default=ENCODER_RESOLUTION,
+                        metavar='RAD', help='sampled loop: the encoder quantum '
+                                            f'({ENCODER_RESOLUTION:g}; 0: none)')
     parser.add_argument('--json', metavar='FILE', help='write the summary as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='plot the response')
     parser.add_argument('--no-progress', action='store_true',
@@ -172,13 +182,54 @@ def summarise(spec, xi0, t_end, tol, record, wall_time=None) -> dict:
     }
 
 
+def simulate_sampled(spec, xi0, t_end: float, rate: float, resolution: float) -> tuple:
+    """
+    Run the sampled-data loop of ``spec`` (sim.sampled.sampled_loop) for t_end [s].
+
+    Returns (summary dict, a response with t (n,) and xi (n, 4) for the plot).
+    """
+    from types import SimpleNamespace
+
+    from ..analysis.response import limit_cycle, steady_state_error
+    from ..model.controller import ControllerSettings
+    from ..sim.sampled import sampled_loop
+
+    if not (math.isfinite(rate) and rate > 0):
+        raise CommandError(f'--sample-rate must be a positive number of Hz, got {rate:g}')
+    settings = ControllerSettings(params=spec.controller_model, gains=spec.gains,
+                                  compensation=spec.compensation, sample_rate=rate)
+    start = time.perf_counter()
+    run = sampled_loop(spec, settings, xi0[:2], xi0[2:], t_end, resolution)
+    measured = (run.t, run.y)
+    begin = measured_from(t_end)
+    tol = max(resolution, 1e-9)
+    summary = {
+        'gains': {'N': list(spec.gains.N), 'L': list(spec.gains.L)},
+        'controller_poles': list(spec.controller_poles),
+        'observer_poles': list(spec.observer_poles),
+        'model': spec.as_mapping(), 'initial_state': xi0.tolist(), 't_end': t_end,
+        'sample_rate': rate, 'encoder_resolution': resolution, 'samples': int(run.t.size),
+        'final_state': [*run.x[-1], *run.estimate[-1]],
+        'limit_cycle': limit_cycle(measured, start=begin, tol=tol),
+        'steady_state_error': steady_state_error(measured, start=begin, tol=tol),
+        'measured_from': begin, 'wall_time_s': time.perf_counter() - start}
+    return summary, SimpleNamespace(t=run.t, xi=np.column_stack([run.x, run.estimate]))
+
+
 def describe(summary: dict) -> str:
     """Return a few lines for people."""
     x = summary['final_state']
-    lines = [f"simulated {summary['t_end']:g} s at tol {summary['tol']:g}: "
-             f"{summary['n_steps']} steps, {summary['events']} switching events",
+    if 'sample_rate' in summary:
+        head = (f"simulated {summary['t_end']:g} s of the sampled loop at "
+                f"{summary['sample_rate']:g} Hz: {summary['samples']} samples, encoder "
+                f"quantum {summary['encoder_resolution']:g} rad")
+    else:
+        head = (f"simulated {summary['t_end']:g} s at tol {summary['tol']:g}: "
+                f"{summary['n_steps']} steps, {summary['events']} switching events")
+    mode = f" ({summary['final_mode']})" if 'final_mode' in summary else ''
+    lines = [head,
              f'final state x1 {x[0]:.6g} rad, x2 {x[1]:.3g} rad/s, xhat1 {x[2]:.6g} rad, '
-             f"xhat2 {x[3]:.3g} rad/s ({summary['final_mode']})"]
+             f'xhat2 {x[3]:.3g} rad/s{mode}']
     cycle = summary['limit_cycle']
     if cycle is not None:
         lines.append(f"limit cycle: peak x1 {cycle['amplitude']:.6g} rad, "
@@ -191,20 +242,19 @@ def describe(summary: dict) -> str:
     return '\n'.join(lines)
 
 
-def plot(spec, record, summary: dict, path) -> None:
+def plot(spec, response, summary: dict, path) -> None:
     """
-    Plot the run in ``record`` to ``path``, titled with the summary's poles.
+    Plot ``response`` (t, xi) to ``path``, titled with the summary's poles.
 
-    The run is drawn from its envelope
-    (:meth:`~friction_arm.sim.hybrid.Recording.overview`) but for the last
-    period of the measured cycle, in full, which the plot highlights.
+    A continuous run is passed as the envelope of its Recording
+    (:meth:`~friction_arm.sim.hybrid.Recording.overview`), in full over the
+    last period of the measured cycle, which the plot highlights.
     """
     from ..plots import plot_response
 
     c, o = summary['controller_poles'], summary['observer_poles']
     cycle = summary['limit_cycle']
-    plot_response(record.overview(full=cycle['period'] if cycle else 0.0), path, spec=spec,
-                  cycle=cycle,
+    plot_response(response, path, spec=spec, cycle=cycle,
                   title=f'controller poles {c[0]:.4g} +- {abs(c[1]):.4g}i, observer poles '
                         f'{o[0]:.4g} +- {abs(o[1]):.4g}i')
 
@@ -217,13 +267,20 @@ def run(args) -> int:
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
 
-    start = time.perf_counter()
-    record = simulate_with_progress(spec, xi0, args.t_end, args.tol,
-                                    progress=not args.no_progress)
-    summary = summarise(spec, xi0, args.t_end, args.tol, record, time.perf_counter() - start)
+    rate = args.sample_rate or (SAMPLE_RATE if spec.sampled_effects else None)
+    if rate is not None:
+        summary, response = simulate_sampled(spec, xi0, args.t_end, rate,
+                                             args.encoder_resolution)
+    else:
+        start = time.perf_counter()
+        record = simulate_with_progress(spec, xi0, args.t_end, args.tol,
+                                        progress=not args.no_progress)
+        summary = summarise(spec, xi0, args.t_end, args.tol, record, time.perf_counter() - start)
+        cycle = summary['limit_cycle']
+        response = record.overview(full=cycle['period'] if cycle else 0.0)
     print(describe(summary))
     if plot_path is not None:
-        plot(spec, record, summary, plot_path)
+        plot(spec, response, summary, plot_path)
         print(f'wrote {plot_path}')
     if json_path is not None:
         write_json(json_path, summary)

@@ -14,7 +14,9 @@ Config (YAML; unknown keys are errors):
     compensation: switch            # or none
     torque_limit: .inf              # N m
     model: {J: 0.026, ...}          # the controller's model (and the arm's, unless plant_model)
-    plant_model: {...}              # the true arm, when it differs
+    plant_model: {...}              # the true arm, when it differs; or the path of a
+                                    # model file (explain-gap's augmented model, say):
+                                    # its model: and effects: are the true arm's
     effects: {torque_offset: 0.0, ...}  # physical effects of the true arm (model/effects.py)
     storage: mcap                   # or sqlite3
     analyzer: false                 # also start the analyzer node
@@ -118,6 +120,27 @@ def _changes(entry: dict, where: str) -> dict:
     return changes
 
 
+def _true_arm(doc: dict, model: ArmParams, path: Path) -> tuple[ArmParams, Effects]:
+    """
+    Return the true arm's (parameters, effects) of config ``doc``.
+
+    ``plant_model`` may name a model file (relative to the config's folder),
+    whose ``model:`` and ``effects:`` then hold; ``effects:`` beside it is an
+    error (one place for the effects).
+    """
+    plant = doc.get('plant_model')
+    if isinstance(plant, str):
+        from ..model.spec import load_model
+
+        if 'effects' in doc:
+            raise CommandError(f'config {path}: plant_model names a model file; give the '
+                               f'effects there, not in the config')
+        spec = load_model(path.parent / plant)
+        return spec.arm, spec.effects
+    arm = ArmParams.from_mapping(plant) if plant is not None else model
+    return arm, Effects.from_mapping(doc.get('effects'))
+
+
 def load_config(path) -> ExperimentConfig:
     """Read and check an experiment config; CommandError (one line) if anything is wrong."""
     path = Path(path)
@@ -149,9 +172,7 @@ def load_config(path) -> ExperimentConfig:
     cfg.analyzer = bool(doc.get('analyzer', False))
     try:
         model = ArmParams.from_mapping(doc.get('model'))
-        cfg.plant_model = (ArmParams.from_mapping(doc['plant_model']) if 'plant_model' in doc
-                           else model)
-        cfg.effects = Effects.from_mapping(doc.get('effects'))
+        cfg.plant_model, cfg.effects = _true_arm(doc, model, path)
         cfg.effects.check(cfg.plant_model)
         start = _changes({k: doc[k] for k in CONTROLLER_KEYS if k in doc}, 'config')
         if not any(k in start for k in ('controller_poles', 'N')) or \

@@ -48,7 +48,7 @@ from . import common, wire
 from ..bags import contract
 from ..model.effects import Effects
 from ..model.params import ENCODER_RESOLUTION, ModelError
-from ..model.spec import ModelSpec
+from ..model.spec import load_model, ModelSpec
 from ..sim.sampled import SampledArm
 from ..sim.warmup import warm_up
 
@@ -92,11 +92,15 @@ class PlantNode(Node):
                                d('lockstep: poll for the torque instead of sleeping (faster '
                                  'loop, one core busy)', True))
         self.declare_parameter('stats_file', '', d('JSON file for loop statistics at exit', True))
+        self.declare_parameter('model_file', '',
+                               d('model file (model: and effects:, as explain-gap writes it) '
+                                 'giving the arm and its effects instead of model.* and '
+                                 'effects.*', True))
         for name, value in Effects().as_dict().items():
             self.declare_parameter(f'effects.{name}', value, d(Effects.description(name), True))
         common.refuse_unknown_parameters(self)
 
-        self.params = common.model_from(self)
+        self.params, self.effects = self._true_arm()
         x0 = list(self.get_parameter('initial_state').value)
         self.rate = common.finite_positive('sample_rate', self.get_parameter('sample_rate').value)
         self.dt = 1.0 / self.rate
@@ -118,9 +122,6 @@ class PlantNode(Node):
         self.start_timeout = float(self.get_parameter('start_timeout').value)
         self.stats_file = self.get_parameter('stats_file').value
         self.busy_poll = bool(self.get_parameter('busy_poll').value)
-        self.effects = Effects.from_mapping(
-            {name: self.get_parameter(f'effects.{name}').value
-             for name in Effects().as_dict()})
         warm_up()                                # compile or load the kernels before the loop
         self.arm = SampledArm(ModelSpec(arm=self.params, effects=self.effects), x0,
                               float(self.get_parameter('encoder_resolution').value))
@@ -150,6 +151,21 @@ class PlantNode(Node):
             self.get_logger().info(f"plant effects on: {', '.join(self.effects.active())}")
 
     # ------------------------------------------------------------------ helpers
+    def _true_arm(self) -> tuple:
+        """Return (ArmParams, Effects) of the arm: from ``model_file``, or the parameters."""
+        path = self.get_parameter('model_file').value
+        if not path:
+            return common.model_from(self), Effects.from_mapping(
+                {name: self.get_parameter(f'effects.{name}').value
+                 for name in Effects().as_dict()})
+        given = sorted(n for n in self._parameter_overrides
+                       if n.startswith(('model.', 'effects.')))
+        if given:
+            raise ModelError(f'model_file {path} gives the arm and its effects; do not set '
+                             f'{given[0]} too')
+        spec = load_model(path)
+        return spec.arm, spec.effects
+
     def stamp_ns(self, k: int) -> int:
         return self.start_ns + round(k * 1e9 / self.rate)
 

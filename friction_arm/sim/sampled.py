@@ -109,7 +109,7 @@ class SampledArm:
 
     @property
     def x(self) -> np.ndarray:
-        """The arm's state [x1 (rad), x2 (rad/s)]."""
+        """Return the arm's state [x1 (rad), x2 (rad/s)]."""
         return self.stepper.x
 
     def measure(self) -> float:

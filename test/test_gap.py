@@ -1,0 +1,251 @@
+"""
+The model-gap workflow on bags recorded by the plant node, one hidden effect per bag.
+
+Every bag is a lockstep experiment of plant and controller nodes (1.5 s from
+x = [3.1, 0], gains of the pole radius r = 10, alpha = 1.2) whose arm has one
+effect of the library switched on with parameters drawn at random (seeded,
+so that a failure repeats); the workflow is told nothing about it. For each,
+the right candidate must be named, its parameters must come back within
+20 %, and the short-horizon error (the main gap metric) must shrink at least
+5 times. On clean data (encoder noise only) the verdict must be no-gap, and
+with the true effect left out of the candidates it must be unexplained.
+"""
+
+from __future__ import annotations
+
+import json
+
+from conftest import next_domain, rclpy_available
+from friction_arm.gap import metrics
+import numpy as np
+import pytest
+import yaml
+
+SEED = 20261215
+DURATION = 1.5
+POLES = {'controller_poles': [-5.0, 8.660254], 'observer_poles': [-6.0, 10.392305]}
+PARAMETER_TOL = 0.2      # relative
+SHRINK = 5.0
+
+
+def draw(rng) -> dict:
+    """Return {case: (effects, plant_model changes, candidate, true parameters)}."""
+    def u(lo, hi):
+        return float(rng.uniform(lo, hi))
+
+    sign = [float(s) for s in rng.choice([-1.0, 1.0], size=3)]
+    offset = sign[0] * u(0.02, 0.06)
+    gravity = sign[1] * u(0.1, 0.3)
+    cogging = {'cogging_amplitude': u(0.02, 0.05), 'cogging_period': u(0.08, 0.3)}
+    coulomb = u(0.03, 0.07) if sign[2] > 0 else -u(0.04, 0.1)
+    scale = u(0.8, 0.92)
+    arm = {'Fc': 0.4195 * scale, 'Fs': 0.5005 * scale}
+    return {
+        'torque_offset': ({'torque_offset': offset}, {}, {'torque_offset': offset}),
+        'gravity': ({'gravity': gravity}, {}, {'gravity': gravity}),
+        'cogging': (cogging, {}, cogging),
+        'coulomb_negative': ({'coulomb_negative': coulomb}, {}, {'coulomb_negative': coulomb}),
+        'stribeck_exponent': ({'stribeck_exponent': u(1.0, 1.3)}, {}, None),
+        'torque_delay': ({'torque_delay': int(rng.integers(8, 21))}, {}, None),
+        'torque_saturation': ({'torque_saturation': u(0.6, 1.5)}, {}, None),
+        'reidentify': ({}, arm, arm),
+    }
+
+
+CASES = draw(np.random.default_rng(SEED))
+
+
+def _experiment(folder, name, effects, plant_model):
+    from friction_arm.experiment.config import load_config
+    from friction_arm.experiment.runner import run_experiment
+
+    doc = {'duration': DURATION, 'initial_state': [3.1, 0.0], 'initial_estimate': [3.0, 0.0],
+           'effects': effects, **POLES}
+    if plant_model:
+        doc['plant_model'] = {**{'J': 0.026, 'D': 0.071, 'Fc': 0.4195, 'Fs': 0.5005,
+                                 'vs': 0.15}, **plant_model}
+    config = folder / f'{name}.yaml'
+    config.write_text(yaml.safe_dump(doc))
+    bag = folder / name
+    run_experiment(load_config(config), bag, domain_id=next_domain(), quiet=True)
+    return bag
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    """Record the bags: every case, clean data (encoder noise 2e-5 rad), the shipped config."""
+    if not rclpy_available():
+        pytest.skip('rclpy (ros-jazzy wheels) not installed')
+    from friction_arm.experiment.config import load_config, shipped_config
+    from friction_arm.experiment.runner import run_experiment
+
+    folder = tmp_path_factory.mktemp('gap')
+    out = {name: _experiment(folder, name, effects, arm)
+           for name, (effects, arm, _) in CASES.items()}
+    out['clean'] = _experiment(folder, 'clean', {'encoder_noise': 2e-5, 'seed': 3}, {})
+    out['shipped'] = folder / 'hidden_offset'
+    run_experiment(load_config(shipped_config('hidden_offset.yaml')), out['shipped'],
+                   domain_id=next_domain(), quiet=True)
+    return out
+
+
+@pytest.fixture(scope='module')
+def sweep():
+    from friction_arm.parallel import Sweep
+
+    with Sweep(workers=2) as s:
+        yield s
+
+
+def _explain(bag, sweep, names=None):
+    from friction_arm.gap.runs import runs_from_bags
+    from friction_arm.gap.selection import explain
+
+    return explain(runs_from_bags([bag]), names=names, sweep=sweep)
+
+
+@pytest.mark.parametrize('case', list(CASES))
+def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
+    effects, arm, true = CASES[case]
+    result = _explain(bags[case], sweep)
+    assert result.verdict == 'effect-found', result.reason
+    assert result.missing_effect == case
+    true = true or effects
+    for name, value in true.items():
+        assert result.effect_parameters[name] == pytest.approx(value, rel=PARAMETER_TOL), name
+    before, after = result.gap_before[metrics.MAIN], result.gap_after[metrics.MAIN]
+    assert before >= SHRINK * after, (before, after)
+    assert set(result.gap_before) == set(result.gap_after) == set(metrics.METRICS)
+
+
+def test_clean_data_has_no_gap(bags, sweep):
+    result = _explain(bags['clean'], sweep)
+    assert result.verdict == 'no-gap', result.reason
+    assert result.missing_effect is None and result.augmented is None
+
+
+def test_an_effect_left_out_of_the_candidates_is_unexplained(bags, sweep):
+    from friction_arm.gap.candidates import library
+
+    others = [name for name in library() if name != 'gravity']
+    result = _explain(bags['gravity'], sweep, others)
+    assert result.verdict == 'unexplained', result.reason
+    assert result.missing_effect is None
+
+
+def test_explain_gap_command_writes_json_model_and_report(bags, tmp_path, capsys):
+    """
+    The command on the bag of config/hidden_offset.yaml, as the README shows it.
+
+    It names torque_offset, fitted to the config's 0.03 N m, and the
+    short-horizon error drops from 2.5e-4 to about the encoder's noise
+    (1.1e-5 rad); the JSON has every key, the augmented model file loads, and
+    the report holds its tables and four figures.
+    """
+    from friction_arm.cli import main
+    from friction_arm.model.spec import load_model
+
+    out = tmp_path / 'gap.json'
+    assert main(['explain-gap', str(bags['shipped']), '--json', str(out), '--report',
+                 str(tmp_path / 'report'), '--workers', '1']) == 0
+    result = json.loads(out.read_text())
+    for key in ('gap_before', 'where', 'missing_effect', 'verdict', 'effect_parameters',
+                'candidates', 'gap_after', 'augmented_model'):
+        assert key in result
+    assert result['verdict'] == 'effect-found' and result['missing_effect'] == 'torque_offset'
+    assert {'name', 'score', 'parameters', 'gap_after'} <= set(result['candidates'][0])
+    assert result['where']['phase'] in metrics.PHASES
+    assert result['effect_parameters']['torque_offset'] == pytest.approx(0.03, rel=0.01)
+    assert result['gap_before'][metrics.MAIN] == pytest.approx(2.5e-4, rel=0.05)
+    assert result['gap_after'][metrics.MAIN] < 1e-5
+    assert result['noise_floor'] == pytest.approx(1.1e-5, rel=0.05)
+    augmented = load_model(result['augmented_model'])
+    assert augmented.effects.torque_offset == result['effect_parameters']['torque_offset']
+    assert augmented.effects.active() == ['torque_offset']
+    report = (tmp_path / 'report' / 'report.md').read_text()
+    assert 'torque_offset' in report
+    for figure in ('time_series.png', 'phase_plane.png', 'friction_map.png', 'metrics.png'):
+        assert f'({figure})' in report and (tmp_path / 'report' / figure).stat().st_size > 1000
+    assert 'effect-found' in capsys.readouterr().out
+
+
+def test_the_sampled_loop_is_the_experiment_sample_for_sample(bags):
+    """
+    The in-process sampled loop (the gap workflow's model) records what the nodes recorded.
+
+    Plant and controller nodes in lockstep against sim.sampled.sampled_loop
+    of the same arm, controller and start (the config's x(0) = [3.1, 0]; the
+    run's own x0 is its first sample, quantised): every encoder sample and
+    torque equal.
+    """
+    from friction_arm.gap.runs import runs_from_bags
+    from friction_arm.model.effects import Effects
+    from friction_arm.model.spec import ModelSpec
+    from friction_arm.sim.sampled import sampled_loop
+
+    run, = runs_from_bags([bags['shipped']])
+    sim = sampled_loop(ModelSpec(effects=Effects(torque_offset=0.03)), run.settings,
+                       (3.1, 0.0), run.xhat0, float(run.t[-1]))
+    np.testing.assert_array_equal(sim.y, run.y)
+    np.testing.assert_array_equal(sim.torque, run.commands)
+
+
+def test_the_augmented_model_runs_in_simulate_and_the_experiment(tmp_path, capsys):
+    """
+    A model file with an effect per sample: simulate runs the sampled loop, cycle refuses.
+
+    An experiment config takes the same file as its plant_model.
+    """
+    from friction_arm.cli import main
+    from friction_arm.experiment.config import load_config
+
+    model = tmp_path / 'augmented.yaml'
+    model.write_text(yaml.safe_dump({'model': {'Fc': 0.41}, 'effects': {'torque_delay': 5},
+                                     'gains': {'N': [-0.26, -0.06], 'L': [2.3077, 1.4793]}}))
+    out = tmp_path / 'sim.json'
+    assert main(['simulate', '--model', str(model), '--t-end', '2', '--json', str(out)]) == 0
+    summary = json.loads(out.read_text())
+    assert summary['sample_rate'] == 5000.0 and summary['samples'] == 10001
+    assert summary['model']['effects'] == {'torque_delay': 5}
+    assert main(['cycle', '--model', str(model)]) == 2
+    assert 'torque_delay act on the sampled loop only' in capsys.readouterr().err
+    config = tmp_path / 'config.yaml'
+    config.write_text(yaml.safe_dump({'duration': 1.0, 'plant_model': 'augmented.yaml',
+                                      **POLES}))
+    cfg = load_config(config)
+    assert cfg.plant_model.Fc == 0.41 and cfg.effects.torque_delay == 5
+    assert cfg.settings.params.Fc == 0.4195               # the controller keeps its model
+    config.write_text(yaml.safe_dump({'duration': 1.0, 'plant_model': 'augmented.yaml',
+                                      'effects': {'gravity': 0.1}, **POLES}))
+    with pytest.raises(Exception, match='give the effects there'):
+        load_config(config)
+
+
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+def test_the_plant_node_takes_a_model_file(nodes, tmp_path):
+    """The plant's model_file gives arm and effects; a model.* or effects.* beside it is refused."""
+    model = tmp_path / 'augmented.yaml'
+    model.write_text(yaml.safe_dump({'model': {'Fc': 0.41}, 'effects': {'gravity': 0.05}}))
+    plant = nodes.start('plant', f'model_file:={model}', 'start_timeout:=0.5')
+    plant.wait(60)
+    assert 'plant effects on: gravity' in nodes.log('plant')
+    refused = nodes.start('plant', f'model_file:={model}', 'effects.gravity:=0.1')
+    assert refused.wait(60) == 2
+    assert f'model_file {model} gives the arm and its effects; do not set effects.gravity' \
+        in nodes.log('plant')
+
+
+@pytest.mark.parametrize('args, message', [
+    (['/nonexistent/bag'], 'nonexistent'),
+    (['BAG', '--candidates', 'gravity', 'friction_memory'], "unknown candidate 'friction_memory'"),
+    (['BAG', '--candidates', 'gravity', '--exclude', 'gravity'], 'no candidate left'),
+])
+def test_explain_gap_refuses_bad_input_with_one_line(args, message, bags, tmp_path, capsys):
+    from friction_arm.cli import main
+
+    out = tmp_path / 'gap.json'
+    args = [str(bags['shipped']) if a == 'BAG' else a for a in args]
+    assert main(['explain-gap', *args, '--json', str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count('\n') == 1
+    assert list(tmp_path.iterdir()) == []
