@@ -223,7 +223,7 @@ def test_the_augmented_model_runs_in_simulate_and_the_experiment(tmp_path, capsy
 
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_the_plant_node_takes_a_model_file(nodes, tmp_path):
-    """The plant's model_file gives arm and effects; a model.* or effects.* beside it is refused."""
+    """The plant's model_file gives arm and effects; a model.* or effects.* beside is refused."""
     model = tmp_path / 'augmented.yaml'
     model.write_text(yaml.safe_dump({'model': {'Fc': 0.41}, 'effects': {'gravity': 0.05}}))
     plant = nodes.start('plant', f'model_file:={model}', 'start_timeout:=0.5')
