@@ -133,7 +133,7 @@ def test_an_effect_left_out_of_the_candidates_is_unexplained(bags, sweep):
     assert result.missing_effect is None
 
 
-def test_explain_gap_command_writes_json_model_and_report(bags, tmp_path, capsys):
+def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path, capsys):
     """
     The command on the bag of config/hidden_offset.yaml, as the README shows it.
 
@@ -147,7 +147,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, tmp_path, capsys
 
     out = tmp_path / 'gap.json'
     assert main(['explain-gap', str(bags['shipped']), '--json', str(out), '--report',
-                 str(tmp_path / 'report'), '--workers', '1']) == 0
+                 str(tmp_path / 'report'), '--scheduler', sweep.cluster.scheduler_address]) == 0
     result = json.loads(out.read_text())
     for key in ('gap_before', 'where', 'missing_effect', 'verdict', 'effect_parameters',
                 'candidates', 'gap_after', 'augmented_model'):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import difflib
 import math
 import os
+from pathlib import Path
 import signal
 import sys
 import threading
@@ -57,10 +58,12 @@ SPIN_TIMEOUT = 0.05      # s: how long a loop may sleep before it looks at its s
 SERVICE_PERIOD = 0.002   # s: a polling loop gives its executor a turn this often
 IDLE_AFTER = 0.1         # s without messages after which a polling loop polls gently,
 IDLE_POLL = 0.001        # every this many s
-# s at most a stopping node waits for its subscribers to acknowledge what it sent:
-# longer than Fast DDS's heartbeat period (3 s), which paces the repair of a lost
-# datagram at the end of a stream; a writer gone before that repair loses the tail
+# s at most a stopping node waits for its subscribers to acknowledge what it sent (a
+# writer gone before a lost datagram is repaired loses the tail of its stream)
 LINGER = 5.0
+# the nodes' Fast DDS profile: a reliable writer's heartbeat every 50 ms, not every 3 s,
+# so that lost datagrams are repaired and acknowledgements come at once (the file says why)
+FAST_DDS_PROFILE = Path(__file__).with_name('fastdds.xml')
 
 
 class Stop:
@@ -123,11 +126,14 @@ def run(node_class, args=None) -> int:
     The node is run by calling its ``run()`` method. A ValueError (ModelError,
     bad parameters, an unknown parameter: see :func:`refuse_unknown_parameters`)
     raised while the node starts ends it with one line on stderr and exit code 2.
+    Fast DDS reads FAST_DDS_PROFILE unless FASTRTPS_DEFAULT_PROFILES_FILE names
+    another profile already.
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.signals import SignalHandlerOptions
 
     stop = install_stop_handlers()
+    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(FAST_DDS_PROFILE))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
