@@ -249,3 +249,64 @@ def test_explain_gap_refuses_bad_input_with_one_line(args, message, bags, tmp_pa
     err = capsys.readouterr().err
     assert message in err and err.count('\n') == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def _table(path, true, starts):
+    """Write the table of cycles ModelSpec ``true`` gives for two Table 3 rows and ``starts``."""
+    from friction_arm.analysis.reference import TABLE3
+    from friction_arm.gap import cycles
+
+    with open(path, 'w') as stream:
+        stream.write(','.join(cycles.COLUMNS) + '\n')
+        for ref in TABLE3[::3]:
+            for start in starts:
+                row = cycles.CycleRow(ref['controller_poles'], ref['observer_poles'], start,
+                                      None, None, None)
+                p = cycles.predict(true, row)
+                values = [*ref['controller_poles'], *ref['observer_poles'],
+                          *(start or ('',) * 4), p['peak'], p['period'], '']
+                stream.write(','.join('' if v is None else str(v) for v in values) + '\n')
+
+
+def test_a_table_of_cycles_names_the_effect(sweep, tmp_path, capsys):
+    """
+    --cycles: measured peaks and periods of Table 3's rows 1 and 4 with a Stribeck exponent of 1.5.
+
+    Known starts (simulated) and unknown ones (shot from the model's own
+    search): the exponent comes back to 1 %, the cycle error drops to the
+    tolerance, and the JSON has the same keys as for bags.
+    """
+    from friction_arm.cli import main
+    from friction_arm.gap.cycles import CYCLE_TOL
+    from friction_arm.model.spec import ModelSpec
+
+    table = tmp_path / 'cycles.csv'
+    _table(table, ModelSpec().replace(stribeck_exponent=1.5), [(3.1, 0.0, 3.0, 0.0), None])
+    out = tmp_path / 'gap.json'
+    assert main(['explain-gap', '--cycles', str(table), '--candidates', 'stribeck_exponent',
+                 'torque_offset', 'gravity', '--json', str(out), '--report',
+                 str(tmp_path / 'report'), '--scheduler', sweep.cluster.scheduler_address]) == 0
+    result = json.loads(out.read_text())
+    assert result['verdict'] == 'effect-found', result['reason']
+    assert result['missing_effect'] == 'stribeck_exponent'
+    assert result['effect_parameters']['stribeck_exponent'] == pytest.approx(1.5, rel=0.01)
+    assert result['gap_before']['cycle_error'] > 10 * CYCLE_TOL
+    assert result['gap_after']['cycle_error'] <= CYCLE_TOL
+    assert result['where']['rows'][0]['residual'] > 0
+    assert (tmp_path / 'report' / 'metrics.png').exists()
+    assert 'effect-found' in capsys.readouterr().out
+
+
+def test_a_malformed_table_is_one_line(tmp_path, capsys):
+    from friction_arm.cli import main
+
+    table = tmp_path / 'cycles.csv'
+    table.write_text('controller_pole_re,controller_pole_im\n-2.5,1.9\n')
+    assert main(['explain-gap', '--cycles', str(table)]) == 2
+    err = capsys.readouterr().err
+    assert 'column(s) observer_pole_re' in err and err.count('\n') == 1
+    table.write_text('controller_pole_re,controller_pole_im,observer_pole_re,observer_pole_im,'
+                     'x1_0,x2_0,xhat1_0,xhat2_0,peak,period,steady_state_error\n'
+                     '2.5,1.9,-2.5,1.2,,,,,0.2,,\n')
+    assert main(['explain-gap', '--cycles', str(table)]) == 2
+    assert 'peak and period go together' in capsys.readouterr().err

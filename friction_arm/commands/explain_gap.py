@@ -5,6 +5,7 @@ from pathlib import Path
 from .simulate import check_distinct, check_output_path
 from .. import parallel
 from ..cli import CommandError, write_json
+from ..gap.cycles import COLUMNS
 
 AUGMENTED = 'augmented_model.yaml'
 
@@ -18,10 +19,15 @@ def register(subparsers) -> None:
                     'encoder noise and clearly beats the others (effect-found), else say '
                     'no-gap or unexplained. Writes the augmented model (YAML), the JSON and a '
                     'Markdown report with figures.')
-    parser.add_argument('bags', nargs='+', metavar='BAG_DIR', help='recorded experiment bags')
+    parser.add_argument('bags', nargs='*', metavar='BAG_DIR', help='recorded experiment bags')
+    parser.add_argument('--cycles', metavar='FILE.csv',
+                        help='a table of measured cycles instead of bags: a row per '
+                             'experiment with the columns ' + ', '.join(COLUMNS)
+                             + ' (peak and period empty where no cycle was seen, the start '
+                               'empty where unknown)')
     parser.add_argument('--model', metavar='FILE',
                         help="the model to explain the data with (default: the controller's "
-                             'own model, from the bag)')
+                             "own model, from the bag; with --cycles the study's arm)")
     parser.add_argument('--candidates', nargs='+', metavar='NAME',
                         help='candidates to try (default: the whole library)')
     parser.add_argument('--exclude', nargs='+', metavar='NAME', default=[],
@@ -69,23 +75,52 @@ def summary(result: dict) -> str:
         params = ', '.join(f'{k} = {v:.5g}' for k, v in result['effect_parameters'].items())
         lines.append(f"missing effect: {result['missing_effect']} ({params})")
     where = result['where']
-    lines.append(f"the gap sits mostly in {where['phase']}, direction {where['direction']}, "
-                 f"angles [{where['angle_range'][0]:.4g}, {where['angle_range'][1]:.4g}] rad")
-    lines.append(f"{main}: {result['gap_before'][main]:.3g} rad -> "
-                 f"{result['gap_after'][main]:.3g} rad (encoder noise "
-                 f"{result['noise_floor']:.3g} rad)")
+    if 'rows' in where:
+        lines.append(f"the gap sits mostly in row {where['rows'][0]['row']} of the table")
+    else:
+        lines.append(f"the gap sits mostly in {where['phase']}, direction {where['direction']}, "
+                     f"angles [{where['angle_range'][0]:.4g}, {where['angle_range'][1]:.4g}] "
+                     'rad')
+    lines.append(f"{main}: {result['gap_before'][main]:.3g} -> {result['gap_after'][main]:.3g} "
+                 f"(a model fits within {result['fit_limit']:.3g})")
     if result['augmented_model']:
         lines.append(f"augmented model: {result['augmented_model']}")
     return '\n'.join(lines)
 
 
-def run(args) -> int:
+def _load(args, nominal):
+    """
+    Read and check the data before anything is computed.
+
+    Returns (rows of the table or None, runs of the bags or None, the model
+    to explain them with, the gains for the augmented model).
+    """
     from ..bags.contract import BagError
-    from ..gap.report import write_report
+    from ..gap.cycles import read_cycles, row_spec
     from ..gap.runs import runs_from_bags
-    from ..gap.selection import explain
+    from ..gap.selection import nominal_from_runs
+    from ..model.spec import ModelSpec
+
+    if args.cycles:
+        rows = read_cycles(args.cycles)
+        nominal = nominal or ModelSpec()
+        for row in rows:
+            row_spec(nominal, row)                    # every row's poles give a stable loop
+        return rows, None, nominal, row_spec(nominal, rows[0]).gains
+    try:
+        runs = runs_from_bags(args.bags)
+    except BagError as err:
+        raise CommandError(str(err)) from None
+    return None, runs, nominal or nominal_from_runs(runs), runs[0].settings.gains
+
+
+def run(args) -> int:
+    from ..gap.report import write_report
+    from ..gap.selection import explain, explain_cycles
     from ..model.spec import load_model
 
+    if bool(args.bags) == bool(args.cycles):
+        raise CommandError('give bag folders or --cycles FILE.csv (one of the two)')
     check_output_path(args.json)
     augmented_path = _augmented_path(args)
     if not args.report or args.augmented:
@@ -96,26 +131,25 @@ def run(args) -> int:
             raise CommandError(f'cannot write the report into {folder}')
     check_distinct(args.json, augmented_path)
     names = _names(args)
-    nominal = load_model(args.model) if args.model else None
     try:
-        runs = runs_from_bags(args.bags)
-    except BagError as err:
-        raise CommandError(str(err)) from None
-    try:
+        rows, runs, nominal, gains = _load(args, load_model(args.model) if args.model else None)
         sweep = parallel.Sweep(args.scheduler, args.workers)
     except ValueError as err:
         raise CommandError(str(err)) from None
     with sweep:
         try:
-            explanation = explain(runs, nominal, names, sweep)
+            if rows is not None:
+                explanation = explain_cycles(rows, nominal, names, sweep)
+            else:
+                explanation = explain(runs, nominal, names, sweep)
         except ValueError as err:
             raise CommandError(str(err)) from None
+    sources = [str(args.cycles)] if rows is not None else [str(b) for b in args.bags]
     result = explanation.as_dict()
     if args.report:
-        result['report'] = str(write_report(explanation, runs, args.report,
-                                            [str(b) for b in args.bags]))
+        result['report'] = str(write_report(explanation, runs, args.report, sources))
     if explanation.augmented is not None:
-        augmented = explanation.augmented.with_gains(runs[0].settings.gains)
+        augmented = explanation.augmented.with_gains(gains)
         result['augmented_model'] = str(augmented.to_yaml(augmented_path))
     if args.json:
         write_json(args.json, result)

@@ -17,7 +17,6 @@ import itertools
 import numpy as np
 from scipy.optimize import least_squares
 
-from . import horizons as hz, metrics
 from ..model.params import ModelError
 from ..sim.hybrid import SimulationError
 
@@ -88,12 +87,11 @@ def library() -> dict[str, Candidate]:
 @dataclass(frozen=True)
 class Fit:
     """
-    A candidate fitted: name, parameters {name: value}, fit and test RMS [rad].
+    A candidate fitted: name, parameters {name: value}, fit RMS and score.
 
-    The score is the test RMS: the short-horizon error on horizons the fit has
-    not seen. gap_after: the metrics of the fitted model
-    (:func:`friction_arm.gap.metrics.gap`). ``error`` says why a fit failed
-    (score inf then).
+    The score is the problem's fair score (for bags the RMS short-horizon
+    error on horizons the fit has not seen); gap_after: the metrics of the
+    fitted model. ``error`` says why a fit failed (score inf then).
     """
 
     name: str
@@ -113,50 +111,45 @@ class Task:
     """
     Everything one fit needs (picklable: it travels to a worker).
 
-    data: the runs' features (metrics.data_features); J: the inertia the
-    friction maps are estimated with.
+    problem: what the fit is measured on, with ``residuals(spec)`` (the
+    vector the fit minimises, (m,)), ``score(spec, k)`` (a candidate with k
+    fitted parameters scored fairly: on held-out data, or paying for them)
+    and ``gap(spec)`` (the metrics); :class:`friction_arm.gap.metrics.HorizonProblem`
+    or :class:`friction_arm.gap.cycles.CycleProblem`.
     """
 
     candidate: Candidate
     nominal: object
-    runs: list
-    fit: hz.Horizons
-    test: hz.Horizons
-    data: list
-    J: float
+    problem: object
 
 
-def _residuals(task: Task, theta) -> np.ndarray:
+def _residuals(task: Task, theta, size: int) -> np.ndarray:
     try:
-        spec = task.candidate.apply(task.nominal, theta)
-        return hz.residuals(spec, task.runs, task.fit)
-    except (ModelError, SimulationError):
-        return np.full(task.fit.measured.size, 1.0)      # 1 rad: far worse than any fit
-
-
-def _cost(task: Task, theta) -> float:
-    return float(np.mean(_residuals(task, theta) ** 2))
+        return task.problem.residuals(task.candidate.apply(task.nominal, theta))
+    except (ModelError, SimulationError, ValueError):
+        return np.full(size, 1.0)      # far worse than any fit (radians or relative)
 
 
 def fit(task: Task) -> Fit:
-    """Fit ``task.candidate`` on the fit horizons and score it on the test horizons."""
+    """Fit ``task.candidate`` to ``task.problem`` and score it (see Task)."""
     c = task.candidate
+    size = task.problem.residuals(task.nominal).size
     lo, hi = c.bounds(task.nominal)
     starts = [np.clip(s, lo, hi) for s in c.starts(task.nominal)]
-    costs = [_cost(task, s) for s in starts]
-    best = starts[int(np.argmin(costs))]
+    costs = [float(np.mean(_residuals(task, s, size) ** 2)) for s in starts]
+    best, cost = starts[int(np.argmin(costs))], min(costs)
     if not c.integer:
         scale = np.maximum(np.abs(best), 1e-3 * (hi - lo))
-        result = least_squares(lambda th: _residuals(task, th), best, bounds=(lo, hi),
+        result = least_squares(lambda th: _residuals(task, th, size), best, bounds=(lo, hi),
                                x_scale=scale, diff_step=1e-4, xtol=1e-6, ftol=1e-8, max_nfev=60)
-        if _cost(task, result.x) <= min(costs):
-            best = result.x
+        refined = float(np.mean(_residuals(task, result.x, size) ** 2))
+        if refined <= cost:
+            best, cost = result.x, refined
     parameters = {n: (int(round(v)) if c.integer else float(v))
                   for n, v in zip(c.parameters, best)}
     try:
         spec = c.apply(task.nominal, best)
-        after = metrics.gap(spec, task.runs, task.test, task.data, task.J)
-        return Fit(c.name, parameters, float(np.sqrt(_cost(task, best))), after[metrics.MAIN],
-                   after)
-    except (ModelError, SimulationError) as err:
+        return Fit(c.name, parameters, float(np.sqrt(cost)),
+                   task.problem.score(spec, len(c.parameters)), task.problem.gap(spec))
+    except (ModelError, SimulationError, ValueError) as err:
         return Fit(c.name, parameters, np.inf, np.inf, error=str(err))

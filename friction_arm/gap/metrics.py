@@ -27,6 +27,8 @@ short-horizon error.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.signal import savgol_filter
 
@@ -43,6 +45,7 @@ REVERSAL = 0.02       # s around a sign change of the velocity (not at rest): a 
 VELOCITY_BINS = np.concatenate([-np.geomspace(2.0, 0.01, 12), np.geomspace(0.01, 2.0, 12)])
 MIN_PER_BIN = 20      # samples in a velocity bin for its mean to count
 PHASES = ('stick', 'break-away', 'slip', 'reversal')
+NOISE_FACTOR = 2.5    # a model within this many times the encoder's noise fits the data
 
 
 def _rests(y, dt: float, band: float) -> list[tuple[int, int]]:
@@ -209,3 +212,38 @@ def where(spec, runs, sets) -> dict:
     hi = float(ang[order][min(np.searchsorted(cumulative, 0.9), ang.size - 1)])
     return {'phase': max(density, key=density.get), 'phases': shares,
             'direction': direction, 'angle_range': [lo, hi]}
+
+
+@dataclass(frozen=True)
+class HorizonProblem:
+    """
+    The candidates' problem on recorded runs (see candidates.Task).
+
+    Fitted on the ``fit`` horizons, scored on the ``test`` ones; ``data``: the
+    runs' features (:func:`data_features`); J: the inertia the friction maps
+    are estimated with.
+    """
+
+    runs: list
+    fit: hz.Horizons
+    test: hz.Horizons
+    data: list
+    J: float
+
+    @property
+    def limit(self) -> float:
+        """Return the score [rad] within which a model fits: NOISE_FACTOR x the floor."""
+        return NOISE_FACTOR * self.test.floor
+
+    def residuals(self, spec) -> np.ndarray:
+        return hz.residuals(spec, self.runs, self.fit)
+
+    def score(self, spec, parameters: int = 0) -> float:
+        """Return the RMS short-horizon error [rad] on the test horizons."""
+        return hz.rms(spec, self.runs, self.test)
+
+    def gap(self, spec) -> dict:
+        return gap(spec, self.runs, self.test, self.data, self.J)
+
+    def where(self, spec) -> dict:
+        return where(spec, self.runs, (self.fit, self.test))

@@ -74,7 +74,7 @@ def _friction_map(traces, dt: float, J: float, path: Path) -> None:
 
 
 def _bars(explanation, path: Path) -> None:
-    names = list(metrics.METRICS)
+    names = list(explanation.gap_before)
     before = np.array([explanation.gap_before[n] for n in names])
     after = np.array([explanation.gap_after[n] for n in names])
     ref = np.where(before > 0, before, 1.0)
@@ -91,42 +91,58 @@ def _bars(explanation, path: Path) -> None:
     _save(fig, path)
 
 
-def _markdown(explanation, sources) -> str:
+def _where(where: dict) -> str:
+    if 'rows' in where:
+        worst = where['rows'][0]
+        return (f"Where the gap sits: row {worst['row']} (controller poles "
+                f"{worst['controller_poles'][0]:.4g} +- {abs(worst['controller_poles'][1]):.4g}i)"
+                f" carries the largest residual, {worst['residual']:.3g}.")
+    return (f"Where the gap sits: mostly in **{where['phase']}**, direction "
+            f"{where['direction']}, angles {where['angle_range'][0]:.4g} to "
+            f"{where['angle_range'][1]:.4g} rad.")
+
+
+def _markdown(explanation, sources, figures) -> str:
     e = explanation
     lines = ['# Model gap report', '', f'Data: {", ".join(sources)}', '',
              f'**Verdict: {e.verdict}**: {e.reason}.', '']
     if e.missing_effect:
         params = ', '.join(f'{k} = {v:.5g}' for k, v in e.effect_parameters.items())
         lines += [f'Missing effect: **{e.missing_effect}** ({params}).', '']
-    w = e.where
-    lines += [f"Where the gap sits: mostly in **{w['phase']}**, direction {w['direction']}, "
-              f"angles {w['angle_range'][0]:.4g} to {w['angle_range'][1]:.4g} rad.", '',
-              '| metric | nominal | after |', '|---|---|---|']
-    lines += [f'| {n} | {e.gap_before[n]:.4g} | {e.gap_after[n]:.4g} |' for n in metrics.METRICS]
-    lines += ['', f'Encoder noise (the floor of {metrics.MAIN}): {e.floor:.3g} rad.', '',
-              '| candidate | score [rad] | parameters |', '|---|---|---|']
+    lines += [_where(e.where), '', '| metric | nominal | after |', '|---|---|---|']
+    lines += [f'| {n} | {e.gap_before[n]:.4g} | {e.gap_after[n]:.4g} |' for n in e.gap_before]
+    floor = '' if e.floor is None else f' (the encoder noise: {e.floor:.3g} rad)'
+    lines += ['', f'A model fits when {e.main} is within {e.limit:.3g}{floor}.', '',
+              '| candidate | score | parameters |', '|---|---|---|']
     for c in e.candidates:
         params = ', '.join(f'{k} = {v:.4g}' for k, v in c.parameters.items())
         lines.append(f'| {c.name} | {c.score:.3g} | {params} |')
     lines += ['']
-    for name in FIGURES:
+    for name in figures:
         lines += [f'![{name[:-4]}]({name})', '']
     return '\n'.join(lines)
 
 
 def write_report(explanation, runs, folder, sources) -> Path:
-    """Write report.md and FIGURES into ``folder`` (replaced whole, or left as it was)."""
+    """
+    Write report.md and its figures into ``folder`` (replaced whole, or left as it was).
+
+    With ``runs`` (recorded runs) all of FIGURES; without (a table of cycles)
+    the bar chart of the metrics alone.
+    """
     folder = Path(folder)
-    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f'.{folder.name}-'))
+    tmp = Path(tempfile.mkdtemp(dir=folder.absolute().parent, prefix=f'.{folder.name}-'))
     try:
-        run = runs[0]
-        traces = _traces(explanation, run)
-        J = explanation.nominal.controller_model.J
-        _time_series(traces, tmp / FIGURES[0])
-        _phase_plane(traces, run.dt, tmp / FIGURES[1])
-        _friction_map(traces, run.dt, J, tmp / FIGURES[2])
+        figures = FIGURES if runs else FIGURES[-1:]
+        if runs:
+            run = runs[0]
+            traces = _traces(explanation, run)
+            J = explanation.nominal.controller_model.J
+            _time_series(traces, tmp / FIGURES[0])
+            _phase_plane(traces, run.dt, tmp / FIGURES[1])
+            _friction_map(traces, run.dt, J, tmp / FIGURES[2])
         _bars(explanation, tmp / FIGURES[3])
-        (tmp / 'report.md').write_text(_markdown(explanation, sources))
+        (tmp / 'report.md').write_text(_markdown(explanation, sources, figures))
         if folder.exists():
             shutil.rmtree(folder)
         tmp.rename(folder)
