@@ -28,17 +28,25 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
-def pytest_collection_finish(session) -> None:
-    """
-    Start test_kernel_cache's compile at once, so that it runs beside this process's first.
+# test_kernel_cache's compile (one core, a minute or more) starts with the first test of
+# this module: the tests from there to test_kernel_cache are single-threaded numerics and
+# experiments, while the demo (test_cli) and the design sweeps (test_design) before it need
+# both cores, and a compile beside them made the demo three times slower
+START_CHANGED_COPY_AT = 'test_equilibria'
 
-    Not for --collect-only, and not under xdist (there the test starts it itself).
+
+def pytest_runtest_setup(item) -> None:
     """
-    if session.config.option.collectonly or os.environ.get('PYTEST_XDIST_WORKER'):
+    Start test_kernel_cache's compile in the background at START_CHANGED_COPY_AT.
+
+    Not under xdist (there the test starts it itself); at the test, if it comes first.
+    """
+    if os.environ.get('PYTEST_XDIST_WORKER') or item.module.__name__ != START_CHANGED_COPY_AT:
         return
-    for item in session.items:
-        if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
-            item.module.CHANGED_COPY.start()
+    for other in item.session.items:
+        if other.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
+            other.module.CHANGED_COPY.start()
+            return
 
 
 def next_domain() -> int:

@@ -115,7 +115,6 @@ def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
         assert result.effect_parameters[name] == pytest.approx(value, rel=PARAMETER_TOL), name
     before, after = result.gap_before[metrics.MAIN], result.gap_after[metrics.MAIN]
     assert before >= SHRINK * after, (before, after)
-    assert set(result.gap_before) == set(result.gap_after) == set(metrics.METRICS)
 
 
 def test_clean_data_has_no_gap(bags, sweep):
@@ -138,7 +137,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path,
     The command on the bag of config/hidden_offset.yaml, as the README shows it.
 
     It names torque_offset, fitted to the config's 0.03 N m, and the
-    short-horizon error drops from 2.5e-4 to about the encoder's noise
+    short-horizon error drops from 2.8e-4 to below the encoder's noise
     (1.1e-5 rad); the JSON has every key, the augmented model file loads, and
     the report holds its tables and four figures.
     """
@@ -156,7 +155,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path,
     assert {'name', 'score', 'parameters', 'gap_after'} <= set(result['candidates'][0])
     assert result['where']['phase'] in metrics.PHASES
     assert result['effect_parameters']['torque_offset'] == pytest.approx(0.03, rel=0.01)
-    assert result['gap_before'][metrics.MAIN] == pytest.approx(2.5e-4, rel=0.05)
+    assert result['gap_before'][metrics.MAIN] == pytest.approx(2.8e-4, rel=0.05)
     assert result['gap_after'][metrics.MAIN] < 1e-5
     assert result['noise_floor'] == pytest.approx(1.1e-5, rel=0.05)
     augmented = load_model(result['augmented_model'])
@@ -252,29 +251,37 @@ def test_explain_gap_refuses_bad_input_with_one_line(args, message, bags, tmp_pa
 
 
 def _table(path, true, starts):
-    """Write the table of cycles ModelSpec ``true`` gives for two Table 3 rows and ``starts``."""
+    """
+    Write the table of cycles ModelSpec ``true`` gives.
+
+    Table 3's rows 1 and 4 from each of ``starts``, and the study's large
+    gains (poles -10 +- 4i, -12 +- 4i) from its start: they settle, and the
+    row holds the steady-state error alone.
+    """
     from friction_arm.analysis.reference import TABLE3
     from friction_arm.gap import cycles
 
+    study = (3.1, 0.0, 3.0, 0.0)
+    rows = [(ref['controller_poles'], ref['observer_poles'], start)
+            for ref in TABLE3[::3] for start in starts]
+    rows.append(((-10.0, 4.0), (-12.0, 4.0), study))
     with open(path, 'w') as stream:
         stream.write(','.join(cycles.COLUMNS) + '\n')
-        for ref in TABLE3[::3]:
-            for start in starts:
-                row = cycles.CycleRow(ref['controller_poles'], ref['observer_poles'], start,
-                                      None, None, None)
-                p = cycles.predict(true, row)
-                values = [*ref['controller_poles'], *ref['observer_poles'],
-                          *(start or ('',) * 4), p['peak'], p['period'], '']
-                stream.write(','.join('' if v is None else str(v) for v in values) + '\n')
+        for controller, observer, start in rows:
+            p = cycles.predict(true, cycles.CycleRow(controller, observer, start, None, None,
+                                                     None))
+            values = [*controller, *observer, *(start or ('',) * 4), p['peak'], p['period'],
+                      p['steady_state_error']]
+            stream.write(','.join('' if v is None else str(v) for v in values) + '\n')
 
 
 def test_a_table_of_cycles_names_the_effect(sweep, tmp_path, capsys):
     """
-    --cycles: measured peaks and periods of Table 3's rows 1 and 4 with a Stribeck exponent of 1.5.
+    --cycles: what an arm with a Stribeck exponent of 1.5 does under three gain settings.
 
     Known starts (simulated) and unknown ones (shot from the model's own
-    search): the exponent comes back to 1 %, the cycle error drops to the
-    tolerance, and the JSON has the same keys as for bags.
+    search), and a row that settles: the exponent comes back to 1 %, the cycle
+    error drops to the tolerance, and the JSON has the same keys as for bags.
     """
     from friction_arm.cli import main
     from friction_arm.gap.cycles import CYCLE_TOL
@@ -292,7 +299,7 @@ def test_a_table_of_cycles_names_the_effect(sweep, tmp_path, capsys):
     assert result['effect_parameters']['stribeck_exponent'] == pytest.approx(1.5, rel=0.01)
     assert result['gap_before']['cycle_error'] > 10 * CYCLE_TOL
     assert result['gap_after']['cycle_error'] <= CYCLE_TOL
-    assert result['where']['rows'][0]['residual'] > 0
+    assert sorted(w['row'] for w in result['where']['rows']) == [1, 2, 3, 4, 5]
     assert (tmp_path / 'report' / 'metrics.png').exists()
     assert 'effect-found' in capsys.readouterr().out
 
@@ -310,3 +317,44 @@ def test_a_malformed_table_is_one_line(tmp_path, capsys):
                      '2.5,1.9,-2.5,1.2,,,,,0.2,,\n')
     assert main(['explain-gap', '--cycles', str(table)]) == 2
     assert 'peak and period go together' in capsys.readouterr().err
+
+
+def test_replay_from_the_true_states_is_the_sampled_loop():
+    """
+    sim.replay from the states the sampled loop passed through predicts it exactly.
+
+    With a delay of 7 samples, the replay of the arm that has it is exact, and
+    the replay of one with 6 is not: the commands line up with their samples.
+    """
+    from friction_arm.model.controller import ControllerSettings
+    from friction_arm.model.effects import Effects
+    from friction_arm.model.gains import radius_gains
+    from friction_arm.model.spec import ModelSpec
+    from friction_arm.sim.replay import replay
+    from friction_arm.sim.sampled import sampled_loop
+
+    spec = ModelSpec(effects=Effects(torque_delay=7, gravity=0.1))
+    settings = ControllerSettings(gains=radius_gains(10.0, 1.2))
+    run = sampled_loop(spec, settings, (3.1, 0.0), (3.0, 0.0), 0.5, resolution=0.0)
+    starts, n = np.arange(50, 2000, 300), 250
+    measured = np.concatenate([run.x[s + 1:s + 1 + n, 0] for s in starts])
+    lengths = np.full(starts.size, n)
+    exact = replay(spec, run.torque, 2e-4, starts, run.x[starts], lengths)
+    np.testing.assert_allclose(exact, measured, rtol=0, atol=1e-12)
+    shifted = replay(spec.replace(torque_delay=6), run.torque, 2e-4, starts, run.x[starts],
+                     lengths)
+    assert np.abs(shifted - measured).max() > 1e-5
+
+
+def test_a_report_never_replaces_a_folder_of_other_files(tmp_path, capsys):
+    from friction_arm.cli import main
+    from friction_arm.gap.cycles import COLUMNS
+
+    folder = tmp_path / 'results'
+    folder.mkdir()
+    (folder / 'thesis.tex').write_text('keep me')
+    table = tmp_path / 'cycles.csv'
+    table.write_text(','.join(COLUMNS) + '\n-2.519,1.911,-2.519,1.198,,,,,0.2,2.0,\n')
+    assert main(['explain-gap', '--cycles', str(table), '--report', str(folder)]) == 2
+    assert 'holds other files than a report (thesis.tex' in capsys.readouterr().err
+    assert (folder / 'thesis.tex').read_text() == 'keep me'

@@ -33,7 +33,9 @@ def register(subparsers) -> None:
     parser.add_argument('--exclude', nargs='+', metavar='NAME', default=[],
                         help='candidates not to try')
     parser.add_argument('--json', metavar='FILE', help='write the result as JSON')
-    parser.add_argument('--report', metavar='DIR', help='write a Markdown report with figures')
+    parser.add_argument('--report', metavar='DIR',
+                        help='write a Markdown report with figures into DIR (new, empty or an '
+                             'earlier report, which it replaces)')
     parser.add_argument('--augmented', metavar='FILE.yaml',
                         help=f'where to write the augmented model (default: {AUGMENTED} in '
                              'the report folder, else beside the JSON, else in the current '
@@ -51,20 +53,6 @@ def _augmented_path(args) -> Path:
     if args.json:
         return Path(args.json).parent / AUGMENTED
     return Path(AUGMENTED)
-
-
-def _names(args) -> list:
-    from ..gap.candidates import library
-
-    known = library()
-    names = args.candidates or list(known)
-    for name in names + args.exclude:
-        if name not in known:
-            raise CommandError(f"unknown candidate {name!r}; known: {', '.join(known)}")
-    names = [n for n in names if n not in args.exclude]
-    if not names:
-        raise CommandError('no candidate left to try')
-    return names
 
 
 def summary(result: dict) -> str:
@@ -115,8 +103,8 @@ def _load(args, nominal):
 
 
 def run(args) -> int:
-    from ..gap.report import write_report
-    from ..gap.selection import explain, explain_cycles
+    from ..gap.report import check_folder, write_report
+    from ..gap.selection import candidate_names, explain, explain_cycles
     from ..model.spec import load_model
 
     if bool(args.bags) == bool(args.cycles):
@@ -125,13 +113,11 @@ def run(args) -> int:
     augmented_path = _augmented_path(args)
     if not args.report or args.augmented:
         check_output_path(augmented_path)
-    if args.report:
-        folder = Path(args.report)
-        if not folder.absolute().parent.is_dir() or (folder.exists() and not folder.is_dir()):
-            raise CommandError(f'cannot write the report into {folder}')
     check_distinct(args.json, augmented_path)
-    names = _names(args)
     try:
+        if args.report:
+            check_folder(args.report)
+        names = candidate_names(args.candidates, args.exclude)
         rows, runs, nominal, gains = _load(args, load_model(args.model) if args.model else None)
         sweep = parallel.Sweep(args.scheduler, args.workers)
     except ValueError as err:

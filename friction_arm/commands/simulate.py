@@ -267,7 +267,9 @@ def run(args) -> int:
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
 
-    rate = args.sample_rate or (SAMPLE_RATE if spec.sampled_effects else None)
+    rate = args.sample_rate
+    if rate is None and spec.sampled_effects:
+        rate = SAMPLE_RATE
     if rate is not None:
         summary, response = simulate_sampled(spec, xi0, args.t_end, rate,
                                              args.encoder_resolution)

@@ -102,8 +102,14 @@ class Fit:
     error: str | None = None
 
     def as_dict(self) -> dict:
-        return {'name': self.name, 'score': self.score, 'parameters': self.parameters,
-                'gap_after': self.gap_after, 'fit_error': self.fit_rms, 'error': self.error}
+        """Return the JSON form (a score that could not be had, inf, is null)."""
+        return {'name': self.name, 'score': _finite(self.score), 'parameters': self.parameters,
+                'gap_after': self.gap_after, 'fit_error': _finite(self.fit_rms),
+                'error': self.error}
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
 
 
 @dataclass(frozen=True)
@@ -133,7 +139,10 @@ def _residuals(task: Task, theta, size: int) -> np.ndarray:
 def fit(task: Task) -> Fit:
     """Fit ``task.candidate`` to ``task.problem`` and score it (see Task)."""
     c = task.candidate
-    size = task.problem.residuals(task.nominal).size
+    try:
+        size = task.problem.residuals(task.nominal).size
+    except (ModelError, SimulationError, ValueError) as err:
+        return Fit(c.name, {}, np.inf, np.inf, error=str(err))
     lo, hi = c.bounds(task.nominal)
     starts = [np.clip(s, lo, hi) for s in c.starts(task.nominal)]
     costs = [float(np.mean(_residuals(task, s, size) ** 2)) for s in starts]

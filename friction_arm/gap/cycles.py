@@ -11,9 +11,8 @@ own (:func:`friction_arm.analysis.shooting.find_cycle`). The residuals are
 relative: peak and period each against the measured value; a cycle where
 none was seen, or none where one was, counts 1 for each. The score pays for
 the parameters a candidate fits (the residuals' RMS times sqrt(n / (n - k))),
-and a model fits when it scores within CYCLE_TOL. Only measured quantities
-count: a row whose start is unknown and where no cycle was seen says
-nothing.
+and a model fits when it scores within CYCLE_TOL. Every row gives two
+residuals, whatever the model does, so that no model escapes a row.
 """
 
 from __future__ import annotations
@@ -147,11 +146,11 @@ def _relative(model, measured) -> float:
 
 def row_residuals(prediction: dict, row: CycleRow) -> list[float]:
     """
-    Return the relative residuals one row gives (see the module docstring).
+    Return the two relative residuals of one row (see the module docstring).
 
-    Only what was measured counts: [peak, period] when a cycle was seen or
-    predicted (1 each when only one of the two has it), [steady-state error]
-    when both settled and the error was measured, else nothing.
+    [peak, period] when both the data and the model have a cycle; [1, 1] when
+    only one of them has; [steady-state error, 0] when both settled and the
+    error was measured; else [0, 0] (nothing to compare).
     """
     seen, predicted = row.peak is not None, prediction['peak'] is not None
     if seen and predicted:
@@ -160,8 +159,9 @@ def row_residuals(prediction: dict, row: CycleRow) -> list[float]:
     if seen or predicted:
         return [1.0, 1.0]
     if row.steady_state_error is not None and prediction['steady_state_error'] is not None:
-        return [_relative(prediction['steady_state_error'], max(row.steady_state_error, 1e-6))]
-    return []
+        return [_relative(prediction['steady_state_error'], max(row.steady_state_error, 1e-6)),
+                0.0]
+    return [0.0, 0.0]
 
 
 @dataclass(frozen=True)
@@ -202,5 +202,5 @@ class CycleProblem:
         for i, row in enumerate(self.rows):
             r = row_residuals(predict(spec, row), row)
             out.append({'row': i + 1, 'controller_poles': list(row.controller_poles),
-                        'residual': float(np.hypot(*r))})
+                        'residual': float(np.linalg.norm(r))})
         return {'rows': sorted(out, key=lambda w: -w['residual'])}

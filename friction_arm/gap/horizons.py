@@ -100,13 +100,18 @@ def split(runs, horizon: float = HORIZON) -> tuple[Horizons, Horizons]:
     """
     Return the (fit, test) horizons of ``runs``: consecutive horizons alternate.
 
+    Horizons lie half a Savitzky-Golay window apart, so that the fit of a
+    start state never reaches into the samples of the horizon before it.
+
     Each set holds at most MAX_PER_SET horizons, taken evenly.
     """
     per_run = []
     for i, run in enumerate(runs):
         length = max(1, int(round(horizon / run.dt)))
         first = WINDOW // 2
-        starts = np.arange(first, run.y.size - length - 1, length)
+        # a gap of half a window between horizons: no start state is fitted to samples
+        # another horizon predicts
+        starts = np.arange(first, run.y.size - length, length + WINDOW // 2)
         per_run.append((i, starts, length))
     sets = []
     for parity in (0, 1):

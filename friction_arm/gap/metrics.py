@@ -17,8 +17,9 @@ encoder's resolution and noise the data show):
     steady_state_error            |difference| of |x1| at the end [rad] when
                                   settled (0 when not)
     friction_map                  RMS difference [N m] of the friction-velocity
-                                  maps: commanded torque minus J times the
-                                  acceleration, averaged in velocity bins
+                                  maps over the whole run: commanded torque
+                                  minus J times the acceleration, averaged in
+                                  velocity bins
 
 Each is the mean over the runs. :func:`where` locates the gap in the data:
 the phase of the motion, the direction and the range of angle that carry the
@@ -73,6 +74,8 @@ def _band(y) -> float:
 def features(t, y, commands, dt: float, J: float) -> dict:
     """
     Return what the loop did over the settled half of one run (t, y, commands (n,)).
+
+    The friction map covers the whole run (the settled half may barely move).
 
     Keys: peak_positive, peak_negative [rad], period [s] (0: no cycle),
     stick_duration [s], steady_state_error [rad] (0: not settled) and
@@ -208,7 +211,7 @@ def where(spec, runs, sets) -> dict:
                  else 'both')
     order = np.argsort(ang)
     cumulative = np.cumsum(err[order]) / total
-    lo = float(ang[order][np.searchsorted(cumulative, 0.1)])
+    lo = float(ang[order][min(np.searchsorted(cumulative, 0.1), ang.size - 1)])
     hi = float(ang[order][min(np.searchsorted(cumulative, 0.9), ang.size - 1)])
     return {'phase': max(density, key=density.get), 'phases': shares,
             'direction': direction, 'angle_range': [lo, hi]}

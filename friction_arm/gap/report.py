@@ -123,15 +123,40 @@ def _markdown(explanation, sources, figures) -> str:
     return '\n'.join(lines)
 
 
+REPORT_FILES = {'report.md', *FIGURES, 'augmented_model.yaml'}
+
+
+def check_folder(folder) -> None:
+    """
+    Raise ValueError unless ``folder`` can take a report.
+
+    It may be new, empty, or an earlier report (nothing but REPORT_FILES):
+    the report replaces it whole, so a folder holding anything else is refused.
+    """
+    folder = Path(folder).absolute()
+    if not folder.parent.is_dir():
+        raise ValueError(f'cannot write the report into {folder}: no folder {folder.parent}')
+    if folder.exists():
+        if not folder.is_dir():
+            raise ValueError(f'cannot write the report into {folder}: it is a file')
+        others = sorted(p.name for p in folder.iterdir() if p.name not in REPORT_FILES)
+        if others:
+            raise ValueError(f'{folder} holds other files than a report ({others[0]}, ...); '
+                             f'give a new folder for the report')
+
+
 def write_report(explanation, runs, folder, sources) -> Path:
     """
     Write report.md and its figures into ``folder`` (replaced whole, or left as it was).
 
+    The folder must pass :func:`check_folder`.
+
     With ``runs`` (recorded runs) all of FIGURES; without (a table of cycles)
     the bar chart of the metrics alone.
     """
-    folder = Path(folder)
-    tmp = Path(tempfile.mkdtemp(dir=folder.absolute().parent, prefix=f'.{folder.name}-'))
+    check_folder(folder)
+    folder = Path(folder).absolute()
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f'.{folder.name}-'))
     try:
         figures = FIGURES if runs else FIGURES[-1:]
         if runs:

@@ -20,6 +20,7 @@ from ..bags.contract import BagError
 from ..model.controller import ControllerSettings
 
 MIN_SAMPLES = 200       # a segment shorter than this says too little to be a run
+SPACING_TOL = 0.01      # relative: samples this close to 1 / sample_rate apart are evenly spaced
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,13 @@ def runs_from_bag(path) -> list[Run]:
             continue
         if not (np.all(np.isfinite(seg.x1)) and np.all(np.isfinite(seg.torque))):
             raise BagError(f'{path}: segment {seg.index} holds a non-finite sample or torque')
+        dt = 1.0 / seg.settings.sample_rate
+        spacing = np.diff(seg.t)
+        if np.any(np.abs(spacing - dt) > SPACING_TOL * dt):
+            worst = float(spacing[np.argmax(np.abs(spacing - dt))])
+            raise BagError(f'{path}: segment {seg.index}: samples {worst:.6g} s apart where the '
+                           f'sample rate says {dt:.6g} s (a sample lost, or a rate that '
+                           f'disagrees); the replay needs every sample')
         xhat = seg.estimate[0] if seg.estimate.size else np.array([seg.x1[0], 0.0])
         v0 = 0.0 if seg.index == 0 else float(np.nan_to_num(xhat[1]))
         runs.append(Run(t=seg.t - seg.t[0], y=seg.x1.copy(), commands=_commands(seg),

@@ -73,8 +73,11 @@ def nominal_from_runs(runs) -> ModelSpec:
 
 
 def judge(nominal_score: float, limit: float, fits: list) -> tuple[str, object, str]:
-    """Return (verdict, the winning Fit or None, reason) from the scores (module docstring)."""
-    fits = sorted(fits, key=lambda f: f.score)
+    """
+    Return (verdict, the winning Fit or None, reason) from the scores (module docstring).
+
+    ``fits`` are sorted by score, best first.
+    """
     if nominal_score <= limit:
         return 'no-gap', None, (f'the nominal model fits: {nominal_score:.3g} <= {limit:.3g}')
     best = fits[0] if fits else None
@@ -93,19 +96,28 @@ def judge(nominal_score: float, limit: float, fits: list) -> tuple[str, object, 
                                   f'{nominal_score:.3g} for the nominal model{after}')
 
 
-def _candidates(names) -> list:
+def candidate_names(names=None, exclude=()) -> list[str]:
+    """
+    Return the candidates to try: ``names`` (default: the whole library) less ``exclude``.
+
+    ValueError (one line) for an unknown name or when none is left.
+    """
     library = cands.library()
     names = list(library) if names is None else list(names)
-    unknown = [n for n in names if n not in library]
+    unknown = [n for n in [*names, *exclude] if n not in library]
     if unknown:
         raise ValueError(f"unknown candidate {unknown[0]!r}; known: {', '.join(library)}")
-    return [library[n] for n in names]
+    names = [n for n in names if n not in exclude]
+    if not names:
+        raise ValueError('no candidate left to try')
+    return names
 
 
 def _explain(problem, nominal: ModelSpec, names, sweep, main: str, floor) -> Explanation:
     """Fit the candidates ``names`` to ``problem``, judge, and return the Explanation."""
     nominal = replace(nominal, design=nominal.controller_model)   # fits vary the arm alone
-    tasks = [cands.Task(c, nominal, problem) for c in _candidates(names)]
+    library = cands.library()
+    tasks = [cands.Task(library[n], nominal, problem) for n in candidate_names(names)]
     if sweep is not None:
         fits = sweep.run(cands.fit, tasks, progress='fitting candidates')
     else:
@@ -115,8 +127,7 @@ def _explain(problem, nominal: ModelSpec, names, sweep, main: str, floor) -> Exp
     verdict, winner, reason = judge(before[main], problem.limit, fits)
     augmented = None
     if winner is not None:
-        candidate = cands.library()[winner.name]
-        augmented = candidate.apply(nominal, list(winner.parameters.values()))
+        augmented = library[winner.name].apply(nominal, list(winner.parameters.values()))
         if augmented.design == augmented.arm:
             augmented = replace(augmented, design=None)
     return Explanation(

@@ -47,7 +47,7 @@ from std_msgs.msg import Float64
 from . import common, wire
 from ..bags import contract
 from ..model.effects import Effects
-from ..model.params import ENCODER_RESOLUTION, ModelError
+from ..model.params import ArmParams, ENCODER_RESOLUTION, ModelError
 from ..model.spec import load_model, ModelSpec
 from ..sim.sampled import SampledArm
 from ..sim.warmup import warm_up
@@ -152,14 +152,20 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ helpers
     def _true_arm(self) -> tuple:
-        """Return (ArmParams, Effects) of the arm: from ``model_file``, or the parameters."""
+        """
+        Return (ArmParams, Effects) of the arm: from ``model_file``, or the parameters.
+
+        With a model file, a model.* or effects.* parameter set to other than
+        its default is refused (the shipped config/plant.yaml sets the defaults).
+        """
         path = self.get_parameter('model_file').value
         if not path:
             return common.model_from(self), Effects.from_mapping(
                 {name: self.get_parameter(f'effects.{name}').value
                  for name in Effects().as_dict()})
-        given = sorted(n for n in self._parameter_overrides
-                       if n.startswith(('model.', 'effects.')))
+        defaults = {**{f'model.{k}': v for k, v in ArmParams().as_dict().items()},
+                    **{f'effects.{k}': v for k, v in Effects().as_dict().items()}}
+        given = sorted(n for n in defaults if self.get_parameter(n).value != defaults[n])
         if given:
             raise ModelError(f'model_file {path} gives the arm and its effects; do not set '
                              f'{given[0]} too')
