@@ -28,25 +28,22 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
-# test_kernel_cache's compile (one core, a minute or more) starts with the first test of
-# this module: the tests from there to test_kernel_cache are single-threaded numerics and
-# experiments, while the demo (test_cli) and the design sweeps (test_design) before it need
-# both cores, and a compile beside them made the demo three times slower
-START_CHANGED_COPY_AT = 'test_equilibria'
-
-
-def pytest_runtest_setup(item) -> None:
+def pytest_collection_finish(session) -> None:
     """
-    Start test_kernel_cache's compile in the background at START_CHANGED_COPY_AT.
+    Start test_kernel_cache's compile, then compile (or load) every kernel here.
 
-    Not under xdist (there the test starts it itself); at the test, if it comes first.
+    On a fresh clone the two compiles then run side by side, one on each core,
+    before the first test, and the tests after them find both cores free. Not
+    for --collect-only, and not under xdist (there the test starts it itself).
     """
-    if os.environ.get('PYTEST_XDIST_WORKER') or item.module.__name__ != START_CHANGED_COPY_AT:
+    if session.config.option.collectonly or os.environ.get('PYTEST_XDIST_WORKER'):
         return
-    for other in item.session.items:
-        if other.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
-            other.module.CHANGED_COPY.start()
-            return
+    for item in session.items:
+        if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
+            item.module.CHANGED_COPY.start()
+    from friction_arm.sim.warmup import warm_up
+
+    warm_up()
 
 
 def next_domain() -> int:

@@ -84,8 +84,8 @@ class ChangedCopy:
     ran the package before, the compiled integrator: a cache keyed as numba
     alone keys it would load that stale kernel; ``seeded`` says whether it
     was there). The run is the suite's one compile besides this process's
-    first; ``conftest.pytest_runtest_setup`` starts it in the background
-    (conftest.START_CHANGED_COPY_AT says when).
+    first; ``conftest.pytest_collection_finish`` starts it beside that one,
+    before the first test.
     """
 
     def __init__(self):
@@ -192,7 +192,7 @@ def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
     reuses that folder without writing to it.
 
     One compile (one to three minutes, :class:`ChangedCopy`, started in the background
-    before this test): the unchanged copy's cache is seeded from this process's
+    before the first test): the unchanged copy's cache is seeded from this process's
     (conftest.seed_kernel_cache), and so is the changed copy's folder for the unchanged
     sources where this process had compiled before the suite began.
     """
