@@ -1,7 +1,7 @@
 """
-The model-gap workflow on bags recorded by the plant node, one hidden effect per bag.
+The model-gap workflow on bags of the loop, one hidden effect per bag.
 
-Every bag is a lockstep experiment of plant and controller nodes (1.5 s from
+Every bag is a lockstep run of plant and controller (1.5 s from
 x = [3.1, 0], gains of the pole radius r = 10, alpha = 1.2) whose arm has one
 effect of the library switched on with parameters drawn at random (seeded,
 so that a failure repeats); the workflow is told nothing about it. For each,
@@ -9,6 +9,14 @@ the right candidate must be named, its parameters must come back within
 20 %, and the short-horizon error (the main gap metric) must shrink at least
 5 times. On clean data (encoder noise only) the verdict must be no-gap, and
 with the true effect left out of the candidates it must be unexplained.
+
+The torque-delay bag, the clean one and the README's (config/hidden_offset.yaml)
+are recorded from plant and controller nodes by ``friction-arm experiment``;
+the others are written by the bag writer from the in-process sampled loop
+(sim.sampled.sampled_loop: the plant node's SampledArm and the controller
+node's DiscreteController), which gives the nodes' bag sample for sample
+(test_the_sampled_loop_is_the_experiment_sample_for_sample), in a fraction
+of the time.
 """
 
 from __future__ import annotations
@@ -55,6 +63,27 @@ def draw(rng) -> dict:
 CASES = draw(np.random.default_rng(SEED))
 
 
+NODE_CASES = ('torque_delay',)       # recorded from the nodes (the rest: in-process)
+
+
+def _written(folder, name, effects, plant_model):
+    """Write the bag the nodes would record, from the in-process sampled loop."""
+    from friction_arm.bags import write_experiment
+    from friction_arm.model.controller import ControllerSettings
+    from friction_arm.model.effects import Effects
+    from friction_arm.model.gains import gains_from_poles
+    from friction_arm.model.spec import ModelSpec
+    from friction_arm.sim.sampled import sampled_loop
+
+    spec = ModelSpec(effects=Effects(**effects)).replace(**plant_model)
+    settings = ControllerSettings(gains=gains_from_poles(POLES['controller_poles'],
+                                                         POLES['observer_poles']))
+    run = sampled_loop(spec, settings, (3.1, 0.0), (3.0, 0.0), DURATION)
+    return write_experiment(folder / name, run.t, run.y, torque=run.torque,
+                            configs=[(0.0, settings.as_config())], effort=run.effort,
+                            estimate=run.estimate)
+
+
 def _experiment(folder, name, effects, plant_model):
     from friction_arm.experiment.config import load_config
     from friction_arm.experiment.runner import run_experiment
@@ -80,7 +109,7 @@ def bags(tmp_path_factory):
     from friction_arm.experiment.runner import run_experiment
 
     folder = tmp_path_factory.mktemp('gap')
-    out = {name: _experiment(folder, name, effects, arm)
+    out = {name: (_experiment if name in NODE_CASES else _written)(folder, name, effects, arm)
            for name, (effects, arm, _) in CASES.items()}
     out['clean'] = _experiment(folder, 'clean', {'encoder_noise': 2e-5, 'seed': 3}, {})
     out['shipped'] = folder / 'hidden_offset'

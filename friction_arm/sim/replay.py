@@ -40,15 +40,21 @@ def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
     states = np.ascontiguousarray(states, dtype=float).reshape(-1, 2)
     status = _replay(p, np.ascontiguousarray(commands, dtype=float), float(dt), starts, states,
                      lengths, spec.effects.torque_delay, float(spec.effects.torque_saturation),
-                     float(tol), out)
+                     float(tol), plant.REQUIRED_SIGN, out)
     if status != integrator.OK:
         raise SimulationError(f'replay failed: {integrator.STATUS_MESSAGES[status]}')
     return out
 
 
 @njit(cache=True)
-def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, out):
-    """Run the horizons of :func:`replay` into ``out``; return the integrator's status."""
+def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, required, out):
+    """
+    Run the horizons of :func:`replay` into ``out``; return the integrator's status.
+
+    ``required`` is plant.REQUIRED_SIGN, passed in: as a global it would be a
+    read-only constant to numba, and the integrator would be compiled a second
+    time for it (about a minute on a fresh install).
+    """
     x = np.empty(2)
     pos = 0
     for j in range(starts.size):
@@ -64,7 +70,7 @@ def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, out):
             else:
                 mode = plant.classify(x, p, -1, 0.0, mode, tol)
             status, _, y, mode, _, _, _, _, _, _, _ = integrator._integrate(
-                integrator.PLANT, x, mode, 0.0, dt, p, plant.REQUIRED_SIGN, tol, tol,
+                integrator.PLANT, x, mode, 0.0, dt, p, required, tol, tol,
                 integrator.STATE_ONLY, False, 10_000, -1)
             if status != integrator.OK:
                 return status
