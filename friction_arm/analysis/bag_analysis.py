@@ -19,9 +19,7 @@ from dataclasses import dataclass
 import math
 from typing import Literal, TYPE_CHECKING
 
-import numpy as np
-
-from .response import ENCODER_RESOLUTION, limit_cycle, steady_state_error
+from .response import ENCODER_RESOLUTION, limit_cycle, smallest_step, steady_state_error
 from ..bags import read_bag
 from ..model.params import ModelError
 
@@ -247,9 +245,5 @@ def _resolution(x1) -> float:
 
     ENCODER_RESOLUTION is returned when it cannot be told from them.
     """
-    steps = np.abs(np.diff(np.unique(np.round(x1, 12))))
-    steps = steps[steps > 1e-12]
-    if steps.size == 0:
-        return ENCODER_RESOLUTION
-    q = float(steps.min())
+    q = smallest_step(x1)
     return q if q > 1e-9 else ENCODER_RESOLUTION

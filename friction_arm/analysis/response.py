@@ -54,6 +54,13 @@ def _samples(data):
     return arrays[0], arrays[1], (arrays[2] if len(arrays) == 3 else None)
 
 
+def smallest_step(x1) -> float:
+    """Return the smallest step [rad] between the values samples ``x1`` take (0 if none)."""
+    steps = np.abs(np.diff(np.unique(np.round(np.asarray(x1, dtype=float), 12))))
+    steps = steps[steps > 1e-12]
+    return float(steps.min()) if steps.size else 0.0
+
+
 def turning_points_of_samples(t, x1, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
     """
     Find the turning points of sampled x1 with hysteresis ``tol`` [rad].

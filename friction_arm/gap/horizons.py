@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import savgol_filter
 
+from ..analysis.response import smallest_step
 from ..sim.replay import replay
 
 HORIZON = 0.1         # s predicted from each start
@@ -74,9 +75,7 @@ def encoder(y) -> tuple[float, float]:
     rate): 1.4826 MAD / sqrt(6).
     """
     y = np.asarray(y, dtype=float)
-    steps = np.abs(np.diff(np.unique(np.round(y, 12))))
-    steps = steps[steps > 1e-12]
-    q = float(steps.min()) if steps.size else 0.0
+    q = smallest_step(y)
     d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
     spread = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0)
     return q, spread

@@ -162,11 +162,10 @@ def gap(spec, runs, test: hz.Horizons, data: list[dict], J: float) -> dict:
     return {MAIN: hz.rms(spec, runs, test), **compare(data, model_features(spec, runs, J))}
 
 
-def phases(run) -> np.ndarray:
-    """Return the phase of each sample of ``run`` (indices into PHASES), (n,)."""
+def phases(run, v) -> np.ndarray:
+    """Return the phase of each sample of ``run`` (indices into PHASES), (n,); v: its velocity."""
     n = run.y.size
     out = np.full(n, PHASES.index('slip'))
-    v = hz.start_states(run.y, run.dt)[:, 1]
     flips = np.flatnonzero(np.sign(v[1:]) * np.sign(v[:-1]) < 0)
     width = int(round(REVERSAL / run.dt))
     for k in flips:
@@ -189,8 +188,8 @@ def where(spec, runs, sets) -> dict:
     angles holding the central 80 % of the squared error}.
     """
     err, phase, vel, ang = [], [], [], []
-    labels = [phases(run) for run in runs]
     velocity = [hz.start_states(run.y, run.dt)[:, 1] for run in runs]
+    labels = [phases(run, v) for run, v in zip(runs, velocity)]
     for h in sets:
         err.append(hz.residuals(spec, runs, h) ** 2)
         for i, index in zip(h.run, h.sample_index()):
