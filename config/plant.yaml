@@ -35,6 +35,10 @@ plant:
     # subscribers of /arm/joint_states to wait for before the first sample (read only)
     wait_subscribers: 1
     effects:
+      # LuGre friction: damping ratio of the arm on its bristles (off: 1.0) (read only)
+      bristle_damping_ratio: 1.0
+      # LuGre friction: stiffness sigma0 of the bristles [N m/rad] (off: 0.0) (read only)
+      bristle_stiffness: 0.0
       # cogging torque amplitude [N m] (off: 0.0) (read only)
       cogging_amplitude: 0.0
       # angle of one cogging period [rad] (off: 0.0) (read only)
@@ -43,10 +47,16 @@ plant:
       coulomb_negative: 0.0
       # standard deviation of encoder noise [rad] (off: 0.0) (read only)
       encoder_noise: 0.0
+      # relative change of the friction levels over the angle (off: 0.0) (read only)
+      friction_ripple: 0.0
+      # angle of one period of the friction ripple [rad] (off: 0.0) (read only)
+      friction_ripple_period: 0.0
       # unbalance torque -gravity sin(x1) [N m] (off: 0.0) (read only)
       gravity: 0.0
       # seed of the encoder noise (off: 0) (read only)
       seed: 0
+      # extra static level for negative velocity [N m] (off: 0.0) (read only)
+      static_negative: 0.0
       # shape exponent of the Stribeck curve (off: 2.0) (read only)
       stribeck_exponent: 2.0
       # samples between command and actuator [samples] (off: 0) (read only)

@@ -57,6 +57,12 @@ def draw(rng) -> dict:
         'torque_delay': ({'torque_delay': int(rng.integers(8, 21))}, {}, None),
         'torque_saturation': ({'torque_saturation': u(0.6, 1.5)}, {}, None),
         'reidentify': ({}, arm, arm),
+        # a negative-side break-away level between Fc and Fs - 0.06: the arm keeps moving (a
+        # higher level sticks it for good, and the data cannot tell how much higher)
+        'static_negative': ({'static_negative': -u(0.06, 0.08)}, {}, None),
+        'friction_ripple': ({'friction_ripple': float(rng.choice([-1.0, 1.0])) * u(0.15, 0.3),
+                             'friction_ripple_period': u(0.1, 0.4)}, {}, None),
+        'frictional_memory': ({'bristle_stiffness': u(400.0, 2000.0)}, {}, None),
     }
 
 

@@ -71,7 +71,7 @@ def test_bad_effects(bad, message):
 
 
 def test_effects_must_fit_the_arm():
-    with pytest.raises(ModelError, match='negative-side Coulomb level'):
+    with pytest.raises(ModelError, match='negative-side levels'):
         Effects(coulomb_negative=-0.5).check(P)
     Effects(coulomb_negative=0.08).check(P)
 

@@ -55,7 +55,7 @@ def test_r_and_alpha_are_the_studys_family():
     ({'Fc': 0.6}, 'need Fs >= Fc'),
     ({'l2': -50.0}, 'unstable observer poles'),
     ({'r': -1.0}, 'r must be a positive number'),
-    ({'coulomb_negative': -0.5}, 'negative-side Coulomb level'),
+    ({'coulomb_negative': -0.5}, 'negative-side levels'),
     ({'torque_delay': 1.5}, 'integer'),
 ])
 def test_bad_variations_fail_with_one_line(changes, message):
@@ -122,7 +122,8 @@ def _sampled_x1(spec, xi0, t_end, rate):
 @pytest.mark.parametrize('effects', [
     Effects(gravity=0.05), Effects(cogging_amplitude=0.03, cogging_period=0.1),
     Effects(coulomb_negative=0.05), Effects(torque_offset=0.02),
-    Effects(stribeck_exponent=1.5)], ids=lambda e: e.active()[0])
+    Effects(stribeck_exponent=1.5), Effects(static_negative=0.05),
+    Effects(friction_ripple=0.2, friction_ripple_period=0.3)], ids=lambda e: e.active()[0])
 def test_each_flow_effect_acts_alike_in_the_loop_and_the_sampled_plant(effects):
     """
     What an effect changes in x1 agrees in the exact and the sampled loop to 5 % of the change.
@@ -198,8 +199,9 @@ def test_newton_step_solves_the_bordered_system():
 
 
 def test_every_documented_name_reads_back():
-    spec = ModelSpec(gains=radius_gains(5.0), effects=Effects(cogging_period=0.1,
-                                                              torque_saturation=2.0))
+    spec = ModelSpec(gains=radius_gains(5.0), effects=Effects(
+        cogging_period=0.1, friction_ripple_period=0.1, bristle_stiffness=1e3,
+        torque_saturation=2.0))
     for name in PARAMETER_NAMES:
         value = spec.value(name)
         assert math.isfinite(value)

@@ -18,6 +18,10 @@ prediction as an offset plus a drift growing linearly in time, which
 missing torque causes grows at least quadratically and stays. A perfect
 model then leaves about the encoder's noise and quantisation:
 :attr:`Horizons.floor` is that level, :func:`encoder_noise` of the data.
+
+A model with LuGre friction has a state more, the bristles' deflection; a
+horizon starts it where the data's own motion (the Savitzky-Golay velocity
+up to the start) has driven it (:func:`bristle_states`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from ..analysis.response import smallest_step
+from ..model import lugre
 from ..sim.replay import replay
 
 HORIZON = 0.1         # s predicted from each start
@@ -145,14 +150,28 @@ def _horizons(runs, chosen) -> Horizons:
                     floor=float(np.median(noise)))
 
 
+def bristle_states(spec, run, starts) -> np.ndarray:
+    """
+    Return (h, 3): the start states of a LuGre arm at samples ``starts`` of ``run``.
+
+    Angle and velocity as :func:`start_states` gives them, the bristles'
+    deflection as the data's motion drives it (model.lugre.deflection_along).
+    """
+    x = start_states(run.y, run.dt)
+    z = np.empty(run.y.size)
+    lugre.deflection_along(x[:, 0], x[:, 1], run.dt, spec.kernel_parameters, z)
+    return np.column_stack([x[starts], z[starts]])
+
+
 def predict(spec, runs, horizons: Horizons) -> np.ndarray:
     """Return the angles [rad] model ``spec`` predicts for every sample of ``horizons``, (m,)."""
     out = []
     for i in np.unique(horizons.run):
         mine = horizons.run == i
-        run = runs[i]
-        out.append((np.flatnonzero(mine), replay(spec, run.commands, run.dt,
-                                                 horizons.starts[mine], horizons.states[mine],
+        run, starts = runs[i], horizons.starts[mine]
+        states = (bristle_states(spec, run, starts) if spec.effects.bristle_stiffness > 0
+                  else horizons.states[mine])
+        out.append((np.flatnonzero(mine), replay(spec, run.commands, run.dt, starts, states,
                                                  horizons.lengths[mine])))
     # back to the horizons' order
     pieces = [None] * horizons.size

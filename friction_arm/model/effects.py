@@ -13,9 +13,14 @@ the shooting method. How each one enters:
   hanging down).
 - ``cogging_amplitude`` [N m], ``cogging_period`` [rad]: the motor's cogging,
   torque cogging_amplitude * sin(2 pi x1 / cogging_period).
-- ``coulomb_negative`` [N m]: asymmetric friction; the Coulomb level for
-  negative velocity is Fc + coulomb_negative (the Stribeck curve keeps its
-  static level Fs and its shape).
+- ``coulomb_negative`` [N m], ``static_negative`` [N m]: asymmetric
+  friction; for negative velocity the Coulomb level is Fc + coulomb_negative
+  and the static (break-away) level Fs + static_negative, the Stribeck curve
+  joining them with its shape.
+- ``friction_ripple`` [-], ``friction_ripple_period`` [rad]: friction that
+  depends on the angle (a bearing or seal that binds over a turn): the
+  Coulomb and static levels are scaled by 1 + friction_ripple *
+  sin(2 pi x1 / friction_ripple_period). The stick band moves with the angle.
 - ``stribeck_exponent`` [-]: the shape of the arm's Stribeck curve,
   g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta); the switch model has delta = 2.
 - ``torque_delay`` [samples]: the actuator applies the command of that many
@@ -23,17 +28,24 @@ the shooting method. How each one enters:
 - ``torque_saturation`` [N m]: the actuator delivers at most this much torque
   (the command is clipped to +-torque_saturation before the offset is added;
   inf: no limit).
+- ``bristle_stiffness`` [N m/rad], ``bristle_damping_ratio`` [-]: frictional
+  memory. With a stiffness sigma0 > 0 the arm's friction is the LuGre model
+  (:mod:`friction_arm.model.lugre`): the contact deflects like a spring
+  before it breaks away (presliding) and its friction lags the velocity. Its
+  steady sliding is the switch law's curve with the effects above.
 - ``encoder_noise`` [rad]: white Gaussian noise (standard deviation) on the
   measured angle before quantisation, drawn from a generator seeded with
   ``seed`` so that runs repeat.
 
-The first five act in the flow (kind ``"flow"``): they are part of the exact
+The first seven act in the flow (kind ``"flow"``): they are part of the exact
 hybrid integration, in the plant and in the closed loop alike. Delay,
-saturation and noise act on the sampled loop only (kind ``"sample"``):
-:class:`friction_arm.sim.sampled.SampledArm` applies them (in the plant node
-and in the sampled-loop simulation), and the continuous-time loop cannot
-represent them. Encoder quantisation is the sampled arm's ``resolution`` (the
-plant node's ``encoder_resolution``).
+saturation, LuGre friction and noise act on the sampled loop only (kind
+``"sample"``): :class:`friction_arm.sim.sampled.SampledArm` applies them (in
+the plant node, the sampled-loop simulation and the replay of recorded
+commands), and the continuous-time loop of the switch law, with its
+switching surfaces and saltation matrices, cannot represent them. Encoder
+quantisation is the sampled arm's ``resolution`` (the plant node's
+``encoder_resolution``).
 
 Kernel functions read ``p``, the vector of :mod:`friction_arm.model.layout`;
 with every slot zero they return exactly zero, so results without effects
@@ -53,8 +65,11 @@ from .layout import ARM, EFFECT_SLOTS, EFFECTS
 from .params import ArmParams, from_mapping, ModelError
 
 # slots of the effects that act in the flow
-OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA = range(EFFECTS, EFFECTS + 6)
-assert DELTA < EFFECTS + EFFECT_SLOTS
+OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA, FS_NEG, RIP_AMP, RIP_K = range(
+    EFFECTS, EFFECTS + 9)
+# slots of LuGre friction (model.lugre), read by the sampled arm's own stepper only
+SIGMA0, ZETA = RIP_K + 1, RIP_K + 2
+assert ZETA < EFFECTS + EFFECT_SLOTS
 
 
 def _effect(default, kind: str, unit: str, what: str):
@@ -74,7 +89,18 @@ class Effects:
     cogging_period: float = _effect(0.0, 'flow', 'rad', 'angle of one cogging period')
     coulomb_negative: float = _effect(0.0, 'flow', 'N m',
                                       'extra Coulomb level for negative velocity')
+    static_negative: float = _effect(0.0, 'flow', 'N m',
+                                     'extra static level for negative velocity')
+    friction_ripple: float = _effect(0.0, 'flow', '',
+                                     'relative change of the friction levels over the angle')
+    friction_ripple_period: float = _effect(0.0, 'flow', 'rad',
+                                            'angle of one period of the friction ripple')
     stribeck_exponent: float = _effect(2.0, 'flow', '', 'shape exponent of the Stribeck curve')
+    bristle_stiffness: float = _effect(0.0, 'sample', 'N m/rad',
+                                       'LuGre friction: stiffness sigma0 of the bristles')
+    bristle_damping_ratio: float = _effect(1.0, 'sample', '',
+                                           'LuGre friction: damping ratio of the arm on its '
+                                           'bristles')
     encoder_noise: float = _effect(0.0, 'sample', 'rad', 'standard deviation of encoder noise')
     seed: int = _effect(0, 'sample', '', 'seed of the encoder noise')
 
@@ -105,6 +131,22 @@ class Effects:
             raise ModelError(f'cogging_period must be >= 0, got {self.cogging_period}')
         if self.cogging_amplitude != 0 and self.cogging_period == 0:
             raise ModelError('cogging_amplitude needs a positive cogging_period [rad]')
+        if self.friction_ripple_period < 0:
+            raise ModelError(f'friction_ripple_period must be >= 0, got '
+                             f'{self.friction_ripple_period}')
+        if self.friction_ripple != 0 and self.friction_ripple_period == 0:
+            raise ModelError('friction_ripple needs a positive friction_ripple_period [rad]')
+        if not abs(self.friction_ripple) < 1:
+            raise ModelError(f'friction_ripple must lie in (-1, 1) (the levels stay positive), '
+                             f'got {self.friction_ripple}')
+        if self.bristle_stiffness < 0:
+            raise ModelError(f'bristle_stiffness must be >= 0 (0: the switch law), got '
+                             f'{self.bristle_stiffness}')
+        if not self.bristle_damping_ratio > 0:
+            raise ModelError(f'bristle_damping_ratio must be positive, got '
+                             f'{self.bristle_damping_ratio}')
+        if self.bristle_damping_ratio != 1.0 and self.bristle_stiffness == 0:
+            raise ModelError('bristle_damping_ratio needs a positive bristle_stiffness [N m/rad]')
         if not self.stribeck_exponent > 0:
             raise ModelError(f'stribeck_exponent must be positive, got {self.stribeck_exponent}')
 
@@ -137,18 +179,28 @@ class Effects:
     def check(self, params: ArmParams) -> None:
         """Raise ModelError if the effects do not fit the arm ``params``."""
         fc = params.Fc + self.coulomb_negative
-        if not 0 < fc <= params.Fs:
-            raise ModelError(f'coulomb_negative {self.coulomb_negative} gives a negative-side '
-                             f'Coulomb level {fc:g}; it must lie in (0, Fs = {params.Fs:g}]')
+        fs = params.Fs + self.static_negative
+        if not 0 < fc <= fs:
+            raise ModelError(f'coulomb_negative {self.coulomb_negative} and static_negative '
+                             f'{self.static_negative} give negative-side levels Fc = {fc:g}, '
+                             f'Fs = {fs:g}; they need 0 < Fc <= Fs')
 
     def kernel_entries(self) -> np.ndarray:
         """Return the effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
-        k = 2.0 * math.pi / self.cogging_period if self.cogging_period > 0 else 0.0
         out = np.zeros(EFFECT_SLOTS)
-        out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA]) - EFFECTS] = (
-            self.torque_offset, self.gravity, self.cogging_amplitude, k, self.coulomb_negative,
-            self.stribeck_exponent - 2.0)
+        out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA, FS_NEG, RIP_AMP, RIP_K,
+                      SIGMA0, ZETA]) - EFFECTS] = (
+            self.torque_offset, self.gravity, self.cogging_amplitude,
+            _wavenumber(self.cogging_period), self.coulomb_negative,
+            self.stribeck_exponent - 2.0, self.static_negative, self.friction_ripple,
+            _wavenumber(self.friction_ripple_period), self.bristle_stiffness,
+            self.bristle_damping_ratio if self.bristle_stiffness > 0 else 0.0)
         return out
+
+
+def _wavenumber(period: float) -> float:
+    """2 pi / period [1/rad], 0 for no period."""
+    return 2.0 * math.pi / period if period > 0 else 0.0
 
 
 @njit(cache=True, inline='always')
@@ -172,37 +224,83 @@ def torque_slope(x1, p):
 
 @njit(cache=True, inline='always')
 def moves_with_angle(p) -> bool:
-    """Whether any effect torque depends on the angle."""
-    return p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0
+    """Whether any effect torque or friction level depends on the angle."""
+    return p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0 or p[RIP_AMP] != 0.0
 
 
 @njit(cache=True, inline='always')
-def friction_change(mode, x2, p):
-    """
-    (extra friction [N m], its slope d/dx2) of the arm in friction branch ``mode``.
+def ripple(x1, p):
+    """(m, dm/dx1 [1/rad]): the factor on the friction levels at angle x1 [rad], 1 without."""
+    if p[RIP_AMP] == 0.0:
+        return 1.0, 0.0
+    return (1.0 + p[RIP_AMP] * math.sin(p[RIP_K] * x1),
+            p[RIP_AMP] * p[RIP_K] * math.cos(p[RIP_K] * x1))
 
-    The arm slips with s (fc + (Fs - fc) exp(-|v/vs|^delta)), s = sign(v): the
-    asymmetric Coulomb level fc = Fc + coulomb_negative for negative velocity,
-    and the Stribeck exponent delta (slot: delta - 2), each added as its
-    difference to the switch law's curve.
+
+@njit(cache=True, inline='always')
+def levels(s, p):
+    """(Coulomb, static) level [N m] of the arm for slip direction s (+1.0 or -1.0), no ripple."""
+    if s < 0.0:
+        return p[ARM + friction.FC] + p[FC_NEG], p[ARM + friction.FS] + p[FS_NEG]
+    return p[ARM + friction.FC], p[ARM + friction.FS]
+
+
+@njit(cache=True, inline='always')
+def static_levels(x1, p):
     """
-    extra = slope = 0.0
-    vs = p[ARM + friction.VS]
-    if mode == friction.SLIP_NEG and p[FC_NEG] != 0.0:
-        e = math.exp(-(x2 / vs) ** 2)
-        extra, slope = -p[FC_NEG] * (1.0 - e), -p[FC_NEG] * 2.0 * x2 / vs ** 2 * e
-    if p[DELTA] != 0.0 and (mode == friction.SLIP_POS or mode == friction.SLIP_NEG):
-        s = 1.0 if mode == friction.SLIP_POS else -1.0
-        fc = p[ARM + friction.FC] + (p[FC_NEG] if s < 0 else 0.0)
-        a, delta = abs(x2) / vs, 2.0 + p[DELTA]
-        e_delta, e_2 = math.exp(-a ** delta), math.exp(-a * a)
-        extra += s * (p[ARM + friction.FS] - fc) * (e_delta - e_2)
-        slope += (p[ARM + friction.FS] - fc) * (2.0 * a * e_2
-                                                - delta * a ** (delta - 1.0) * e_delta) / vs
-    return extra, slope
+    (Fs+, Fs-, dFs+/dx1, dFs-/dx1): the break-away levels [N m] at angle x1, both positive.
+
+    The stick band of the arm is -Fs- <= w <= Fs+.
+    """
+    m, dm = ripple(x1, p)
+    fs_pos, fs_neg = p[ARM + friction.FS], levels(-1.0, p)[1]
+    return m * fs_pos, m * fs_neg, dm * fs_pos, dm * fs_neg
+
+
+@njit(cache=True, inline='always')
+def changes_statics(p) -> bool:
+    """Whether any effect moves the arm's stick band away from +-Fs."""
+    return p[FS_NEG] != 0.0 or p[RIP_AMP] != 0.0
 
 
 @njit(cache=True, inline='always')
 def changes_friction(p) -> bool:
     """Whether any effect changes the arm's friction law."""
-    return p[FC_NEG] != 0.0 or p[DELTA] != 0.0
+    return p[FC_NEG] != 0.0 or p[DELTA] != 0.0 or changes_statics(p)
+
+
+@njit(cache=True, inline='always')
+def curve(x1, speed, s, p):
+    """
+    (g [N m], dg/dspeed, dg/dx1): the arm's friction sliding at ``speed`` = |x2| in direction s.
+
+    g = m(x1) (fc + (fs - fc) exp(-(speed/vs)^delta)) with the levels of
+    direction s (+1.0 or -1.0, :func:`levels`), the Stribeck exponent delta
+    (slot: delta - 2) and the ripple m(x1).
+    """
+    m, dm = ripple(x1, p)
+    fc, fs = levels(s, p)
+    vs, delta = p[ARM + friction.VS], 2.0 + p[DELTA]
+    a = speed / vs
+    e = math.exp(-(a * a if delta == 2.0 else a ** delta))
+    g = fc + (fs - fc) * e
+    return m * g, -m * (fs - fc) * delta * a ** (delta - 1.0) * e / vs, dm * g
+
+
+@njit(cache=True, inline='always')
+def arm_friction(mode, x1, x2, w, p):
+    """
+    (f [N m], df/dx2, df/dw, df/dx1) of the arm's friction in branch ``mode``, with effects.
+
+    The switch law with the levels per direction (:func:`levels`), the Stribeck
+    exponent and the ripple m(x1): in slip f = s g(x1, |x2|) (:func:`curve`),
+    s = sign(x2); in break-away f = s m fs; in stick f = w.
+    """
+    if mode == friction.STICK:
+        return w, 0.0, 1.0, 0.0
+    s = 1.0 if mode == friction.SLIP_POS or mode == friction.BREAK_POS else -1.0
+    if mode == friction.BREAK_POS or mode == friction.BREAK_NEG:
+        g, _, dg_dx1 = curve(x1, 0.0, s, p)
+        return s * g, 0.0, 0.0, s * dg_dx1
+    g, dg_dspeed, dg_dx1 = curve(x1, abs(x2), s, p)
+    return s * g, dg_dspeed, 0.0, s * dg_dx1     # s sign(x2) = 1 where the branch holds

@@ -26,7 +26,7 @@ import numpy as np
 from . import effects, friction, plant
 from .friction import D, J
 from .friction import N_GUARDS as _G
-from .layout import ARM, COMPENSATE, DESIGN, L1, L2, N1, N2
+from .layout import COMPENSATE, DESIGN, L1, L2, N1, N2
 
 N_STATES = 4
 N_BRANCHES = friction.N_MODES
@@ -75,7 +75,7 @@ def rhs(mode, xi, p, out, with_effects):
     w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
     err = xi[0] - xi[2]
     out[0] = xi[1]
-    out[1] = plant.acceleration(arm, xi[1], w, p, with_effects)
+    out[1] = plant.acceleration(arm, xi[0], xi[1], w, p, with_effects)
     out[2] = xi[3] + p[L1] * err
     out[3] = (nominal_control(xi, p) - p[DESIGN + D] * xi[3]) / p[DESIGN + J] + p[L2] * err
 
@@ -99,27 +99,23 @@ def tangent(mode, y, p, out, with_effects):
     """
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
     du1, du2 = torque_slopes(comp, y, p)
-    da_dx2, da_du = plant.acceleration_slopes(arm, y[1], p, with_effects)
+    da_dx2, da_du, da_dx1 = plant.acceleration_slopes(arm, y[0], y[1], p, with_effects)
     u1, u2 = da_du * du1, da_du * du2              # d accel / d xhat1, d xhat2
     o1 = p[N1] / p[DESIGN + J] - p[L2]
     o2 = (p[N2] - p[DESIGN + D]) / p[DESIGN + J]
     for j in range(4):
         phi0, phi1, phi2, phi3 = y[4 + j], y[8 + j], y[12 + j], y[16 + j]
         out[4 + j] = phi1
-        out[8 + j] = da_dx2 * phi1 + u1 * phi2 + u2 * phi3
+        out[8 + j] = da_dx1 * phi0 + da_dx2 * phi1 + u1 * phi2 + u2 * phi3
         out[12 + j] = p[L1] * (phi0 - phi2) + phi3
         out[16 + j] = p[L2] * phi0 + o1 * phi2 + o2 * phi3
-    if with_effects and effects.moves_with_angle(p):
-        u0 = da_du * effects.torque_slope(y[0], p)   # d accel / d x1
-        for j in range(4):
-            out[8 + j] += u0 * y[4 + j]
 
 
 @njit(cache=True, inline='always')
 def guards(mode, xi, p, out, with_effects):
     comp = mode % N_BRANCHES
     w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
-    friction.guard_values(xi[1], w, p, ARM, out, 0)
+    plant.arm_guards(xi[0], xi[1], w, p, out, 0, with_effects)
     friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, out, _G)
 
 
@@ -132,7 +128,7 @@ def guard_grad(mode, xi, p, k, out):
     elif k < 4:
         out[2], out[3] = torque_slopes(mode % N_BRANCHES, xi, p)
         if effects.moves_with_angle(p):
-            out[0] = effects.torque_slope(xi[0], p)
+            out[0] = plant.stick_guard_slope(k, xi[0], p)
     elif k < 6:
         out[3] = 1.0
     else:
@@ -153,8 +149,8 @@ def classify(xi, p, k, sign, prev, near):
     g = np.empty(_G)
     friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, g, 0)
     comp = friction.mode_from_signs(friction.sides(g, k - _G, sign, keep[_G:], near))
-    friction.guard_values(xi[1], plant.torque_on_arm(xi[0], torque(comp, xi, p), p, True), p,
-                          ARM, g, 0)
+    plant.arm_guards(xi[0], xi[1], plant.torque_on_arm(xi[0], torque(comp, xi, p), p, True), p,
+                     g, 0, True)
     arm = friction.mode_from_signs(friction.sides(g, k if k < _G else -1, sign, keep[:_G], near))
     return N_BRANCHES * arm + comp
 

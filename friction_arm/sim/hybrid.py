@@ -111,7 +111,9 @@ def loop_parameters(spec: ModelSpec) -> np.ndarray:
         raise ModelError(f'the loop is described by a ModelSpec, got {type(spec).__name__}')
     if spec.sampled_effects:
         raise ModelError(f"effect(s) {', '.join(spec.sampled_effects)} act on the sampled loop "
-                         f'only; the continuous-time loop cannot represent them')
+                         f'only; the continuous-time loop of the switch law (an actuator '
+                         f'without delay or limit, an exact encoder, no bristle state) cannot '
+                         f'represent them')
     return spec.kernel_parameters      # the spec's own vector: the kernels only read it
 
 

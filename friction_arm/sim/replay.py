@@ -7,8 +7,11 @@ controller actually commanded, for a given number of samples.
 The prediction therefore does not drift in phase the way a closed-loop
 simulation does: every horizon is anchored to the data. The arm's flow is
 the exact hybrid integration of :class:`~friction_arm.sim.sampled.PlantStepper`
-(effects acting in the flow included); the actuator's delay and saturation
-act on the commands as in :class:`~friction_arm.sim.sampled.SampledArm`.
+(effects acting in the flow included), or for an arm with LuGre friction the
+stepper of :mod:`friction_arm.model.lugre`, whose bristles start each horizon
+at their quasi-static deflection (:func:`~friction_arm.model.lugre.quasi_static_deflection`
+under the first command); the actuator's delay and saturation act on the
+commands as in :class:`~friction_arm.sim.sampled.SampledArm`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import numpy as np
 
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
-from ..model import layout, plant
+from ..model import layout, lugre, plant
+from ..model.effects import SIGMA0
 from ..model.spec import ModelSpec
 
 
@@ -31,18 +35,26 @@ def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
     [t_i, t_i + dt]; ``starts``, ``lengths`` (h,) and ``states`` (h, 2):
     horizon j starts at sample starts[j] in state states[j] [rad, rad/s] and
     predicts samples starts[j] + 1 ... starts[j] + lengths[j]. The result is
-    those predictions, horizon after horizon, (sum(lengths),).
+    those predictions, horizon after horizon, (sum(lengths),). For an arm
+    with LuGre friction ``states`` may be (h, 3), the third column the
+    bristles' deflection [rad] (default: quasi-static).
     """
     starts = np.asarray(starts, dtype=np.int64)
     lengths = np.asarray(lengths, dtype=np.int64)
     out = np.empty(int(lengths.sum()))
     p = layout.pack(spec)
-    states = np.ascontiguousarray(states, dtype=float).reshape(-1, 2)
+    states = np.ascontiguousarray(states, dtype=float).reshape(starts.size, -1)
+    width = states.shape[1]
+    if width not in (2, 3) or width == 3 and not spec.effects.bristle_stiffness > 0:
+        raise ValueError(f'replay states must be (h, 2) [x1, x2] (or (h, 3) with the '
+                         f'bristles of a LuGre arm), got {states.shape}')
     status = _replay(p, np.ascontiguousarray(commands, dtype=float), float(dt), starts, states,
                      lengths, spec.effects.torque_delay, float(spec.effects.torque_saturation),
                      float(tol), plant.REQUIRED_SIGN, out)
     if status != integrator.OK:
         raise SimulationError(f'replay failed: {integrator.STATUS_MESSAGES[status]}')
+    if not np.all(np.isfinite(out)):
+        raise SimulationError('replay diverged: the predicted angle is not finite')
     return out
 
 
@@ -55,6 +67,8 @@ def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, require
     read-only constant to numba, and the integrator would be compiled a second
     time for it (about a minute on a fresh install).
     """
+    if p[SIGMA0] > 0.0:
+        return _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out)
     x = np.empty(2)
     pos = 0
     for j in range(starts.size):
@@ -62,9 +76,7 @@ def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, require
         x[1] = states[j, 1]
         mode = -1
         for k in range(lengths[j]):
-            i = starts[j] + k - delay
-            u = commands[i] if i >= 0 else 0.0
-            p[layout.U] = min(max(u, -limit), limit)
+            p[layout.U] = _delivered(commands, starts[j] + k - delay, limit)
             if mode < 0:
                 mode = plant.mode_at(x, p)
             else:
@@ -77,5 +89,34 @@ def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, require
             x[0] = y[0]
             x[1] = y[1]
             out[pos] = x[0]
+            pos += 1
+    return integrator.OK
+
+
+@njit(cache=True, inline='always')
+def _delivered(commands, i, limit):
+    """Return the torque the actuator delivers for command i (0 before the first), clipped."""
+    u = commands[i] if i >= 0 else 0.0
+    return min(max(u, -limit), limit)
+
+
+@njit(cache=True)
+def _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out):
+    """:func:`_replay` for an arm with LuGre friction."""
+    s = np.empty(3)
+    work = np.empty((5, 3))
+    pos = 0
+    for j in range(starts.size):
+        s[0] = states[j, 0]
+        s[1] = states[j, 1]
+        if states.shape[1] == 3:
+            s[2] = states[j, 2]
+        else:
+            s[2] = lugre.quasi_static_deflection(
+                s[0], s[1], _delivered(commands, starts[j] - delay, limit), p)
+        for k in range(lengths[j]):
+            lugre.step(s, _delivered(commands, starts[j] + k - delay, limit), dt, p,
+                       work[0], work[1], work[2], work[3], work[4])
+            out[pos] = s[0]
             pos += 1
     return integrator.OK

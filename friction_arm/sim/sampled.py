@@ -3,7 +3,9 @@ The arm stepped one controller sample at a time, torque held over the sample.
 
 Three layers, each used by the plant node and by the in-process sampled loop:
 
-- :class:`PlantStepper`: the exact hybrid flow of the arm between samples;
+- :class:`PlantStepper`: the exact hybrid flow of the arm between samples
+  (:class:`LugreStepper` instead for an arm with LuGre friction,
+  :mod:`friction_arm.model.lugre`);
 - :class:`SampledArm`: that flow behind the sampled-loop effects of
   :mod:`friction_arm.model.effects` (actuator delay and saturation, encoder
   noise) and the encoder's quantisation;
@@ -21,9 +23,23 @@ import numpy as np
 
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
-from ..model import layout, plant
+from ..model import layout, lugre, plant
 from ..model.params import ENCODER_RESOLUTION, ModelError
 from ..model.spec import ModelSpec
+
+
+def _checked_state(x0) -> np.ndarray:
+    x0 = np.array(x0, dtype=float)
+    if x0.shape != (2,) or not np.all(np.isfinite(x0)):
+        raise ModelError(f'plant state must be two finite numbers [x1, x2], got {x0.tolist()}')
+    return x0
+
+
+def _check_step(u: float, dt: float) -> None:
+    if not np.isfinite(u):
+        raise ModelError(f'torque must be finite, got {u}')
+    if not dt > 0:
+        raise ModelError(f'sample time must be positive, got {dt}')
 
 
 class PlantStepper:
@@ -42,12 +58,9 @@ class PlantStepper:
     """
 
     def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (2,) or not np.all(np.isfinite(x0)):
-            raise ModelError(f'plant state must be two finite numbers [x1, x2], got {x0.tolist()}')
         self.spec = spec
         self.tol = tol
-        self.x = x0.copy()
+        self.x = _checked_state(x0)
         self.t = 0.0
         self._p = layout.pack(spec)
         self._mode = -1
@@ -66,10 +79,7 @@ class PlantStepper:
 
     def step(self, u: float, dt: float) -> np.ndarray:
         """Advance by dt [s] under command u [N m]; returns a copy of [x1, x2]."""
-        if not np.isfinite(u):
-            raise ModelError(f'torque must be finite, got {u}')
-        if not dt > 0:
-            raise ModelError(f'sample time must be positive, got {dt}')
+        _check_step(u, dt)
         self._p[layout.U] = u
         out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
                                    self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
@@ -81,6 +91,41 @@ class PlantStepper:
         self.n_events += out.event_t.size
         self.t += dt
         return self.x.copy()
+
+
+class LugreStepper:
+    """
+    The arm of ``spec`` with LuGre friction between samples (:mod:`friction_arm.model.lugre`).
+
+    The interface of :class:`PlantStepper`; ``z`` is the bristles' deflection
+    [rad], zero at the start (the contact relaxed).
+    """
+
+    def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
+        self.spec = spec
+        self._s = np.zeros(3)
+        self._s[:2] = _checked_state(x0)
+        self._p = layout.pack(spec)
+        self._work = np.empty((5, 3))
+        self.t = 0.0
+        self.n_events = 0
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._s[:2]
+
+    @property
+    def z(self) -> float:
+        return float(self._s[2])
+
+    def step(self, u: float, dt: float) -> np.ndarray:
+        """Advance by dt [s] under command u [N m]; returns a copy of [x1, x2]."""
+        _check_step(u, dt)
+        lugre.step(self._s, float(u), float(dt), self._p, *self._work)
+        if not np.all(np.isfinite(self._s)):
+            raise SimulationError(f'LuGre arm step at t = {self.t:.6g} s diverged')
+        self.t += dt
+        return self._s[:2].copy()
 
 
 class SampledArm:
@@ -103,7 +148,8 @@ class SampledArm:
             raise ModelError(f'encoder_resolution must be >= 0, got {resolution}')
         self.effects = spec.effects
         self.resolution = float(resolution)
-        self.stepper = PlantStepper(spec, x0, tol)
+        stepper = LugreStepper if spec.effects.bristle_stiffness > 0 else PlantStepper
+        self.stepper = stepper(spec, x0, tol)
         self._delay = deque([0.0] * self.effects.torque_delay)
         self._rng = np.random.default_rng(self.effects.seed)
 
