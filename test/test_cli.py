@@ -91,10 +91,15 @@ def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
     assert a_peak['value'] == pytest.approx(0.2082, rel=5e-3)
     assert a_period['value'] == pytest.approx(2.2292, rel=5e-3)
     assert {r['quantity']: r['value'] for r in b}['error within bound'] == 'yes'
-    design = {r['quantity']: r['value'] for r in rows[-1]['rows']}
+    design = {r['quantity']: r['value'] for r in rows[-2]['rows']}
     assert design['verify on the recommendation'] == 'cycle-free'
     assert design["verify on the study's large gains"] == 'limit-cycling'
     assert (out_dir / 'g-design.png').read_bytes()[:8] == PNG
+    gap = {r['quantity']: r['value'] for r in rows[-1]['rows']}
+    assert gap['verdict'] == 'effect-found' and gap['missing effect'] == 'torque_offset'
+    assert gap['  its torque_offset'] == pytest.approx(0.03, rel=0.01)
+    assert 'torque_offset' in (out_dir / 'h-gap-report' / 'report.md').read_text()
+    assert (out_dir / 'h-gap-report' / 'augmented_model.yaml').exists()
 
 
 @pytest.mark.parametrize('argv, message', [

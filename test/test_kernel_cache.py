@@ -28,8 +28,8 @@ OURS = 'FRICTION_ARM_NUMBA_CACHE_DIR'
 # the arm's viscous term, doubled: a change in model/plant.py only (the controller's model,
 # its compensation and observer, stays as it was; a change in the friction law would change
 # the compensation too, which cancels most of it)
-VISCOUS = 'a = (w - p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]'
-CHANGED = 'a = (w - 2.0 * p[ARM + D] * x2 - friction.branch(mode, x2, w, p, ARM)) / p[ARM + J]'
+VISCOUS = 'return (w - p[ARM + D] * x2 - f) / p[ARM + J]'
+CHANGED = 'return (w - 2.0 * p[ARM + D] * x2 - f) / p[ARM + J]'
 X0, T_END = [3.1, 0.0, 3.0, 0.0], 0.5
 SIMULATE = f"""
 import json, os, friction_arm

@@ -57,7 +57,7 @@ def test_negative_coulomb_level():
     np.testing.assert_allclose(back_plain, -fwd_plain, atol=1e-12)   # symmetric without
     fwd = run(effects, 0.0, 2000, (0.0, 0.5))
     back = run(effects, 0.0, 2000, (0.0, -0.5))
-    np.testing.assert_array_equal(fwd, fwd_plain)                   # positive side unchanged
+    np.testing.assert_allclose(fwd, fwd_plain, rtol=1e-11, atol=1e-15)  # positive side unchanged
     assert abs(back[-1, 0]) < abs(fwd[-1, 0])                       # more friction going back
 
 

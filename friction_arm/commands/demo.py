@@ -210,9 +210,43 @@ def design_section(ctx: Context) -> Section:
     return Section(title, rows, [figure])
 
 
+def gap_section(ctx: Context) -> Section:
+    """(h) The model-gap workflow: a node bag with a hidden effect explained, with its report."""
+    import shutil
+
+    from ..experiment.config import load_config, shipped_config
+    from ..experiment.runner import run_experiment
+    from ..gap.report import write_report
+    from ..gap.runs import runs_from_bags
+    from ..gap.selection import explain
+    from ..parallel import Sweep
+
+    title = ('(h) the model-gap workflow: plant and controller nodes with a hidden torque '
+             'offset (config hidden_offset.yaml), the bag explained by explain-gap')
+    bag, folder = ctx.out / 'gap-bag', ctx.out / 'h-gap-report'
+    if bag.exists():
+        shutil.rmtree(bag)          # the demo's own bag from an earlier run
+    run_experiment(load_config(shipped_config('hidden_offset.yaml')), bag, quiet=True)
+    runs = runs_from_bags([bag])
+    with Sweep(workers=2) as sweep:
+        result = explain(runs, sweep=sweep)
+    report = write_report(result, runs, folder, [str(bag)])
+    if result.augmented is not None:
+        result.augmented.with_gains(runs[0].settings.gains).to_yaml(
+            folder / 'augmented_model.yaml')
+    parameters = result.effect_parameters or {}
+    rows = [_row('verdict', result.verdict, 'effect-found'),
+            _row('missing effect', result.missing_effect, 'torque_offset'),
+            _row('  its torque_offset', parameters.get('torque_offset'), 0.03, 'N m'),
+            _row(f'{result.main} before', result.gap_before[result.main], None, 'rad'),
+            _row(f'{result.main} after', result.gap_after[result.main], None, 'rad'),
+            _row('encoder noise floor', result.floor, None, 'rad')]
+    return Section(title, rows, [report, bag])
+
+
 # Sections in print order.
 SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section,
-            experiment_section, bifurcation_section, design_section]
+            experiment_section, bifurcation_section, design_section, gap_section]
 
 
 def register(subparsers) -> None:

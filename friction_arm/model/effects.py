@@ -245,7 +245,7 @@ def levels(s, p):
     return p[ARM + friction.FC], p[ARM + friction.FS]
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True)
 def static_levels(x1, p):
     """
     (Fs+, Fs-, dFs+/dx1, dFs-/dx1): the break-away levels [N m] at angle x1, both positive.
@@ -269,7 +269,7 @@ def changes_friction(p) -> bool:
     return p[FC_NEG] != 0.0 or p[DELTA] != 0.0 or changes_statics(p)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True)
 def curve(x1, speed, s, p):
     """
     (g [N m], dg/dspeed, dg/dx1): the arm's friction sliding at ``speed`` = |x2| in direction s.
@@ -287,7 +287,7 @@ def curve(x1, speed, s, p):
     return m * g, -m * (fs - fc) * delta * a ** (delta - 1.0) * e / vs, dm * g
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True)
 def arm_friction(mode, x1, x2, w, p):
     """
     (f [N m], df/dx2, df/dw, df/dx1) of the arm's friction in branch ``mode``, with effects.

@@ -106,7 +106,7 @@ def arm_guards(x1, x2, w, p, out, start, with_effects):
         out[start + 3] = w + fs_neg
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True)
 def stick_guard_slope(k, x1, p):
     """d/dx1 of the arm's switching function k (2: w - Fs+, 3: w + Fs-) [N m/rad]."""
     _, _, dfs_pos, dfs_neg = effects.static_levels(x1, p)
