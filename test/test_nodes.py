@@ -373,26 +373,32 @@ def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
     from std_msgs.msg import Float64
 
     torques, efforts, statuses = [], {}, []
-    ros.node.create_subscription(Float64, '/arm/torque_command',
-                                 lambda m: torques.append(m.data), DATA_QOS)
+    torque_sub = ros.node.create_subscription(Float64, '/arm/torque_command',
+                                              lambda m: torques.append(m.data), DATA_QOS)
 
     def on_sample(data):
         stamp, _, _, _, effort = contract.decode_joint_state(data)
         efforts[round(stamp * 1e-6)] = effort[0]          # sample k at k ms
 
     ros.node.create_subscription(JointState, '/arm/joint_states', on_sample, DATA_QOS, raw=True)
-    ros.node.create_subscription(
+    diagnostics_sub = ros.node.create_subscription(
         DiagnosticArray, '/diagnostics',
         lambda m: statuses.extend(s for s in m.status if s.name == 'friction_arm: sample rate'),
         10)
     nodes.start('controller', 'use_sim_time:=true')
+    # the controller's first torques reach this node only once its writers know our readers
+    # (volatile durability; the plant waits for our joint_states reader alone)
+    ros.until(lambda: torque_sub.get_publisher_count() > 0
+              and diagnostics_sub.get_publisher_count() > 0, 60.0,
+              "the controller's torque and diagnostics publishers")
     plant = nodes.start('plant', 'sample_rate:=1000.0', 'duration:=0.3', 'wait_subscribers:=2')
     ros.until(lambda: plant.poll() is not None, 120.0, 'the plant to finish')
     assert plant.returncode == 0, nodes.log('plant')
     # every torque too: a datagram lost on the way is repaired at the writer's next
     # heartbeat (Fast DDS: every 3 s), and the torques are counted below
     ros.until(lambda: len(statuses) >= 2 and len(efforts) == 301 and len(torques) >= 301, 10.0,
-              'the ERROR status twice, every sample and a torque for each')
+              lambda: 'the ERROR status twice, every sample and a torque for each (had '
+                      f'{len(statuses)}, {len(efforts)}, {len(torques)})')
     error = statuses[0]
     assert error.level == DiagnosticStatus.ERROR and error.hardware_id == 'arm'
     assert '1000 Hz' in error.message and '5000 Hz' in error.message

@@ -56,7 +56,7 @@ from std_srvs.srv import Trigger
 from . import common
 from ..model.params import ArmParams, Gains
 from ..model.spec import ModelSpec
-from ..sim.warmup import warm_up
+from ..sim.warmup import warm_up_simulation
 
 READ = ['N', 'L', 'compensation'] + [f'model.{k}' for k in ArmParams().as_dict()]
 
@@ -124,7 +124,7 @@ class AnalyzerNode(Node):
         common.refuse_unknown_parameters(self)
         self.pool = ProcessPoolExecutor(max_workers=1,
                                         mp_context=multiprocessing.get_context('spawn'))
-        self.pool.submit(warm_up)
+        self.pool.submit(warm_up_simulation)
         self.cache = {}
         self.lock = threading.Lock()
         self.clients_ = {}
