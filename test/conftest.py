@@ -14,8 +14,6 @@ import itertools
 import os
 from pathlib import Path
 import shutil
-import subprocess
-import sys
 import time
 
 import pytest
@@ -30,37 +28,24 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
-_WARM_UP = []      # the process compiling the remaining kernels, while the first tests run
-
-
 def pytest_collection_finish(session) -> None:
     """
-    Start test_kernel_cache's compile, then compile (or load) the simulation's kernels here.
+    Start test_kernel_cache's compile, then compile (or load) every kernel here.
 
     On a fresh clone the two compiles then run side by side, one on each core,
-    before the first test. The remaining kernels (the replay's, which compiles
-    the integrator into itself once more: about a minute) then compile in a
-    process of their own, into the same cache, while the first tests run; the
-    tests that replay come later in the run. Not for --collect-only, and not
-    under xdist (there the test starts its compile itself).
+    before the first test, and the tests after them find both cores free (a
+    compile beside a lockstep experiment slows it several times: its nodes are
+    pinned to the cores and poll). Not for --collect-only, and not under xdist
+    (there the test starts its compile itself).
     """
     if session.config.option.collectonly or os.environ.get('PYTEST_XDIST_WORKER'):
         return
     for item in session.items:
         if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
             item.module.CHANGED_COPY.start()
-    from friction_arm.sim.warmup import warm_up_simulation
+    from friction_arm.sim.warmup import warm_up
 
-    warm_up_simulation()
-    _WARM_UP.append(subprocess.Popen(
-        [sys.executable, '-c', 'from friction_arm.sim.warmup import warm_up; warm_up()'],
-        stdin=subprocess.DEVNULL))
-
-
-def pytest_sessionfinish(session) -> None:
-    """Wait for the warm-up process (it ends long before the suite does)."""
-    for proc in _WARM_UP:
-        proc.wait()
+    warm_up()
 
 
 def next_domain() -> int:
