@@ -21,7 +21,7 @@ model then leaves about the encoder's noise and quantisation:
 
 A model with LuGre friction has a state more, the bristles' deflection; a
 horizon starts it where the data's own motion (the Savitzky-Golay velocity
-up to the start) has driven it (:func:`bristle_states`).
+up to the start) has driven it (:func:`bristle_deflection`).
 """
 
 from __future__ import annotations
@@ -150,17 +150,17 @@ def _horizons(runs, chosen) -> Horizons:
                     floor=float(np.median(noise)))
 
 
-def bristle_states(spec, run, starts) -> np.ndarray:
+def bristle_deflection(spec, run) -> np.ndarray:
     """
-    Return (h, 3): the start states of a LuGre arm at samples ``starts`` of ``run``.
+    Return (n,): the bristles' deflection [rad] of LuGre arm ``spec`` at every sample of ``run``.
 
-    Angle and velocity as :func:`start_states` gives them, the bristles'
-    deflection as the data's motion drives it (model.lugre.deflection_along).
+    As the data's motion (the velocity of :func:`start_states`) drives it
+    (model.lugre.deflection_along).
     """
     x = start_states(run.y, run.dt)
     z = np.empty(run.y.size)
     lugre.deflection_along(x[:, 0], x[:, 1], run.dt, spec.kernel_parameters, z)
-    return np.column_stack([x[starts], z[starts]])
+    return z
 
 
 def predict(spec, runs, horizons: Horizons) -> np.ndarray:
@@ -168,9 +168,9 @@ def predict(spec, runs, horizons: Horizons) -> np.ndarray:
     out = []
     for i in np.unique(horizons.run):
         mine = horizons.run == i
-        run, starts = runs[i], horizons.starts[mine]
-        states = (bristle_states(spec, run, starts) if spec.effects.bristle_stiffness > 0
-                  else horizons.states[mine])
+        run, starts, states = runs[i], horizons.starts[mine], horizons.states[mine]
+        if spec.effects.bristle_stiffness > 0:
+            states = np.column_stack([states, bristle_deflection(spec, run)[starts]])
         out.append((np.flatnonzero(mine), replay(spec, run.commands, run.dt, starts, states,
                                                  horizons.lengths[mine])))
     # back to the horizons' order
