@@ -14,8 +14,6 @@ plant:
     clock_period: 0.01
     # length of the run [s]; 0: until stopped (read only)
     duration: 0.0
-    # encoder quantum [rad]; 0: no quantisation (read only)
-    encoder_resolution: 3.84e-05
     # x(0) = [angle rad, velocity rad/s] (read only)
     initial_state: [3.1, 0.0]
     # model file (model: and effects:, as explain-gap writes it) giving the arm and its effects instead of model.* and effects.* (read only)
@@ -47,6 +45,8 @@ plant:
       coulomb_negative: 0.0
       # standard deviation of encoder noise [rad] (off: 0.0) (read only)
       encoder_noise: 0.0
+      # quantum of the measured angle (0: not quantised) [rad] (off: 3.84e-05) (read only)
+      encoder_resolution: 3.84e-05
       # relative change of the friction levels over the angle (off: 0.0) (read only)
       friction_ripple: 0.0
       # angle of one period of the friction ripple [rad] (off: 0.0) (read only)

@@ -4,7 +4,6 @@ description: reference row 1 (limit cycle, peak 0.2082 rad, period 2.2292 s)
 duration: 15.0
 clock: lockstep
 sample_rate: 5000.0
-encoder_resolution: 3.84e-5
 initial_state: [3.1, 0.0]
 initial_estimate: [3.0, 0.0]
 controller_poles: [-2.519, 1.911]

@@ -9,7 +9,6 @@ description: row 1 gains on their cycle, then at 7 s large gains past the fold (
 duration: 10.0
 clock: lockstep
 sample_rate: 5000.0
-encoder_resolution: 3.84e-5
 initial_state: [-0.0702169, 0.4313351]
 initial_estimate: [-0.0830576, 0.1778842]
 controller_poles: [-2.519, 1.911]

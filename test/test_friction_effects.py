@@ -168,3 +168,26 @@ def test_lugre_is_refused_where_the_switch_law_is_assumed():
         Effects(friction_ripple=1.2, friction_ripple_period=0.1)
     with pytest.raises(ModelError, match='negative-side levels'):
         Effects(static_negative=-0.2).check(ArmParams())
+
+
+def test_a_coarser_encoder_is_an_effect_of_the_sampled_loop_alone():
+    """
+    encoder_resolution quantises the sampled loop's samples; cycle refuses another value.
+
+    The rig's quantum is the default (no effect on); 0 measures the angle exactly.
+    """
+    from friction_arm.model.controller import ControllerSettings
+    from friction_arm.sim.sampled import sampled_loop
+
+    assert Effects().active() == []
+    settings = ControllerSettings(gains=radius_gains(10.0, 1.2))
+    runs = {q: sampled_loop(ModelSpec(effects=Effects(encoder_resolution=q)), settings,
+                            (3.1, 0.0), (3.0, 0.0), 0.2) for q in (0.0, 3.84e-5, 4e-4)}
+    for q in (3.84e-5, 4e-4):
+        np.testing.assert_allclose(runs[q].y, np.round(runs[q].x[:, 0] / q) * q, rtol=0,
+                                   atol=1e-15)
+    np.testing.assert_array_equal(runs[0.0].y, runs[0.0].x[:, 0])
+    with pytest.raises(ModelError, match='encoder_resolution act on the sampled loop only'):
+        find_cycle(ROW1.replace(encoder_resolution=4e-4))
+    with pytest.raises(ModelError, match='encoder_resolution must be >= 0'):
+        Effects(encoder_resolution=-1e-4)

@@ -63,6 +63,8 @@ def draw(rng) -> dict:
         'friction_ripple': ({'friction_ripple': float(rng.choice([-1.0, 1.0])) * u(0.15, 0.3),
                              'friction_ripple_period': u(0.1, 0.4)}, {}, None),
         'frictional_memory': ({'bristle_stiffness': u(400.0, 2000.0)}, {}, None),
+        # an encoder of 12 600 to 31 400 counts a turn where the model has the rig's 164 000
+        'encoder_quantisation': ({'encoder_resolution': u(2e-4, 5e-4)}, {}, None),
     }
 
 
@@ -368,9 +370,9 @@ def test_replay_from_the_true_states_is_the_sampled_loop():
     from friction_arm.sim.replay import replay
     from friction_arm.sim.sampled import sampled_loop
 
-    spec = ModelSpec(effects=Effects(torque_delay=7, gravity=0.1))
+    spec = ModelSpec(effects=Effects(torque_delay=7, gravity=0.1, encoder_resolution=0.0))
     settings = ControllerSettings(gains=radius_gains(10.0, 1.2))
-    run = sampled_loop(spec, settings, (3.1, 0.0), (3.0, 0.0), 0.5, resolution=0.0)
+    run = sampled_loop(spec, settings, (3.1, 0.0), (3.0, 0.0), 0.5)
     starts, n = np.arange(50, 2000, 300), 250
     measured = np.concatenate([run.x[s + 1:s + 1 + n, 0] for s in starts])
     lengths = np.full(starts.size, n)

@@ -126,16 +126,17 @@ def test_plant_node_applies_an_effect_as_the_sampled_model_does(tmp_path):
     run_experiment(cfg, tmp_path / 'bag', domain_id=next_domain(), quiet=True)
     bag = read_bag(tmp_path / 'bag')
 
+    q = cfg.effects.encoder_resolution
+
     def replay(effects):
         stepper = PlantStepper(ModelSpec(effects=effects), cfg.initial_state)
         controller = DiscreteController(cfg.settings, cfg.initial_estimate)
         out = []
         for _ in range(bag.t.size):
-            y = round(stepper.x[0] / cfg.encoder_resolution) * cfg.encoder_resolution
+            y = round(stepper.x[0] / q) * q
             out.append(y)
             stepper.step(controller.update(y)[0], 1.0 / cfg.sample_rate)
         return np.array(out)
 
-    counts = cfg.encoder_resolution
-    assert np.abs(bag.x1 - replay(cfg.effects)).max() <= 3 * counts
-    assert np.abs(bag.x1 - replay(Effects())).max() > 30 * counts
+    assert np.abs(bag.x1 - replay(cfg.effects)).max() <= 3 * q
+    assert np.abs(bag.x1 - replay(Effects())).max() > 30 * q

@@ -46,10 +46,11 @@ def register(subparsers) -> None:
                              'controller at HZ, encoder quantised) instead of the continuous '
                              f'one; implied at {SAMPLE_RATE:g} Hz by a model with effects '
                              'that act per sample (torque_delay, torque_saturation, '
-                             'encoder_noise)')
-    parser.add_argument('--encoder-resolution', type=float, default=ENCODER_RESOLUTION,
-                        metavar='RAD', help='sampled loop: the encoder quantum '
-                                            f'({ENCODER_RESOLUTION:g}; 0: none)')
+                             "encoder_noise, an encoder_resolution other than the rig's)")
+    parser.add_argument('--encoder-resolution', type=float, metavar='RAD',
+                        help="sampled loop: the encoder quantum, the model's effect "
+                             "encoder_resolution (default: the model's, "
+                             f'{ENCODER_RESOLUTION:g} for the rig; 0: none)')
     parser.add_argument('--json', metavar='FILE', help='write the summary as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='plot the response')
     parser.add_argument('--no-progress', action='store_true',
@@ -182,9 +183,11 @@ def summarise(spec, xi0, t_end, tol, record, wall_time=None) -> dict:
     }
 
 
-def simulate_sampled(spec, xi0, t_end: float, rate: float, resolution: float) -> tuple:
+def simulate_sampled(spec, xi0, t_end: float, rate: float) -> tuple:
     """
     Run the sampled-data loop of ``spec`` (sim.sampled.sampled_loop) for t_end [s].
+
+    The encoder quantises to the model's effect ``encoder_resolution``.
 
     Returns (summary dict, a response with t (n,) and xi (n, 4) for the plot).
     """
@@ -199,7 +202,8 @@ def simulate_sampled(spec, xi0, t_end: float, rate: float, resolution: float) ->
     settings = ControllerSettings(params=spec.controller_model, gains=spec.gains,
                                   compensation=spec.compensation, sample_rate=rate)
     start = time.perf_counter()
-    run = sampled_loop(spec, settings, xi0[:2], xi0[2:], t_end, resolution)
+    run = sampled_loop(spec, settings, xi0[:2], xi0[2:], t_end)
+    resolution = spec.effects.encoder_resolution
     measured = (run.t, run.y)
     begin = measured_from(t_end)
     tol = max(resolution, 1e-9)
@@ -261,6 +265,8 @@ def plot(spec, response, summary: dict, path) -> None:
 
 def run(args) -> int:
     spec = spec_from_args(args)
+    if args.encoder_resolution is not None:
+        spec = spec.replace(encoder_resolution=args.encoder_resolution)
     xi0 = check_initial_state(args.x0, args.xhat0)
     check_time_and_tol(args.t_end, args.tol, spec.arm)
     json_path = check_output_path(args.json)
@@ -271,8 +277,7 @@ def run(args) -> int:
     if rate is None and spec.sampled_effects:
         rate = SAMPLE_RATE
     if rate is not None:
-        summary, response = simulate_sampled(spec, xi0, args.t_end, rate,
-                                             args.encoder_resolution)
+        summary, response = simulate_sampled(spec, xi0, args.t_end, rate)
     else:
         start = time.perf_counter()
         record = simulate_with_progress(spec, xi0, args.t_end, args.tol,

@@ -6,7 +6,6 @@ Config (YAML; unknown keys are errors):
     duration: 12.0                  # s of (simulated, in lockstep) time, > 0
     clock: lockstep                 # or realtime
     sample_rate: 5000.0             # Hz
-    encoder_resolution: 3.84e-5     # rad, 0: off
     initial_state: [3.1, 0.0]       # x(0) of the arm
     initial_estimate: [3.0, 0.0]    # xhat(0) of the observer
     controller_poles: [-2.519, 1.911]   # or N: [n1, n2]
@@ -17,7 +16,8 @@ Config (YAML; unknown keys are errors):
     plant_model: {...}              # the true arm, when it differs; or the path of a
                                     # model file (explain-gap's augmented model, say):
                                     # its model: and effects: are the true arm's
-    effects: {torque_offset: 0.0, ...}  # physical effects of the true arm (model/effects.py)
+    effects: {torque_offset: 0.0, ...}  # physical effects of the true arm (model/effects.py),
+                                    # the encoder's encoder_resolution among them
     storage: mcap                   # or sqlite3
     analyzer: false                 # also start the analyzer node
     schedule:                       # runtime changes, in time order
@@ -44,7 +44,7 @@ from ..model.params import ArmParams, ModelError, read_yaml
 
 CONTROLLER_KEYS = ('controller_poles', 'observer_poles', 'N', 'L', 'compensation',
                    'torque_limit')
-TOP_KEYS = {'description', 'duration', 'clock', 'sample_rate', 'encoder_resolution',
+TOP_KEYS = {'description', 'duration', 'clock', 'sample_rate',
             'initial_state', 'initial_estimate', 'model', 'plant_model', 'effects', 'storage',
             'analyzer', 'schedule', *CONTROLLER_KEYS}
 
@@ -55,7 +55,7 @@ class ExperimentConfig:
     A validated experiment: settings at the start and the scheduled changes.
 
     duration [s] of run time; clock "lockstep" or "realtime"; sample_rate
-    [Hz]; encoder_resolution [rad] (0: off); initial_state x(0) of the arm and
+    [Hz]; initial_state x(0) of the arm and
     initial_estimate xhat(0) of the observer [rad, rad/s]; settings: the
     controller's at the start; plant_model, effects: the true arm; schedule:
     (at [s], {parameter: value}, settings after) in time order; source: the
@@ -65,7 +65,6 @@ class ExperimentConfig:
     duration: float
     clock: str = 'lockstep'
     sample_rate: float = 5000.0
-    encoder_resolution: float = 3.84e-5
     initial_state: tuple = (3.1, 0.0)
     initial_estimate: tuple = (3.0, 0.0)
     settings: ControllerSettings = field(default_factory=ControllerSettings)
@@ -162,8 +161,6 @@ def load_config(path) -> ExperimentConfig:
     if cfg.clock not in ('lockstep', 'realtime'):
         raise CommandError(f'clock must be lockstep or realtime, got {cfg.clock!r}')
     cfg.sample_rate = _number('sample_rate', doc.get('sample_rate', 5000.0))
-    cfg.encoder_resolution = _number('encoder_resolution', doc.get('encoder_resolution', 3.84e-5),
-                                     allow_zero=True)
     cfg.initial_state = _pair('initial_state', doc.get('initial_state', (3.1, 0.0)))
     cfg.initial_estimate = _pair('initial_estimate', doc.get('initial_estimate', (3.0, 0.0)))
     cfg.storage = doc.get('storage', 'mcap')

@@ -44,7 +44,6 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
              **{f'effects.{k}': v for k, v in cfg.effects.as_dict().items()},
              'initial_state': [float(v) for v in cfg.initial_state],
              'sample_rate': float(cfg.sample_rate),
-             'encoder_resolution': float(cfg.encoder_resolution),
              'clock_mode': cfg.clock, 'duration': float(cfg.duration),
              'wait_subscribers': 2, 'use_sim_time': False}
     if lockstep and cfg.schedule:

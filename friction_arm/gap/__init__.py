@@ -2,8 +2,8 @@
 The model-gap workflow: where model and data disagree, which effect is missing, and the fix.
 
 - :mod:`~friction_arm.gap.runs`: the recorded runs (bag segments) the workflow reads;
-- :mod:`~friction_arm.gap.horizons`: short-horizon replays anchored to the data, and
-  the noise floor a perfect model would reach;
+- :mod:`~friction_arm.gap.horizons`: short-horizon replays anchored to the data, the
+  error beyond a model's encoder, and the encoder's noise floor;
 - :mod:`~friction_arm.gap.metrics`: the named metrics of the gap and where it sits;
 - :mod:`~friction_arm.gap.candidates`: the candidate effects and their fits;
 - :mod:`~friction_arm.gap.selection`: fitting every candidate, scoring on held-out

@@ -7,6 +7,11 @@ may move, their physical bounds and a start grid. :func:`fit` fits one
 candidate to the fit horizons (a grid search, then bounded least squares
 from the best grid point; an integer parameter is searched on its grid only)
 and scores it on the test horizons, which it has not seen.
+
+The encoder's quantum is not fitted but read off the samples (their
+smallest step, the problem's ``measured``): the data show it directly, and
+an error counted beyond half a step only shrinks as the step grows, so a
+fit would run to its bound.
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ class Candidate:
     name: the effect's name (``reidentify``: the arm's J, D, Fc, Fs, vs);
     parameters: the ModelSpec parameters it moves; lower, upper: their bounds
     (None: relative to the nominal value, ``relative`` times it); grids: the
-    start values searched per parameter; integer: searched on the grid only.
+    start values searched per parameter; integer: searched on the grid only;
+    measured: the one parameter is read off the data, not fitted.
     """
 
     name: str
@@ -41,6 +47,7 @@ class Candidate:
     grids: tuple
     integer: bool = False
     relative: bool = False
+    measured: bool = False
 
     def bounds(self, nominal) -> tuple[np.ndarray, np.ndarray]:
         """Return (lower, upper) of the parameters, (k,) each, around ModelSpec ``nominal``."""
@@ -87,6 +94,8 @@ def library() -> dict[str, Candidate]:
                   (np.arange(MAX_DELAY + 1),), integer=True),
         Candidate('torque_saturation', ('torque_saturation',), (0.01,), (20.0,),
                   (np.geomspace(0.05, 5.0, 12),)),
+        Candidate('encoder_quantisation', ('encoder_resolution',), (0.0,), (0.1,), ((),),
+                  measured=True),
     )}
 
 
@@ -142,13 +151,9 @@ def _residuals(task: Task, theta, size: int) -> np.ndarray:
         return np.full(size, 1.0)      # far worse than any fit (radians or relative)
 
 
-def fit(task: Task) -> Fit:
-    """Fit ``task.candidate`` to ``task.problem`` and score it (see Task)."""
+def _search(task: Task, size: int) -> tuple[np.ndarray, float]:
+    """Return the best parameters (k,) on the fit residuals and their mean square."""
     c = task.candidate
-    try:
-        size = task.problem.residuals(task.nominal).size
-    except (ModelError, SimulationError, ValueError) as err:
-        return Fit(c.name, {}, np.inf, np.inf, error=str(err))
     lo, hi = c.bounds(task.nominal)
     starts = [np.clip(s, lo, hi) for s in c.starts(task.nominal)]
     costs = [float(np.mean(_residuals(task, s, size) ** 2)) for s in starts]
@@ -160,6 +165,24 @@ def fit(task: Task) -> Fit:
         refined = float(np.mean(_residuals(task, result.x, size) ** 2))
         if refined <= cost:
             best, cost = result.x, refined
+    return best, cost
+
+
+def fit(task: Task) -> Fit:
+    """Fit ``task.candidate`` to ``task.problem`` and score it (see Task)."""
+    c = task.candidate
+    try:
+        size = task.problem.residuals(task.nominal).size
+    except (ModelError, SimulationError, ValueError) as err:
+        return Fit(c.name, {}, np.inf, np.inf, error=str(err))
+    if c.measured:
+        value = task.problem.measured(c.parameters[0])
+        if value is None:
+            return Fit(c.name, {}, np.inf, np.inf, error=f'the data do not show {c.parameters[0]}')
+        best = np.clip([value], *c.bounds(task.nominal))
+        cost = float(np.mean(_residuals(task, best, size) ** 2))
+    else:
+        best, cost = _search(task, size)
     parameters = {n: (int(round(v)) if c.integer else float(v))
                   for n, v in zip(c.parameters, best)}
     try:

@@ -127,7 +127,9 @@ def predict(spec, row: CycleRow) -> dict:
 
         settings = ControllerSettings(params=spec.controller_model, gains=spec.gains,
                                       compensation=spec.compensation)
-        run = sampled_loop(spec, settings, row.start[:2], row.start[2:], T_END, resolution=0.0)
+        # the angle measured exactly, as the continuous loop of the other rows measures it
+        run = sampled_loop(spec.replace(encoder_resolution=0.0), settings, row.start[:2],
+                           row.start[2:], T_END)
         data = (run.t, run.x[:, 0])
     else:
         from ..sim.hybrid import simulate
@@ -174,6 +176,15 @@ class CycleProblem:
     def limit(self) -> float:
         """Return the score within which a model fits: CYCLE_TOL."""
         return CYCLE_TOL
+
+    @property
+    def floor(self) -> None:
+        """Return None: a table of cycles has no encoder samples, so no noise floor."""
+        return None
+
+    def measured(self, name: str) -> None:
+        """Return None: a table of cycles shows no parameter directly."""
+        return None
 
     def residuals(self, spec) -> np.ndarray:
         return np.array([r for row in self.rows for r in row_residuals(predict(spec, row), row)])

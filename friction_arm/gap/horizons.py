@@ -3,7 +3,7 @@ Short horizons over the runs: the replay problem, and the floor a perfect model 
 
 Each run is cut into horizons of ``HORIZON`` seconds. A horizon starts from
 the state the data give at its first sample (angle and velocity from a
-Savitzky-Golay fit over ``WINDOW`` samples) and predicts the angle of the
+Savitzky-Golay fit over :func:`window` samples) and predicts the angle of the
 next samples by replaying the recorded commands through the model
 (:func:`friction_arm.sim.replay.replay`). Horizons alternate between a fit
 set and a test set, so that a candidate is scored on data it was not fitted
@@ -15,9 +15,15 @@ angle by dT tau^2 / (2 J) after tau seconds (0.05 s: 1e-3 rad for 0.02 N m).
 The start state carries the encoder's noise too. Its error shows in the
 prediction as an offset plus a drift growing linearly in time, which
 :func:`residuals` takes out of every horizon (a least-squares line); what a
-missing torque causes grows at least quadratically and stays. A perfect
-model then leaves about the encoder's noise and quantisation:
-:attr:`Horizons.floor` is that level, :func:`encoder_noise` of the data.
+missing torque causes grows at least quadratically and stays.
+
+A model's error (:func:`rms`) counts what is left beyond its own encoder: a
+sample of an encoder with quantum q says the angle lies within q/2 of it,
+so a prediction within that half step of the sample is no error
+(:func:`beyond_resolution`). A model with the data's encoder then leaves
+about the encoder's white noise, and one with a finer encoder than the
+data's is charged for the coarser steps. :meth:`Horizons.floor` is the
+encoder's error (white noise and quantisation) a gap must exceed to show.
 
 A model with LuGre friction has a state more, the bristles' deflection; a
 horizon starts it where the data's own motion (the Savitzky-Golay velocity
@@ -33,10 +39,11 @@ from scipy.signal import savgol_filter
 
 from ..analysis.response import smallest_step
 from ..model import lugre
+from ..model.params import ENCODER_RESOLUTION
 from ..sim.replay import replay
 
 HORIZON = 0.1         # s predicted from each start
-WINDOW = 41           # samples of the Savitzky-Golay fit giving a start state
+WINDOW = 41           # samples of the Savitzky-Golay start-state fit (rig's encoder; see window)
 POLYORDER = 3
 MAX_PER_SET = 80      # horizons per set (fit or test), spread evenly over the runs
 
@@ -50,7 +57,8 @@ class Horizons:
     samples of each; states (h, 2): the start state [rad, rad/s];
     measured, tau (m,): the measured angle [rad] of every predicted sample,
     horizon after horizon, and its time since the horizon's start [s];
-    floor: the encoder's noise [rad] (about the RMS error a perfect model leaves).
+    white, resolution: the white noise and the quantum [rad] of the encoder
+    the samples show (:func:`encoder`; the median over the runs).
     """
 
     run: np.ndarray
@@ -59,11 +67,16 @@ class Horizons:
     states: np.ndarray
     measured: np.ndarray
     tau: np.ndarray
-    floor: float
+    white: float
+    resolution: float
 
     @property
     def size(self) -> int:
         return int(self.starts.size)
+
+    def floor(self, resolution: float) -> float:
+        """Return the error [rad] of an encoder of quantum ``resolution`` and the data's noise."""
+        return float(np.sqrt(self.white ** 2 + resolution ** 2 / 12.0))
 
     def sample_index(self) -> list[np.ndarray]:
         """Return per horizon the sample indices (in its run) of its predicted samples."""
@@ -86,17 +99,26 @@ def encoder(y) -> tuple[float, float]:
     return q, spread
 
 
-def encoder_noise(y) -> float:
-    """Return the encoder's error [rad] in ``y``: white noise and quantisation (q^2 / 12)."""
-    q, white = encoder(y)
-    return float(np.sqrt(white ** 2 + q ** 2 / 12.0))
+def window(y) -> int:
+    """
+    Return the samples (odd) of the Savitzky-Golay fit that gives start states in ``y`` (n,).
+
+    WINDOW at the rig's encoder or a finer one; for a coarser quantum q, WINDOW
+    times sqrt(q / ENCODER_RESOLUTION). A coarse encoder's samples are a
+    staircase, and over WINDOW samples a slow arm climbs only a step or two of
+    it: at q = 5e-4 rad a start velocity of 0.036 rad/s came out as 0.145, and
+    the start-state error, not the model, then decided the horizon.
+    """
+    grow = np.sqrt(max(1.0, smallest_step(np.asarray(y, dtype=float)) / ENCODER_RESOLUTION))
+    n = int(round(WINDOW * grow)) // 2 * 2 + 1
+    return min(n, y.size - (1 - y.size % 2))
 
 
 def start_states(y, dt: float) -> np.ndarray:
     """Return (n, 2): angle [rad] and velocity [rad/s] at samples ``y`` (n,) dt [s] apart."""
-    window = min(WINDOW, y.size - (1 - y.size % 2))
-    x1 = savgol_filter(y, window, POLYORDER)
-    x2 = savgol_filter(y, window, POLYORDER, deriv=1, delta=dt)
+    n = window(y)
+    x1 = savgol_filter(y, n, POLYORDER)
+    x2 = savgol_filter(y, n, POLYORDER, deriv=1, delta=dt)
     return np.column_stack([x1, x2])
 
 
@@ -112,10 +134,10 @@ def split(runs, horizon: float = HORIZON) -> tuple[Horizons, Horizons]:
     per_run = []
     for i, run in enumerate(runs):
         length = max(1, int(round(horizon / run.dt)))
-        first = WINDOW // 2
+        half = window(run.y) // 2
         # a gap of half a window between horizons: no start state is fitted to samples
         # another horizon predicts
-        starts = np.arange(first, run.y.size - length, length + WINDOW // 2)
+        starts = np.arange(half, run.y.size - length, length + half)
         per_run.append((i, starts, length))
     sets = []
     for parity in (0, 1):
@@ -130,11 +152,13 @@ def split(runs, horizon: float = HORIZON) -> tuple[Horizons, Horizons]:
 
 def _horizons(runs, chosen) -> Horizons:
     run_of, starts, lengths, states, measured, tau = [], [], [], [], [], []
-    noise = []
+    quanta, noise = [], []
     for i, s, n in chosen:
         run = runs[i]
         x = start_states(run.y, run.dt)
-        noise.append(encoder_noise(run.y))
+        q, white = encoder(run.y)
+        quanta.append(q)
+        noise.append(white)
         for k in s:
             run_of.append(i)
             starts.append(k)
@@ -143,11 +167,11 @@ def _horizons(runs, chosen) -> Horizons:
             measured.append(run.y[k + 1:k + 1 + n])
             tau.append(run.dt * np.arange(1, n + 1))
     if not starts:
-        return Horizons(*(np.empty(0),) * 6, floor=0.0)
+        return Horizons(*(np.empty(0),) * 6, white=0.0, resolution=0.0)
     tau = np.concatenate(tau)
     return Horizons(run=np.array(run_of), starts=np.array(starts), lengths=np.array(lengths),
                     states=np.array(states), measured=np.concatenate(measured), tau=tau,
-                    floor=float(np.median(noise)))
+                    white=float(np.median(noise)), resolution=float(np.median(quanta)))
 
 
 def bristle_deflection(spec, run) -> np.ndarray:
@@ -199,6 +223,17 @@ def residuals(spec, runs, horizons: Horizons) -> np.ndarray:
     return out
 
 
+def beyond_resolution(r, resolution: float) -> np.ndarray:
+    """Return errors ``r`` [rad] less half an encoder step ``resolution`` [rad] (0 within it)."""
+    return np.sign(r) * np.maximum(np.abs(r) - 0.5 * resolution, 0.0)
+
+
 def rms(spec, runs, horizons: Horizons) -> float:
-    """Return the RMS short-horizon error [rad] of model ``spec`` on ``horizons``."""
-    return float(np.sqrt(np.mean(residuals(spec, runs, horizons) ** 2)))
+    """
+    Return the RMS short-horizon error [rad] of model ``spec`` on ``horizons``.
+
+    Counted beyond half a step of the model's encoder (its effect
+    ``encoder_resolution``; module docstring).
+    """
+    r = beyond_resolution(residuals(spec, runs, horizons), spec.effects.encoder_resolution)
+    return float(np.sqrt(np.mean(r ** 2)))

@@ -7,7 +7,7 @@ candidates are scored by. The others compare what the loop does over the
 settled half of each run (the last half of its samples), measured alike on
 the data and on the model's sampled loop run from the same start under the
 same controller (:func:`friction_arm.sim.sampled.sampled_loop`, with the
-encoder's resolution and noise the data show):
+model's encoder and the white noise the data show):
 
     peak_positive, peak_negative  |difference| of the largest angle and of the
                                   largest negative angle [rad]
@@ -103,8 +103,9 @@ def friction_map(y, commands, dt: float, J: float) -> np.ndarray:
     samples whose velocity falls in each bin; NaN where fewer than
     MIN_PER_BIN samples do.
     """
-    v = savgol_filter(y, hz.WINDOW, hz.POLYORDER, deriv=1, delta=dt)
-    a = savgol_filter(y, hz.WINDOW, hz.POLYORDER, deriv=2, delta=dt)
+    n = hz.window(y)
+    v = savgol_filter(y, n, hz.POLYORDER, deriv=1, delta=dt)
+    a = savgol_filter(y, n, hz.POLYORDER, deriv=2, delta=dt)
     f = commands - J * a
     which = np.digitize(v, VELOCITY_BINS) - 1
     out = np.full(VELOCITY_BINS.size - 1, np.nan)
@@ -121,10 +122,14 @@ def data_features(runs, J: float) -> list[dict]:
 
 
 def simulate_run(spec, run):
-    """Return the SampledRun of model ``spec`` under the run's controller, from its start."""
-    q, white = hz.encoder(run.y)
+    """
+    Return the SampledRun of model ``spec`` under the run's controller, from its start.
+
+    Its encoder is the model's, with the white noise the data show.
+    """
+    _, white = hz.encoder(run.y)
     noisy = spec.replace(encoder_noise=white) if white > 0 else spec
-    return sampled_loop(noisy, run.settings, run.x0, run.xhat0, float(run.t[-1]), resolution=q)
+    return sampled_loop(noisy, run.settings, run.x0, run.xhat0, float(run.t[-1]))
 
 
 def model_features(spec, runs, J: float) -> list[dict]:
@@ -223,7 +228,8 @@ class HorizonProblem:
 
     Fitted on the ``fit`` horizons, scored on the ``test`` ones; ``data``: the
     runs' features (:func:`data_features`); J: the inertia the friction maps
-    are estimated with.
+    are estimated with; resolution: the nominal model's encoder quantum [rad],
+    which sets the floor (a coarser encoder in the data is a gap, not noise).
     """
 
     runs: list
@@ -231,11 +237,21 @@ class HorizonProblem:
     test: hz.Horizons
     data: list
     J: float
+    resolution: float
+
+    @property
+    def floor(self) -> float:
+        """Return the error [rad] of the nominal model's encoder, with the data's white noise."""
+        return self.test.floor(self.resolution)
 
     @property
     def limit(self) -> float:
         """Return the score [rad] within which a model fits: NOISE_FACTOR x the floor."""
-        return NOISE_FACTOR * self.test.floor
+        return NOISE_FACTOR * self.floor
+
+    def measured(self, name: str) -> float | None:
+        """Return the value the samples show of parameter ``name`` (None: they show none)."""
+        return self.test.resolution if name == 'encoder_resolution' else None
 
     def residuals(self, spec) -> np.ndarray:
         return hz.residuals(spec, self.runs, self.fit)

@@ -111,7 +111,7 @@ def _markdown(explanation, sources, figures) -> str:
         lines += [f'Missing effect: **{e.missing_effect}** ({params}).', '']
     lines += [_where(e.where), '', '| metric | nominal | after |', '|---|---|---|']
     lines += [f'| {n} | {e.gap_before[n]:.4g} | {e.gap_after[n]:.4g} |' for n in e.gap_before]
-    floor = '' if e.floor is None else f' (the encoder noise: {e.floor:.3g} rad)'
+    floor = '' if e.floor is None else f" (the model's encoder error: {e.floor:.3g} rad)"
     lines += ['', f'A model fits when {e.main} is within {e.limit:.3g}{floor}.', '',
               '| candidate | score | parameters |', '|---|---|---|']
     for c in e.candidates:

@@ -6,7 +6,8 @@ cycles) fit each candidate of :func:`friction_arm.gap.candidates.library` to
 the data (in parallel, through :class:`friction_arm.parallel.Sweep`, when
 one is given) and score it: on runs, by the RMS short-horizon error [rad] on
 test horizons the fit has not seen, and a model fits within NOISE_FACTOR
-times the encoder's noise the data show (what a perfect model leaves); on a
+times the error of the nominal model's encoder (its quantum, with the white
+noise the data show); on a
 table, by the relative error of the peaks and periods with the fitted
 parameters paid for, and a model fits within CYCLE_TOL. The verdict:
 
@@ -113,7 +114,7 @@ def candidate_names(names=None, exclude=()) -> list[str]:
     return names
 
 
-def _explain(problem, nominal: ModelSpec, names, sweep, main: str, floor) -> Explanation:
+def _explain(problem, nominal: ModelSpec, names, sweep, main: str) -> Explanation:
     """Fit the candidates ``names`` to ``problem``, judge, and return the Explanation."""
     nominal = replace(nominal, design=nominal.controller_model)   # fits vary the arm alone
     library = cands.library()
@@ -134,7 +135,8 @@ def _explain(problem, nominal: ModelSpec, names, sweep, main: str, floor) -> Exp
         verdict=verdict, reason=reason,
         missing_effect=winner.name if winner else None,
         effect_parameters=dict(winner.parameters) if winner else None,
-        nominal=nominal, augmented=augmented, main=main, limit=problem.limit, floor=floor,
+        nominal=nominal, augmented=augmented, main=main, limit=problem.limit,
+        floor=problem.floor,
         gap_before=before, gap_after=winner.gap_after if winner else before,
         where=problem.where(nominal), candidates=fits)
 
@@ -150,8 +152,9 @@ def explain(runs, nominal: ModelSpec | None = None, names=None, sweep=None) -> E
     nominal = nominal_from_runs(runs) if nominal is None else nominal
     fit_set, test_set = hz.split(runs)
     J = nominal.controller_model.J
-    problem = metrics.HorizonProblem(runs, fit_set, test_set, metrics.data_features(runs, J), J)
-    return _explain(problem, nominal, names, sweep, metrics.MAIN, test_set.floor)
+    problem = metrics.HorizonProblem(runs, fit_set, test_set, metrics.data_features(runs, J), J,
+                                     nominal.effects.encoder_resolution)
+    return _explain(problem, nominal, names, sweep, metrics.MAIN)
 
 
 def explain_cycles(rows, nominal: ModelSpec | None = None, names=None,
@@ -162,4 +165,4 @@ def explain_cycles(rows, nominal: ModelSpec | None = None, names=None,
     nominal: default the study's arm; the rows' poles give the gains.
     """
     nominal = ModelSpec() if nominal is None else nominal
-    return _explain(cycles.CycleProblem(list(rows)), nominal, names, sweep, cycles.MAIN, None)
+    return _explain(cycles.CycleProblem(list(rows)), nominal, names, sweep, cycles.MAIN)

@@ -1,7 +1,8 @@
 """
 Physical effects of the true arm beyond the switch model: the one place they live.
 
-Each effect is one field of :class:`Effects` (off at its default) and, if it
+Each effect is one field of :class:`Effects` (off at its default, which is
+the study's arm) and, if it
 acts inside a sample, its slot in the kernels' parameter vector and its term
 in the kernel functions below. Everything that integrates the arm uses these
 functions: the plant node's exact sampled arm, the closed-loop simulator and
@@ -36,6 +37,9 @@ the shooting method. How each one enters:
 - ``encoder_noise`` [rad]: white Gaussian noise (standard deviation) on the
   measured angle before quantisation, drawn from a generator seeded with
   ``seed`` so that runs repeat.
+- ``encoder_resolution`` [rad]: the encoder's quantum; the measured angle is
+  rounded to a multiple of it (0: not quantised). Its default is the rig's
+  encoder, ENCODER_RESOLUTION = 3.84e-5 rad; another value is the effect.
 
 The first seven act in the flow (kind ``"flow"``): they are part of the exact
 hybrid integration, in the plant and in the closed loop alike. Delay,
@@ -43,9 +47,9 @@ saturation, LuGre friction and noise act on the sampled loop only (kind
 ``"sample"``): :class:`friction_arm.sim.sampled.SampledArm` applies them (in
 the plant node, the sampled-loop simulation and the replay of recorded
 commands), and the continuous-time loop of the switch law, with its
-switching surfaces and saltation matrices, cannot represent them. Encoder
-quantisation is the sampled arm's ``resolution`` (the plant node's
-``encoder_resolution``).
+switching surfaces and saltation matrices, cannot represent them. So does
+the encoder's quantisation: the continuous-time loop measures the angle
+exactly, which at the rig's resolution changes nothing the study reports.
 
 Kernel functions read ``p``, the vector of :mod:`friction_arm.model.layout`;
 with every slot zero they return exactly zero, so results without effects
@@ -62,7 +66,7 @@ import numpy as np
 
 from . import friction
 from .layout import ARM, EFFECT_SLOTS, EFFECTS
-from .params import ArmParams, from_mapping, ModelError
+from .params import ArmParams, ENCODER_RESOLUTION, from_mapping, ModelError
 
 # slots of the effects that act in the flow
 OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA, FS_NEG, RIP_AMP, RIP_K = range(
@@ -103,6 +107,8 @@ class Effects:
                                            'bristles')
     encoder_noise: float = _effect(0.0, 'sample', 'rad', 'standard deviation of encoder noise')
     seed: int = _effect(0, 'sample', '', 'seed of the encoder noise')
+    encoder_resolution: float = _effect(ENCODER_RESOLUTION, 'sample', 'rad',
+                                        'quantum of the measured angle (0: not quantised)')
 
     def __post_init__(self):
         for f in fields(self):
@@ -127,6 +133,9 @@ class Effects:
                              f'{self.torque_saturation}')
         if self.encoder_noise < 0:
             raise ModelError(f'encoder_noise must be >= 0, got {self.encoder_noise}')
+        if self.encoder_resolution < 0:
+            raise ModelError(f'encoder_resolution must be >= 0 rad (0: not quantised), got '
+                             f'{self.encoder_resolution}')
         if self.cogging_period < 0:
             raise ModelError(f'cogging_period must be >= 0, got {self.cogging_period}')
         if self.cogging_amplitude != 0 and self.cogging_period == 0:

@@ -2,7 +2,7 @@
 ``plant``: the true arm, integrated exactly between samples, sampled by its encoder.
 
 Publishes ``/arm/joint_states`` (position = the encoder angle, quantised to
-``encoder_resolution``; effort = the torque that acted on the arm over the
+``effects.encoder_resolution``; effort = the torque that acted on the arm over the
 sample before) at ``sample_rate`` and applies the latest ``/arm/torque_command``,
 held constant.
 
@@ -47,7 +47,7 @@ from std_msgs.msg import Float64
 from . import common, wire
 from ..bags import contract
 from ..model.effects import Effects
-from ..model.params import ArmParams, ENCODER_RESOLUTION, ModelError
+from ..model.params import ArmParams, ModelError
 from ..model.spec import load_model, ModelSpec
 from ..sim.sampled import SampledArm
 from ..sim.warmup import warm_up_simulation
@@ -70,8 +70,6 @@ class PlantNode(Node):
         self.declare_parameter('initial_state', [3.1, 0.0],
                                d('x(0) = [angle rad, velocity rad/s]', read_only=True))
         self.declare_parameter('sample_rate', 5000.0, d('encoder sample rate [Hz]', True))
-        self.declare_parameter('encoder_resolution', ENCODER_RESOLUTION,
-                               d('encoder quantum [rad]; 0: no quantisation', True))
         self.declare_parameter('clock_mode', 'lockstep', d('lockstep or realtime', True))
         self.declare_parameter('clock_period', CLOCK_PERIOD,
                                d(f'lockstep: /clock published every this much simulated time '
@@ -123,8 +121,7 @@ class PlantNode(Node):
         self.stats_file = self.get_parameter('stats_file').value
         self.busy_poll = bool(self.get_parameter('busy_poll').value)
         warm_up_simulation()                     # compile or load the kernels before the loop
-        self.arm = SampledArm(ModelSpec(arm=self.params, effects=self.effects), x0,
-                              float(self.get_parameter('encoder_resolution').value))
+        self.arm = SampledArm(ModelSpec(arm=self.params, effects=self.effects), x0)
         self.start_ns = round(float(self.get_parameter('start_time').value) * 1e9)
 
         self.pub = self.create_publisher(JointState, contract.JOINT_STATES, common.DATA_QOS)

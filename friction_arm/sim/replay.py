@@ -9,7 +9,8 @@ simulation does: every horizon is anchored to the data. The arm's flow is
 the exact hybrid integration of :class:`~friction_arm.sim.sampled.PlantStepper`
 (effects acting in the flow included), or for an arm with LuGre friction the
 stepper of :mod:`friction_arm.model.lugre`, whose bristles start each horizon
-at their quasi-static deflection (:func:`~friction_arm.model.lugre.quasi_static_deflection`
+at the deflection the states give (a third column), or else at their
+quasi-static deflection (:func:`~friction_arm.model.lugre.quasi_static_deflection`
 under the first command); the actuator's delay and saturation act on the
 commands as in :class:`~friction_arm.sim.sampled.SampledArm`.
 """

@@ -24,7 +24,7 @@ import numpy as np
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
 from ..model import layout, lugre, plant
-from ..model.params import ENCODER_RESOLUTION, ModelError
+from ..model.params import ModelError
 from ..model.spec import ModelSpec
 
 
@@ -138,16 +138,12 @@ class SampledArm:
     dt [s], returning the torque on the arm over the step (the effort the
     plant node publishes: delivered command plus ``torque_offset``);
     ``measure()`` is the encoder angle [rad] (noise drawn from a generator
-    seeded with the effects' ``seed``, then quantised to ``resolution`` [rad],
-    0: not quantised).
+    seeded with the effects' ``seed``, then rounded to a multiple of their
+    ``encoder_resolution`` [rad], unless that is 0).
     """
 
-    def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), resolution: float = ENCODER_RESOLUTION,
-                 tol: float = DEFAULT_TOL):
-        if not (np.isfinite(resolution) and resolution >= 0):
-            raise ModelError(f'encoder_resolution must be >= 0, got {resolution}')
+    def __init__(self, spec: ModelSpec, x0=(0.0, 0.0), tol: float = DEFAULT_TOL):
         self.effects = spec.effects
-        self.resolution = float(resolution)
         stepper = LugreStepper if spec.effects.bristle_stiffness > 0 else PlantStepper
         self.stepper = stepper(spec, x0, tol)
         self._delay = deque([0.0] * self.effects.torque_delay)
@@ -162,9 +158,8 @@ class SampledArm:
         x1 = float(self.stepper.x[0])
         if self.effects.encoder_noise > 0:
             x1 += self.effects.encoder_noise * float(self._rng.standard_normal())
-        if self.resolution > 0:
-            x1 = round(x1 / self.resolution) * self.resolution
-        return x1
+        q = self.effects.encoder_resolution
+        return round(x1 / q) * q if q > 0 else x1
 
     def actuate(self, u: float) -> float:
         if self._delay:
@@ -206,8 +201,7 @@ class SampledRun:
     x: np.ndarray
 
 
-def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float,
-                 resolution: float = ENCODER_RESOLUTION) -> SampledRun:
+def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float) -> SampledRun:
     """
     Run arm ``spec`` under the discrete controller ``settings`` for ``duration`` [s].
 
@@ -217,7 +211,7 @@ def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float,
     """
     from ..model.controller import DiscreteController
 
-    arm = SampledArm(spec, x0, resolution)
+    arm = SampledArm(spec, x0)
     controller = DiscreteController(settings, xhat0)
     dt = 1.0 / settings.sample_rate
     n = int(round(duration * settings.sample_rate)) + 1
