@@ -20,7 +20,7 @@ from pathlib import Path
 import tempfile
 import time
 
-from friction_arm.bags import write_experiment
+from friction_arm.bags import write_sampled_run
 from friction_arm.cli import main as cli
 from friction_arm.model.controller import ControllerSettings
 from friction_arm.model.gains import gains_from_poles
@@ -36,9 +36,7 @@ def record(folder: Path, duration: float, effects: dict) -> Path:
     spec = ModelSpec().replace(**effects)
     settings = ControllerSettings(gains=gains_from_poles(*POLES))
     run = sampled_loop(spec, settings, (3.1, 0.0), (3.0, 0.0), duration)
-    return write_experiment(folder / 'bag', run.t, run.y, torque=run.torque,
-                            configs=[(0.0, settings.as_config())], effort=run.effort,
-                            estimate=run.estimate)
+    return write_sampled_run(folder / 'bag', run, settings)
 
 
 def explain(bag: Path, workers: int, out: Path) -> tuple[float, dict]:

@@ -33,7 +33,7 @@ plant:
     # subscribers of /arm/joint_states to wait for before the first sample (read only)
     wait_subscribers: 1
     effects:
-      # LuGre friction: damping ratio of the arm on its bristles (off: 1.0) (read only)
+      # LuGre friction: damping ratio of the arm on its bristles (default: 1.0) (read only)
       bristle_damping_ratio: 1.0
       # LuGre friction: stiffness sigma0 of the bristles [N m/rad] (off: 0.0) (read only)
       bristle_stiffness: 0.0
@@ -53,7 +53,7 @@ plant:
       friction_ripple_period: 0.0
       # unbalance torque -gravity sin(x1) [N m] (off: 0.0) (read only)
       gravity: 0.0
-      # seed of the encoder noise (off: 0) (read only)
+      # seed of the encoder noise (default: 0) (read only)
       seed: 0
       # extra static level for negative velocity [N m] (off: 0.0) (read only)
       static_negative: 0.0

@@ -76,7 +76,7 @@ NODE_CASES = ('torque_delay',)       # recorded from the nodes (the rest: in-pro
 
 def _written(folder, name, effects, plant_model):
     """Write the bag the nodes would record, from the in-process sampled loop."""
-    from friction_arm.bags import write_experiment
+    from friction_arm.bags import write_sampled_run
     from friction_arm.model.controller import ControllerSettings
     from friction_arm.model.effects import Effects
     from friction_arm.model.gains import gains_from_poles
@@ -87,9 +87,7 @@ def _written(folder, name, effects, plant_model):
     settings = ControllerSettings(gains=gains_from_poles(POLES['controller_poles'],
                                                          POLES['observer_poles']))
     run = sampled_loop(spec, settings, (3.1, 0.0), (3.0, 0.0), DURATION)
-    return write_experiment(folder / name, run.t, run.y, torque=run.torque,
-                            configs=[(0.0, settings.as_config())], effort=run.effort,
-                            estimate=run.estimate)
+    return write_sampled_run(folder / name, run, settings)
 
 
 def _experiment(folder, name, effects, plant_model):
@@ -167,6 +165,38 @@ def test_an_effect_left_out_of_the_candidates_is_unexplained(bags, sweep):
     result = _explain(bags['gravity'], sweep, others)
     assert result.verdict == 'unexplained', result.reason
     assert result.missing_effect is None
+
+
+@pytest.mark.parametrize('case, effect, true', [
+    ('clean', {}, None), ('coulomb_negative', {'dFc_neg': -0.06}, -0.06)])
+def test_bags_of_another_simulator_are_explained_alike(case, effect, true, tmp_path, sweep):
+    """
+    Bags of a simulator written apart from the package's (test/independent_arm.py).
+
+    A continuous-time controller and its own noise (1.5e-5 rad, quantised to the
+    rig's 3.84e-5): clean data gives no-gap, and a Coulomb level 0.06 N m lower
+    for negative velocity is named and comes back within 20 %, the gap shrinking
+    at least 5 times.
+    """
+    from friction_arm.bags import write_experiment
+    from friction_arm.model.controller import ControllerSettings
+    from friction_arm.model.gains import gains_from_poles
+    from independent_arm import Arm, Ctrl, run
+
+    gains = gains_from_poles(POLES['controller_poles'], POLES['observer_poles'])
+    r = run(Arm(**effect), Ctrl(gains.N, gains.L), (3.1, 0.0), (3.0, 0.0), DURATION,
+            noise_std=1.5e-5, seed=101)
+    bag = write_experiment(tmp_path / case, r['t'], r['y'], torque=r['u'],
+                           configs=[(0.0, ControllerSettings(gains=gains).as_config())],
+                           effort=r['w'], estimate=r['xhat'])
+    result = _explain(bag, sweep)
+    if true is None:
+        assert result.verdict == 'no-gap', result.reason
+        return
+    assert result.verdict == 'effect-found' and result.missing_effect == case, result.reason
+    assert result.effect_parameters[case] == pytest.approx(true, rel=PARAMETER_TOL)
+    before, after = result.gap_before[metrics.MAIN], result.gap_after[metrics.MAIN]
+    assert before >= SHRINK * after, (before, after)
 
 
 def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path, capsys):

@@ -108,8 +108,7 @@ def test_layout_has_one_named_slot_per_entry():
 def _sampled_x1(spec, xi0, t_end, rate):
     """x1 at the samples of the sampled loop: the plant stepper and the discrete controller."""
     stepper = PlantStepper(spec, xi0[:2])
-    settings = ControllerSettings(params=spec.controller_model, gains=spec.gains,
-                                  sample_rate=rate)
+    settings = ControllerSettings.of(spec, rate)
     controller = DiscreteController(settings, xi0[2:])
     y, out = xi0[0], [xi0[0]]
     for _ in range(round(t_end * rate)):

@@ -4,7 +4,8 @@ Experiment bags (the contract: docs/bag-contract.md), written and read with rosb
 - :mod:`~friction_arm.bags.contract`: the topics, their types and the
   (de)serialization of their messages; the nodes use it too.
 - :mod:`~friction_arm.bags.writer`: :class:`BagWriter` (MCAP or SQLite3,
-  durable on ``flush``) and :func:`write_experiment` (arrays as a bag).
+  durable on ``flush``), :func:`write_experiment` (arrays as a bag) and
+  :func:`write_sampled_run` (a simulated sampled loop as a bag).
 - :mod:`~friction_arm.bags.reader`: :func:`read_bag`, an :class:`ExperimentBag`
   of numpy arrays and its gain segments (:class:`Segment`); an unfinished bag
   is read up to its last complete record.
@@ -17,8 +18,8 @@ from .contract import (
     TORQUE
 )
 from .reader import ExperimentBag, read_bag, Segment
-from .writer import BagWriter, write_experiment
+from .writer import BagWriter, write_experiment, write_sampled_run
 
 __all__ = ['BagError', 'BagWriter', 'CONFIG', 'CONTRACT_TOPICS', 'ESTIMATE', 'ExperimentBag',
            'JOINT_STATES', 'PARAMETER_EVENTS', 'REQUIRED_TOPICS', 'Segment', 'TORQUE',
-           'read_bag', 'write_experiment']
+           'read_bag', 'write_experiment', 'write_sampled_run']

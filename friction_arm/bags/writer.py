@@ -224,3 +224,14 @@ def write_experiment(path, t, x1, torque=None, configs=(), storage: str = 'mcap'
             if estimate is not None:
                 bag.estimate(tk, float(estimate[k][0]), float(estimate[k][1]))
     return Path(path)
+
+
+def write_sampled_run(path, run, settings) -> Path:
+    """
+    Write a sampled loop's run as the nodes would record it (sim.sampled.SampledRun).
+
+    ``settings``: the ControllerSettings that ran it (the config message).
+    """
+    return write_experiment(path, run.t, run.y, torque=run.torque,
+                            configs=[(0.0, settings.as_config())], effort=run.effort,
+                            estimate=run.estimate)

@@ -231,9 +231,7 @@ def gap_section(ctx: Context) -> Section:
     with Sweep(workers=2) as sweep:
         result = explain(runs, sweep=sweep)
     report = write_report(result, runs, folder, [str(bag)])
-    if result.augmented is not None:
-        result.augmented.with_gains(runs[0].settings.gains).to_yaml(
-            folder / 'augmented_model.yaml')
+    result.write_augmented(folder / 'augmented_model.yaml', runs[0].settings.gains)
     parameters = result.effect_parameters or {}
     rows = [_row('verdict', result.verdict, 'effect-found'),
             _row('missing effect', result.missing_effect, 'torque_offset'),

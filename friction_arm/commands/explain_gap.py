@@ -134,9 +134,9 @@ def run(args) -> int:
     result = explanation.as_dict()
     if args.report:
         result['report'] = str(write_report(explanation, runs, args.report, sources))
-    if explanation.augmented is not None:
-        augmented = explanation.augmented.with_gains(gains)
-        result['augmented_model'] = str(augmented.to_yaml(augmented_path))
+    written = explanation.write_augmented(augmented_path, gains)
+    if written is not None:
+        result['augmented_model'] = str(written)
     if args.json:
         write_json(args.json, result)
     print(summary(result))

@@ -199,8 +199,7 @@ def simulate_sampled(spec, xi0, t_end: float, rate: float) -> tuple:
 
     if not (math.isfinite(rate) and rate > 0):
         raise CommandError(f'--sample-rate must be a positive number of Hz, got {rate:g}')
-    settings = ControllerSettings(params=spec.controller_model, gains=spec.gains,
-                                  compensation=spec.compensation, sample_rate=rate)
+    settings = ControllerSettings.of(spec, rate)
     start = time.perf_counter()
     run = sampled_loop(spec, settings, xi0[:2], xi0[2:], t_end)
     resolution = spec.effects.encoder_resolution

@@ -125,8 +125,7 @@ def predict(spec, row: CycleRow) -> dict:
         from ..model.controller import ControllerSettings
         from ..sim.sampled import sampled_loop
 
-        settings = ControllerSettings(params=spec.controller_model, gains=spec.gains,
-                                      compensation=spec.compensation)
+        settings = ControllerSettings.of(spec)
         # the angle measured exactly, as the continuous loop of the other rows measures it
         run = sampled_loop(spec.replace(encoder_resolution=0.0), settings, row.start[:2],
                            row.start[2:], T_END)

@@ -67,6 +67,12 @@ class Explanation:
                 'where': self.where, 'candidates': [c.as_dict() for c in self.candidates],
                 'augmented_model': None}
 
+    def write_augmented(self, path, gains):
+        """Write the augmented model under ``gains`` (the data's) to ``path``; its path or None."""
+        if self.augmented is None:
+            return None
+        return self.augmented.with_gains(gains).to_yaml(path)
+
 
 def nominal_from_runs(runs) -> ModelSpec:
     """Return the model the controller of the first run was designed with, under its gains."""

@@ -105,6 +105,12 @@ class ControllerSettings:
     def controller_poles(self) -> tuple[float, float]:
         return controller_poles(self.gains.N, self.params)
 
+    @classmethod
+    def of(cls, spec: ModelSpec, sample_rate: float = DEFAULT_SAMPLE_RATE) -> 'ControllerSettings':
+        """Return the controller of loop ``spec``: its design model, gains and compensation."""
+        return cls(params=spec.controller_model, gains=spec.gains,
+                   compensation=spec.compensation, sample_rate=sample_rate)
+
     @property
     def spec(self) -> ModelSpec:
         """

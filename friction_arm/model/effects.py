@@ -76,8 +76,9 @@ SIGMA0, ZETA = RIP_K + 1, RIP_K + 2
 assert ZETA < EFFECTS + EFFECT_SLOTS
 
 
-def _effect(default, kind: str, unit: str, what: str):
-    return field(default=default, metadata={'kind': kind, 'unit': unit, 'what': what})
+def _effect(default, kind: str, unit: str, what: str, off: bool = True):
+    """Return a field of Effects; ``off``: its default turns the effect off (else: a setting)."""
+    return field(default=default, metadata={'kind': kind, 'unit': unit, 'what': what, 'off': off})
 
 
 @dataclass(frozen=True)
@@ -104,9 +105,9 @@ class Effects:
                                        'LuGre friction: stiffness sigma0 of the bristles')
     bristle_damping_ratio: float = _effect(1.0, 'sample', '',
                                            'LuGre friction: damping ratio of the arm on its '
-                                           'bristles')
+                                           'bristles', off=False)
     encoder_noise: float = _effect(0.0, 'sample', 'rad', 'standard deviation of encoder noise')
-    seed: int = _effect(0, 'sample', '', 'seed of the encoder noise')
+    seed: int = _effect(0, 'sample', '', 'seed of the encoder noise', off=False)
     encoder_resolution: float = _effect(ENCODER_RESOLUTION, 'sample', 'rad',
                                         'quantum of the measured angle (0: not quantised)')
 
@@ -161,10 +162,11 @@ class Effects:
 
     @classmethod
     def description(cls, name: str) -> str:
-        """Return what effect parameter ``name`` is, with its unit and its off value."""
+        """Return what effect parameter ``name`` is, with its unit and its off or default value."""
         f = cls.__dataclass_fields__[name]
         unit = f' [{f.metadata["unit"]}]' if f.metadata['unit'] else ''
-        return f"{f.metadata['what']}{unit} (off: {f.default})"
+        default = 'off' if f.metadata['off'] else 'default'
+        return f"{f.metadata['what']}{unit} ({default}: {f.default})"
 
     @classmethod
     def from_mapping(cls, mapping) -> 'Effects':

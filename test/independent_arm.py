@@ -1,0 +1,231 @@
+"""
+Another simulator of the arm, written apart from the package's: the gap workflow's test oracle.
+
+The gap workflow must not be tuned to the quirks of the package's own plant node
+and discrete controller, so ``test_gap`` also explains bags of this simulator.
+It shares no code with ``friction_arm.sim`` or the model kernels: the arm
+(switch law with stick band, Stribeck curve) closed by a CONTINUOUS-TIME
+observer-based controller with switch-law compensation on the estimated
+velocity. State z = [x1, x2, xh1, xh2]; arm and observer are integrated
+together by scipy's solve_ivp (DOP853) with a terminal event at every switch of
+the arm's friction mode and of the compensation's. The controller sees the
+continuous angle plus noise n_k held over each sample interval [t_k, t_k+1)
+(the n_k that enters the logged sample before quantisation). The hidden
+effects: a torque offset, an unbalance, a Coulomb level per direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+@dataclass
+class Arm:
+    J: float = 0.026
+    D: float = 0.071
+    Fc: float = 0.4195
+    Fs: float = 0.5005
+    vs: float = 0.15
+    eta: float = 1e-5
+    offset: float = 0.0          # N m added to the command
+    gravity: float = 0.0         # unbalance torque -gravity*sin(x1)
+    dFc_neg: float = 0.0         # Coulomb level for v < 0 is Fc + dFc_neg (static stays Fs)
+
+    def g_pos(self, v):
+        return self.Fc + (self.Fs - self.Fc) * math.exp(-(v / self.vs) ** 2)
+
+    def g_neg(self, v):
+        fc = self.Fc + self.dFc_neg
+        return fc + (self.Fs - fc) * math.exp(-(v / self.vs) ** 2)
+
+
+@dataclass
+class Ctrl:
+    N: tuple
+    L: tuple
+    model: Arm = field(default_factory=Arm)     # design model (no effects)
+
+
+# arm modes: 'p' slip+, 'm' slip-, 's' stick, 'B' break+, 'b' break-
+# comp modes: 'p' slip+, 'm' slip-, 's' band (fhat = ubar), 'B' band, fhat=+Fs, 'b' band, fhat=-Fs
+
+
+class Loop:
+    def __init__(self, arm: Arm, ctrl: Ctrl, rtol=1e-10, atol=1e-12, max_step=np.inf):
+        self.a, self.c = arm, ctrl
+        self.rtol, self.atol, self.max_step = rtol, atol, max_step
+
+    # ---- pieces of the law -------------------------------------------------
+    def ubar(self, z):
+        n1, n2 = self.c.N
+        return n1 * z[2] + n2 * z[3]
+
+    def fhat(self, z, cm):
+        m = self.c.model
+        if cm == 'p':
+            return m.g_pos(z[3])
+        if cm == 'm':
+            return -m.g_pos(-z[3])
+        if cm == 's':
+            return self.ubar(z)
+        return m.Fs if cm == 'B' else -m.Fs
+
+    def u(self, z, cm):
+        return self.ubar(z) + self.fhat(z, cm)
+
+    def w(self, z, cm):
+        a = self.a
+        return self.u(z, cm) + a.offset - a.gravity * math.sin(z[0])
+
+    def friction(self, z, w, am):
+        a = self.a
+        if am == 'p':
+            return a.g_pos(z[1])
+        if am == 'm':
+            return -a.g_neg(z[1])
+        if am == 's':
+            return w
+        return a.Fs if am == 'B' else -a.Fs
+
+    def rhs(self, t, z, am, cm, noise):
+        a, m = self.a, self.c.model
+        l1, l2 = self.c.L
+        w = self.w(z, cm)
+        f = self.friction(z, w, am)
+        e = z[0] + noise - z[2]
+        return [z[1], (w - a.D * z[1] - f) / a.J,
+                z[3] + l1 * e, (self.ubar(z) - m.D * z[3]) / m.J + l2 * e]
+
+    # ---- classification ----------------------------------------------------
+    def arm_band_mode(self, w):
+        Fs = self.a.Fs
+        return 'B' if w > Fs else ('b' if w < -Fs else 's')
+
+    def comp_band_mode(self, ub):
+        Fs = self.c.model.Fs
+        return 'B' if ub > Fs else ('b' if ub < -Fs else 's')
+
+    def classify(self, z):
+        eta_c = self.c.model.eta
+        if z[3] > eta_c:
+            cm = 'p'
+        elif z[3] < -eta_c:
+            cm = 'm'
+        else:
+            cm = self.comp_band_mode(self.ubar(z))
+        eta = self.a.eta
+        if z[1] > eta:
+            am = 'p'
+        elif z[1] < -eta:
+            am = 'm'
+        else:
+            am = self.arm_band_mode(self.w(z, cm))
+        return am, cm
+
+    # ---- events: (function, direction, transition) --------------------------
+    def events(self, am, cm):
+        a, m = self.a, self.c.model
+        ev = []
+        if am == 'p':
+            ev.append((lambda z: z[1] - a.eta, -1, ('arm', 'band')))
+        elif am == 'm':
+            ev.append((lambda z: z[1] + a.eta, +1, ('arm', 'band')))
+        else:
+            ev.append((lambda z: z[1] - a.eta, +1, ('arm', 'p')))
+            ev.append((lambda z: z[1] + a.eta, -1, ('arm', 'm')))
+            if am == 's':
+                ev.append((lambda z: self.w(z, cm) - a.Fs, +1, ('arm', 'B')))
+                ev.append((lambda z: self.w(z, cm) + a.Fs, -1, ('arm', 'b')))
+            elif am == 'B':
+                ev.append((lambda z: self.w(z, cm) - a.Fs, -1, ('arm', 's')))
+            else:
+                ev.append((lambda z: self.w(z, cm) + a.Fs, +1, ('arm', 's')))
+        if cm == 'p':
+            ev.append((lambda z: z[3] - m.eta, -1, ('comp', 'band')))
+        elif cm == 'm':
+            ev.append((lambda z: z[3] + m.eta, +1, ('comp', 'band')))
+        else:
+            ev.append((lambda z: z[3] - m.eta, +1, ('comp', 'p')))
+            ev.append((lambda z: z[3] + m.eta, -1, ('comp', 'm')))
+            if cm == 's':
+                ev.append((lambda z: self.ubar(z) - m.Fs, +1, ('comp', 'B')))
+                ev.append((lambda z: self.ubar(z) + m.Fs, -1, ('comp', 'b')))
+            elif cm == 'B':
+                ev.append((lambda z: self.ubar(z) - m.Fs, -1, ('comp', 's')))
+            else:
+                ev.append((lambda z: self.ubar(z) + m.Fs, +1, ('comp', 's')))
+        return ev
+
+    def transition(self, z, am, cm, target):
+        who, to = target
+        if who == 'arm':
+            am = self.arm_band_mode(self.w(z, cm)) if to == 'band' else to
+        else:
+            cm = self.comp_band_mode(self.ubar(z)) if to == 'band' else to
+            if to in ('band', 'p', 'm') and am in ('s', 'B', 'b'):
+                # the compensation jumps: the torque on a stuck arm jumps with it
+                am = self.arm_band_mode(self.w(z, cm))
+        return am, cm
+
+    # ---- integrate one interval with constant noise --------------------------
+    def advance(self, t0, t1, z, am, cm, noise):
+        t = t0
+        z = np.asarray(z, dtype=float)
+        guard = 0
+        while t < t1:
+            evs = self.events(am, cm)
+            funcs = []
+            for fn, d, _ in evs:
+                def e(tt, zz, *_, fn=fn):
+                    return fn(zz)
+                e.terminal = True
+                e.direction = d
+                funcs.append(e)
+            sol = solve_ivp(self.rhs, (t, t1), z, method='DOP853', rtol=self.rtol,
+                            atol=self.atol, max_step=self.max_step, events=funcs,
+                            args=(am, cm, noise))
+            if sol.status == 1:
+                k = next(i for i, te in enumerate(sol.t_events) if len(te))
+                te, ze = sol.t_events[k][0], sol.y_events[k][0]
+                new = self.transition(ze, am, cm, evs[k][2])
+                if te - t < 1e-13 and new == (am, cm):
+                    raise RuntimeError(f'event loop at t={te} in modes {am}/{cm}')
+                guard = guard + 1 if te - t < 1e-13 else 0
+                if guard > 10:
+                    raise RuntimeError(f'zeno at t={te}')
+                am, cm = new
+                t, z = te, np.array(ze)
+            elif sol.status == 0:
+                t, z = t1, sol.y[:, -1]
+            else:
+                raise RuntimeError(sol.message)
+        return z, am, cm
+
+
+def run(arm: Arm, ctrl: Ctrl, x0, xhat0, duration, rate=5000.0, noise_std=0.0, q=3.84e-5,
+        seed=1, rtol=1e-10, atol=1e-12, max_step=np.inf):
+    """Return dict of t, y, u (command), w (torque on the arm), xhat (n,2), x (n,2)."""
+    n = int(round(duration * rate)) + 1
+    dt = 1.0 / rate
+    t = np.arange(n) * dt
+    rng = np.random.default_rng(seed)
+    noise = noise_std * rng.standard_normal(n)
+    loop = Loop(arm, ctrl, rtol=rtol, atol=atol, max_step=max_step)
+    z = np.array([x0[0], x0[1], xhat0[0], xhat0[1]], dtype=float)
+    am, cm = loop.classify(z)
+    X = np.empty((n, 4))
+    U = np.empty(n)
+    W = np.empty(n)
+    for k in range(n):
+        X[k] = z
+        U[k] = loop.u(z, cm)
+        W[k] = loop.w(z, cm)
+        if k + 1 < n:
+            z, am, cm = loop.advance(t[k], t[k] + dt, z, am, cm, noise[k])
+    ymeas = X[:, 0] + noise
+    y = np.round(ymeas / q) * q if q > 0 else ymeas
+    return {'t': t, 'y': y, 'u': U, 'w': W, 'xhat': X[:, 2:].copy(), 'x': X[:, :2].copy()}
