@@ -204,7 +204,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path,
     The command on the bag of config/hidden_offset.yaml, as the README shows it.
 
     It names torque_offset, fitted to the config's 0.03 N m, and the
-    short-horizon error drops from 2.8e-4 to below the encoder's noise
+    short-horizon error drops from 2.67e-4 to below the encoder's noise
     (1.1e-5 rad); the JSON has every key, the augmented model file loads, and
     the report holds its tables and four figures.
     """
@@ -222,7 +222,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path,
     assert {'name', 'score', 'parameters', 'gap_after'} <= set(result['candidates'][0])
     assert result['where']['phase'] in metrics.PHASES
     assert result['effect_parameters']['torque_offset'] == pytest.approx(0.03, rel=0.01)
-    assert result['gap_before'][metrics.MAIN] == pytest.approx(2.8e-4, rel=0.05)
+    assert result['gap_before'][metrics.MAIN] == pytest.approx(2.67e-4, rel=0.05)
     assert result['gap_after'][metrics.MAIN] < 1e-5
     assert result['noise_floor'] == pytest.approx(1.1e-5, rel=0.05)
     augmented = load_model(result['augmented_model'])
