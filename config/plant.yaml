@@ -45,7 +45,7 @@ plant:
       coulomb_negative: 0.0
       # standard deviation of encoder noise [rad] (off: 0.0) (read only)
       encoder_noise: 0.0
-      # quantum of the measured angle (0: not quantised) [rad] (off: 3.84e-05) (read only)
+      # quantum of the measured angle (0: not quantised) [rad] (default: 3.84e-05) (read only)
       encoder_resolution: 3.84e-05
       # relative change of the friction levels over the angle (off: 0.0) (read only)
       friction_ripple: 0.0

@@ -208,7 +208,13 @@ class Loop:
 
 def run(arm: Arm, ctrl: Ctrl, x0, xhat0, duration, rate=5000.0, noise_std=0.0, q=3.84e-5,
         seed=1, rtol=1e-10, atol=1e-12, max_step=np.inf):
-    """Return dict of t, y, u (command), w (torque on the arm), xhat (n,2), x (n,2)."""
+    """
+    Return {t, y, u, w, xhat, x}: times [s], samples [rad], per sample (n,) or (n, 2).
+
+    u: the command at t_k [N m]; w: the torque on the arm at t_k (a continuous
+    controller holds no torque over a sample, as the bag contract's effort
+    assumes); xhat, x: the observer's and the arm's state at t_k.
+    """
     n = int(round(duration * rate)) + 1
     dt = 1.0 / rate
     t = np.arange(n) * dt

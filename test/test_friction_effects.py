@@ -172,9 +172,10 @@ def test_lugre_is_refused_where_the_switch_law_is_assumed():
 
 def test_a_coarser_encoder_is_an_effect_of_the_sampled_loop_alone():
     """
-    encoder_resolution quantises the sampled loop's samples; cycle refuses another value.
+    encoder_resolution quantises the sampled loop's samples; cycle refuses a coarser one.
 
-    The rig's quantum is the default (no effect on); 0 measures the angle exactly.
+    The rig's quantum is the default (no effect on); 0 measures the angle exactly, as the
+    continuous-time loop does, which therefore takes it.
     """
     from friction_arm.model.controller import ControllerSettings
     from friction_arm.sim.sampled import sampled_loop
@@ -189,5 +190,8 @@ def test_a_coarser_encoder_is_an_effect_of_the_sampled_loop_alone():
     np.testing.assert_array_equal(runs[0.0].y, runs[0.0].x[:, 0])
     with pytest.raises(ModelError, match='encoder_resolution act on the sampled loop only'):
         find_cycle(ROW1.replace(encoder_resolution=4e-4))
+    exact = ROW1.replace(encoder_resolution=0.0)     # the continuous loop's own encoder
+    assert exact.sampled_effects == () and exact.effects.active() == ['encoder_resolution']
+    simulate(exact, [0.3, 0.0, 0.3, 0.0], 0.1)
     with pytest.raises(ModelError, match='encoder_resolution must be >= 0'):
         Effects(encoder_resolution=-1e-4)

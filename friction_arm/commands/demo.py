@@ -238,7 +238,7 @@ def gap_section(ctx: Context) -> Section:
             _row('  its torque_offset', parameters.get('torque_offset'), 0.03, 'N m'),
             _row(f'{result.main} before', result.gap_before[result.main], None, 'rad'),
             _row(f'{result.main} after', result.gap_after[result.main], None, 'rad'),
-            _row('encoder noise floor', result.floor, None, 'rad')]
+            _row("the model's encoder error (floor)", result.floor, None, 'rad')]
     return Section(title, rows, [report, bag])
 
 

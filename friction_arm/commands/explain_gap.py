@@ -15,10 +15,10 @@ def register(subparsers) -> None:
         'explain-gap', help='find where model and data disagree and name the missing effect',
         description='Replay the recorded commands through the model over short horizons, fit '
                     'every candidate effect of the library to half of them and score it on the '
-                    'other half; name the missing effect only when one closes the gap to the '
-                    'encoder noise and clearly beats the others (effect-found), else say '
-                    'no-gap or unexplained. Writes the augmented model (YAML), the JSON and a '
-                    'Markdown report with figures.')
+                    'other half; name the missing effect only when one closes the gap to '
+                    "within the model's encoder error and clearly beats the others "
+                    '(effect-found), else say no-gap or unexplained. Writes the augmented '
+                    'model (YAML), the JSON and a Markdown report with figures.')
     parser.add_argument('bags', nargs='*', metavar='BAG_DIR', help='recorded experiment bags')
     parser.add_argument('--cycles', metavar='FILE.csv',
                         help='a table of measured cycles instead of bags: a row per '

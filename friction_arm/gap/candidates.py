@@ -9,9 +9,10 @@ from the best grid point; an integer parameter is searched on its grid only)
 and scores it on the test horizons, which it has not seen.
 
 The encoder's quantum is not fitted but read off the samples (their
-smallest step, the problem's ``measured``): the data show it directly, and
-an error counted beyond half a step only shrinks as the step grows, so a
-fit would run to its bound.
+smallest step, the problem's ``measured``): the data show it directly. A fit
+could not find it: the fit residuals do not depend on it (the replay is not
+quantised), and the score, counted beyond half a step, only falls as the
+step grows.
 """
 
 from __future__ import annotations

@@ -20,10 +20,13 @@ missing torque causes grows at least quadratically and stays.
 A model's error (:func:`rms`) counts what is left beyond its own encoder: a
 sample of an encoder with quantum q says the angle lies within q/2 of it,
 so a prediction within that half step of the sample is no error
-(:func:`beyond_resolution`). A model with the data's encoder then leaves
-about the encoder's white noise, and one with a finer encoder than the
-data's is charged for the coarser steps. :meth:`Horizons.floor` is the
-encoder's error (white noise and quantisation) a gap must exceed to show.
+(:func:`beyond_resolution`). A perfect model with the data's encoder then
+leaves only the white noise beyond the half step (none without noise) and
+its start states' errors, and a model with a finer encoder than the data's
+is charged for the coarser steps. :meth:`Horizons.floor` is the encoder's
+RMS error (white noise and quantisation); a fit is judged against a few
+times it (metrics.NOISE_FACTOR), a margin that also covers the start states'
+errors, which the floor does not count.
 
 A model with LuGre friction has a state more, the bristles' deflection; a
 horizon starts it where the data's own motion (the Savitzky-Golay velocity

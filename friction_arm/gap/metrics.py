@@ -46,7 +46,7 @@ REVERSAL = 0.02       # s around a sign change of the velocity (not at rest): a 
 VELOCITY_BINS = np.concatenate([-np.geomspace(2.0, 0.01, 12), np.geomspace(0.01, 2.0, 12)])
 MIN_PER_BIN = 20      # samples in a velocity bin for its mean to count
 PHASES = ('stick', 'break-away', 'slip', 'reversal')
-NOISE_FACTOR = 2.5    # a model within this many times the encoder's noise fits the data
+NOISE_FACTOR = 2.5    # a model within this many times its encoder's error fits the data
 
 
 def _rests(y, dt: float, band: float) -> list[tuple[int, int]]:

@@ -12,7 +12,7 @@ table, by the relative error of the peaks and periods with the fitted
 parameters paid for, and a model fits within CYCLE_TOL. The verdict:
 
 - ``no-gap``: the nominal model fits;
-- ``effect-found``: the best candidate fits, and it scores at least CLEARLY
+- ``effect-found``: the best candidate fits, and it scores more than CLEARLY
   times better than the runner-up and than the nominal model;
 - ``unexplained``: anything else (a real gap that no candidate closes, or two
   candidates that close it equally well). A wrong name is worse than none.
@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 from . import candidates as cands, cycles, horizons as hz, metrics
 from ..model.spec import ModelSpec
 
-CLEARLY = 1.5         # a winner scores at least this many times better than the runner-up
+CLEARLY = 1.5         # a winner scores more than this many times better than the runner-up
 VERDICTS = ('effect-found', 'no-gap', 'unexplained')
 
 
@@ -93,10 +93,10 @@ def judge(nominal_score: float, limit: float, fits: list) -> tuple[str, object, 
         return 'unexplained', None, (f'no candidate comes within {limit:.3g} (the nominal '
                                      f'model: {nominal_score:.3g}); best: {score}')
     runner = fits[1] if len(fits) > 1 else None
-    if runner is not None and runner.score < CLEARLY * best.score:
+    if runner is not None and runner.score <= CLEARLY * best.score:     # a tie at 0 too
         return 'unexplained', None, (f'{best.name} ({best.score:.3g}) and {runner.name} '
                                      f'({runner.score:.3g}) fit about equally well')
-    if nominal_score < CLEARLY * best.score:
+    if nominal_score <= CLEARLY * best.score:
         return 'unexplained', None, f'{best.name} is not clearly better than the nominal model'
     after = f', next {runner.name} {runner.score:.3g}' if runner else ''
     return 'effect-found', best, (f'{best.name} scores {best.score:.3g} against '

@@ -1,12 +1,12 @@
 """
 Physical effects of the true arm beyond the switch model: the one place they live.
 
-Each effect is one field of :class:`Effects` (off at its default, which is
-the study's arm) and, if it
-acts inside a sample, its slot in the kernels' parameter vector and its term
-in the kernel functions below. Everything that integrates the arm uses these
-functions: the plant node's exact sampled arm, the closed-loop simulator and
-the shooting method. How each one enters:
+Each effect is one field of :class:`Effects` (its default is the study's
+arm: the effect off, or for a setting such as the encoder's quantum the
+rig's value) and, if it acts inside a sample, its slot in the kernels'
+parameter vector and its term in the kernel functions below. Everything that
+integrates the arm uses these functions: the plant node's exact sampled arm,
+the closed-loop simulator and the shooting method. How each one enters:
 
 - ``torque_offset`` [N m]: added to every commanded torque (an amplifier
   offset, or a constant load). The arm sees u + offset.
@@ -83,7 +83,7 @@ def _effect(default, kind: str, unit: str, what: str, off: bool = True):
 
 @dataclass(frozen=True)
 class Effects:
-    """The physical effects of the true arm (see the module docstring); all off by default."""
+    """The physical effects of the true arm (see the module docstring); by default the study's."""
 
     torque_offset: float = _effect(0.0, 'flow', 'N m', 'constant torque added to the command')
     torque_delay: int = _effect(0, 'sample', 'samples', 'samples between command and actuator')
@@ -109,7 +109,8 @@ class Effects:
     encoder_noise: float = _effect(0.0, 'sample', 'rad', 'standard deviation of encoder noise')
     seed: int = _effect(0, 'sample', '', 'seed of the encoder noise', off=False)
     encoder_resolution: float = _effect(ENCODER_RESOLUTION, 'sample', 'rad',
-                                        'quantum of the measured angle (0: not quantised)')
+                                        'quantum of the measured angle (0: not quantised)',
+                                        off=False)
 
     def __post_init__(self):
         for f in fields(self):
@@ -182,10 +183,16 @@ class Effects:
         return [f.name for f in fields(self)
                 if f.name != 'seed' and getattr(self, f.name) != getattr(off, f.name)]
 
-    def active_of_kind(self, kind: str) -> list[str]:
-        """Names of the effects that are on and act in the ``"flow"`` or per ``"sample"``."""
+    def sampled_only(self) -> list[str]:
+        """
+        Names of the effects that are on and that only the sampled loop represents.
+
+        Those of kind ``"sample"``, less an exact encoder (encoder_resolution 0):
+        the continuous-time loop measures the angle exactly.
+        """
         kinds = {f.name: f.metadata['kind'] for f in fields(self)}
-        return [name for name in self.active() if kinds[name] == kind]
+        return [name for name in self.active() if kinds[name] == 'sample'
+                and not (name == 'encoder_resolution' and self.encoder_resolution == 0)]
 
     def check(self, params: ArmParams) -> None:
         """Raise ModelError if the effects do not fit the arm ``params``."""

@@ -107,7 +107,7 @@ class ModelSpec:
     @functools.cached_property
     def sampled_effects(self) -> tuple[str, ...]:
         """Names of the effects that are on and act on the sampled loop only (model.effects)."""
-        return tuple(self.effects.active_of_kind('sample'))
+        return tuple(self.effects.sampled_only())
 
     def __getstate__(self):
         state = dict(self.__dict__)
