@@ -26,7 +26,7 @@ def test_no_effects_is_the_plain_plant():
     a = run(None, 0.8, 500)
     b = run(Effects(), 0.8, 500)
     assert np.array_equal(a, b)
-    assert Effects().active() == [] and not Effects().active_of_kind('flow')
+    assert Effects().active() == [] and Effects().sampled_only() == []
 
 
 def test_offset_adds_to_the_torque():
