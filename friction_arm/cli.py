@@ -11,12 +11,8 @@ command with one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
-import json
-import os
 import sys
-import tempfile
 
 from .model import gains as gainlib
 from .model.params import ArmParams, Gains, ModelError
@@ -99,40 +95,6 @@ def spec_from_args(args):
     spec, doc = read_model_file(args.model) if args.model else (ModelSpec(), {})
     default = spec.gains if doc.get('gains') is not None else None
     return spec.with_gains(gains_from_args(args, spec.controller_model, default))
-
-
-@contextlib.contextmanager
-def atomic_output(path):
-    """Yield a temporary path beside ``path``; it replaces ``path`` only if the block succeeds."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise CommandError(f'cannot write {path}: folder {folder} does not exist')
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix='.tmp-', suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would hide the result from others
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _plain(value):
-    """Convert numpy scalars and arrays to the Python numbers and lists JSON knows."""
-    if hasattr(value, 'tolist'):
-        return value.tolist()
-    raise TypeError(f'{type(value).__name__} is not JSON serializable')
-
-
-def write_json(path, data) -> None:
-    """Write ``data`` as indented JSON to ``path``, atomically."""
-    with atomic_output(path) as tmp, open(tmp, 'w') as stream:
-        json.dump(data, stream, indent=2, allow_nan=False, default=_plain)
-        stream.write('\n')
 
 
 class _Parser(argparse.ArgumentParser):

@@ -6,8 +6,9 @@ and candidate fits are independent tasks. :class:`Sweep` maps a function
 over them on a Dask cluster: by default an embedded ``LocalCluster`` of
 worker processes (one thread each: the kernels hold the GIL), or a running
 scheduler given by its address. Every worker loads the compiled kernels
-once, when it joins (:func:`friction_arm.sim.warmup.warm_up`), from the
-cache this process filled before the cluster started, so no task compiles.
+once, when it joins (``kernels``: a warm-up of :mod:`friction_arm.sim.warmup`,
+by default all of them), from the cache this process filled before the
+cluster started, so no task compiles.
 
     with Sweep(workers=2) as sweep:
         cycles = sweep.run(find_cycle_at, radii, progress='fold curve')
@@ -36,15 +37,15 @@ def add_options(parser) -> None:
                        help='worker processes of the embedded cluster (default: one per core)')
 
 
-def _warm_up_plugin():
-    """Return a Dask worker plugin that loads the compiled kernels when a worker starts."""
+def _warm_up_plugin(kernels):
+    """Return a Dask worker plugin that runs the warm-up ``kernels`` when a worker starts."""
     from dask.distributed import WorkerPlugin
 
     class WarmUp(WorkerPlugin):
         name = 'friction_arm-warm-up'
 
         def setup(self, worker) -> None:
-            warm_up()
+            kernels()
 
     return WarmUp()
 
@@ -57,16 +58,18 @@ class Sweep:
     for an embedded LocalCluster with ``workers`` processes (default: the
     number of cores). The embedded cluster listens on this machine only and
     is closed with the sweep. timeout: s to reach a running scheduler.
+    kernels: the warm-up (:mod:`friction_arm.sim.warmup`) of the kernels the
+    tasks run, run here first and then on every worker.
     """
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None,
-                 timeout: float = CONNECT_TIMEOUT):
+                 timeout: float = CONNECT_TIMEOUT, kernels=warm_up):
         from dask.distributed import Client, LocalCluster
 
         if workers is not None and workers < 1:
             raise ValueError(f'--workers must be at least 1, got {workers}')
         logging.getLogger('distributed').setLevel(logging.WARNING)     # no INFO chatter
-        warm_up()                  # fill the cache here, so that workers only load from it
+        kernels()                  # fill the cache here, so that workers only load from it
         self.cluster = None
         if scheduler is None:
             # silence_logs: the workers' own log lines (such as a heartbeat that meets a
@@ -82,7 +85,7 @@ class Sweep:
         except OSError as error:
             self._close_cluster()
             raise ValueError(f'cannot reach the Dask scheduler at {scheduler}: {error}') from None
-        self.client.register_plugin(_warm_up_plugin())
+        self.client.register_plugin(_warm_up_plugin(kernels))
 
     @property
     def workers(self) -> int:

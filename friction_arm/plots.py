@@ -17,7 +17,7 @@ import numpy as np
 
 from .analysis import response
 from .analysis.equilibria import stick_condition
-from .cli import atomic_output
+from .files import atomic_output
 from .model import friction
 
 FORMATS = ('png', 'pdf', 'svg')

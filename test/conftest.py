@@ -30,19 +30,14 @@ os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 def pytest_collection_finish(session) -> None:
     """
-    Start test_kernel_cache's compile, then compile (or load) every kernel here.
+    Compile (or load) every kernel before the first test, in this process.
 
-    On a fresh clone the two compiles then run side by side, one on each core,
-    before the first test, and the tests after them find both cores free (a
-    compile beside a lockstep experiment slows it several times: its nodes are
-    pinned to the cores and poll). Not for --collect-only, and not under xdist
-    (there the test starts its compile itself).
+    A compile beside a lockstep experiment slows it several times (its nodes
+    are pinned to the cores and poll), so it happens here, before any test
+    starts nodes. Not for --collect-only.
     """
-    if session.config.option.collectonly or os.environ.get('PYTEST_XDIST_WORKER'):
+    if session.config.option.collectonly:
         return
-    for item in session.items:
-        if item.name == 'test_a_changed_model_function_reaches_the_compiled_integrator':
-            item.module.CHANGED_COPY.start()
     from friction_arm.sim.warmup import warm_up
 
     warm_up()
@@ -172,19 +167,18 @@ def switch_bag(tmp_path_factory):
     return bag, summary, time.monotonic() - t0
 
 
-def seed_kernel_cache(package: Path, cache: Path | None = None, warm: bool = True) -> None:
+def seed_kernel_cache(package: Path) -> None:
     """
     Give a copy of the package this process's compiled kernels of the same sources.
 
-    ``package`` is the copy's ``friction_arm`` folder, ``cache`` the
-    NUMBA_CACHE_DIR it will use (default: the one ``import friction_arm``
-    picks there, ``<package>/__pycache__/numba-<kernel hash>``). This only
-    saves the copy a compile: numba names a cache subfolder after the source
-    folder's path, so the files go under the copy's names; numba checks their
-    sources (size and mtime: copy them with their times) and its version
-    before it uses any. A numba that names them otherwise gets no seed (and
-    the copy one more compile). ``warm``: first compile or load every kernel
-    here (else only what this process's cache holds already is copied).
+    ``package`` is the copy's ``friction_arm`` folder; the kernels go to the
+    NUMBA_CACHE_DIR ``import friction_arm`` picks there,
+    ``<package>/__pycache__/numba-<kernel hash>``. This only saves the copy a
+    compile: numba names a cache subfolder after the source folder's path, so
+    the files go under the copy's names; numba checks their sources (size and
+    mtime: copy them with their times) and its version before it uses any. A
+    numba that names them otherwise gets no seed (and the copy one more
+    compile).
     """
     import friction_arm
     try:
@@ -194,11 +188,10 @@ def seed_kernel_cache(package: Path, cache: Path | None = None, warm: bool = Tru
         return
     from friction_arm.sim.warmup import warm_up
 
-    if warm:
-        warm_up()                          # this process's cache holds the kernels (loads them)
+    warm_up()                              # this process's cache holds the kernels (loads them)
     ours = Path(os.environ['NUMBA_CACHE_DIR'])
     own = Path(friction_arm.__file__).parent
-    cache = cache or package / '__pycache__' / f'numba-{friction_arm.kernel_hash()}'
+    cache = package / '__pycache__' / f'numba-{friction_arm.kernel_hash()}'
     for folder in friction_arm.KERNEL_PACKAGES:
         source = ours / subpath(str(own / folder / 'x.py'))
         target = cache / subpath(str(package / folder / 'x.py'))

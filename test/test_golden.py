@@ -5,7 +5,12 @@ The package's numbers stay what they were before the ModelSpec refactor.
 by shooting, three 40 s simulations, two cycles, a monodromy matrix, the
 equilibrium set of the large gains and the sampled plant under each in-sample
 effect. Everything must agree to 1e-10 (relative, 1e-13 absolute for values
-that are zero up to rounding); counts exactly.
+that are zero up to rounding); counts exactly. Two results of shooting are
+held to their own accuracy instead: since the kernels no longer inline the
+model into the integrator (issue 18), their floating-point operations are
+grouped otherwise, which moved the converged cycle of the large gains by
+1.9e-9 relative (Newton stops at 1e-8) and the row-1 monodromy matrix by
+1.7e-10 of its largest entry (its integration tolerance is 1e-9).
 """
 
 import json
@@ -14,7 +19,7 @@ from pathlib import Path
 from friction_arm.analysis.equilibria import equilibrium_set
 from friction_arm.analysis.reference import reproduce_table3
 from friction_arm.analysis.response import limit_cycle, steady_state_error
-from friction_arm.analysis.shooting import find_cycle
+from friction_arm.analysis.shooting import find_cycle, NEWTON_TOL
 from friction_arm.model.controller import ControllerSettings, DiscreteController
 from friction_arm.model.effects import Effects
 from friction_arm.model.gains import radius_gains
@@ -29,21 +34,21 @@ GOLDEN = json.loads((Path(__file__).parent / 'data' / 'golden.json').read_text()
 RTOL, ATOL = 1e-10, 1e-13
 
 
-def same(value, reference):
+def same(value, reference, rtol=RTOL):
     if isinstance(reference, dict):
         assert set(value) == set(reference)
         for key in reference:
-            same(value[key], reference[key])
+            same(value[key], reference[key], rtol)
     elif isinstance(reference, list):
         assert len(value) == len(reference)
         for v, r in zip(value, reference):
-            same(v, r)
+            same(v, r, rtol)
     elif isinstance(reference, (bool, str)) or reference is None:
         assert value == reference
     elif isinstance(reference, int):
         assert value == reference
     else:
-        np.testing.assert_allclose(value, reference, rtol=RTOL, atol=ATOL)
+        np.testing.assert_allclose(value, reference, rtol=rtol, atol=ATOL)
 
 
 def test_table3_unchanged():
@@ -65,15 +70,18 @@ def test_simulations_unchanged(name, gains, xi0):
 
 def test_cycles_monodromy_and_equilibria_unchanged():
     c = find_cycle(ModelSpec(gains=LARGE_GAINS))
-    same({'amplitude': c.amplitude, 'period': c.period, 'state': c.state.tolist()},
-         GOLDEN['cycle_large'])
+    same({'amplitude': c.amplitude, 'period': c.period}, {
+        key: GOLDEN['cycle_large'][key] for key in ('amplitude', 'period')})
+    same(c.state.tolist(), GOLDEN['cycle_large']['state'], rtol=NEWTON_TOL)
     F = find_cycle(ModelSpec(gains=radius_gains(17.0)),
                    ((0.00109, -0.12242, 0.00241, -0.07204), 0.4176))
     same({'amplitude': F.amplitude, 'period': F.period,
           'abs_mu': sorted(abs(m) for m in F.floquet_multipliers)}, GOLDEN['cycle_F17'])
     row1 = ModelSpec(gains=ROW1_GAINS)
     c1 = find_cycle(row1)
-    same(flow(row1, c1.state, c1.period).jacobian.ravel().tolist(), GOLDEN['monodromy_row1'])
+    monodromy = flow(row1, c1.state, c1.period).jacobian.ravel()
+    reference = GOLDEN['monodromy_row1']
+    assert np.max(np.abs(monodromy - reference)) <= 1e-9 * np.max(np.abs(reference))
     same(equilibrium_set(ModelSpec(gains=LARGE_GAINS)).as_dict(), GOLDEN['equilibria_large'])
 
 

@@ -1,15 +1,16 @@
 """
 numba's kernel cache is keyed on the kernel sources (issue 12, item 7).
 
-numba checks only the file of each cached function, and the model functions
-are inlined into the integrator's kernel. ``import friction_arm`` therefore
-points NUMBA_CACHE_DIR at a folder named after a hash of every source under
-``model/`` and ``sim/``. The real test runs a copy of the package in
-subprocesses: a change to ``model/plant.py`` alone changes what the
-integrator computes, and without a change a run reuses the cache untouched.
+numba checks only the file of each cached function, and a kernel compiles
+into itself the model functions of other files. ``import friction_arm``
+therefore points NUMBA_CACHE_DIR at a folder named after a hash of every
+source under ``model/`` and ``sim/``. The test runs copies of the package in
+subprocesses on the smallest kernel that shows it (issue 18, item 4):
+``loop.field``, the loop's vector field, in ``model/loop.py``, whose arm
+acceleration lives in ``model/plant.py``. A change to ``model/plant.py``
+alone changes what the compiled kernel computes.
 """
 
-import atexit
 import json
 import os
 from pathlib import Path
@@ -17,26 +18,24 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
 
-from conftest import seed_kernel_cache
 import friction_arm
-import numpy as np
 
 PACKAGE = Path(os.path.abspath(friction_arm.__file__)).parent
 OURS = 'FRICTION_ARM_NUMBA_CACHE_DIR'
 # the arm's viscous term, doubled: a change in model/plant.py only (the controller's model,
-# its compensation and observer, stays as it was; a change in the friction law would change
-# the compensation too, which cancels most of it)
+# its compensation and observer, stays as it was)
 VISCOUS = 'return (w - p[ARM + D] * x2 - f) / p[ARM + J]'
 CHANGED = 'return (w - 2.0 * p[ARM + D] * x2 - f) / p[ARM + J]'
-X0, T_END = [3.1, 0.0, 3.0, 0.0], 0.5
-SIMULATE = f"""
-import json, os, friction_arm
-from friction_arm import ModelSpec, simulate
-x = simulate(ModelSpec(), {X0}, {T_END}).final_state
-print(json.dumps({{"x": [float(v) for v in x], "cache": os.environ["NUMBA_CACHE_DIR"],
-                  "package": friction_arm.__file__}}))
+# the field at a point in slip (x2 = 0.5 rad/s), where the viscous term acts
+FIELD = """
+import json, os, numpy as np, friction_arm
+from friction_arm.model import loop
+from friction_arm.model.spec import ModelSpec
+xi, p, out = np.array([0.1, 0.5, 0.1, 0.5]), ModelSpec().kernel_parameters, np.empty(4)
+loop.field(loop.mode_at(xi, p), xi, p, out)
+print(json.dumps({"dx2": float(out[1]), "cache": os.environ["NUMBA_CACHE_DIR"],
+                  "package": friction_arm.__file__}))
 """
 
 
@@ -65,73 +64,11 @@ def run_in(root: Path, code: str, **env) -> str:
     return result.stdout
 
 
-def simulated(root: Path, stdout: str) -> dict:
-    out = json.loads(stdout)
-    assert Path(out['package']).parent == root / 'friction_arm'        # the copy ran
+def field_in(root: Path, **env) -> dict:
+    """Return what FIELD prints, run by a new interpreter on the copy at ``root``."""
+    out = json.loads(run_in(root, FIELD, **env))
+    assert Path(out['package']).parent == root / 'friction_arm'         # the copy ran
     return out
-
-
-def simulate_in(root: Path) -> dict:
-    return simulated(root, run_in(root, SIMULATE))
-
-
-class ChangedCopy:
-    """
-    A copy of the package with the arm's viscous term doubled, simulating in the background.
-
-    Before the change, the copy's cache folder for the unchanged sources is
-    seeded with what this process's cache holds already (on a machine that
-    ran the package before, the compiled integrator: a cache keyed as numba
-    alone keys it would load that stale kernel; ``seeded`` says whether it
-    was there). The run is the suite's one compile besides this process's
-    first; ``conftest.pytest_collection_finish`` starts it beside that one,
-    before the first test.
-    """
-
-    def __init__(self):
-        self.root = self.proc = self.error = None
-        self.seeded = False
-
-    @property
-    def started(self) -> bool:
-        return self.root is not None
-
-    def start(self) -> None:
-        """Copy, seed, change and start the simulation (once; a problem is kept for result)."""
-        if self.started:
-            return
-        self.root = Path(tempfile.mkdtemp(prefix='friction-arm-changed-'))
-        copy = copy_package(self.root)
-        seed_kernel_cache(copy, warm=False)
-        self.seeded = any((copy / '__pycache__').rglob('integrator._integrate*.nbi'))
-        plant = copy / 'model' / 'plant.py'
-        source = plant.read_text()
-        if source.count(VISCOUS) != 1:
-            self.error = f'model/plant.py has {source.count(VISCOUS)} copies of {VISCOUS!r}'
-            return
-        plant.write_text(source.replace(VISCOUS, CHANGED))
-        self.proc = subprocess.Popen([sys.executable, '-c', SIMULATE], stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True,
-                                     env=environment(self.root), cwd=self.root)
-
-    def result(self) -> dict:
-        """Wait for the simulation and return its output."""
-        self.start()
-        assert self.error is None, self.error
-        stdout, stderr = self.proc.communicate(timeout=900)
-        assert self.proc.returncode == 0, stderr
-        return simulated(self.root, stdout)
-
-    def close(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        if self.root is not None:
-            shutil.rmtree(self.root, ignore_errors=True)
-
-
-CHANGED_COPY = ChangedCopy()
-atexit.register(CHANGED_COPY.close)      # also when the test never runs
 
 
 def listing(folder: Path) -> dict:
@@ -140,12 +77,19 @@ def listing(folder: Path) -> dict:
             for p in sorted(folder.rglob('*')) if p.is_file()}
 
 
+# a decorator that hands a function to numba: numba's own, or model/jit.py's and the
+# integrator's wrappers of them
+COMPILED = re.compile(r'^\s*@(numba\.)?(njit|jit|vectorize|guvectorize|cfunc|stencil|overload'
+                      r'|register_jitable|kernel|jitable|allocating|_per_system|_inlined)\b', re.M)
+
+
 def test_every_compiled_module_is_hashed():
     """Every module that numba compiles lies in KERNEL_PACKAGES, so its source is in the hash."""
-    compiled = {p.relative_to(PACKAGE).parts[0] for p in PACKAGE.rglob('*.py')
-                if re.search(r'^\s*@(numba\.)?(njit|jit|vectorize|guvectorize|cfunc|stencil)\b',
-                             p.read_text(), re.M)}
-    assert compiled and compiled <= set(friction_arm.KERNEL_PACKAGES), compiled
+    compiled = {p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob('*.py')
+                if COMPILED.search(p.read_text())}
+    assert {'model/friction.py', 'model/loop.py', 'sim/integrator.py'} <= compiled
+    assert {path.split('/')[0] for path in compiled} <= set(friction_arm.KERNEL_PACKAGES), \
+        compiled
     names = {Path(p).relative_to(PACKAGE).as_posix() for p in friction_arm.kernel_sources()}
     assert {'model/friction.py', 'model/layout.py', 'sim/integrator.py'} <= names
 
@@ -181,42 +125,34 @@ def test_cache_folder_follows_the_sources_and_a_user_setting(tmp_path):
     assert fallback == str(tmp_path / 'xdg' / 'friction_arm' / Path(changed).name)
 
 
-def test_a_changed_model_function_reaches_the_compiled_integrator(tmp_path):
+def test_a_changed_model_function_reaches_the_compiled_kernel(tmp_path):
     """
-    Copies of the package simulate 0.5 s of row 1: one as it is, one changed.
+    A change to model/plant.py reaches loop.field, compiled in model/loop.py; nothing else moves.
 
-    In the changed copy only the arm's acceleration in model/plant.py differs. That
-    function is inlined into the integrator's kernel, which numba alone would load
-    unchanged from its cache (the result would not move); here the changed copy compiles
-    afresh into a folder of another name and the response changes, and a run after it
-    reuses that folder without writing to it.
-
-    One compile (one to three minutes, :class:`ChangedCopy`, started in the background
-    before the first test): the unchanged copy's cache is seeded from this process's
-    (conftest.seed_kernel_cache), and so is the changed copy's folder for the unchanged
-    sources where this process had compiled before the suite began.
+    The copy first compiles the kernel into its cache folder. With the arm's viscous term
+    doubled, it compiles afresh into a folder of another name, and the acceleration at a
+    point in slip changes by D x2 / J; a run after it reuses that folder without writing to
+    it. Given the old folder as NUMBA_CACHE_DIR (a user's setting, left as it is), the changed
+    copy loads the stale kernel and computes the old value: what numba's own check, which
+    looks at model/loop.py only, would do without the keyed folder.
     """
-    from friction_arm import ModelSpec, simulate
+    from friction_arm.model.params import ArmParams
 
-    try:
-        copy = copy_package(tmp_path)
-        show = "import os, friction_arm; print(os.environ['NUMBA_CACHE_DIR'])"
-        cache = Path(run_in(tmp_path, show).strip())
-        seed_kernel_cache(copy, cache)
-        before = simulate_in(tmp_path)
-        assert before['cache'] == str(cache)
-        assert before['x'] == simulate(ModelSpec(), X0, T_END).final_state.tolist()
+    copy = copy_package(tmp_path)
+    before = field_in(tmp_path)
+    plant = copy / 'model' / 'plant.py'
+    source = plant.read_text()
+    assert source.count(VISCOUS) == 1, f'model/plant.py has {source.count(VISCOUS)} copies'
+    plant.write_text(source.replace(VISCOUS, CHANGED))
 
-        after = CHANGED_COPY.result()                      # the one compile
-        assert Path(after['cache']).name != cache.name     # keyed on the changed source
-        if CHANGED_COPY.seeded:       # the stale kernel lay in the old folder, unused
-            seeded = CHANGED_COPY.root / 'friction_arm' / '__pycache__' / cache.name
-            assert any(seeded.rglob('integrator._integrate*.nbi'))
-        assert np.max(np.abs(np.subtract(after['x'], before['x']))) > 1e-3
+    after = field_in(tmp_path)
+    assert Path(after['cache']).name != Path(before['cache']).name
+    arm = ArmParams()
+    assert abs((before['dx2'] - after['dx2']) - arm.D * 0.5 / arm.J) < 1e-12
 
-        kept = listing(Path(after['cache']))
-        assert any('integrator._integrate' in name for name in kept)
-        again = simulate_in(CHANGED_COPY.root)
-        assert again == after and listing(Path(after['cache'])) == kept
-    finally:
-        CHANGED_COPY.close()
+    kept = listing(Path(after['cache']))
+    assert any('loop.field' in name for name in kept)
+    assert field_in(tmp_path) == after and listing(Path(after['cache'])) == kept
+
+    stale = field_in(tmp_path, NUMBA_CACHE_DIR=before['cache'])
+    assert stale['dx2'] == before['dx2']

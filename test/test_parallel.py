@@ -14,7 +14,7 @@ def final_state(xi0):
     from friction_arm.sim import integrator
 
     x = simulate(ModelSpec(), xi0, 2.0).final_state
-    stats = integrator._integrate.stats
+    stats = integrator._integrate_loop.stats
     return os.getpid(), x.tolist(), sum(stats.cache_hits.values()), \
         sum(stats.cache_misses.values())
 

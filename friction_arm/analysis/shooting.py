@@ -104,7 +104,7 @@ def loop_field(spec: ModelSpec, xi, mode: int | None = None) -> np.ndarray:
     p = loop_parameters(spec)
     xi = np.asarray(xi, dtype=float)
     out = np.empty(xi.size)
-    loop.rhs(loop.mode_at(xi, p) if mode is None else mode, xi, p, out, True)
+    loop.field(loop.mode_at(xi, p) if mode is None else mode, xi, p, out)
     return out
 
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..cli import CommandError, write_json
+from ..cli import CommandError
+from ..files import write_json
 
 
 def _fmt(value, spec='.5g') -> str:

@@ -22,7 +22,8 @@ import math
 import sys
 
 from .simulate import check_distinct, check_output_path
-from ..cli import add_model_options, CommandError, spec_from_args, write_json
+from ..cli import add_model_options, CommandError, spec_from_args
+from ..files import write_json
 
 
 def register(subparsers) -> None:

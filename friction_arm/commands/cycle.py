@@ -1,6 +1,7 @@
 """``friction-arm cycle``: one limit cycle by shooting, with its Floquet multipliers."""
 
-from ..cli import add_model_options, CommandError, spec_from_args, write_json
+from ..cli import add_model_options, CommandError, spec_from_args
+from ..files import write_json
 
 
 def register(subparsers) -> None:

@@ -17,7 +17,8 @@ from pathlib import Path
 import time
 
 from .simulate import check_time_and_tol
-from ..cli import CommandError, write_json
+from ..cli import CommandError
+from ..files import write_json
 from ..model.params import LARGE_GAINS, ROW1_GAINS
 from ..model.spec import ModelSpec
 
@@ -189,10 +190,11 @@ def design_section(ctx: Context) -> Section:
     from ..analysis.verify import verify
     from ..parallel import Sweep
     from ..plots import plot_design
+    from ..sim.warmup import warm_up_loop
 
     title = ('(g) gains without limit cycles: fold III continued in (r, alpha) over '
              '[0.8, 3]; error bound <= 1e-5 rad, margin 1 in r')
-    with Sweep(workers=2) as sweep:
+    with Sweep(workers=2, kernels=warm_up_loop) as sweep:
         chart, result = design(ctx.model, 0.8, 3.0, 1e-5, sweep, margin=1.0, tol=ctx.tol)
     rec, checked = result['recommended'], result['verified']
     figure = plot_design(chart, rec, 1.0, ctx.out / 'g-design.png')

@@ -3,7 +3,8 @@
 from .simulate import check_output_path, check_tolerance
 from .verify import margin_text
 from .. import parallel
-from ..cli import CommandError, write_json
+from ..cli import CommandError
+from ..files import write_json
 
 
 def register(subparsers) -> None:
@@ -43,6 +44,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..analysis.design import CAP, check_settings, design
     from ..model.spec import ModelSpec, read_model_file
+    from ..sim.warmup import warm_up_loop
 
     check_output_path(args.json)
     check_output_path(args.plot, figure=True)
@@ -53,7 +55,7 @@ def run(args) -> int:
     check_settings(args.alpha_min, args.alpha_max, args.max_steady_state_error, args.margin,
                    args.uncertainty, args.compensation)
     try:
-        sweep = parallel.Sweep(args.scheduler, args.workers)
+        sweep = parallel.Sweep(args.scheduler, args.workers, kernels=warm_up_loop)
     except ValueError as err:
         raise CommandError(str(err)) from None
     with sweep:

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from .simulate import check_distinct, check_output_path
-from ..cli import add_model_options, spec_from_args, write_json
+from ..cli import add_model_options, spec_from_args
+from ..files import write_json
 
 
 def register(subparsers) -> None:

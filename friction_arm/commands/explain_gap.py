@@ -4,7 +4,8 @@ from pathlib import Path
 
 from .simulate import check_distinct, check_output_path
 from .. import parallel
-from ..cli import CommandError, write_json
+from ..cli import CommandError
+from ..files import write_json
 from ..gap.cycles import COLUMNS
 
 AUGMENTED = 'augmented_model.yaml'

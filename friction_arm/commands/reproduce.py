@@ -1,6 +1,6 @@
 """``friction-arm reproduce``: the study's reference results, recomputed."""
 
-from ..cli import write_json
+from ..files import write_json
 
 
 def register(subparsers) -> None:

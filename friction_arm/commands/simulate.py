@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from ..cli import add_model_options, CommandError, spec_from_args, write_json
+from ..cli import add_model_options, CommandError, spec_from_args
+from ..files import write_json
 from ..model import loop
 from ..model.params import ArmParams, ENCODER_RESOLUTION
 

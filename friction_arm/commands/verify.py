@@ -3,7 +3,8 @@
 import sys
 
 from .simulate import check_output_path, check_tolerance
-from ..cli import add_model_options, spec_from_args, write_json
+from ..cli import add_model_options, spec_from_args
+from ..files import write_json
 
 
 def register(subparsers) -> None:

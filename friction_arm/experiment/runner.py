@@ -27,7 +27,7 @@ import yaml
 from .config import ExperimentConfig
 from .processes import loop_cores, NodeProcesses, pick_domain_id, ros_environment, START_TIMEOUT
 from ..cli import CommandError
-from ..sim.warmup import warm_up_simulation
+from ..sim.warmup import warm_up_arm, warm_up_loop
 
 
 def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
@@ -102,7 +102,9 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     domain_id = pick_domain_id() if domain_id is None else int(domain_id)
     if not 0 <= domain_id <= 232:
         raise CommandError(f'domain id must be in 0..232, got {domain_id}')
-    warm_up_simulation()
+    warm_up_arm()                      # the nodes then load their kernels from the cache
+    if cfg.analyzer:
+        warm_up_loop()
     tmp = Path(tempfile.mkdtemp(prefix='friction-arm-experiment-'))
     logs = Path(log_dir) if log_dir else tmp
     logs.mkdir(parents=True, exist_ok=True)

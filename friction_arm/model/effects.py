@@ -61,10 +61,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 import math
 
-from numba import njit
 import numpy as np
 
 from . import friction
+from .jit import jitable
 from .layout import ARM, EFFECT_SLOTS, EFFECTS
 from .params import ArmParams, ENCODER_RESOLUTION, from_mapping, ModelError
 
@@ -221,7 +221,16 @@ def _wavenumber(period: float) -> float:
     return 2.0 * math.pi / period if period > 0 else 0.0
 
 
-@njit(cache=True, inline='always')
+@jitable
+def any_on(p) -> bool:
+    """Whether any effect slot of p is nonzero (if not, every effect term below is zero)."""
+    for i in range(EFFECTS, EFFECTS + EFFECT_SLOTS):
+        if p[i] != 0.0:
+            return True
+    return False
+
+
+@jitable
 def torque(x1, u, p):
     """Return w [N m], the command u plus the torques of the effects at angle x1 [rad]."""
     w = u
@@ -234,19 +243,19 @@ def torque(x1, u, p):
     return w
 
 
-@njit(cache=True, inline='always')
+@jitable
 def torque_slope(x1, p):
     """dw/dx1 [N m/rad] of :func:`torque`."""
     return -p[GRAVITY] * math.cos(x1) + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x1)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def moves_with_angle(p) -> bool:
     """Whether any effect torque or friction level depends on the angle."""
     return p[GRAVITY] != 0.0 or p[COG_AMP] != 0.0 or p[RIP_AMP] != 0.0
 
 
-@njit(cache=True, inline='always')
+@jitable
 def ripple(x1, p):
     """(m, dm/dx1 [1/rad]): the factor on the friction levels at angle x1 [rad], 1 without."""
     if p[RIP_AMP] == 0.0:
@@ -255,7 +264,7 @@ def ripple(x1, p):
             p[RIP_AMP] * p[RIP_K] * math.cos(p[RIP_K] * x1))
 
 
-@njit(cache=True, inline='always')
+@jitable
 def levels(s, p):
     """(Coulomb, static) level [N m] of the arm for slip direction s (+1.0 or -1.0), no ripple."""
     if s < 0.0:
@@ -263,7 +272,7 @@ def levels(s, p):
     return p[ARM + friction.FC], p[ARM + friction.FS]
 
 
-@njit(cache=True)
+@jitable
 def static_levels(x1, p):
     """
     (Fs+, Fs-, dFs+/dx1, dFs-/dx1): the break-away levels [N m] at angle x1, both positive.
@@ -275,19 +284,19 @@ def static_levels(x1, p):
     return m * fs_pos, m * fs_neg, dm * fs_pos, dm * fs_neg
 
 
-@njit(cache=True, inline='always')
+@jitable
 def changes_statics(p) -> bool:
     """Whether any effect moves the arm's stick band away from +-Fs."""
     return p[FS_NEG] != 0.0 or p[RIP_AMP] != 0.0
 
 
-@njit(cache=True, inline='always')
+@jitable
 def changes_friction(p) -> bool:
     """Whether any effect changes the arm's friction law."""
     return p[FC_NEG] != 0.0 or p[DELTA] != 0.0 or changes_statics(p)
 
 
-@njit(cache=True)
+@jitable
 def curve(x1, speed, s, p):
     """
     (g [N m], dg/dspeed, dg/dx1): the arm's friction sliding at ``speed`` = |x2| in direction s.
@@ -305,7 +314,7 @@ def curve(x1, speed, s, p):
     return m * g, -m * (fs - fc) * delta * a ** (delta - 1.0) * e / vs, dm * g
 
 
-@njit(cache=True)
+@jitable
 def arm_friction(mode, x1, x2, w, p):
     """
     (f [N m], df/dx2, df/dw, df/dx1) of the arm's friction in branch ``mode``, with effects.

@@ -3,8 +3,9 @@ The switch friction law (Leine) with its Stribeck curve: the one place it lives.
 
 The same law serves the arm and the compensation: the arm's friction is
 ``switch_friction(x2, u)``, the controller's estimate ``switch_friction(xhat2, ubar)``
-(the switch model with ubar in the role of u). All functions are compiled scalar
-kernels that plain Python may call too. ``p`` is a kernel parameter vector
+(the switch model with ubar in the role of u). ``switch_friction`` is a kernel
+(:mod:`friction_arm.model.jit`); the rest are compiled into the kernels that call
+them, and plain Python may call them too. ``p`` is a kernel parameter vector
 and ``b`` the start of the block [J, D, Fc, Fs, vs, eta] the law reads in it
 (:mod:`friction_arm.model.layout`: ``ARM`` for the true arm, ``DESIGN`` for
 the controller's model; ``ArmParams.as_array()`` with b = 0 on its own).
@@ -23,8 +24,9 @@ Its four switching functions, in this order, are v - eta, v + eta, w - Fs, w + F
 
 import math
 
-from numba import njit
 import numpy as np
+
+from .jit import allocating, jitable, kernel
 
 J, D, FC, FS, VS, ETA = range(6)      # offsets inside a parameter block
 SLIP_NEG, STICK, SLIP_POS, BREAK_NEG, BREAK_POS = range(5)
@@ -42,20 +44,20 @@ REQUIRED_SIGN = np.array([
 ], dtype=np.int8)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def stribeck(v, p, b):
     """g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s]."""
     return p[b + FC] + (p[b + FS] - p[b + FC]) * math.exp(-(v / p[b + VS]) ** 2)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def stribeck_slope(v, p, b):
     """dg/dv [N m s/rad]."""
     return (-2.0 * v / p[b + VS] ** 2 * (p[b + FS] - p[b + FC])
             * math.exp(-(v / p[b + VS]) ** 2))
 
 
-@njit(cache=True)
+@jitable
 def mode_of(v, w, p, b):
     """
     Return the branch of the law at velocity v and input torque w.
@@ -73,7 +75,7 @@ def mode_of(v, w, p, b):
     return STICK
 
 
-@njit(cache=True, inline='always')
+@jitable
 def branch(mode, v, w, p, b):
     """Friction torque [N m] of one branch, extended smoothly beyond its region."""
     if mode == SLIP_POS:
@@ -87,7 +89,7 @@ def branch(mode, v, w, p, b):
     return -p[b + FS]
 
 
-@njit(cache=True, inline='always')
+@jitable
 def branch_slopes(mode, v, p, b):
     """(df/dv, df/dw) of one branch."""
     if mode == SLIP_POS:
@@ -99,13 +101,13 @@ def branch_slopes(mode, v, p, b):
     return 0.0, 0.0
 
 
-@njit(cache=True)
+@kernel
 def switch_friction(v, w, p, b):
     """Evaluate the switch model f(v, w) [N m], the branch that the state selects."""
     return branch(mode_of(v, w, p, b), v, w, p, b)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def guard_values(v, w, p, b, out, start):
     """Write the four switching functions at (v, w) into out[start:start + 4]."""
     out[start] = v - p[b + ETA]
@@ -114,7 +116,7 @@ def guard_values(v, w, p, b, out, start):
     out[start + 3] = w + p[b + FS]
 
 
-@njit(cache=True)
+@allocating
 def sides(g, k, sign, keep, near):
     """
     Signs of the switching functions g, as classification should read them.
@@ -134,7 +136,7 @@ def sides(g, k, sign, keep, near):
     return s
 
 
-@njit(cache=True)
+@jitable
 def mode_from_signs(signs):
     """Branch from the signs of the four switching functions (0 counts as inside)."""
     if signs[0] > 0:

@@ -17,15 +17,16 @@ compensation's four (v = xhat2, w = ubar).
 
 As a system for :func:`friction_arm.sim.integrator.integrate` this module
 provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN (the hot
-ones with ``with_effects``, see :mod:`friction_arm.model.plant`).
+ones with ``with_effects``, see :mod:`friction_arm.model.plant`). Python
+callers have the kernels :func:`field`, :func:`mode_at` and :func:`command`.
 """
 
-from numba import njit
 import numpy as np
 
 from . import effects, friction, plant
 from .friction import D, J
 from .friction import N_GUARDS as _G
+from .jit import allocating, jitable, kernel
 from .layout import COMPENSATE, DESIGN, L1, L2, N1, N2
 
 N_STATES = 4
@@ -48,20 +49,20 @@ GUARD_NAMES = ('x2=+eta', 'x2=-eta', 'u=+Fs', 'u=-Fs',
                'xhat2=+eta', 'xhat2=-eta', 'ubar=+Fs', 'ubar=-Fs')
 
 
-@njit(cache=True, inline='always')
+@jitable
 def nominal_control(xi, p):
     """Return the nominal control ubar = N xhat [N m]."""
     return p[N1] * xi[2] + p[N2] * xi[3]
 
 
-@njit(cache=True, inline='always')
+@jitable
 def torque(comp, xi, p):
     """Return the command u = ubar + fhat [N m] with the compensation in branch ``comp``."""
     ubar = nominal_control(xi, p)
     return ubar + p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def torque_slopes(comp, xi, p):
     """(du/dxhat1, du/dxhat2) in branch ``comp``; u does not depend on x1, x2."""
     df_dv, df_dw = friction.branch_slopes(comp, xi[3], p, DESIGN)
@@ -69,7 +70,7 @@ def torque_slopes(comp, xi, p):
     return p[N1] * (1.0 + c * df_dw), p[N2] * (1.0 + c * df_dw) + c * df_dv
 
 
-@njit(cache=True, inline='always')
+@jitable
 def rhs(mode, xi, p, out, with_effects):
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
     w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
@@ -80,7 +81,7 @@ def rhs(mode, xi, p, out, with_effects):
     out[3] = (nominal_control(xi, p) - p[DESIGN + D] * xi[3]) / p[DESIGN + J] + p[L2] * err
 
 
-@njit(cache=True, inline='always')
+@jitable
 def tangent(mode, y, p, out, with_effects):
     """
     Evaluate the variational equation dPhi/dt = Df(xi) Phi in ``mode``.
@@ -111,7 +112,7 @@ def tangent(mode, y, p, out, with_effects):
         out[16 + j] = p[L2] * phi0 + o1 * phi2 + o2 * phi3
 
 
-@njit(cache=True, inline='always')
+@jitable
 def guards(mode, xi, p, out, with_effects):
     comp = mode % N_BRANCHES
     w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
@@ -119,7 +120,7 @@ def guards(mode, xi, p, out, with_effects):
     friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, out, _G)
 
 
-@njit(cache=True)
+@jitable
 def guard_grad(mode, xi, p, k, out):
     """Gradient of switching function k in ``mode``, shape (4,)."""
     out[:] = 0.0
@@ -136,7 +137,7 @@ def guard_grad(mode, xi, p, k, out):
         out[3] = p[N2]
 
 
-@njit(cache=True)
+@allocating
 def classify(xi, p, k, sign, prev, near):
     """
     Mode at xi after switching function k (none if k < 0) was crossed to ``sign``.
@@ -155,13 +156,19 @@ def classify(xi, p, k, sign, prev, near):
     return N_BRANCHES * arm + comp
 
 
-@njit(cache=True)
+@kernel
 def mode_at(xi, p):
     """Mode of a state seen afresh (boundaries count as inside the bands)."""
     return classify(xi, p, -1, 0.0, -1, 0.0)
 
 
-@njit(cache=True)
+@kernel
+def field(mode, xi, p, out):
+    """Write the vector field at xi (4,) in ``mode`` into out (4,), effects included."""
+    rhs(mode, xi, p, out, True)
+
+
+@kernel
 def command(xi, p):
     """Return the command u [N m] at xi with the compensation in the branch the state selects."""
     ubar = nominal_control(xi, p)

@@ -31,23 +31,23 @@ State layout: s = [x1 (rad), x2 (rad/s), z (rad)], shape (3,).
 
 import math
 
-from numba import njit
 
 from . import effects
 from .effects import SIGMA0, ZETA
 from .friction import D, ETA, J
+from .jit import jitable, kernel
 from .layout import ARM
 
 H = 5e-6      # s, the largest Runge-Kutta step
 
 
-@njit(cache=True, inline='always')
+@jitable
 def bristle_damping(p):
     """sigma1 = 2 zeta sqrt(sigma0 J) [N m s/rad]."""
     return 2.0 * p[ZETA] * math.sqrt(p[SIGMA0] * p[ARM + J])
 
 
-@njit(cache=True, inline='always')
+@jitable
 def derivative(s, u, p, sigma1, out):
     """Write ds/dt of state s (3,) under command u [N m] into out (3,); sigma1: bristle_damping."""
     x1, x2, z = s[0], s[1], s[2]
@@ -59,7 +59,7 @@ def derivative(s, u, p, sigma1, out):
     out[2] = dz
 
 
-@njit(cache=True, inline='always')
+@jitable
 def quasi_static_deflection(x1, x2, u, p):
     """
     Return z [rad] of an arm that has been at (x1, x2) under command u [N m] a while.
@@ -76,7 +76,7 @@ def quasi_static_deflection(x1, x2, u, p):
     return min(max(w, -g), g) / p[SIGMA0]
 
 
-@njit(cache=True)
+@kernel
 def deflection_along(x1, x2, dt, p, out):
     """
     Write into out (n,) the bristles' deflection z [rad] along a measured motion.
@@ -101,7 +101,7 @@ def deflection_along(x1, x2, dt, p, out):
             z = steady + (z - steady) * math.exp(-p[SIGMA0] * abs(v) * dt / g)
 
 
-@njit(cache=True)
+@kernel
 def step(s, u, dt, p, k1, k2, k3, k4, tmp):
     """
     Advance state s (3,) in place by dt [s] under command u [N m].

@@ -12,17 +12,17 @@ friction branch of :mod:`friction_arm.model.friction`.
 
 As a system for :func:`friction_arm.sim.integrator.integrate` this module
 provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN. The
-hot ones (rhs, tangent, guards) take ``with_effects``, a compile-time
-constant of the integrator's dispatch: False leaves the effect terms out of
-the compiled code (the slots are all zero then anyway), which keeps the
-nominal loop as fast as it was without effects.
+hot ones (rhs, tangent, guards) take ``with_effects``: False skips the
+effect terms (the slots are all zero then anyway, so the result is the
+same), which keeps the nominal loop as fast as the switch law alone; the
+integrator sets it once per run from ``p``.
 """
 
-from numba import njit
 import numpy as np
 
 from . import effects, friction
 from .friction import D, J
+from .jit import allocating, jitable
 from .layout import ARM, U
 
 N_STATES = 2
@@ -32,7 +32,7 @@ REQUIRED_SIGN = friction.REQUIRED_SIGN
 NO_SIDES = np.zeros(N_GUARDS, dtype=np.int8)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def torque_on_arm(x1, u, p, with_effects):
     """
     Return w [N m], the command u plus the effect torques at angle x1.
@@ -42,7 +42,7 @@ def torque_on_arm(x1, u, p, with_effects):
     return effects.torque(x1, u, p) if with_effects else u
 
 
-@njit(cache=True, inline='always')
+@jitable
 def arm_friction(mode, x1, x2, w, p, with_effects):
     """(f [N m], df/dx2, df/dw, df/dx1) of the arm's friction in branch ``mode``."""
     if with_effects and effects.changes_friction(p):
@@ -51,14 +51,14 @@ def arm_friction(mode, x1, x2, w, p, with_effects):
     return friction.branch(mode, x2, w, p, ARM), df_dv, df_dw, 0.0
 
 
-@njit(cache=True, inline='always')
+@jitable
 def acceleration(mode, x1, x2, w, p, with_effects):
     """dx2/dt [rad/s^2] in friction branch ``mode`` at angle x1 under the torque w on the arm."""
     f = arm_friction(mode, x1, x2, w, p, with_effects)[0]
     return (w - p[ARM + D] * x2 - f) / p[ARM + J]
 
 
-@njit(cache=True, inline='always')
+@jitable
 def acceleration_slopes(mode, x1, x2, p, with_effects):
     """
     (d accel/d x2, d accel/d w, d accel/d x1) in branch ``mode``.
@@ -75,14 +75,14 @@ def acceleration_slopes(mode, x1, x2, p, with_effects):
     return -(p[ARM + D] + df_dv) / p[ARM + J], da_dw, da_dx1
 
 
-@njit(cache=True, inline='always')
+@jitable
 def rhs(mode, x, p, out, with_effects):
     out[0] = x[1]
     out[1] = acceleration(mode, x[0], x[1], torque_on_arm(x[0], p[U], p, with_effects), p,
                           with_effects)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def tangent(mode, y, p, out, with_effects):
     """dPhi/dt = Df(x) Phi for y = [x, vec(Phi)] (Phi (2, 2) row-major); writes out[2:6]."""
     da_dx2, _, da_dx1 = acceleration_slopes(mode, y[0], y[1], p, with_effects)
@@ -91,7 +91,7 @@ def tangent(mode, y, p, out, with_effects):
         out[4 + j] = da_dx2 * y[4 + j] + da_dx1 * y[2 + j]
 
 
-@njit(cache=True, inline='always')
+@jitable
 def arm_guards(x1, x2, w, p, out, start, with_effects):
     """
     Write the arm's four switching functions into out[start:start + 4].
@@ -106,19 +106,19 @@ def arm_guards(x1, x2, w, p, out, start, with_effects):
         out[start + 3] = w + fs_neg
 
 
-@njit(cache=True)
+@jitable
 def stick_guard_slope(k, x1, p):
     """d/dx1 of the arm's switching function k (2: w - Fs+, 3: w + Fs-) [N m/rad]."""
     _, _, dfs_pos, dfs_neg = effects.static_levels(x1, p)
     return effects.torque_slope(x1, p) + (-dfs_pos if k == 2 else dfs_neg)
 
 
-@njit(cache=True, inline='always')
+@jitable
 def guards(mode, x, p, out, with_effects):
     arm_guards(x[0], x[1], torque_on_arm(x[0], p[U], p, with_effects), p, out, 0, with_effects)
 
 
-@njit(cache=True)
+@jitable
 def guard_grad(mode, x, p, k, out):
     out[:] = 0.0
     if k < 2:
@@ -127,7 +127,7 @@ def guard_grad(mode, x, p, k, out):
         out[0] = stick_guard_slope(k, x[0], p)
 
 
-@njit(cache=True)
+@allocating
 def classify(x, p, k, sign, prev, near):
     """
     Mode at x after guard k (none if k < 0) was crossed to ``sign``.
@@ -141,7 +141,7 @@ def classify(x, p, k, sign, prev, near):
     return friction.mode_from_signs(friction.sides(g, k, sign, keep, near))
 
 
-@njit(cache=True)
+@jitable
 def mode_at(x, p):
     """Mode of a state seen afresh (boundaries count as inside the bands)."""
     return classify(x, p, -1, 0.0, -1, 0.0)

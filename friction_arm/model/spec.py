@@ -228,7 +228,7 @@ class ModelSpec:
 
     def to_yaml(self, path) -> Path:
         """Write :meth:`as_mapping` to ``path`` atomically; returns the path."""
-        from ..cli import atomic_output
+        from ..files import atomic_output
 
         with atomic_output(path) as tmp:
             Path(tmp).write_text(yaml.safe_dump(self.as_mapping(), sort_keys=False))

@@ -56,7 +56,7 @@ from std_srvs.srv import Trigger
 from . import common
 from ..model.params import ArmParams, Gains
 from ..model.spec import ModelSpec
-from ..sim.warmup import warm_up_simulation
+from ..sim.warmup import warm_up_loop
 
 READ = ['N', 'L', 'compensation'] + [f'model.{k}' for k in ArmParams().as_dict()]
 
@@ -90,7 +90,7 @@ def recommend_gains(spec: ModelSpec, tol: float, alpha_min: float, alpha_max: fl
     from ..parallel import Sweep
 
     check_settings(alpha_min, alpha_max, max_error, margin, uncertainty, compensation)
-    with Sweep(scheduler or None, workers) as sweep:
+    with Sweep(scheduler or None, workers, kernels=warm_up_loop) as sweep:
         return design(spec, alpha_min, alpha_max, max_error, sweep, uncertainty=uncertainty,
                       margin=margin, samples=samples, compensation=compensation, tol=tol)[1]
 
@@ -124,7 +124,7 @@ class AnalyzerNode(Node):
         common.refuse_unknown_parameters(self)
         self.pool = ProcessPoolExecutor(max_workers=1,
                                         mp_context=multiprocessing.get_context('spawn'))
-        self.pool.submit(warm_up_simulation)
+        self.pool.submit(warm_up_loop)
         self.cache = {}
         self.lock = threading.Lock()
         self.clients_ = {}

@@ -50,7 +50,7 @@ from ..model.effects import Effects
 from ..model.params import ArmParams, ModelError
 from ..model.spec import load_model, ModelSpec
 from ..sim.sampled import SampledArm
-from ..sim.warmup import warm_up_simulation
+from ..sim.warmup import warm_up_arm
 
 MODES = ('lockstep', 'realtime')
 RESEND_AFTER = 1.0        # lockstep: s without a reply before the sample is sent again
@@ -120,7 +120,7 @@ class PlantNode(Node):
         self.start_timeout = float(self.get_parameter('start_timeout').value)
         self.stats_file = self.get_parameter('stats_file').value
         self.busy_poll = bool(self.get_parameter('busy_poll').value)
-        warm_up_simulation()                     # compile or load the kernels before the loop
+        warm_up_arm()                            # compile or load the kernels before the loop
         self.arm = SampledArm(ModelSpec(arm=self.params, effects=self.effects), x0)
         self.start_ns = round(float(self.get_parameter('start_time').value) * 1e9)
 

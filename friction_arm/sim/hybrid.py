@@ -153,11 +153,8 @@ def _check_times(t0: float, t_end: float, tol: float) -> None:
 
 def _run(p, xi0, t_end, tol, variational: int, record, mode=None, t0=0.0):
     _check_times(t0, t_end, tol)
-    if mode is None:
-        mode = loop.mode_at(xi0, p)
-    out = integrator.integrate(integrator.LOOP, xi0, mode, float(t0), float(t_end), p,
-                               loop.REQUIRED_SIGN, tol, tol, variational, record,
-                               MAX_EVENTS, 1)
+    out = integrator.integrate(xi0, -1 if mode is None else mode, t0, t_end, p, tol, tol,
+                               variational, record, MAX_EVENTS, 1)
     if not out.ok:
         raise SimulationError(f'simulation stopped at t = {out.t:.6g} s: {out.message}')
     return out

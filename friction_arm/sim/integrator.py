@@ -17,22 +17,24 @@ at every switch. The tableau is scipy's: :class:`scipy.integrate.RK45`
 
 What a system provides
 ----------------------
-A system is a module of numba functions (``nopython``, ``cache=True``) that
-all read the same parameter vector ``p`` (:mod:`friction_arm.model.layout`).
-With n states, G switching functions and M modes, it provides:
+A system is a module of functions that kernels compile into themselves
+(:mod:`friction_arm.model.jit`), all reading the same parameter vector
+``p`` (:mod:`friction_arm.model.layout`). With n states, G switching
+functions and M modes, it provides:
 
 1. ``N_STATES`` (n) and ``REQUIRED_SIGN``, an int8 array (M, G): the sign
    that switching function k must keep in mode m (+1 or -1), 0 where mode m
    does not watch it. Leaving the required sign is an event.
-2. ``rhs(mode, x, p, out)``: the vector field of ``mode`` at x, written into
-   out[:n]. It must read x[:n] only and write out[:n] only (the integrator
-   passes longer arrays, without slicing, on its hot path), and it must be
-   smooth in x within the mode and defined a little beyond its region.
-3. ``tangent(mode, y, p, out)``: the variational equation: y = [x, vec(Phi)]
-   with Phi (n, n) row-major; writes vec(Df(x) Phi) into out[n:n + n*n]
-   (Df the Jacobian of ``rhs`` in that mode) and leaves out[:n] alone.
-4. ``guards(mode, x, p, out)``: the G switching functions at x into out[:G].
-   They may depend on the mode (through the field's branch).
+2. ``rhs(mode, x, p, out, with_effects)``: the vector field of ``mode`` at x,
+   written into out[:n]. It must read x[:n] only and write out[:n] only (the
+   integrator passes longer arrays, without slicing, on its hot path), and it
+   must be smooth in x within the mode and defined a little beyond its region.
+3. ``tangent(mode, y, p, out, with_effects)``: the variational equation:
+   y = [x, vec(Phi)] with Phi (n, n) row-major; writes vec(Df(x) Phi) into
+   out[n:n + n*n] (Df the Jacobian of ``rhs`` in that mode) and leaves
+   out[:n] alone.
+4. ``guards(mode, x, p, out, with_effects)``: the G switching functions at x
+   into out[:G]. They may depend on the mode (through the field's branch).
 5. ``guard_grad(mode, x, p, k, out)``: the gradient of switching function k
    with respect to x in ``mode``, into out[:n] (for the saltation matrix).
 6. ``classify(x, p, k, sign, prev, near)``: the mode at x just after function
@@ -41,28 +43,44 @@ With n states, G switching functions and M modes, it provides:
    mode whose required signs hold at x, or ``prev`` itself when none does
    (the integrator then stops with STUCK_AT_SWITCH).
 
-numba caches only kernels that name their callees statically, so systems
-are not passed as functions: each has a number here (``LOOP``, ``PLANT``;
-and ``LOOP_WITH_EFFECTS``, the loop's kernel with the effect terms, which
-:func:`integrate` picks when an effect slot is on) and the ``_rhs`` ...
-``_classify`` dispatchers below are the one place that maps a number to its
-module. A new system is a module with the six items above and its lines in
-each dispatcher. The hot three (2-4) take a last argument ``with_effects``,
-a constant here.
+``with_effects`` is False when every effect slot of ``p`` is zero: the
+system may then skip the effect terms (they are zero). The integrator sets
+it once per run.
+
+How systems are compiled
+------------------------
+Each system has a number (``LOOP``, ``PLANT``) and a kernel of its own:
+:func:`integrate` runs ``_integrate_loop``, the arm's sample
+:func:`step_plant`. Each passes its number to :func:`_integrate` as a
+constant, and the number stays a constant (a literal) through every helper
+that needs it (:func:`_per_system`, or compiled in place: :func:`_inlined`),
+so that the calls ``_rhs`` ... ``_classify`` resolve to that system's
+functions while the code is typed (:func:`_module`). A kernel therefore
+holds the code of its own system only: ``simulate`` compiles no arm-alone
+stepper, and the plant node no closed loop. A new system is a module with
+the six items above, its entry in ``_SYSTEMS`` and a kernel that calls
+:func:`_integrate` with its number.
+
+``benchmarks/cold_start.py`` measures what each kernel costs to compile, to
+load from the cache and to run.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
-from numba import njit
+from numba import njit, types
+from numba.core.errors import TypingError
+from numba.extending import overload, register_jitable
 import numpy as np
 from scipy.integrate import RK45
 
-from ..model import layout, loop, plant
+from ..model import effects, layout, loop, plant
+from ..model.jit import allocating, jitable, kernel, NO_REFCOUNTS, OPTIONS
 
 LOOP, PLANT = 0, 1
-LOOP_WITH_EFFECTS = 2   # the loop's kernel with the effect terms (integrate picks it)
+_SYSTEMS = (loop, plant)          # the module of each system number
 # what is integrated besides the state: nothing, Phi with saltation jumps, or
 # Phi without them (wrong at switches; kept to show why the jumps matter)
 STATE_ONLY, WITH_JACOBIAN, WITHOUT_SALTATION = 0, 1, 2
@@ -74,10 +92,10 @@ STATUS_MESSAGES = (
     'repeated switching at one instant (no consistent mode)',
     'the state became NaN or infinite',
 )
+MAX_PLANT_EVENTS = 10_000         # switches within one sample of the arm alone
 
 _A = np.ascontiguousarray(RK45.A, dtype=np.float64)
 _B = np.ascontiguousarray(RK45.B, dtype=np.float64)
-_C = np.ascontiguousarray(RK45.C, dtype=np.float64)
 _E = np.ascontiguousarray(RK45.E, dtype=np.float64)
 _P = np.ascontiguousarray(RK45.P, dtype=np.float64)
 _STAGES = 6
@@ -86,69 +104,91 @@ _ERR_EXP = -1.0 / (RK45.error_estimator_order + 1)
 _MAX_SAME_INSTANT = 16
 
 
-def system_number(system: int, p) -> int:
+def _per_system(function):
     """
-    Return the kernel for ``system`` (LOOP or PLANT) with parameters ``p``.
+    Compile ``function`` into its callers once per system, without reference counting.
 
-    This is LOOP_WITH_EFFECTS for the loop when an effect slot of ``p`` is on.
+    A :func:`~friction_arm.model.jit.jitable` that keeps literal arguments, so
+    that the system number reaches the calls inside.
     """
-    if system == LOOP and p[layout.EFFECTS:layout.EFFECTS + layout.EFFECT_SLOTS].any():
-        return LOOP_WITH_EFFECTS
-    return system
+    overload(function, prefer_literal=True, strict=False,
+             jit_options=NO_REFCOUNTS)(lambda *args: function)
+    return function
 
 
-# The hot dispatchers pass with_effects as a constant, so that the nominal loop's kernel
-# carries no effect code at all: a test on a parameter in memory there costs about 20 % of
-# a field evaluation, and every variant inlined here makes the compiled step larger and
-# slower, so the arm alone (one controller sample per call, where Python's overhead
-# dominates) has one variant, with the effects.
-@njit(cache=True, inline='always')
-def _rhs(system, mode, x, p, out):
-    if system == LOOP:
-        loop.rhs(mode, x, p, out, False)
-    elif system == LOOP_WITH_EFFECTS:
-        loop.rhs(mode, x, p, out, True)
-    else:
-        plant.rhs(mode, x, p, out, True)
+def _inlined(function):
+    """Compile ``function`` inside its one caller (numba's ``inline='always'``), typed in place."""
+    return njit(inline='always', **OPTIONS)(function)
 
 
-@njit(cache=True, inline='always')
-def _tangent(system, mode, y, p, out):
-    if system == LOOP:
-        loop.tangent(mode, y, p, out, False)
-    elif system == LOOP_WITH_EFFECTS:
-        loop.tangent(mode, y, p, out, True)
-    else:
-        plant.tangent(mode, y, p, out, True)
+def _module(system):
+    """
+    Return the module of system number ``system``, a literal of the code being compiled.
+
+    The calls below (``_rhs`` ... ``_classify``) compile to a direct call of
+    that system's function, and the other systems' functions are not
+    compiled. Only ``classify`` creates arrays and counts references.
+    """
+    if not isinstance(system, types.IntegerLiteral):
+        raise TypingError('the system number must be a compile-time constant')
+    return _SYSTEMS[system.literal_value]
 
 
-@njit(cache=True, inline='always')
-def _guards(system, mode, x, p, out):
-    if system == LOOP:
-        loop.guards(mode, x, p, out, False)
-    elif system == LOOP_WITH_EFFECTS:
-        loop.guards(mode, x, p, out, True)
-    else:
-        plant.guards(mode, x, p, out, True)
+_RESOLVE = {'prefer_literal': True, 'jit_options': NO_REFCOUNTS}
 
 
-@njit(cache=True)
+def _rhs(system, mode, x, p, out, with_effects):
+    """``rhs`` of ``system`` (compiled code only, see :func:`_module`)."""
+
+
+@overload(_rhs, **_RESOLVE)
+def _rhs_of(system, mode, x, p, out, with_effects):
+    rhs = _module(system).rhs
+    return lambda system, mode, x, p, out, with_effects: rhs(mode, x, p, out, with_effects)
+
+
+def _tangent(system, mode, y, p, out, with_effects):
+    """``tangent`` of ``system`` (compiled code only, see :func:`_module`)."""
+
+
+@overload(_tangent, **_RESOLVE)
+def _tangent_of(system, mode, y, p, out, with_effects):
+    tangent = _module(system).tangent
+    return lambda system, mode, y, p, out, with_effects: tangent(mode, y, p, out, with_effects)
+
+
+def _guards(system, mode, x, p, out, with_effects):
+    """``guards`` of ``system`` (compiled code only, see :func:`_module`)."""
+
+
+@overload(_guards, **_RESOLVE)
+def _guards_of(system, mode, x, p, out, with_effects):
+    guards = _module(system).guards
+    return lambda system, mode, x, p, out, with_effects: guards(mode, x, p, out, with_effects)
+
+
 def _guard_grad(system, mode, x, p, k, out):
-    if system == PLANT:
-        plant.guard_grad(mode, x, p, k, out)
-    else:
-        loop.guard_grad(mode, x, p, k, out)
+    """``guard_grad`` of ``system`` (compiled code only, see :func:`_module`)."""
 
 
-@njit(cache=True)
+@overload(_guard_grad, **_RESOLVE)
+def _guard_grad_of(system, mode, x, p, k, out):
+    guard_grad = _module(system).guard_grad
+    return lambda system, mode, x, p, k, out: guard_grad(mode, x, p, k, out)
+
+
 def _classify(system, x, p, k, sign, prev, near):
-    if system == PLANT:
-        return plant.classify(x, p, k, sign, prev, near)
-    return loop.classify(x, p, k, sign, prev, near)
+    """``classify`` of ``system`` (compiled code only, see :func:`_module`)."""
 
 
-@njit(cache=True, inline='always')
-def _field(system, mode, y, p, n, variational, out):
+@overload(_classify, **{**_RESOLVE, 'jit_options': OPTIONS})
+def _classify_of(system, x, p, k, sign, prev, near):
+    classify = _module(system).classify
+    return lambda system, x, p, k, sign, prev, near: classify(x, p, k, sign, prev, near)
+
+
+@_inlined
+def _field(system, mode, y, p, n, variational, with_effects, out):
     """
     Evaluate the derivative of [x, vec(Phi)] in ``mode``.
 
@@ -156,13 +196,13 @@ def _field(system, mode, y, p, n, variational, out):
     functions read and write only their own entries, so no slices (each a
     reference-counted view) are made on this hot path.
     """
-    _rhs(system, mode, y, p, out)
+    _rhs(system, mode, y, p, out, with_effects)
     if variational:
-        _tangent(system, mode, y, p, out)
+        _tangent(system, mode, y, p, out, with_effects)
 
 
 # reassociation lets LLVM vectorise the stage sums; NaN and inf keep their IEEE meaning
-@njit(cache=True, inline='always', fastmath={'reassoc', 'contract'})
+@register_jitable(**NO_REFCOUNTS, fastmath={'reassoc', 'contract'})
 def _combine(y, h, coef, K, count, out):
     """Set out = y + h * sum over j < count of coef[j] K[j]; all (m,) but K (stages, m)."""
     m = y.size
@@ -176,10 +216,10 @@ def _combine(y, h, coef, K, count, out):
         out[i] = y[i] + h * out[i]
 
 
-@njit(cache=True, fastmath={'reassoc', 'contract'})
-def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
+@_per_system
+def _rk_step(system, mode, y, f, h, p, n, variational, with_effects, K, y_new, tmp, stage):
     """
-    One Dormand-Prince step of length h from (t, y) with f = field(y); K gets the stages.
+    One Dormand-Prince step of length h from y with f = field(y); K gets the stages.
 
     tmp and stage (m,) are scratch space.
     """
@@ -188,16 +228,16 @@ def _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage):
         K[0, i] = f[i]
     for s in range(1, _STAGES):
         _combine(y, h, _A[s], K, s, tmp)
-        _field(system, mode, tmp, p, n, variational, stage)
+        _field(system, mode, tmp, p, n, variational, with_effects, stage)
         for i in range(m):
             K[s, i] = stage[i]
     _combine(y, h, _B, K, _STAGES, y_new)
-    _field(system, mode, y_new, p, n, variational, stage)
+    _field(system, mode, y_new, p, n, variational, with_effects, stage)
     for i in range(m):
         K[_STAGES, i] = stage[i]
 
 
-@njit(cache=True)
+@jitable
 def _error_norm(K, h, y, y_new, rtol, atol, m):
     """RMS of the scaled error estimate over the first m components."""
     total = 0.0
@@ -207,10 +247,10 @@ def _error_norm(K, h, y, y_new, rtol, atol, m):
             err += K[j, i] * _E[j]
         scale = atol + max(abs(y[i]), abs(y_new[i])) * rtol
         total += (h * err / scale) ** 2
-    return np.sqrt(total / m)
+    return math.sqrt(total / m)
 
 
-@njit(cache=True)
+@jitable
 def _dense(y, K, h, theta, out, count):
     """
     Evaluate the continuous extension of the first ``count`` components at t_old + theta h.
@@ -229,18 +269,30 @@ def _dense(y, K, h, theta, out, count):
         out[i] = y[i] + h * acc
 
 
-@njit(cache=True)
-def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
+@jitable
+def _rms_scaled(a, y, n, rtol, atol):
+    """RMS over the first n components of a / (atol + |y| rtol)."""
+    total = 0.0
+    for i in range(n):
+        total += (a[i] / (atol + abs(y[i]) * rtol)) ** 2
+    return math.sqrt(total / n)
+
+
+@_inlined
+def _initial_step(system, mode, y, f, p, n, variational, with_effects, rtol, atol, span):
     """Hairer's starting step, as scipy's select_initial_step."""
-    scale = atol + np.abs(y[:n]) * rtol
-    d0 = np.sqrt(np.mean((y[:n] / scale) ** 2))
-    d1 = np.sqrt(np.mean((f[:n] / scale) ** 2))
+    d0 = _rms_scaled(y, y, n, rtol, atol)
+    d1 = _rms_scaled(f, y, n, rtol, atol)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, span)
-    y1 = y + h0 * f
+    y1 = np.empty(y.size)
+    for i in range(y.size):
+        y1[i] = y[i] + h0 * f[i]
     f1 = np.empty(y.size)
-    _field(system, mode, y1, p, n, variational, f1)
-    d2 = np.sqrt(np.mean(((f1[:n] - f[:n]) / scale) ** 2)) / h0
+    _field(system, mode, y1, p, n, variational, with_effects, f1)
+    for i in range(n):
+        f1[i] -= f[i]
+    d2 = _rms_scaled(f1, y, n, rtol, atol) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
@@ -248,19 +300,20 @@ def _initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, span):
     return min(100 * h0, h1, span)
 
 
-@njit(cache=True)
-def _guard_at(system, mode, k, y, K, h, theta, p, n, g, x):
+@_per_system
+def _guard_at(system, mode, k, y, K, h, theta, p, n, with_effects, g, x):
+    """Return switching function k at fraction theta of the step (g, x (m,): scratch space)."""
     _dense(y, K, h, theta, x, n)
-    _guards(system, mode, x, p, g)
+    _guards(system, mode, x, p, g, with_effects)
     return g[k]
 
 
-@njit(cache=True)
-def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
+@_inlined
+def _locate(system, mode, k, req, y, K, h, theta_end, p, n, with_effects, g, x):
     """Fraction theta in (0, theta_end] of the step where guard k leaves sign ``req``."""
     a, b = 0.0, theta_end
-    fa = _guard_at(system, mode, k, y, K, h, a, p, n, g, x) * req
-    fb = _guard_at(system, mode, k, y, K, h, b, p, n, g, x) * req
+    fa = _guard_at(system, mode, k, y, K, h, a, p, n, with_effects, g, x) * req
+    fb = _guard_at(system, mode, k, y, K, h, b, p, n, with_effects, g, x) * req
     if fa <= 0.0:
         fa = 1e-300
     side = 0
@@ -270,7 +323,7 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
         c = (a * fb - b * fa) / (fb - fa)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        fc = _guard_at(system, mode, k, y, K, h, c, p, n, g, x) * req
+        fc = _guard_at(system, mode, k, y, K, h, c, p, n, with_effects, g, x) * req
         if fc > 0.0:
             a, fa = c, fc
             if side == 1:
@@ -286,9 +339,9 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, g, x):
     return b
 
 
-@njit(cache=True)
-def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, atol, K, y_out, g,
-            tmp, stage, K_x):
+@_inlined
+def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, with_effects, atol,
+            K, y_out, g, tmp, stage, K_x):
     """
     Event fraction theta by Illinois on exact Runge-Kutta steps of length theta h.
 
@@ -303,10 +356,11 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, ato
     fa = 1e-300
     c = theta0
     side = 0
+    state_only = np.int64(STATE_ONLY)     # no literal: the one _rk_step serves both calls
     for _ in range(60):
-        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, STATE_ONLY, K_x, y_out[:n], tmp[:n],
-                 stage[:n])
-        _guards(system, mode, y_out, p, g)
+        _rk_step(system, mode, y[:n], f[:n], c * h, p, n, state_only, with_effects, K_x,
+                 y_out[:n], tmp[:n], stage[:n])
+        _guards(system, mode, y_out, p, g, with_effects)
         fc = g[k] * req
         if abs(fc) <= 1e-3 * atol or (b - a) * abs(h) <= 1e-15 * max(1.0, abs(t)):
             break
@@ -324,19 +378,28 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, ato
         if not (a < c < b):
             c = 0.5 * (a + b)
     if variational != STATE_ONLY:
-        _rk_step(system, mode, t, y, f, c * h, p, n, variational, K, y_out, tmp, stage)
+        _rk_step(system, mode, y, f, c * h, p, n, variational, with_effects, K, y_out, tmp, stage)
     return c
 
 
-@njit(cache=True)
-def _grow(arr, size):
-    new = np.empty((max(2 * arr.shape[0], size),) + arr.shape[1:])
-    new[: arr.shape[0]] = arr
-    return new
+@allocating
+def _row(table, count):
+    """
+    Return ``table`` (rows, columns) with room for row ``count``: itself, or a copy twice as long.
+
+    The rows before ``count`` are kept.
+    """
+    if count < table.shape[0]:
+        return table
+    grown = np.empty((2 * table.shape[0], table.shape[1]))
+    for i in range(count):
+        for j in range(table.shape[1]):
+            grown[i, j] = table[i, j]
+    return grown
 
 
-@njit(cache=True)
-def _apply_saltation(system, mode_old, mode_new, k, y, p, n):
+@_inlined
+def _apply_saltation(system, mode_old, mode_new, k, y, p, n, with_effects):
     """
     Phi <- S Phi across guard k, in place on y = [x, vec(Phi)].
 
@@ -347,9 +410,9 @@ def _apply_saltation(system, mode_old, mode_new, k, y, p, n):
     f_minus = np.empty(n)
     f_plus = np.empty(n)
     grad = np.empty(n)
-    _rhs(system, mode_old, y, p, f_minus)
-    _rhs(system, mode_new, y, p, f_plus)
-    _guard_grad(system, mode_old, y[:n], p, k, grad)
+    _rhs(system, mode_old, y, p, f_minus, with_effects)
+    _rhs(system, mode_new, y, p, f_plus, with_effects)
+    _guard_grad(system, mode_old, y, p, k, grad)
     denom = 0.0
     for i in range(n):
         denom += grad[i] * f_minus[i]
@@ -398,34 +461,73 @@ class Integration:
         return STATUS_MESSAGES[self.status]
 
 
-def integrate(system: int, x0, mode0: int, t0: float, t_end: float, p, required, rtol: float,
-              atol: float, variational: int = STATE_ONLY, record: bool = False,
+def integrate(x0, mode0: int, t0: float, t_end: float, p, rtol: float, atol: float,
+              variational: int = STATE_ONLY, record: bool = False,
               max_events: int = 1_000_000, marker: int = -1) -> Integration:
     """
-    Integrate ``system`` (LOOP or PLANT) from (t0, x0 (n,)) in ``mode0`` to t_end [s].
+    Integrate the closed loop (:mod:`friction_arm.model.loop`) from (t0, x0 (4,)) to t_end [s].
 
-    ``p`` is the parameter vector, ``required`` the system's REQUIRED_SIGN;
-    ``variational`` is STATE_ONLY, WITH_JACOBIAN or WITHOUT_SALTATION; the
-    error is controlled on the n states only, Phi follows on the same steps.
-    ``record``: keep the step points; ``max_events``: stop after that many
-    switches; ``marker``: the component whose zero crossings are located
-    (none if < 0).
+    ``mode0`` is the mode at x0 (< 0: classified there), ``p`` the parameter
+    vector; ``variational`` is STATE_ONLY, WITH_JACOBIAN or
+    WITHOUT_SALTATION; the error is controlled on the n states only, Phi
+    follows on the same steps. ``record``: keep the step points;
+    ``max_events``: stop after that many switches; ``marker``: the
+    component whose zero crossings are located (none if < 0).
     """
-    return Integration(*_integrate(system_number(system, p), x0, mode0, t0, t_end, p, required,
-                                   rtol, atol, variational, record, max_events, marker))
+    status, t, y, mode, records, events, markers, n_steps = _integrate_loop(
+        np.asarray(x0, dtype=np.float64), int(mode0), float(t0), float(t_end), p, float(rtol),
+        float(atol), int(variational), bool(record), int(max_events), int(marker))
+    column = np.ascontiguousarray
+    return Integration(status, t, y, mode, column(records[:, 0]), column(records[:, 1:]),
+                       column(events[:, 0]), events[:, 1:].astype(np.int64),
+                       column(markers[:, 0]), column(markers[:, 1:]), n_steps)
 
 
-@njit(cache=True)
-def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variational,
-               record, max_events, marker):
-    """Run the compiled integration behind :func:`integrate`; return its fields as a tuple."""
+@kernel
+def _integrate_loop(x0, mode0, t0, t_end, p, rtol, atol, variational, record, max_events, marker):
+    """Run :func:`_integrate` compiled for the loop (the kernel of :func:`integrate`)."""
+    return _integrate(LOOP, loop.REQUIRED_SIGN, x0, mode0, t0, t_end, p, rtol, atol, variational,
+                      record, max_events, marker)
+
+
+@kernel
+def step_plant(x, mode, u, dt, p, tol):
+    """
+    Advance the arm alone (:mod:`friction_arm.model.plant`) by one sample, in place.
+
+    x (2,): [x1 (rad), x2 (rad/s)], integrated over dt [s] under the torque u
+    [N m] held (written into p[layout.U]) at tolerance ``tol``. ``mode`` is
+    the friction branch at the end of the sample before (< 0: none): at a
+    band edge it stays, inside the band the new torque decides. Return
+    (status, the branch at the end, the switches within the sample).
+    """
+    p[layout.U] = u
+    start = _classify(PLANT, x, p, np.int64(-1), 0.0, mode, tol if mode >= 0 else 0.0)
+    status, _, y, end, _, events, _, _ = _integrate(
+        PLANT, plant.REQUIRED_SIGN, x, start, 0.0, dt, p, tol, tol, STATE_ONLY, False,
+        MAX_PLANT_EVENTS, -1)
+    for i in range(x.size):
+        x[i] = y[i]
+    return status, end, events.shape[0]
+
+
+@_inlined
+def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variational, record,
+               max_events, marker):
+    """
+    Integrate ``system`` (a literal, see the module docstring).
+
+    ``required`` is the system's REQUIRED_SIGN. Return (status, t, y, mode,
+    records, events, markers, n_steps), the tables as :func:`integrate` splits
+    them into the fields of :class:`Integration`.
+    """
     n = x0.size
     m = n + n * n if variational else n
+    with_effects = effects.any_on(p)
     y = np.empty(m)
-    y[:n] = x0
-    if variational:
-        y[n:] = np.eye(n).ravel()
-    mode = mode0
+    for i in range(m):
+        y[i] = x0[i] if i < n else (1.0 if (i - n) % (n + 1) == 0 else 0.0)   # [x0, vec(I)]
+    mode = mode0 if mode0 >= 0 else _classify(system, y, p, np.int64(-1), 0.0, np.int64(-1), 0.0)
     t = t0
     K = np.empty((_STAGES + 1, m))
     K_x = np.empty((_STAGES + 1, n))
@@ -436,26 +538,24 @@ def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variationa
     stage = np.empty(m)
     g = np.empty(required.shape[1])
     g_end = np.empty(required.shape[1])
-    cap = 1024 if record else 1
-    ts = np.empty(cap)
-    xs = np.empty((cap, n))
-    n_rec = 0
-    ev_t = np.empty(64)
-    ev_i = np.empty((64, 3), dtype=np.int64)
-    n_ev = 0
-    mk_t = np.empty(64)
-    mk_x = np.empty((64, n))
-    n_mk = 0
+    # rows [t, x] of the recorded points and of the marker's zero crossings, and
+    # [t, switching function, mode before, mode after] of the events
+    records = np.empty((1024 if record else 1, 1 + n))
+    markers = np.empty((64, 1 + n))
+    events = np.empty((64, 4))
+    n_rec = n_mk = n_ev = 0
     if record:
-        ts[0] = t
-        xs[0] = y[:n]
+        records[0, 0] = t
+        for i in range(n):
+            records[0, 1 + i] = y[i]
         n_rec = 1
     status = OK
     n_steps = 0
     same_instant = 0
-    _field(system, mode, y, p, n, variational, f)
-    h = (_initial_step(system, mode, t, y, f, p, n, variational, rtol, atol, t_end - t)
+    _field(system, mode, y, p, n, variational, with_effects, f)
+    h = (_initial_step(system, mode, y, f, p, n, variational, with_effects, rtol, atol, t_end - t)
          if t_end > t else 0.0)
+    h_next = h
     while t < t_end:
         rejected = False
         while True:
@@ -467,7 +567,7 @@ def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variationa
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
-            _rk_step(system, mode, t, y, f, h, p, n, variational, K, y_new, tmp, stage)
+            _rk_step(system, mode, y, f, h, p, n, variational, with_effects, K, y_new, tmp, stage)
             err = _error_norm(K, h, y, y_new, rtol, atol, n)
             if not np.isfinite(err):
                 err = 1e10
@@ -482,14 +582,15 @@ def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variationa
         if status != OK:
             break
         n_steps += 1
-        # the earliest switching function that left its required sign
-        _guards(system, mode, y_new, p, g_end)
-        k_hit = -1
+        # the earliest switching function that left its required sign (np.int64: no literal
+        # -1, for which numba would compile the helpers it is passed to once more)
+        _guards(system, mode, y_new, p, g_end, with_effects)
+        k_hit = np.int64(-1)
         theta_hit = 1.0
         for k in range(g.size):
             req = required[mode, k]
             if req != 0 and g_end[k] * req < 0.0:
-                theta = _locate(system, mode, k, req, y, K, h, theta_hit, p, n, g, x)
+                theta = _locate(system, mode, k, req, y, K, h, theta_hit, p, n, with_effects, g, x)
                 if k_hit < 0 or theta < theta_hit:
                     k_hit, theta_hit = k, theta
         # zero crossings of the marker component within the part of the step kept
@@ -511,53 +612,50 @@ def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variationa
                         b = c
                     if (b - a) * h <= 1e-15 * max(1.0, abs(t)):
                         break
-                if n_mk == mk_t.size:
-                    mk_t = _grow(mk_t, n_mk + 1)
-                    mk_x = _grow(mk_x, n_mk + 1)
+                markers = _row(markers, n_mk)
                 _dense(y, K, h, b, x, n)
-                mk_t[n_mk] = t + b * h
-                mk_x[n_mk] = x[:n]
+                markers[n_mk, 0] = t + b * h
+                for i in range(n):
+                    markers[n_mk, 1 + i] = x[i]
                 n_mk += 1
         if k_hit >= 0:
             if theta_hit > 0.0:
                 req = required[mode, k_hit]
                 theta_hit = _refine(system, mode, k_hit, req, t, y, f, h, theta_hit,
-                                    g_end[k_hit] * req, p, n, variational, atol, K, y_new, g,
-                                    tmp, stage, K_x)
+                                    g_end[k_hit] * req, p, n, variational, with_effects, atol,
+                                    K, y_new, g, tmp, stage, K_x)
                 t_new = t + theta_hit * h
                 same_instant = 0
             else:
-                y_new[:] = y
+                for i in range(m):
+                    y_new[i] = y[i]
                 t_new = t
                 same_instant += 1
-            new_mode = _classify(system, y_new[:n], p, k_hit, -required[mode, k_hit], mode, atol)
+            new_mode = _classify(system, y_new, p, k_hit, -float(required[mode, k_hit]), mode,
+                                 atol)
             if variational == WITH_JACOBIAN:
-                _apply_saltation(system, mode, new_mode, k_hit, y_new, p, n)
-            if n_ev == ev_t.size:
-                ev_t = _grow(ev_t, n_ev + 1)
-                new_i = np.empty((2 * ev_i.shape[0], 3), dtype=np.int64)
-                new_i[: ev_i.shape[0]] = ev_i
-                ev_i = new_i
-            ev_t[n_ev] = t_new
-            ev_i[n_ev, 0] = k_hit
-            ev_i[n_ev, 1] = mode
-            ev_i[n_ev, 2] = new_mode
+                _apply_saltation(system, mode, new_mode, k_hit, y_new, p, n, with_effects)
+            events = _row(events, n_ev)
+            events[n_ev, 0] = t_new
+            events[n_ev, 1] = k_hit
+            events[n_ev, 2] = mode
+            events[n_ev, 3] = new_mode
             n_ev += 1
             if new_mode == mode or same_instant > _MAX_SAME_INSTANT:
                 status = STUCK_AT_SWITCH
             mode = new_mode
             h_next = max(min(h_next, h), 1e-3 * h)
         t = t_new
-        y[:] = y_new
+        for i in range(m):
+            y[i] = y_new[i]
         for i in range(n):
             if not np.isfinite(y[i]):
                 status = NOT_FINITE
         if record:
-            if n_rec == ts.size:
-                ts = _grow(ts, n_rec + 1)
-                xs = _grow(xs, n_rec + 1)
-            ts[n_rec] = t
-            xs[n_rec] = y[:n]
+            records = _row(records, n_rec)
+            records[n_rec, 0] = t
+            for i in range(n):
+                records[n_rec, 1 + i] = y[i]
             n_rec += 1
         if status != OK:
             break
@@ -565,10 +663,9 @@ def _integrate(system, x0, mode0, t0, t_end, p, required, rtol, atol, variationa
             status = TOO_MANY_EVENTS
             break
         if k_hit >= 0:
-            _field(system, mode, y, p, n, variational, f)
+            _field(system, mode, y, p, n, variational, with_effects, f)
         else:
             for i in range(m):
                 f[i] = K[_STAGES, i]     # first same as last
         h = h_next
-    return (status, t, y, mode, ts[:n_rec], xs[:n_rec], ev_t[:n_ev], ev_i[:n_ev],
-            mk_t[:n_mk], mk_x[:n_mk], n_steps)
+    return status, t, y, mode, records[:n_rec], events[:n_ev], markers[:n_mk], n_steps

@@ -17,13 +17,13 @@ commands as in :class:`~friction_arm.sim.sampled.SampledArm`.
 
 from __future__ import annotations
 
-from numba import njit
 import numpy as np
 
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
-from ..model import layout, lugre, plant
+from ..model import layout, lugre
 from ..model.effects import SIGMA0
+from ..model.jit import allocating, jitable, kernel
 from ..model.spec import ModelSpec
 
 
@@ -51,7 +51,7 @@ def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
                          f'bristles of a LuGre arm), got {states.shape}')
     status = _replay(p, np.ascontiguousarray(commands, dtype=float), float(dt), starts, states,
                      lengths, spec.effects.torque_delay, float(spec.effects.torque_saturation),
-                     float(tol), plant.REQUIRED_SIGN, out)
+                     float(tol), out)
     if status != integrator.OK:
         raise SimulationError(f'replay failed: {integrator.STATUS_MESSAGES[status]}')
     if not np.all(np.isfinite(out)):
@@ -59,14 +59,13 @@ def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
     return out
 
 
-@njit(cache=True)
-def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, required, out):
+@kernel
+def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, out):
     """
     Run the horizons of :func:`replay` into ``out``; return the integrator's status.
 
-    ``required`` is plant.REQUIRED_SIGN, passed in: as a global it would be a
-    read-only constant to numba, and the integrator would be compiled a second
-    time for it (about a minute on a fresh install).
+    Each sample is the plant's own step (:func:`integrator.step_plant`,
+    the kernel PlantStepper runs, linked in, not compiled again).
     """
     if p[SIGMA0] > 0.0:
         return _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out)
@@ -75,33 +74,25 @@ def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, require
     for j in range(starts.size):
         x[0] = states[j, 0]
         x[1] = states[j, 1]
-        mode = -1
+        mode = np.int64(-1)          # not a literal -1, for which step_plant would compile again
         for k in range(lengths[j]):
-            p[layout.U] = _delivered(commands, starts[j] + k - delay, limit)
-            if mode < 0:
-                mode = plant.mode_at(x, p)
-            else:
-                mode = plant.classify(x, p, -1, 0.0, mode, tol)
-            status, _, y, mode, _, _, _, _, _, _, _ = integrator._integrate(
-                integrator.PLANT, x, mode, 0.0, dt, p, required, tol, tol,
-                integrator.STATE_ONLY, False, 10_000, -1)
+            status, mode, _ = integrator.step_plant(
+                x, mode, _delivered(commands, starts[j] + k - delay, limit), dt, p, tol)
             if status != integrator.OK:
                 return status
-            x[0] = y[0]
-            x[1] = y[1]
             out[pos] = x[0]
             pos += 1
     return integrator.OK
 
 
-@njit(cache=True, inline='always')
+@jitable
 def _delivered(commands, i, limit):
     """Return the torque the actuator delivers for command i (0 before the first), clipped."""
     u = commands[i] if i >= 0 else 0.0
     return min(max(u, -limit), limit)
 
 
-@njit(cache=True)
+@allocating
 def _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out):
     """:func:`_replay` for an arm with LuGre friction."""
     s = np.empty(3)

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
-from ..model import layout, lugre, plant
+from ..model import layout, lugre
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
 
@@ -66,29 +66,15 @@ class PlantStepper:
         self._mode = -1
         self.n_events = 0
 
-    def _start_mode(self) -> int:
-        """
-        Return the branch at the sample start.
-
-        At a band edge the branch before stays; inside the band the new torque
-        decides.
-        """
-        if self._mode < 0:
-            return plant.mode_at(self.x, self._p)
-        return plant.classify(self.x, self._p, -1, 0.0, self._mode, self.tol)
-
     def step(self, u: float, dt: float) -> np.ndarray:
         """Advance by dt [s] under command u [N m]; returns a copy of [x1, x2]."""
         _check_step(u, dt)
-        self._p[layout.U] = u
-        out = integrator.integrate(integrator.PLANT, self.x, self._start_mode(), 0.0, dt,
-                                   self._p, plant.REQUIRED_SIGN, self.tol, self.tol,
-                                   integrator.STATE_ONLY, False, 10_000, -1)
-        if not out.ok:
-            raise SimulationError(f'plant step at t = {self.t:.6g} s failed: {out.message}')
-        self.x = out.y[:2].copy()
-        self._mode = int(out.mode)
-        self.n_events += out.event_t.size
+        status, self._mode, events = integrator.step_plant(self.x, self._mode, float(u),
+                                                           float(dt), self._p, self.tol)
+        if status != integrator.OK:
+            raise SimulationError(f'plant step at t = {self.t:.6g} s failed: '
+                                  f'{integrator.STATUS_MESSAGES[status]}')
+        self.n_events += events
         self.t += dt
         return self.x.copy()
 
