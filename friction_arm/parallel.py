@@ -116,6 +116,15 @@ class Sweep:
                 raise
         return self.client.gather(futures)
 
+    def submit(self, function, item):
+        """
+        Start ``function(item)`` on a worker and return its future at once.
+
+        ``future.result()`` waits for it (and raises its exception): one task
+        beside what :meth:`run` maps meanwhile.
+        """
+        return self.client.submit(function, item, pure=False)
+
     def _close_cluster(self) -> None:
         if self.cluster is not None:
             self.cluster.close()

@@ -28,15 +28,20 @@ _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
-def pytest_collection_finish(session) -> None:
+def pytest_configure(config) -> None:
     """
-    Compile (or load) every kernel before the first test, in this process.
+    Register the ``ros`` marker; compile (or load) every kernel before the first test.
 
-    A compile beside a lockstep experiment slows it several times (its nodes
-    are pinned to the cores and poll), so it happens here, before any test
-    starts nodes. Not for --collect-only.
+    Tests marked ``ros`` run nodes over DDS. They take the machine's cores
+    (the plant and the controller each poll one), so the suite runs them on
+    their own, after the rest, which runs on two pytest-xdist workers (the
+    README's test command). The kernels are compiled here, in the process that
+    starts the workers (or runs the tests), so that the workers only load
+    them from the cache and no compile runs beside a lockstep experiment (a
+    compile there slows it several times). Not for --collect-only.
     """
-    if session.config.option.collectonly:
+    config.addinivalue_line('markers', 'ros: runs ROS 2 nodes over DDS (the serial part)')
+    if config.option.collectonly or hasattr(config, 'workerinput'):
         return
     from friction_arm.sim.warmup import warm_up
 

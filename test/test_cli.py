@@ -78,6 +78,7 @@ def test_equilibria_json_and_plot(run, tmp_path):
     assert out_png.read_bytes()[:8] == PNG
 
 
+@pytest.mark.ros
 def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
     out_dir = tmp_path / 'demo'
     code, out, err = run('demo', '--out', out_dir)

@@ -14,6 +14,8 @@ from friction_arm.experiment.config import load_config
 import pytest
 import yaml
 
+pytestmark = pytest.mark.ros      # nodes over DDS: the serial part of the suite
+
 GOOD = {'duration': 2.0, 'controller_poles': [-2.519, 1.911], 'observer_poles': [-2.519, 1.198]}
 
 

@@ -106,22 +106,46 @@ def _experiment(folder, name, effects, plant_model):
     return bag
 
 
+NODE_BAGS = set(NODE_CASES) | {'clean', 'shipped'}     # recorded from nodes: tests marked ros
+
+
+class Bags(dict):
+    """
+    The bags of the module, each made when a test first asks for it: bags[name].
+
+    A case's bag (CASES), ``clean`` (recorded, encoder noise 2e-5 rad) or
+    ``shipped`` (the shipped config hidden_offset.yaml, recorded); tests of
+    the bags in NODE_BAGS are marked ``ros``.
+    """
+
+    def __init__(self, folder):
+        super().__init__()
+        self.folder = folder
+
+    def __missing__(self, name):
+        from friction_arm.experiment.config import load_config, shipped_config
+        from friction_arm.experiment.runner import run_experiment
+
+        if name in NODE_BAGS and not rclpy_available():
+            pytest.skip('rclpy (ros-jazzy wheels) not installed')
+        if name == 'clean':
+            bag = _experiment(self.folder, 'clean', {'encoder_noise': 2e-5, 'seed': 3}, {})
+        elif name == 'shipped':
+            bag = self.folder / 'hidden_offset'
+            run_experiment(load_config(shipped_config('hidden_offset.yaml')), bag,
+                           domain_id=next_domain(), quiet=True)
+        else:
+            effects, arm, _ = CASES[name]
+            bag = (_experiment if name in NODE_CASES else _written)(self.folder, name, effects,
+                                                                    arm)
+        self[name] = bag
+        return bag
+
+
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
-    """Record the bags: every case, clean data (encoder noise 2e-5 rad), the shipped config."""
-    if not rclpy_available():
-        pytest.skip('rclpy (ros-jazzy wheels) not installed')
-    from friction_arm.experiment.config import load_config, shipped_config
-    from friction_arm.experiment.runner import run_experiment
-
-    folder = tmp_path_factory.mktemp('gap')
-    out = {name: (_experiment if name in NODE_CASES else _written)(folder, name, effects, arm)
-           for name, (effects, arm, _) in CASES.items()}
-    out['clean'] = _experiment(folder, 'clean', {'encoder_noise': 2e-5, 'seed': 3}, {})
-    out['shipped'] = folder / 'hidden_offset'
-    run_experiment(load_config(shipped_config('hidden_offset.yaml')), out['shipped'],
-                   domain_id=next_domain(), quiet=True)
-    return out
+    """Return the module's :class:`Bags`."""
+    return Bags(tmp_path_factory.mktemp('gap'))
 
 
 @pytest.fixture(scope='module')
@@ -139,7 +163,8 @@ def _explain(bag, sweep, names=None):
     return explain(runs_from_bags([bag]), names=names, sweep=sweep)
 
 
-@pytest.mark.parametrize('case', list(CASES))
+@pytest.mark.parametrize('case', [pytest.param(case, marks=pytest.mark.ros)
+                                  if case in NODE_BAGS else case for case in CASES])
 def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
     effects, arm, true = CASES[case]
     result = _explain(bags[case], sweep)
@@ -152,6 +177,7 @@ def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
     assert before >= SHRINK * after, (before, after)
 
 
+@pytest.mark.ros
 def test_clean_data_has_no_gap(bags, sweep):
     result = _explain(bags['clean'], sweep)
     assert result.verdict == 'no-gap', result.reason
@@ -199,6 +225,7 @@ def test_bags_of_another_simulator_are_explained_alike(case, effect, true, tmp_p
     assert before >= SHRINK * after, (before, after)
 
 
+@pytest.mark.ros
 def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path, capsys):
     """
     The command on the bag of config/hidden_offset.yaml, as the README shows it.
@@ -235,6 +262,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path,
     assert 'effect-found' in capsys.readouterr().out
 
 
+@pytest.mark.ros
 def test_the_sampled_loop_is_the_experiment_sample_for_sample(bags):
     """
     The in-process sampled loop (the gap workflow's model) records what the nodes recorded.
@@ -287,6 +315,7 @@ def test_the_augmented_model_runs_in_simulate_and_the_experiment(tmp_path, capsy
         load_config(config)
 
 
+@pytest.mark.ros
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_the_plant_node_takes_a_model_file(nodes, tmp_path):
     """The plant's model_file gives arm and effects; a model.* or effects.* beside is refused."""
@@ -310,7 +339,7 @@ def test_explain_gap_refuses_bad_input_with_one_line(args, message, bags, tmp_pa
     from friction_arm.cli import main
 
     out = tmp_path / 'gap.json'
-    args = [str(bags['shipped']) if a == 'BAG' else a for a in args]
+    args = [str(bags['gravity']) if a == 'BAG' else a for a in args]      # any bag
     assert main(['explain-gap', *args, '--json', str(out)]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count('\n') == 1

@@ -18,7 +18,8 @@ from conftest import parameter_client, rclpy_available
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+pytestmark = [pytest.mark.ros,
+              pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')]
 
 SAMPLE_RATE = 5000.0
 RESOLUTION = 3.84e-5

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.ros      # nodes over DDS: the serial part of the suite
+
 P = ArmParams()
 DT = 2e-4
 

@@ -19,7 +19,8 @@ from friction_arm.nodes import wire
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+pytestmark = [pytest.mark.ros,
+              pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')]
 
 RATE = 5000.0
 PERIOD_NS = 200_000                 # ns between samples at RATE

@@ -24,7 +24,8 @@ from conftest import parameter_client, rclpy_available, REPO, seed_kernel_cache
 import pytest
 import yaml
 
-pytestmark = pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+pytestmark = [pytest.mark.ros,
+              pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')]
 
 NODES = ('plant', 'controller', 'analyzer', 'recorder')
 SOURCES = ('setup.py', 'setup.cfg', 'package.xml', 'resource', 'config', 'friction_arm')

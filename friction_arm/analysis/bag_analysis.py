@@ -20,7 +20,7 @@ import math
 from typing import Literal, TYPE_CHECKING
 
 from .response import ENCODER_RESOLUTION, limit_cycle, smallest_step, steady_state_error
-from ..bags import read_bag
+from ..bags import ExperimentBag, read_bag
 from ..model.params import ModelError
 
 if TYPE_CHECKING:
@@ -163,18 +163,19 @@ class BagAnalysis:
                 'segments': [segment.as_dict() for segment in self.segments]}
 
 
-def analyze(path, tail: float | None = None, predict: bool = True) -> BagAnalysis:
+def analyze(bag, tail: float | None = None, predict: bool = True) -> BagAnalysis:
     """
-    Analyze bag ``path`` (BagError if it cannot be read).
+    Analyze ``bag``: a bag folder (BagError if it cannot be read), or one read already.
 
-    ``tail``: fraction of each segment taken as settled; None: half of it, or
-    2.5 predicted periods if that is more. ``predict``: run the shooting
-    method for each segment's settings.
+    A bag read is a :class:`~friction_arm.bags.ExperimentBag`. ``tail``:
+    fraction of each segment taken as settled; None: half of it, or 2.5
+    predicted periods if that is more. ``predict``: run the shooting method
+    for each segment's settings.
     """
-    data = read_bag(path)
+    data = bag if isinstance(bag, ExperimentBag) else read_bag(bag)
     resolution = _resolution(data.x1)
     return BagAnalysis(
-        bag=str(path), storage=data.storage, complete=data.complete, note=data.note,
+        bag=str(data.path), storage=data.storage, complete=data.complete, note=data.note,
         counts=data.counts, duplicates=data.duplicates, encoder_resolution=resolution,
         t0=data.t0,
         segments=tuple(_segment(seg, resolution, tail, predict, data.t0)

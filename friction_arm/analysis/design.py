@@ -178,9 +178,13 @@ def sample_fold_task(task) -> float:
 
 
 def verify_task(task) -> dict:
-    """Return :func:`~.verify.verify` of one (spec, tol) as JSON-ready data (a map task)."""
-    spec, tol = task
-    return verify(spec, tol).as_dict()
+    """
+    Return :func:`~.verify.verify` of one (spec, tol, fold) as JSON-ready data (a map task).
+
+    ``fold``: the last fold at the gains' alpha when known, else None.
+    """
+    spec, tol, fold = task
+    return verify(spec, tol, fold=fold).as_dict()
 
 
 def bound_task(task) -> float:
@@ -195,7 +199,8 @@ class Chart:
     The design chart over [alpha_lo, alpha_hi] (see the module docstring).
 
     alphas (m,): the grid of alpha; fold (m,): the nominal boundary r_fold
-    there; robust (m,): the largest boundary over nominal and samples (NaN
+    there, fold_cycles: its fold cycles (state, period, r) at each alpha
+    (none without a fold); robust (m,): the largest boundary over nominal and samples (NaN
     where a boundary does not reach); grid_r (k,), bounds (m, k): the
     nominal steady-state error bound [rad] at (alpha, r); curves: every
     boundary as {alpha: [..], r: [..]}, nominal first (none without a fold);
@@ -209,9 +214,15 @@ class Chart:
     grid_r: np.ndarray
     bounds: np.ndarray
     curves: list
+    fold_cycles: list = field(default_factory=list)
     samples: list = field(default_factory=list)
     uncertainty: float = 0.0
     no_fold: str | None = None
+
+    def fold_at(self, alpha: float):
+        """Return the nominal fold cycle (state, period, r) at grid value ``alpha``, or None."""
+        hits = [fold for a, fold in zip(self.alphas, self.fold_cycles) if a == alpha]
+        return hits[0] if hits else None
 
 
 def chart(spec: ModelSpec, alpha_lo: float, alpha_hi: float, sweep, *, uncertainty: float = 0.0,
@@ -240,7 +251,8 @@ def chart(spec: ModelSpec, alpha_lo: float, alpha_hi: float, sweep, *, uncertain
     finite = np.where(np.isfinite(on_grid), on_grid, np.nan)
     grid_r = np.linspace(0.5 * on_grid[0].min(), 1.25 * np.nanmax(finite), GRID[1])
     bounds = _bounds(spec, alphas, grid_r, sweep)
-    return Chart(spec, alphas, on_grid[0], robust, grid_r, bounds, curves, arms, uncertainty)
+    return Chart(spec, alphas, on_grid[0], robust, grid_r, bounds, curves, nominal['folds'],
+                 arms, uncertainty)
 
 
 def _bounds(spec: ModelSpec, alphas: np.ndarray, grid_r: np.ndarray, sweep) -> np.ndarray:
@@ -255,7 +267,7 @@ def _chart_without_fold(spec: ModelSpec, alphas: np.ndarray, arms: list, sweep,
     grid_r = np.linspace(*R_RANGE, GRID[1])
     none = np.full(alphas.size, np.nan)
     return Chart(spec, alphas, none, none.copy(), grid_r, _bounds(spec, alphas, grid_r, sweep),
-                 [], arms, uncertainty, reason)
+                 [], [], arms, uncertainty, reason)
 
 
 def worst_bound(chart_: Chart, r: float, alpha: float) -> float:
@@ -366,8 +378,9 @@ def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, 
     checks, rejected = [], None
     if recommended is not None:
         r, alpha = recommended['r'], recommended['alpha']
-        checks = sweep.run(verify_task, [(family(arm, r, alpha), tol)
-                                         for arm in [chart_.spec] + chart_.samples],
+        known = [chart_.fold_at(alpha)] + [None] * len(chart_.samples)   # the nominal arm's
+        checks = sweep.run(verify_task, [(family(arm, r, alpha), tol, fold) for arm, fold
+                                         in zip([chart_.spec] + chart_.samples, known)],
                            progress='verify the recommendation')
         if any(check['verdict'] != 'cycle-free' for check in checks):
             recommended, rejected = None, recommended

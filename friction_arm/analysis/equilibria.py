@@ -145,8 +145,8 @@ def stick_condition(xhat2: float, line: Line, params: ArmParams) -> float:
     return ubar + friction.switch_friction(xhat2, ubar, params.as_array(), 0)
 
 
-def _branch_condition(mode: int, xhat2: float, line: Line, p: np.ndarray) -> float:
-    """c(xhat2) with the compensation held in one smooth branch."""
+def _branch_condition(mode: int, xhat2, line: Line, p: np.ndarray):
+    """c(xhat2) with the compensation held in one smooth branch (xhat2: a number or an array)."""
     ubar = line.k * xhat2
     return ubar + friction.branch(mode, xhat2, ubar, p, 0)
 
@@ -175,14 +175,12 @@ def _inside_intervals(lo: float, hi: float, mode: int, line: Line, params: ArmPa
     grid = np.unique(np.concatenate((np.linspace(lo, hi, GRID_POINTS),
                                      np.geomspace(max(lo, 1e-12), hi, GRID_POINTS))))
     grid = grid[(grid >= lo) & (grid <= hi)]
-    margin = np.array([fs - abs(_branch_condition(mode, v, line, p)) for v in grid])
-    intervals, start = [], (grid[0] if margin[0] >= 0 else None)
-    for a, b, ma, mb in zip(grid[:-1], grid[1:], margin[:-1], margin[1:]):
-        if (ma >= 0) == (mb >= 0):
-            continue
-        root = brentq(lambda v: fs - abs(_branch_condition(mode, v, line, p)), a, b,
-                      xtol=ROOT_XTOL, rtol=4 * np.finfo(float).eps)
-        if ma >= 0:
+    inside = fs - np.abs(_branch_condition(mode, grid, line, p)) >= 0
+    intervals, start = [], (grid[0] if inside[0] else None)
+    for i in np.flatnonzero(inside[:-1] != inside[1:]):        # where the margin changes sign
+        root = brentq(lambda v: fs - abs(_branch_condition(mode, v, line, p)), grid[i],
+                      grid[i + 1], xtol=ROOT_XTOL, rtol=4 * np.finfo(float).eps)
+        if inside[i]:
             intervals.append((start, root))
             start = None
         else:

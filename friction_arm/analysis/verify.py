@@ -245,13 +245,16 @@ def _branches_from_fold(spec: ModelSpec, fold, tol: float) -> list:
             tracer.trace(first, half, 0.99 * radius, r_fold * HIGH, direction=-1.0)]
 
 
-def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None) -> Verification:
+def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None, fold=None) -> Verification:
     """
     Find the limit cycles of the loop ``spec`` by simulation, shooting and continuation.
 
-    ``progress(text)`` is called as each stage starts. Returns a
-    :class:`Verification`; its verdict is ``cycle-free`` only when none of
-    the three methods found a cycle at these gains.
+    ``progress(text)`` is called as each stage starts. ``fold``: the last
+    fold of the gains' pole family at their alpha, (state, period, r), when
+    it is known already (the design chart continues it over alpha); None:
+    located here (:func:`fold_at_gains`). Returns a :class:`Verification`;
+    its verdict is ``cycle-free`` only when none of the three methods found
+    a cycle at these gains.
     """
     say = progress or (lambda text: None)
     say(f'simulating from {len(starts())} starts')
@@ -271,8 +274,9 @@ def verify(spec: ModelSpec, tol: float = DEFAULT_TOL, progress=None) -> Verifica
         curves += [(f'continuation in r from a cycle at r = {share * radius:.4g}',
                     trace_up(nearby, c.cycle, HIGH * radius, radius, tol))
                    for c in simulated_cycles(nearby, tol)]
-    say('continuing the last fold of the pole family to these gains')
-    fold = fold_at_gains(spec, tol)
+    if fold is None:
+        say('continuing the last fold of the pole family to these gains')
+        fold = fold_at_gains(spec, tol)
     if fold is not None and fold[2] > radius:
         curves += [(f'continuation in r from the fold at r = {fold[2]:.6g}', branch)
                    for branch in _branches_from_fold(spec, fold, tol)]

@@ -58,13 +58,11 @@ def format_report(report: dict) -> str:
     return '\n'.join(lines)
 
 
-def plot_bag(path, report: dict, out) -> Path:
-    """Plot bag ``path``'s recorded response with the report's segments (plots.plot_recorded)."""
-    from ..bags import read_bag
+def plot_bag(data, report: dict, out) -> Path:
+    """Plot a bag read (ExperimentBag) with its report's segments (plots.plot_recorded)."""
     from ..plots import plot_recorded
 
-    return plot_recorded(read_bag(path), report, out,
-                         title=f'recorded response: {Path(path).name}')
+    return plot_recorded(data, report, out, title=f'recorded response: {data.path.name}')
 
 
 def register(subparsers) -> None:
@@ -86,7 +84,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from ..analysis.bag_analysis import analyze
-    from ..bags import BagError
+    from ..bags import BagError, read_bag
 
     if args.tail is not None and not (math.isfinite(args.tail) and 0 < args.tail <= 1):
         raise CommandError(f'--tail must be in (0, 1], got {args.tail}')
@@ -95,13 +93,14 @@ def run(args) -> int:
         if target and not Path(target).absolute().parent.is_dir():
             raise CommandError(f'--{option} {target}: folder does not exist')
     try:
-        report = analyze(args.bag, tail=args.tail, predict=not args.no_shooting).as_dict()
+        data = read_bag(args.bag)
+        report = analyze(data, tail=args.tail, predict=not args.no_shooting).as_dict()
         print(format_report(report))
         if args.json:
             write_json(args.json, report)
             print(f'wrote {args.json}')
         if args.plot:
-            print(f'wrote {plot_bag(args.bag, report, args.plot)}')
+            print(f'wrote {plot_bag(data, report, args.plot)}')
     except BagError as err:
         raise CommandError(str(err)) from None
     return 0

@@ -30,6 +30,7 @@ T_END = 40.0
 class Context:
     out: Path
     tol: float
+    sweep: object                         # the parallel map (friction_arm.parallel.Sweep)
     model: ModelSpec = ModelSpec()        # the study's arm; each section sets its gains
 
 
@@ -138,6 +139,7 @@ def experiment_section(ctx: Context) -> Section:
     import shutil
 
     from ..analysis.bag_analysis import analyze
+    from ..bags import read_bag
     from ..experiment.config import load_config, shipped_config
     from ..experiment.runner import run_experiment
     from .analyze_bag import plot_bag
@@ -148,8 +150,9 @@ def experiment_section(ctx: Context) -> Section:
     if bag.exists():
         shutil.rmtree(bag)          # the demo's own bag from an earlier run
     run_experiment(load_config(shipped_config('small_to_large.yaml')), bag, quiet=True)
-    report = analyze(bag).as_dict()
-    figure = plot_bag(bag, report, ctx.out / 'e-experiment.png')
+    data = read_bag(bag)
+    report = analyze(data).as_dict()
+    figure = plot_bag(data, report, ctx.out / 'e-experiment.png')
     rows = []
     for seg in report['segments']:
         measured, predicted = seg['measured'] or {}, seg.get('predicted') or {}
@@ -186,29 +189,27 @@ def bifurcation_section(ctx: Context) -> Section:
 
 def design_section(ctx: Context) -> Section:
     """(g) The design chart over alpha in [0.8, 3] and one verified recommendation."""
-    from ..analysis.design import design
-    from ..analysis.verify import verify
-    from ..parallel import Sweep
+    from ..analysis.design import design, verify_task
     from ..plots import plot_design
-    from ..sim.warmup import warm_up_loop
 
     title = ('(g) gains without limit cycles: fold III continued in (r, alpha) over '
              '[0.8, 3]; error bound <= 1e-5 rad, margin 1 in r')
-    with Sweep(workers=2, kernels=warm_up_loop) as sweep:
-        chart, result = design(ctx.model, 0.8, 3.0, 1e-5, sweep, margin=1.0, tol=ctx.tol)
+    # the large gains are verified on one worker while the chart's fold boundary, one
+    # task, is continued on the other
+    large = ctx.sweep.submit(verify_task, (ctx.model.with_gains(LARGE_GAINS), ctx.tol, None))
+    chart, result = design(ctx.model, 0.8, 3.0, 1e-5, ctx.sweep, margin=1.0, tol=ctx.tol)
+    large = large.result()
     rec, checked = result['recommended'], result['verified']
     figure = plot_design(chart, rec, 1.0, ctx.out / 'g-design.png')
-    large = verify(ctx.model.with_gains(LARGE_GAINS), ctx.tol)
     rows = [_row(f"fold r at alpha {p['alpha']:.3g}", p['r'], None)
             for p in result['fold_curve'][::max(1, len(result['fold_curve']) // 4)]]
     rows += [_row('recommended r', rec['r'], None, '1/s'),
              _row('recommended alpha', rec['alpha'], None),
              _row('its steady-state error bound', rec['steady_state_error_bound'], None, 'rad'),
              _row('verify on the recommendation', checked['verdict'], 'cycle-free'),
-             _row("verify on the study's large gains", large.verdict, None),
+             _row("verify on the study's large gains", large['verdict'], None),
              _row('  their stable cycle: peak x1',
-                  next(f.cycle.amplitude for f in large.limit_cycles if f.cycle.stable), None,
-                  'rad')]
+                  next(c['peak'] for c in large['limit_cycles'] if c['stable']), None, 'rad')]
     return Section(title, rows, [figure])
 
 
@@ -221,7 +222,6 @@ def gap_section(ctx: Context) -> Section:
     from ..gap.report import write_report
     from ..gap.runs import runs_from_bags
     from ..gap.selection import explain
-    from ..parallel import Sweep
 
     title = ('(h) the model-gap workflow: plant and controller nodes with a hidden torque '
              'offset (config hidden_offset.yaml), the bag explained by explain-gap')
@@ -230,8 +230,7 @@ def gap_section(ctx: Context) -> Section:
         shutil.rmtree(bag)          # the demo's own bag from an earlier run
     run_experiment(load_config(shipped_config('hidden_offset.yaml')), bag, quiet=True)
     runs = runs_from_bags([bag])
-    with Sweep(workers=2) as sweep:
-        result = explain(runs, sweep=sweep)
+    result = explain(runs, sweep=ctx.sweep)
     report = write_report(result, runs, folder, [str(bag)])
     result.write_augmented(folder / 'augmented_model.yaml', runs[0].settings.gains)
     parameters = result.effect_parameters or {}
@@ -299,18 +298,20 @@ def _output_folder(out) -> Path:
 
 
 def run(args) -> int:
+    from ..parallel import Sweep
     from ..plots import plot_side_by_side
 
-    ctx = Context(Path(args.out), args.tol)
-    check_time_and_tol(T_END, args.tol, ctx.model.arm)
-    _output_folder(ctx.out)
+    check_time_and_tol(T_END, args.tol, ModelSpec().arm)
+    out = _output_folder(args.out)
     start = time.perf_counter()
     sections = []
-    for section_function in SECTIONS:
-        section = section_function(ctx)
-        print(format_section(section))
-        print()
-        sections.append(section)
+    with Sweep(workers=2) as sweep:             # one cluster for the sections that map
+        ctx = Context(out, args.tol, sweep)
+        for section_function in SECTIONS:
+            section = section_function(ctx)
+            print(format_section(section))
+            print()
+            sections.append(section)
     panels = [panel for section in sections for panel in section.panels]
     figures = [figure for section in sections for figure in section.figures]
     if panels:

@@ -22,8 +22,6 @@ Its four switching functions, in this order, are v - eta, v + eta, w - Fs, w + F
 ``REQUIRED_SIGN[mode]`` holds the sign each must keep in that mode (0: not watched).
 """
 
-import math
-
 import numpy as np
 
 from .jit import allocating, jitable, kernel
@@ -46,15 +44,19 @@ REQUIRED_SIGN = np.array([
 
 @jitable
 def stribeck(v, p, b):
-    """g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s]."""
-    return p[b + FC] + (p[b + FS] - p[b + FC]) * math.exp(-(v / p[b + VS]) ** 2)
+    """
+    g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2) [N m] for velocity v [rad/s].
+
+    In plain Python v may be an array (np.exp), for a whole grid at once.
+    """
+    return p[b + FC] + (p[b + FS] - p[b + FC]) * np.exp(-(v / p[b + VS]) ** 2)
 
 
 @jitable
 def stribeck_slope(v, p, b):
     """dg/dv [N m s/rad]."""
     return (-2.0 * v / p[b + VS] ** 2 * (p[b + FS] - p[b + FC])
-            * math.exp(-(v / p[b + VS]) ** 2))
+            * np.exp(-(v / p[b + VS]) ** 2))
 
 
 @jitable
