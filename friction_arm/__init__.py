@@ -22,9 +22,9 @@ the package sets NUMBA_CACHE_DIR (numba reads it when it is imported, and
 each kernel picks its cache folder where it is defined) to a folder
 ``numba-<hash>`` whose hash covers the text of every module under
 ``model/`` and ``sim/`` (all the code numba compiles). numba itself checks
-only the file of each cached function, so a change to a model function
-inlined into the integrator's kernel would otherwise leave the old compiled
-integrator in use; with a folder per source state it compiles afresh
+only the file of each cached kernel, so a change to a model function that a
+kernel of another file compiles into itself would otherwise leave the old
+compiled kernel in use; with a folder per source state it compiles afresh
 instead. The folder is the first writable of ``friction_arm/__pycache__/``,
 ``$XDG_CACHE_HOME/friction_arm/`` (default ``~/.cache/friction_arm/``) and
 ``<tempdir>/friction_arm-<uid>/``; folders of earlier sources stay there

@@ -117,7 +117,13 @@ def _per_system(function):
 
 
 def _inlined(function):
-    """Compile ``function`` inside its one caller (numba's ``inline='always'``), typed in place."""
+    """
+    Compile ``function`` inside its callers (numba's ``inline='always'``), typed in place.
+
+    For the parts each kernel runs from one place (its body, the initial step,
+    the event location, the saltation jump) and the two calls of ``_field``:
+    typed once more for each caller, they need no library of their own.
+    """
     return njit(inline='always', **OPTIONS)(function)
 
 
