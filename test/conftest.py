@@ -16,6 +16,7 @@ from pathlib import Path
 import shutil
 import time
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
@@ -46,6 +47,25 @@ def pytest_configure(config) -> None:
     from friction_arm.sim.warmup import warm_up
 
     warm_up()
+
+
+NEWTON_STOP = 1e-8        # shooting's stop on |phi_T(xi) - xi| / max(1, |xi|)
+
+
+def fixed_point_limit(cycle, tol: float = 1e-9) -> float:
+    """
+    Return how far the true flow may carry a state of ``cycle`` off itself in one period.
+
+    Shooting stops at NEWTON_STOP (relative: shooting.NEWTON_TOL, as its
+    docs give it, held here so that a change there shows) on the flow it integrates at
+    ``tol``; an error of the state of size tol comes back M times larger, M
+    the largest Floquet multiplier's modulus. The limit is both, relative
+    to the state's size (at least 1), doubled for the other integrator's own
+    error (test/independent_arm.py: measured within 2 % of the package's at
+    1e-11 on the cycles of test_two_parameter).
+    """
+    largest = float(np.max(np.abs(cycle.floquet_multipliers)))
+    return 2 * (NEWTON_STOP + tol * largest) * max(1.0, float(np.linalg.norm(cycle.state)))
 
 
 def next_domain() -> int:

@@ -11,7 +11,8 @@ together by scipy's solve_ivp (DOP853) with a terminal event at every switch of
 the arm's friction mode and of the compensation's. The controller sees the
 continuous angle plus noise n_k held over each sample interval [t_k, t_k+1)
 (the n_k that enters the logged sample before quantisation). The hidden
-effects: a torque offset, an unbalance, a Coulomb level per direction.
+effects: a torque offset, an unbalance, a Coulomb level per direction, the
+Stribeck curve's shape exponent.
 """
 
 from __future__ import annotations
@@ -34,13 +35,14 @@ class Arm:
     offset: float = 0.0          # N m added to the command
     gravity: float = 0.0         # unbalance torque -gravity*sin(x1)
     dFc_neg: float = 0.0         # Coulomb level for v < 0 is Fc + dFc_neg (static stays Fs)
+    delta: float = 2.0           # shape of the Stribeck curve: exp(-|v/vs|^delta)
 
     def g_pos(self, v):
-        return self.Fc + (self.Fs - self.Fc) * math.exp(-(v / self.vs) ** 2)
+        return self.Fc + (self.Fs - self.Fc) * math.exp(-abs(v / self.vs) ** self.delta)
 
     def g_neg(self, v):
         fc = self.Fc + self.dFc_neg
-        return fc + (self.Fs - fc) * math.exp(-(v / self.vs) ** 2)
+        return fc + (self.Fs - fc) * math.exp(-abs(v / self.vs) ** self.delta)
 
 
 @dataclass
@@ -172,7 +174,13 @@ class Loop:
         return am, cm
 
     # ---- integrate one interval with constant noise --------------------------
-    def advance(self, t0, t1, z, am, cm, noise):
+    def advance(self, t0, t1, z, am, cm, noise, peaks=None):
+        """
+        Integrate from (t0, z) in modes (am, cm) to t1; return (z, am, cm) there.
+
+        ``peaks``: a list that gets [t, x1] of every maximum of x1 on the way
+        (x2 crossing zero downwards).
+        """
         t = t0
         z = np.asarray(z, dtype=float)
         guard = 0
@@ -185,11 +193,17 @@ class Loop:
                 e.terminal = True
                 e.direction = d
                 funcs.append(e)
+
+            def top(tt, zz, *_):
+                return zz[1]
+            top.direction = -1
             sol = solve_ivp(self.rhs, (t, t1), z, method='DOP853', rtol=self.rtol,
-                            atol=self.atol, max_step=self.max_step, events=funcs,
+                            atol=self.atol, max_step=self.max_step, events=funcs + [top],
                             args=(am, cm, noise))
+            if peaks is not None:
+                peaks += [[tt, zz[0]] for tt, zz in zip(sol.t_events[-1], sol.y_events[-1])]
             if sol.status == 1:
-                k = next(i for i, te in enumerate(sol.t_events) if len(te))
+                k = next(i for i, te in enumerate(sol.t_events[:-1]) if len(te))
                 te, ze = sol.t_events[k][0], sol.y_events[k][0]
                 new = self.transition(ze, am, cm, evs[k][2])
                 if te - t < 1e-13 and new == (am, cm):
@@ -204,6 +218,21 @@ class Loop:
             else:
                 raise RuntimeError(sol.message)
         return z, am, cm
+
+
+def flow(arm: Arm, ctrl: Ctrl, z0, duration, rtol=1e-11, atol=1e-13):
+    """
+    Return the continuous loop's state [x1, x2, xh1, xh2] after ``duration`` [s] from z0.
+
+    The controller sees the angle exactly (no noise, no sampling): the
+    study's loop. Also returns the maxima of x1 on the way, (k, 2): [t, x1].
+    """
+    loop = Loop(arm, ctrl, rtol=rtol, atol=atol)
+    z = np.asarray(z0, dtype=float)
+    am, cm = loop.classify(z)
+    peaks = []
+    z, _, _ = loop.advance(0.0, duration, z, am, cm, 0.0, peaks)
+    return z, np.array(peaks).reshape(-1, 2)
 
 
 def run(arm: Arm, ctrl: Ctrl, x0, xhat0, duration, rate=5000.0, noise_std=0.0, q=3.84e-5,

@@ -194,7 +194,7 @@ def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     assert at[1.5] == pytest.approx(13.217, abs=1e-3)
     assert doc['parameter'] == 'r' and doc['range'] == [14.0, 19.0]
     fold, = [b for b in doc['bifurcations'] if b['type'] == 'fold']
-    assert 17.6 < fold['r'] < 17.9 and len(fold['branches']) == 2
+    assert fold['r'] == pytest.approx(17.735, abs=2e-3) and len(fold['branches']) == 2
     point = doc['branches'][0]['points'][0]
     assert set(point) == {'r', 'peak', 'period', 'stable', 'symmetric', 'stick_phases',
                           'floquet_multipliers'}

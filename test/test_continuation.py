@@ -9,7 +9,7 @@ bifurcation.
 from friction_arm.analysis.bifurcation import diagram
 from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
 from friction_arm.analysis.response import limit_cycle
-from friction_arm.analysis.shooting import find_cycle, guess_from_simulation, ShootingError
+from friction_arm.analysis.shooting import find_cycle, ShootingError
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
@@ -18,6 +18,7 @@ import pytest
 
 FAMILY = ModelSpec(gains=radius_gains(6.9))
 LO, HI = 2.5, 19.0
+FOLD_III = 17.735      # r of the fold III, located to 1e-3 (the README's; AUTO-07p agrees)
 
 
 @pytest.fixture(scope='module')
@@ -47,7 +48,7 @@ def test_fold_of_the_stable_symmetric_branch(result):
     no cycle is on the diagram beyond it.
     """
     fold, = [b for b in result.bifurcations if b.kind == 'fold' and b.value > 10]
-    assert 17.6 < fold.value < 17.9
+    assert fold.value == pytest.approx(FOLD_III, abs=2e-3)
     E = [b for b in result.branches if b.label in fold.branches and b.points[0].stable][0]
     assert E.points[0].symmetric and {p.stick_phases for p in E.points} == {0}
     near = [point_at(E, fold.value - d) for d in (0.05, 0.003)]
@@ -114,9 +115,12 @@ def test_stable_branches_against_simulation(result, r):
     """
     Each stable branch at r settles on a cycle of the same peak (to 0.5 %).
 
-    Each is simulated from a point of the branch perturbed by 1 %.
+    Each is simulated from a point of the branch perturbed by 1 %; at each r the diagram has
+    at least one stable branch.
     """
-    for branch in branches_at(result, r):
+    branches = branches_at(result, r)
+    assert branches
+    for branch in branches:
         p = point_at(branch, r)
         spec = at(p.value)
         traj = simulate(spec, p.state * 1.01, 60 * p.period)
@@ -131,29 +135,52 @@ STARTS = [(s * x, 0.0, 0.0, 0.0) for x in (0.01, 0.05, 0.1, 0.2, 0.3, 0.45) for 
     [(3.1, 0.0, 3.0, 0.0), (-3.1, 0.0, -3.0, 0.0)]
 
 
-@pytest.mark.parametrize('r', [3.5, 4.3, 5.0, 10.0, 18.5])
-def test_number_of_stable_cycles_matches_simulation(result, r):
+def settled(spec: ModelSpec, start):
     """
-    Between bifurcations, simulations find as many stable cycles as the diagram has branches.
+    Return where a simulation from ``start`` settles after 60 s: 'rest', (peak, period), or None.
 
-    The stable cycles that simulations from 20 starts settle on (told apart by peak, trough
-    and period) are as many as the diagram's stable branches.
+    Rest: x1 swings less than 1e-4 rad over the last 20 s of 80; a cycle: what
+    response.limit_cycle measures over the last quarter; None: neither.
+    """
+    traj = simulate(spec, start, 80.0)
+    if np.ptp(traj.xi[traj.t > 60.0, 0]) < 1e-4:
+        return 'rest'
+    cycle = limit_cycle(traj, tail=0.25)
+    return None if cycle is None else (cycle['amplitude'], cycle['period'])
+
+
+def on_branch(branch, r):
+    """Return (peak, period) of ``branch`` at r, interpolated between its points."""
+    v, peak, period = (np.array(column) for column in
+                       zip(*sorted((p.value, p.peak, p.period) for p in branch.points)))
+    return float(np.interp(r, v, peak)), float(np.interp(r, v, period))
+
+
+@pytest.mark.parametrize('r', [3.5, 4.3, 5.0, 10.0, 18.5])
+def test_every_attractor_of_simulation_is_a_stable_branch(result, r):
+    """
+    Where simulations from 20 starts settle, between bifurcations, is what the diagram says.
+
+    Simulation tells stability by itself: what it settles on attracts. Every start comes to
+    rest or settles on a cycle (:func:`settled`; one that does neither fails). The distinct
+    cycles are as many as the diagram's stable branches at r, each has the peak and period of
+    one of them (interpolated in r, to 1 %), and every stable branch is reached. At r = 18.5,
+    past the fold, the diagram has no stable branch and every start comes to rest.
     """
     spec = at(r)
-    seen = []
-    for start in STARTS:
-        guess = guess_from_simulation(spec, start)
-        if guess is None:
-            continue
-        try:
-            cycle = find_cycle(spec, guess)
-        except ShootingError:
-            continue
-        x1 = simulate(spec, cycle.state, cycle.period).xi[:, 0]
-        key = (round(x1.max(), 3), round(x1.min(), 3), round(cycle.period, 3))
-        if cycle.stable and key not in seen:
-            seen.append(key)
-    assert len(seen) == len(branches_at(result, r))
+    ends = [settled(spec, start) for start in STARTS]
+    assert None not in ends, [start for start, end in zip(STARTS, ends) if end is None]
+    cycles = []
+    for end in ends:
+        if end != 'rest' and not any(np.allclose(end, c, rtol=1e-3) for c in cycles):
+            cycles.append(end)
+    expected = [on_branch(b, r) for b in branches_at(result, r)]
+    assert len(cycles) == len(expected), (cycles, expected)
+    for peak, period in expected:
+        assert any(np.allclose(c, (peak, period), rtol=1e-2, atol=0) for c in cycles), \
+            ((peak, period), cycles)
+    if r > FOLD_III:
+        assert ends == ['rest'] * len(STARTS)
 
 
 def test_each_bifurcation_type_on_its_multipliers(result):

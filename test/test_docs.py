@@ -4,12 +4,14 @@ The repository's own docs: their links resolve and their examples match the code
 Nothing in them refers to files outside the repository.
 """
 
+import ast
 import contextlib
 import io
 from pathlib import Path
 import re
 import subprocess
 
+import numpy as np
 import pytest
 import yaml
 
@@ -93,9 +95,27 @@ def test_bag_contract_config_is_what_the_controller_publishes():
 
 
 def test_bag_contract_python_example_runs(tmp_path, monkeypatch):
+    """
+    The example writes a bag that reads back as written, and prints the gains' poles.
+
+    The poles printed are the eigenvalues of A + B N for the study's gains, computed here
+    by numpy (the reader computes them from the config's gains in closed form); the samples
+    and torques read back are the example's own arrays.
+    """
+    from friction_arm.bags import read_bag
+    from friction_arm.model.controller import ControllerSettings
+
     code, = _code_blocks(REPO / 'docs' / 'bag-contract.md', 'python')
     monkeypatch.chdir(tmp_path)
-    printed = io.StringIO()
+    printed, names = io.StringIO(), {}
     with contextlib.redirect_stdout(printed):
-        exec(compile(code, 'bag-contract.md', 'exec'), {})
-    assert printed.getvalue().startswith('(-2.519')
+        exec(compile(code, 'bag-contract.md', 'exec'), names)
+    real, imag = ast.literal_eval(printed.getvalue().strip())
+    settings = ControllerSettings()
+    arm, (n1, n2) = settings.params, settings.gains.N
+    pole = np.linalg.eigvals([[0.0, 1.0], [n1 / arm.J, (n2 - arm.D) / arm.J]])[0]
+    assert (real, abs(imag)) == pytest.approx((pole.real, abs(pole.imag)), rel=1e-12)
+    data = read_bag(tmp_path / 'my-bag')
+    np.testing.assert_array_equal(data.x1, names['x1'])
+    np.testing.assert_array_equal(data.torque, -0.1 * names['x1'])
+    np.testing.assert_allclose(data.t, names['t'], rtol=0, atol=1e-9)

@@ -20,22 +20,36 @@ def case(request):
     return request.param, equilibrium_set(ModelSpec(gains=request.param))
 
 
-def _field(gains, xi):
+def _field(gains, xi, mode=None):
+    """Return the mode at xi (or ``mode``) and the loop's compiled vector field there."""
     p = ModelSpec(gains=gains).kernel_parameters
     out = np.empty(4)
-    mode = loop.mode_at(xi, p)
-    loop.rhs(mode, xi, p, out, True)
+    mode = loop.mode_at(xi, p) if mode is None else mode
+    loop.field(mode, xi, p, out)
     return mode, out
 
 
-def test_line_is_the_reference_formula(case):
+def test_the_line_is_where_the_field_has_its_null_space(case):
+    """
+    The set's direction is the one in which the loop's vector field does not change.
+
+    A second method for equilibria.py's closed-form slopes: the Jacobian of the compiled
+    field (loop.field) at a point of the set, held in its mode (the arm sticks, the field
+    is linear in xi there), by central differences, has rank 3; the direction of its null
+    space gives x1 / xhat2 and xhat1 / xhat2, to 1e-7.
+    """
     gains, eqset = case
-    (n1, n2), (l1, l2) = gains.N, gains.L
-    J, D = P.J, P.D
-    assert eqset.line.x1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1 - n1) / (n1 * l1),
-                                                rel=1e-12)
-    assert eqset.line.xhat1_slope == pytest.approx((J * l2 + D * l1 - n2 * l1) / (n1 * l1),
-                                                   rel=1e-12)
+    seg = eqset.segments[len(eqset.segments) // 2]
+    xi = eqset.line.state(0.5 * (seg.xhat2_lo + seg.xhat2_hi))
+    mode, _ = _field(gains, xi)
+    step = 1e-6 * np.maximum(np.abs(xi), 1e-3)
+    columns = [(_field(gains, xi + h, mode)[1] - _field(gains, xi - h, mode)[1]) / (2 * h[k])
+               for k, h in enumerate(np.diag(step))]
+    _, sizes, vt = np.linalg.svd(np.column_stack(columns))
+    assert sizes[-1] < 1e-9 * sizes[0] < sizes[-2]
+    null = vt[-1]
+    assert (null[0] / null[3], null[1], null[2] / null[3]) == pytest.approx(
+        (eqset.line.x1_slope, 0.0, eqset.line.xhat1_slope), rel=1e-7, abs=1e-12)
 
 
 def test_the_vector_field_vanishes_on_every_segment(case):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -195,9 +196,22 @@ def test_analyze_bag_on_the_experiment(switch_bag, tmp_path):
 
 
 def test_the_experiment_reports_its_loop_rate(switch_bag):
-    """The summary carries the plant's measured rate (a number, not a target: CI may be busy)."""
-    _, summary, _ = switch_bag
-    assert 0 < summary['samples_per_second'] < 1e6
+    """
+    The summary's loop rate is the samples over the wall time the plant's log shows, to 10 %.
+
+    A second measurement: the plant logs its first sample and its last with their wall time
+    (ROS's log stamps); the summary's rate comes from the plant's own clock in its stats
+    file. The first reply's wait, which only the log counts, is well under a tenth of the
+    run (a number, not a target: CI may be busy).
+    """
+    bag, summary, _ = switch_bag
+    log = (bag.parent / 'logs' / 'plant.log').read_text()
+    stamps = {what: float(re.search(rf'\[INFO\] \[(\d+\.\d+)\] \[plant\]: {what}', log).group(1))
+              for what in ('lockstep at', 'done:')}
+    samples = summary['messages']['/arm/joint_states']
+    assert samples == int(re.search(r'done: (\d+) samples', log).group(1)) == 50001
+    from_log = samples / (stamps['done:'] - stamps['lockstep at'])
+    assert summary['samples_per_second'] == pytest.approx(from_log, rel=0.1)
 
 
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')

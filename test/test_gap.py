@@ -346,45 +346,72 @@ def test_explain_gap_refuses_bad_input_with_one_line(args, message, bags, tmp_pa
     assert list(tmp_path.iterdir()) == []
 
 
-def _table(path, true, starts):
+def _measured(arm, poles, start, rng):
     """
-    Write the table of cycles ModelSpec ``true`` gives.
+    Return (peak, period, steady-state error) the other simulator's arm gives from ``start``.
 
-    Table 3's rows 1 and 4 from each of ``starts``, and the study's large
-    gains (poles -10 +- 4i, -12 +- 4i) from its start: they settle, and the
-    row holds the steady-state error alone.
+    test/independent_arm.py integrates the continuous loop for 40 s; a cycle
+    is read off its last maxima of x1 (their largest, their mean spacing),
+    rest where x1 moved less than 1e-6 rad over the last 10 s. Peak and
+    period carry a lab's measurement error, 0.3 % (standard deviation).
+    """
+    from friction_arm.model.gains import gains_from_poles
+    from independent_arm import Ctrl, flow
+
+    gains = gains_from_poles(*poles)
+    end, peaks = flow(arm, Ctrl(gains.N, gains.L), start, 40.0, rtol=1e-9, atol=1e-12)
+    late = peaks[peaks[:, 0] > 30.0]
+    if len(late) < 2 or np.ptp(late[:, 1]) + abs(late[-1, 1] - end[0]) < 1e-6:
+        return None, None, abs(end[0])
+    noise = 1.0 + 3e-3 * rng.standard_normal(2)
+    return late[:, 1].max() * noise[0], np.diff(late[:, 0]).mean() * noise[1], None
+
+
+def _table(path, arm, rng):
+    """
+    Write the table of cycles the other simulator's ``arm`` gives, as a lab would keep it.
+
+    Table 3's rows 1 and 4 with the start known (the study's for row 1, one on
+    the cycle for row 4, whose study start comes to rest) and with the same
+    measurements but the start left out, and the study's large gains (poles
+    -10 +- 4i, -12 +- 4i) from its start: they settle, and the row holds the
+    steady-state error alone.
     """
     from friction_arm.analysis.reference import TABLE3
     from friction_arm.gap import cycles
 
-    study = (3.1, 0.0, 3.0, 0.0)
-    rows = [(ref['controller_poles'], ref['observer_poles'], start)
-            for ref in TABLE3[::3] for start in starts]
-    rows.append(((-10.0, 4.0), (-12.0, 4.0), study))
+    study, near = (3.1, 0.0, 3.0, 0.0), (0.05, 0.0, 0.0, 0.0)
+    runs = [(TABLE3[0], study), (TABLE3[3], near)]
+    rows = []
+    for ref, start in runs:
+        poles = (ref['controller_poles'], ref['observer_poles'])
+        measured = _measured(arm, poles, start, rng)
+        rows += [(poles, start, measured), (poles, None, measured)]
+    large = ((-10.0, 4.0), (-12.0, 4.0))
+    rows.append((large, study, _measured(arm, large, study, rng)))
     with open(path, 'w') as stream:
         stream.write(','.join(cycles.COLUMNS) + '\n')
-        for controller, observer, start in rows:
-            p = cycles.predict(true, cycles.CycleRow(controller, observer, start, None, None,
-                                                     None))
-            values = [*controller, *observer, *(start or ('',) * 4), p['peak'], p['period'],
-                      p['steady_state_error']]
+        for (controller, observer), start, measured in rows:
+            values = [*controller, *observer, *(start or ('',) * 4), *measured]
             stream.write(','.join('' if v is None else str(v) for v in values) + '\n')
 
 
 def test_a_table_of_cycles_names_the_effect(sweep, tmp_path, capsys):
     """
-    --cycles: what an arm with a Stribeck exponent of 1.5 does under three gain settings.
+    --cycles: what another simulator's arm with a Stribeck exponent of 1.5 does, as a lab's table.
 
-    Known starts (simulated) and unknown ones (shot from the model's own
-    search), and a row that settles: the exponent comes back to 1 %, the cycle
-    error drops to the tolerance, and the JSON has the same keys as for bags.
+    The table comes from test/independent_arm.py (not from the predictor the fit
+    uses), with 0.3 % of measurement error on peak and period: known starts
+    (simulated) and unknown ones (shot from the model's own search), and a row
+    that settles. The exponent comes back to 2 %, the cycle error (0.24 here) drops
+    ten times and to the tolerance, and the JSON has the same keys as for bags.
     """
     from friction_arm.cli import main
     from friction_arm.gap.cycles import CYCLE_TOL
-    from friction_arm.model.spec import ModelSpec
+    from independent_arm import Arm
 
     table = tmp_path / 'cycles.csv'
-    _table(table, ModelSpec().replace(stribeck_exponent=1.5), [(3.1, 0.0, 3.0, 0.0), None])
+    _table(table, Arm(delta=1.5), np.random.default_rng(SEED))
     out = tmp_path / 'gap.json'
     assert main(['explain-gap', '--cycles', str(table), '--candidates', 'stribeck_exponent',
                  'torque_offset', 'gravity', '--json', str(out), '--report',
@@ -392,9 +419,9 @@ def test_a_table_of_cycles_names_the_effect(sweep, tmp_path, capsys):
     result = json.loads(out.read_text())
     assert result['verdict'] == 'effect-found', result['reason']
     assert result['missing_effect'] == 'stribeck_exponent'
-    assert result['effect_parameters']['stribeck_exponent'] == pytest.approx(1.5, rel=0.01)
-    assert result['gap_before']['cycle_error'] > 10 * CYCLE_TOL
-    assert result['gap_after']['cycle_error'] <= CYCLE_TOL
+    assert result['effect_parameters']['stribeck_exponent'] == pytest.approx(1.5, rel=0.02)
+    before, after = result['gap_before']['cycle_error'], result['gap_after']['cycle_error']
+    assert before > 4 * CYCLE_TOL and after <= CYCLE_TOL and before > 10 * after
     assert sorted(w['row'] for w in result['where']['rows']) == [1, 2, 3, 4, 5]
     assert (tmp_path / 'report' / 'metrics.png').exists()
     assert 'effect-found' in capsys.readouterr().out

@@ -13,8 +13,6 @@ import numpy as np
 import pytest
 import yaml
 
-pytestmark = pytest.mark.ros      # nodes over DDS: the serial part of the suite
-
 P = ArmParams()
 DT = 2e-4
 
@@ -25,9 +23,35 @@ def run(effects, u, steps, x0=(0.0, 0.0)):
 
 
 def test_no_effects_is_the_plain_plant():
-    a = run(None, 0.8, 500)
-    b = run(Effects(), 0.8, 500)
-    assert np.array_equal(a, b)
+    """
+    Without effects the stepper is the switch-law arm, integrated here apart from the package.
+
+    From rest under 0.8 N m (above Fs) the arm breaks away: J dx2/dt = u - D x2 - Fs inside
+    the band |x2| <= eta, then u - D x2 - g(x2) in slip, g the Stribeck curve; scipy's
+    solve_ivp (DOP853, an event at x2 = eta) gives the samples to 1e-9.
+    """
+    from independent_arm import Arm
+    from scipy.integrate import solve_ivp
+
+    arm, u, steps = Arm(), 0.8, 500
+    t = DT * np.arange(1, steps + 1)
+
+    def breaking(_, x):
+        return [x[1], (u - arm.D * x[1] - arm.Fs) / arm.J]
+
+    def slipping(_, x):
+        return [x[1], (u - arm.D * x[1] - arm.g_pos(x[1])) / arm.J]
+
+    def leaves_band(_, x):
+        return x[1] - arm.eta
+    leaves_band.terminal = True
+    options = {'method': 'DOP853', 'rtol': 1e-12, 'atol': 1e-14}
+    band = solve_ivp(breaking, (0.0, t[-1]), [0.0, 0.0], events=leaves_band, **options)
+    t_out = band.t_events[0][0]
+    slip = solve_ivp(slipping, (t_out, t[-1]), band.y_events[0][0], t_eval=t[t > t_out],
+                     **options)
+    assert t_out < t[0] and slip.success
+    np.testing.assert_allclose(run(Effects(), u, steps), slip.y.T, rtol=0, atol=1e-9)
     assert Effects().active() == [] and Effects().sampled_only() == []
 
 
@@ -78,6 +102,7 @@ def test_effects_must_fit_the_arm():
     Effects(coulomb_negative=0.08).check(P)
 
 
+@pytest.mark.ros
 def test_plant_node_applies_effects(tmp_path, nodes):
     """Through the nodes: delay and offset show in the recorded effort, noise in the angle."""
     from conftest import rclpy_available
@@ -105,6 +130,7 @@ def test_plant_node_applies_effects(tmp_path, nodes):
 
 
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+@pytest.mark.ros
 def test_plant_node_applies_an_effect_as_the_sampled_model_does(tmp_path):
     """
     A lockstep experiment whose arm has a Stribeck exponent of 1.5.

@@ -11,6 +11,7 @@ branch, shot there and simulated independently.
 
 import json
 
+from conftest import fixed_point_limit
 from friction_arm import simulate
 from friction_arm.analysis.bifurcation import diagram
 from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
@@ -191,18 +192,22 @@ def test_cycles_below_the_boundary_die_past_it(boundary, alpha):
     """
     Below the boundary (0.98 r_b) the fold's two cycles; from them, at 1.02 r_b, rest.
 
-    Each cycle is a fixed point of an independent simulation over one
-    period; at 1.02 r_b every simulation from them decays (what is left,
+    Each cycle is a fixed point of another simulator over one period
+    (test/independent_arm.py, no code of the package's: to
+    conftest.fixed_point_limit, what Newton's stop and the integration
+    tolerance leave); at 1.02 r_b every simulation from them decays (what is left,
     a wobble of a few microradians in the friction band, is below a
     thousandth of the cycle's swing).
     """
+    from independent_arm import Arm, Ctrl, flow
+
     cycles = cycles_below(boundary, alpha, 0.98)
     below = FAMILY.replace(alpha=alpha, r=0.98 * boundary.r_at(alpha))
     past = FAMILY.replace(alpha=alpha, r=1.02 * boundary.r_at(alpha))
     assert abs(cycles[0].amplitude - cycles[1].amplitude) > 1e-3
     for cycle in cycles:
-        end = simulate(below, cycle.state, cycle.period, tol=1e-10).final_state
-        assert np.linalg.norm(end - cycle.state) < 1e-6 * max(1.0, np.linalg.norm(cycle.state))
+        end, _ = flow(Arm(), Ctrl(below.gains.N, below.gains.L), cycle.state, cycle.period)
+        assert np.linalg.norm(end - cycle.state) < fixed_point_limit(cycle)
         traj = simulate(past, cycle.state, 30.0)
         assert np.ptp(traj.xi[traj.t > 25.0, 0]) < 1e-3 * 2 * cycle.amplitude
 

@@ -11,6 +11,7 @@ import json
 import subprocess
 import sys
 
+from conftest import fixed_point_limit
 from friction_arm import ModelSpec, simulate
 from friction_arm.analysis.verify import starts, trace_up, verify
 from friction_arm.model.params import Gains
@@ -40,14 +41,36 @@ def test_the_study_large_gains_limit_cycle(large):
 
 
 def test_every_cycle_reported_is_a_cycle_of_the_loop(large):
-    """Simulated independently over one period, each state comes back to itself."""
-    spec = ModelSpec().with_gains(LARGE)
+    """
+    Each cycle reported comes back to itself, and perturbed returns or leaves as verify says.
+
+    Integrated by another simulator, one period brings its state back; perturbed, it returns if
+    verify calls it stable and leaves if not.
+
+    test/independent_arm.py shares no code with the package (scipy's DOP853 with an event at
+    every switch, the loop written out again). Over one period the state comes back within
+    conftest.fixed_point_limit (Newton's stop, and the integration tolerance amplified by the
+    largest multiplier; measured: 2.4e-9 and 9.7e-9). Started 1e-4 of
+    the peak off in x1, the stable cycle's peaks come back to within a tenth of where they
+    started off it in 8 periods (measured: 8.8e-8 -> 2.2e-10), the unstable one's move 100
+    times farther away in 6 (3.8e-8 -> 1.2e-2).
+    """
+    from independent_arm import Arm, Ctrl, flow
+
     assert len(large.limit_cycles) >= 2         # the stable cycle and its unstable partner
+    assert sorted(found.cycle.stable for found in large.limit_cycles) == [False, True]
+    ctrl = Ctrl(LARGE.N, LARGE.L)
     for found in large.limit_cycles:
         c = found.cycle
-        end = simulate(spec, c.state, c.period, tol=1e-10).final_state
-        assert np.linalg.norm(end - c.state) < 1e-6 * max(1.0, np.linalg.norm(c.state))
-        assert c.stable == bool(np.all(np.abs(c.floquet_multipliers[1:]) < 1))
+        end, _ = flow(Arm(), ctrl, c.state, c.period)
+        assert np.linalg.norm(end - c.state) < fixed_point_limit(c)
+        off = c.state + np.array([1e-4 * c.amplitude, 0.0, 0.0, 0.0])
+        _, peaks = flow(Arm(), ctrl, off, (8 if c.stable else 6) * c.period)
+        away = np.abs(peaks[:, 1] - c.amplitude)
+        if c.stable:
+            assert away[-3:].max() < 0.1 * away[0], away
+        else:
+            assert away.max() > 100 * away[0], away
 
 
 def test_gains_past_the_fold_are_cycle_free_and_stay_so_from_the_cycles_below():
@@ -72,19 +95,29 @@ def test_gains_past_the_fold_are_cycle_free_and_stay_so_from_the_cycles_below():
         assert np.ptp(traj.xi[traj.t > 25.0, 0]) < 1e-9         # at rest
 
 
-def test_verify_command_writes_the_json(tmp_path):
-    """The verb: JSON keys of the issue, a summary on stdout, exit 0."""
+def test_verify_command_writes_the_json(large, tmp_path):
+    """
+    The verb writes what verify finds, says it on stdout, and exits 0.
+
+    Its JSON is the in-process verification of the same gains, number for number; the
+    gains are the ones given; the stable cycle is the study's missed one (peak 0.0297 rad,
+    period 0.610 s) and the steady-state bound the study's 2.6e-6 rad (2.607e-6, the
+    equilibria verb's); stdout counts the cycles and names the stable one's peak.
+    """
     out = tmp_path / 'v.json'
     run = subprocess.run([sys.executable, '-m', 'friction_arm.cli', 'verify', '--no-progress',
                           '--gains', *map(str, LARGE.N + LARGE.L), '--json', str(out)],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     result = json.loads(out.read_text())
-    assert {'verdict', 'limit_cycles', 'starts_tried', 'steady_state_error_bound',
-            'margin'} <= set(result)
-    assert {'peak', 'period', 'stable', 'floquet_multipliers', 'start'} <= \
-        set(result['limit_cycles'][0])
+    assert result.pop('model') == large.spec.as_mapping()          # the model verified
+    assert result == json.loads(json.dumps(large.as_dict()))
+    assert result['gains']['N'] == list(LARGE.N) and result['gains']['L'] == list(LARGE.L)
+    stable, = [c for c in result['limit_cycles'] if c['stable']]
+    assert (stable['peak'], stable['period']) == pytest.approx((0.0297, 0.610), abs=2e-3)
+    assert result['steady_state_error_bound'] == pytest.approx(2.607e-6, rel=1e-3)
     assert run.stdout.startswith('limit-cycling: 2 limit cycle(s)')
+    assert f"{stable['peak']:.4g}" in run.stdout
 
 
 @pytest.mark.parametrize('args, message', [
