@@ -97,7 +97,7 @@ def check_bag(bag: Path, n: int, rate: float) -> dict:
                 and bool(np.all(data.estimate_t == data.t)))
     return {'complete': data.complete, 'expected': n,
             'samples': data.counts.get(contract.JOINT_STATES, 0),
-            'torques': data.counts.get(contract.TORQUE, 0),
+            'torques': data.counts.get(contract.COMMAND, 0),
             'estimates': data.counts.get(contract.ESTIMATE, 0),
             'duplicates': data.duplicates, 'in_order': in_order}
 

@@ -10,7 +10,7 @@ controller:
     # L: [2.3077, 1.4793]   (unset by default, like N)
     # controller gain [n1, n2], ubar = N xhat
     # N: [-0.26, -0.06]   (unset by default: the study's row-1 gains; give N and L, or the poles)
-    # lockstep (use_sim_time): poll for samples instead of sleeping (read only)
+    # poll for samples instead of sleeping (faster replies, one core busy) (read only)
     busy_poll: true
     # friction compensation: switch or none
     compensation: 'switch'
@@ -22,6 +22,8 @@ controller:
     initial_estimate: [3.0, 0.0]
     # observer pole pair [re, im]
     # observer_poles: [-2.52, 1.20]   (unset by default: set instead of L)
+    # s each reply is held before it is published (realtime only) (read only)
+    reply_delay: 0.0
     # sample rate the observer is discretised for [Hz] (read only)
     sample_rate: 5000.0
     # |u| limit [N m]; inf: none

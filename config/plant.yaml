@@ -1,21 +1,27 @@
 # The plant simulator: the arm with its friction (and optional effects), publishing
-# encoder samples on /arm/joint_states and reading torques on /arm/effort.
+# encoder samples on /arm/joint_states and reading torques on /arm/joint_command.
 #
 # Every parameter plant declares, at its default. Start the node from this file:
 #   ros2 run friction_arm plant --ros-args --params-file $(ros2 pkg prefix friction_arm)/share/friction_arm/config/plant.yaml
 # (read only: fixed at start; the others can also be set while the node runs).
 plant:
   ros__parameters:
-    # lockstep: poll for the torque instead of sleeping (faster loop, one core busy) (read only)
+    # poll for the torque instead of sleeping (faster loop, one core busy) (read only)
     busy_poll: true
     # lockstep or realtime (read only)
     clock_mode: 'lockstep'
     # lockstep: /clock published every this much simulated time [s], at least 0.005 (read only)
     clock_period: 0.01
+    # realtime: s of run time without a command after which the plant applies zero torque (read only)
+    command_timeout: 0.02
     # length of the run [s]; 0: until stopped (read only)
     duration: 0.0
     # x(0) = [angle rad, velocity rad/s] (read only)
     initial_state: [3.1, 0.0]
+    # realtime: realtime is kept when at most this share of samples and of commands is late (and no command timed out) (read only)
+    late_fraction: 0.01
+    # realtime: a sample published, or a command arriving, later than this after its sample time is late [s] (read only)
+    late_limit: 0.001
     # model file (model: and effects:, as explain-gap writes it) giving the arm and its effects instead of model.* and effects.* (read only)
     model_file: ''
     # lockstep: simulated times [s] to pause at (read only)
@@ -53,6 +59,8 @@ plant:
       friction_ripple_period: 0.0
       # unbalance torque -gravity sin(x1) [N m] (off: 0.0) (read only)
       gravity: 0.0
+      # standard deviation of the latency from sample to sample [s] (off: 0.0) (read only)
+      latency_jitter: 0.0
       # seed of the encoder noise (default: 0) (read only)
       seed: 0
       # extra static level for negative velocity [N m] (off: 0.0) (read only)
@@ -65,6 +73,8 @@ plant:
       torque_offset: 0.0
       # largest torque the actuator delivers [N m] (off: inf) (read only)
       torque_saturation: .inf
+      # time from a sample to its command acting [s] (off: 0.0) (read only)
+      transport_latency: 0.0
     model:
       # viscous coefficient [N m s/rad] (read only)
       D: 0.071

@@ -19,11 +19,11 @@ recorder:
     max_drain: 30.0
     # mcap or sqlite3 (read only)
     storage: 'mcap'
-    # subscribe to /arm/joint_states only once torque and estimate publishers are matched (see sync()) (read only)
+    # subscribe to /arm/joint_states only once command and estimate publishers are matched (see sync()) (read only)
     sync_start: true
     # s to wait for them at most (read only)
     sync_timeout: 10.0
     # topics to record (read only)
-    topics: ['/arm/joint_states', '/arm/torque_command', '/arm/state_estimate', '/arm/controller/config', '/parameter_events']
+    topics: ['/arm/joint_states', '/arm/joint_command', '/arm/state_estimate', '/arm/controller/config', '/parameter_events', '/diagnostics']
     # types of topics outside the contract, 'topic=pkg/msg/Type' (read only)
     # types: ['/my/topic=std_msgs/msg/Float64']   (unset by default: contract topics only)

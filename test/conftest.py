@@ -2,8 +2,9 @@
 Test set-up shared by the node, bag and experiment tests.
 
 ROS isolation: every test run gets ROS domains of its own (derived from the
-pid, within Fast DDS's valid range 0..232; a fresh one per test that asks for
-``ros_domain``) and discovery limited to this machine
+pid, or from pytest-xdist's run id, within Fast DDS's valid range 0..232; each
+xdist worker its own part of them, WORKER_DOMAINS; a fresh one per test that
+asks for ``ros_domain``) and discovery limited to this machine
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). Both are set in os.environ, so
 every process a test starts inherits them.
 """
@@ -15,6 +16,7 @@ import os
 from pathlib import Path
 import shutil
 import time
+import zlib
 
 import numpy as np
 import pytest
@@ -24,24 +26,32 @@ CONFIG = REPO / 'config'
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
-_BASE = 1 + (os.getpid() * 37) % 150          # this run's first domain
+WORKER_DOMAINS = 40                            # domains of one xdist worker
+_RUN = os.environ.get('PYTEST_XDIST_TESTRUNUID')          # the same in every worker of a run
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:])
+_BASE = (1 + (zlib.crc32(_RUN.encode()) if _RUN else os.getpid() * 37) % 150
+         + _WORKER * WORKER_DOMAINS)            # this run's (worker's) first domain
 _DOMAINS = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_BASE)
 
 
 def pytest_configure(config) -> None:
     """
-    Register the ``ros`` marker; compile (or load) every kernel before the first test.
+    Register the ``ros`` and ``alone`` markers; compile (or load) every kernel first.
 
-    Tests marked ``ros`` run nodes over DDS. They take the machine's cores
-    (the plant and the controller each poll one), so the suite runs them on
-    their own, after the rest, which runs on two pytest-xdist workers (the
-    README's test command). The kernels are compiled here, in the process that
+    Tests marked ``ros`` run nodes over DDS: the suite runs them after the
+    rest, on two pytest-xdist workers too (a lockstep loop keeps its step
+    however busy the machine is, only slower). Tests marked ``alone`` as well
+    need the machine to themselves (a realtime loop, or a count of every
+    message from the first, which a recorder that starts late under load
+    misses): they run last, one at a time (the README's test command). The
+    kernels are compiled here, in the process that
     starts the workers (or runs the tests), so that the workers only load
     them from the cache and no compile runs beside a lockstep experiment (a
     compile there slows it several times). Not for --collect-only.
     """
-    config.addinivalue_line('markers', 'ros: runs ROS 2 nodes over DDS (the serial part)')
+    config.addinivalue_line('markers', 'ros: runs ROS 2 nodes over DDS')
+    config.addinivalue_line('markers', 'alone: needs the machine to itself (the serial part)')
     if config.option.collectonly or hasattr(config, 'workerinput'):
         return
     from friction_arm.sim.warmup import warm_up
@@ -69,8 +79,8 @@ def fixed_point_limit(cycle, tol: float = 1e-9) -> float:
 
 
 def next_domain() -> int:
-    """Return a domain id not used before in this test run."""
-    return _BASE + 1 + next(_DOMAINS) % 80
+    """Return a domain id not used before in this test run (by this worker)."""
+    return _BASE + 1 + next(_DOMAINS) % (WORKER_DOMAINS - 1)
 
 
 @pytest.fixture

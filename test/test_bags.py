@@ -30,7 +30,7 @@ def test_roundtrip_and_segments(tmp_path, storage):
                             estimate=est)
     data = read_bag(path)
     assert data.complete and data.storage == storage and data.note is None
-    assert data.counts == {contract.JOINT_STATES: 1000, contract.TORQUE: 1000,
+    assert data.counts == {contract.JOINT_STATES: 1000, contract.COMMAND: 1000,
                            contract.ESTIMATE: 1000, contract.CONFIG: 2}
     np.testing.assert_allclose(data.t, t, atol=1e-12)
     np.testing.assert_array_equal(data.x1, x1)
@@ -100,7 +100,7 @@ def _unfinished(tmp_path, storage='mcap', flush_every=200, n=1000):
     writer.config(0.0, CONFIG_SMALL)
     for k in range(n):
         writer.joint_state(t[k], x1[k])
-        writer.torque(t[k], u[k])
+        writer.command(t[k], u[k])
         if (k + 1) % flush_every == 0:
             writer.flush()
     # no close(): the process is gone; the pending chunk was never written
@@ -143,7 +143,8 @@ def test_truncated_finished_bag_is_an_error(tmp_path):
 def test_missing_topic_and_non_bag(tmp_path):
     t, x1, _ = _series(50)
     path = write_experiment(tmp_path / 'bag', t, x1, configs=[(0.0, CONFIG_SMALL)])
-    with pytest.raises(BagError, match='no messages on /arm/torque_command'):
+    with pytest.raises(BagError, match='has no commands: no messages on /arm/joint_command or '
+                                       '/arm/torque_command'):
         read_bag(path)
     assert read_bag(path, require=[contract.JOINT_STATES]).t.size == 50
     (tmp_path / 'empty').mkdir()
@@ -175,7 +176,7 @@ def test_duplicate_samples_are_dropped(tmp_path):
         writer.config(0.0, CONFIG_SMALL)
         for t in (0.0, 0.0, 0.001, 0.002):
             writer.joint_state(t, 0.1)
-            writer.torque(t, 0.2)
+            writer.command(t, 0.2)
     data = read_bag(tmp_path / 'bag')
     assert data.duplicates == 1 and data.t.tolist() == [0.0, 0.001, 0.002]
 
@@ -188,3 +189,77 @@ def test_segments_of_a_bag_with_nan_effort_and_no_estimate(tmp_path):
     seg, = data.segments()
     assert seg.t_end == pytest.approx(0.009) and math.isclose(seg.duration, 0.009)
     shutil.rmtree(path)
+
+
+def test_old_layout_reads_with_its_timing_approximate(tmp_path):
+    """Commands as std_msgs/Float64 (the layout before): read, their timing said approximate."""
+    t, x1, u = _series(200)
+    old = read_bag(write_experiment(tmp_path / 'old', t, x1, torque=u, legacy=True,
+                                    configs=[(0.0, CONFIG_SMALL)]))
+    new = read_bag(write_experiment(tmp_path / 'new', t, x1, torque=u,
+                                    configs=[(0.0, CONFIG_SMALL)]))
+    assert old.command_topic == contract.TORQUE and new.command_topic == contract.COMMAND
+    assert 'approximate' in old.timing_note and new.timing_note is None
+    for data in (old, new):
+        np.testing.assert_array_equal(data.torque, u)
+        np.testing.assert_allclose(data.torque_t, t, atol=1e-9)
+        np.testing.assert_allclose(data.arrival, t, atol=1e-9)
+        assert data.clock == 'lockstep' and data.timing is None
+
+
+def test_realtime_bag_keeps_which_sample_a_command_answers_and_the_timing(tmp_path):
+    """Commands logged at arrival, stamped with their sample; the plant's figures read back."""
+    from friction_arm.bags.timing import Figures, Limits, STATUS, TimingLog
+
+    t0 = 1.7e9
+    t, x1, u = _series(300)
+    arrival = t + 0.25e-3 + 1e-4 * np.sin(np.arange(t.size))   # 0.15 ... 0.35 ms late
+    log = TimingLog(Limits(late_limit=3e-4), 1e-3)
+    for k in range(t.size):
+        log.sample(1e-5)
+        log.reply(arrival[k] - t[k])
+    figures = log.figures(wall=0.3)
+    with BagWriter(tmp_path / 'bag') as writer:
+        writer.config(t0, CONFIG_SMALL)
+        for k in range(t.size):
+            writer.joint_state(t0 + t[k], x1[k])
+            writer.command(t0 + t[k], u[k], t0 + arrival[k])
+        writer.diagnostics(t0 + 0.3, [(STATUS, figures.level, figures.message(),
+                                       figures.as_values())])
+    data = read_bag(tmp_path / 'bag')
+    assert data.clock == 'realtime'
+    np.testing.assert_allclose(data.torque_t - t0, t, atol=1e-6)
+    np.testing.assert_allclose(data.arrival - data.torque_t, arrival - t, atol=2e-6)
+    assert data.timing == figures and isinstance(data.timing, Figures)
+    late = int(np.sum(arrival - t > 3e-4))
+    assert 0 < late == figures.late_replies and figures.kept
+    assert figures.slow_replies == (late > 0.01 * t.size) and figures.level == 1    # WARN
+    assert figures.latency_p50 == pytest.approx(np.median(arrival - t), rel=1e-12)
+
+
+def test_acting_torque_is_the_held_command_integrated():
+    """The mean torque over each period against the held command summed on a fine grid."""
+    from friction_arm.bags.timing import acting_torque
+
+    rng = np.random.default_rng(3)
+    dt, n = 1e-3, 60
+    t = np.arange(n) * dt
+    arrival = t + rng.uniform(0.1, 2.5, n) * dt            # some overtake the next sample
+    arrival[20:26] = arrival[19] + 1e-4                     # and a burst after a stall
+    u = rng.normal(0.0, 0.5, n)
+    timeout = 1.5e-3
+    fine = np.arange(n * 1000) * dt / 1000 + dt / 2000     # midpoints of 1 us steps
+    fresh, newest = [], -1.0
+    for k in np.argsort(arrival, kind='stable'):            # a command older than one
+        if t[k] >= newest:                                  # applied already is dropped
+            fresh.append(k)
+            newest = t[k]
+    assert len(fresh) < n                                   # some were
+    held = np.zeros(fine.size)
+    for i, k in enumerate(fresh):
+        a = arrival[k]
+        nxt = arrival[fresh[i + 1]] if i + 1 < len(fresh) else np.inf
+        held[(fine >= a) & (fine < min(nxt, a + timeout))] = u[k]
+    expected = held.reshape(n, 1000).mean(axis=1)
+    np.testing.assert_allclose(acting_torque(t, t, arrival, u, timeout), expected, atol=2e-3)
+    np.testing.assert_array_equal(acting_torque(t, t, t, u), u)    # lockstep: the answer itself

@@ -12,10 +12,14 @@ import time
 from conftest import CONFIG, rclpy_available
 from friction_arm.cli import CommandError
 from friction_arm.experiment.config import load_config
+import numpy as np
 import pytest
 import yaml
 
-pytestmark = pytest.mark.ros      # nodes over DDS: the serial part of the suite
+pytestmark = pytest.mark.ros      # nodes over DDS
+
+NODE_RATE = 5000.0         # Hz: the shared run's
+RESOLUTION = 3.84e-5       # rad: its encoder
 
 GOOD = {'duration': 2.0, 'controller_poles': [-2.519, 1.911], 'observer_poles': [-2.519, 1.198]}
 
@@ -265,3 +269,78 @@ def test_param_command(tmp_path, ros_domain):
         proc.wait(30)
         log.close()
     time.sleep(0.1)
+
+
+# ----------------------------------- the shared run (conftest.switch_bag): one module, one run
+
+def test_limit_cycle_matches_shooting(switch_bag):
+    """Row 1 at 5 kHz through the real nodes: peak and period within 2 % of shooting."""
+    from friction_arm.analysis.response import limit_cycle
+    from friction_arm.analysis.shooting import find_cycle
+    from friction_arm.bags import read_bag
+
+    bag, _, _ = switch_bag
+    first = read_bag(bag).segments()[0]
+    settings = first.settings
+    predicted = find_cycle(settings.spec)
+    measured = limit_cycle((first.t, first.x1), tail=0.8)
+    assert measured is not None, 'no settled cycle in the recorded segment'
+    assert measured['amplitude'] == pytest.approx(predicted.amplitude, rel=0.02)
+    assert measured['period'] == pytest.approx(predicted.period, rel=0.02)
+    assert predicted.amplitude == pytest.approx(0.2082, rel=0.01)
+
+
+def test_gain_change_ends_limit_cycling(switch_bag):
+    """The change to the large gains at 7 s (a parameter service call) stops the cycling."""
+    from friction_arm.analysis.response import limit_cycle, steady_state_error
+    from friction_arm.bags import read_bag
+
+    bag, summary, _ = switch_bag
+    segments = read_bag(bag).segments()
+    assert len(segments) == 2
+    assert [c['at'] for c in summary['changes']] == [7.0]
+    large = segments[1]
+    assert large.t[0] == pytest.approx(7.0, abs=1e-9)       # exactly the sample at 7 s
+    assert large.config['gains']['N'] == pytest.approx([-9.386, -0.423])
+    assert limit_cycle((large.t, large.x1)) is None
+    assert steady_state_error((large.t, large.x1), tail=0.5) is not None
+    tail = large.x1[large.t > large.t_end - 1.0]
+    assert np.ptp(tail) <= 3 * RESOLUTION and np.max(np.abs(tail)) < 1e-3
+    # before the change the arm was cycling with the full swing
+    assert np.ptp(segments[0].x1) > 0.4
+
+
+def test_bag_reads_back_every_message(switch_bag):
+    """Every sample, torque and estimate of the run is in the bag, once, in order."""
+    from friction_arm.bags import read_bag
+    import yaml
+
+    bag, _, _ = switch_bag
+    data = read_bag(bag)
+    n = round(10.0 * NODE_RATE) + 1
+    assert data.complete and data.storage == 'mcap'
+    assert data.counts['/arm/joint_states'] == n
+    assert data.counts['/arm/joint_command'] == n
+    assert data.counts['/arm/state_estimate'] == n
+    assert data.counts['/arm/controller/config'] == 2
+    assert data.parameter_events > 0
+    assert data.duplicates == 0
+    np.testing.assert_allclose(data.t, np.arange(n) / NODE_RATE, atol=1e-9)
+    np.testing.assert_allclose(data.estimate_t, data.t, atol=1e-9)
+    # quantised to the encoder's resolution, the torque of each sample recorded as effort next
+    np.testing.assert_allclose(data.x1 / RESOLUTION, np.round(data.x1 / RESOLUTION), atol=1e-6)
+    np.testing.assert_allclose(data.effort[1:], data.torque[:-1], rtol=0, atol=1e-12)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    stored = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert stored == {topic: data.counts.get(topic, 0) for topic in stored}
+
+
+def test_lockstep_rate_is_reported(switch_bag):
+    bag, summary, wall = switch_bag
+    print(f'\nshared experiment: 10 s simulated in {wall:.1f} s wall')
+    assert wall < 240
+    # samples at the controller's sample_rate: judged so, no error, no zero-torque hold
+    log = (bag.parent / 'logs' / 'controller.log').read_text()
+    assert 'samples arrive at 5000 Hz, as sample_rate 5000 Hz says' in log
+    assert '[ERROR]' not in log and 'until they agree' not in log

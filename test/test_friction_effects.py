@@ -195,3 +195,60 @@ def test_a_coarser_encoder_is_an_effect_of_the_sampled_loop_alone():
     simulate(exact, [0.3, 0.0, 0.3, 0.0], 0.1)
     with pytest.raises(ModelError, match='encoder_resolution must be >= 0'):
         Effects(encoder_resolution=-1e-4)
+
+
+@pytest.mark.parametrize('late', [0.37, 2.6])
+def test_a_transport_latency_acts_from_each_commands_arrival(late):
+    """
+    The sampled arm's torque is the commands held from their arrival, the replay its angle.
+
+    Latency late * dt: the arm's mean torque per sample is bags.timing.acting_torque of
+    the commands arriving at t_k + late dt, plus the offset (the integral of the held
+    commands, another method) to 1e-12 N m; the replay (the kernel's split of each period)
+    predicts the sampled arm's angle to 1e-12 rad.
+    """
+    from friction_arm.bags.timing import acting_torque
+    from friction_arm.sim.sampled import SampledArm
+
+    dt, rng = 2e-4, np.random.default_rng(7)
+    commands = 0.7 * np.sin(np.arange(2000) * dt * 9.0) + 0.05 * rng.standard_normal(2000)
+    spec = ModelSpec().replace(transport_latency=late * dt, torque_offset=0.02,
+                               encoder_resolution=0.0)
+    arm = SampledArm(spec, (0.2, 0.0))
+    torque, angle = [], []
+    for u in commands:
+        torque.append(arm.step(u, dt))
+        angle.append(arm.x[0])
+    t = np.arange(commands.size) * dt
+    held = acting_torque(t, t, t + late * dt, commands)
+    np.testing.assert_allclose(torque, held + 0.02, rtol=0, atol=1e-12)
+    predicted = replay(spec, commands, dt, [0], [[0.2, 0.0]], [commands.size])
+    assert np.ptp(angle) > 0.05
+    np.testing.assert_allclose(predicted, angle, rtol=0, atol=1e-12)
+
+
+def test_the_latency_jitters_with_its_standard_deviation():
+    """
+    latency_jitter draws each command's latency: read back from the torques, mean and spread.
+
+    Latency 2.5 +- 0.15 samples: each period holds command k - 3 for a fraction f of it and
+    k - 2 for the rest, so f (the latency's fraction) follows from the mean torque; over
+    4000 samples its mean is 2.5 samples to 0.01 and its spread 0.15 to 10 %.
+    """
+    from friction_arm.sim.sampled import SampledArm
+
+    dt, n = 2e-4, 4000
+    commands = np.random.default_rng(3).uniform(-0.5, 0.5, n)
+    spec = ModelSpec().replace(transport_latency=2.5 * dt, latency_jitter=0.15 * dt,
+                               encoder_resolution=0.0, seed=11)
+    arm = SampledArm(spec, (0.0, 0.0))
+    torque = np.array([arm.step(u, dt) for u in commands])
+    k = np.arange(3, n)
+    old, new = commands[k - 3], commands[k - 2]
+    usable = np.abs(old - new) > 0.1
+    fraction = (torque[k] - new)[usable] / (old - new)[usable]
+    latency = 2.0 + fraction
+    assert np.mean(latency) == pytest.approx(2.5, abs=0.01)
+    assert np.std(latency) == pytest.approx(0.15, rel=0.1)
+    with pytest.raises(ModelError, match='latency_jitter must be >= 0 s'):
+        Effects(latency_jitter=-1e-4)

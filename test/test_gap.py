@@ -10,13 +10,14 @@ the right candidate must be named, its parameters must come back within
 5 times. On clean data (encoder noise only) the verdict must be no-gap, and
 with the true effect left out of the candidates it must be unexplained.
 
-The torque-delay bag, the clean one and the README's (config/hidden_offset.yaml)
-are recorded from plant and controller nodes by ``friction-arm experiment``;
-the others are written by the bag writer from the in-process sampled loop
-(sim.sampled.sampled_loop: the plant node's SampledArm and the controller
-node's DiscreteController), which gives the nodes' bag sample for sample
-(test_the_sampled_loop_is_the_experiment_sample_for_sample), in a fraction
-of the time.
+The README's bag (config/hidden_offset.yaml) is recorded from plant and
+controller nodes by ``friction-arm experiment`` once, to show that the bag
+writer fed by the in-process sampled loop (sim.sampled.sampled_loop: the
+plant node's SampledArm and the controller node's DiscreteController) gives
+the nodes' bag sample for sample
+(test_the_sampled_loop_is_the_experiment_sample_for_sample); every other bag
+here is written so, in a fraction of the time. Realtime node bags are
+test_realtime's.
 """
 
 from __future__ import annotations
@@ -65,13 +66,14 @@ def draw(rng) -> dict:
         'frictional_memory': ({'bristle_stiffness': u(400.0, 2000.0)}, {}, None),
         # an encoder of 12 600 to 31 400 counts a turn where the model has the rig's 164 000
         'encoder_quantisation': ({'encoder_resolution': u(2e-4, 5e-4)}, {}, None),
+        # a controller slower than the model assumes: 0.3 to 4 samples late at 5 kHz, jittering
+        'transport_latency': ({'transport_latency': (late := u(0.3, 4.0) * 2e-4),
+                               'latency_jitter': u(0.05, 0.2) * 2e-4}, {},
+                              {'transport_latency': late}),
     }
 
 
 CASES = draw(np.random.default_rng(SEED))
-
-
-NODE_CASES = ('torque_delay',)       # recorded from the nodes (the rest: in-process)
 
 
 def _written(folder, name, effects, plant_model):
@@ -90,32 +92,30 @@ def _written(folder, name, effects, plant_model):
     return write_sampled_run(folder / name, run, settings)
 
 
-def _experiment(folder, name, effects, plant_model):
-    from friction_arm.experiment.config import load_config
-    from friction_arm.experiment.runner import run_experiment
+def _written_config(bag, config):
+    """Write the bag of experiment ``config`` from the in-process sampled loop to ``bag``."""
+    from friction_arm.bags import write_sampled_run
+    from friction_arm.model.spec import ModelSpec
+    from friction_arm.sim.sampled import sampled_loop
 
-    doc = {'duration': DURATION, 'initial_state': [3.1, 0.0], 'initial_estimate': [3.0, 0.0],
-           'effects': effects, **POLES}
-    if plant_model:
-        doc['plant_model'] = {**{'J': 0.026, 'D': 0.071, 'Fc': 0.4195, 'Fs': 0.5005,
-                                 'vs': 0.15}, **plant_model}
-    config = folder / f'{name}.yaml'
-    config.write_text(yaml.safe_dump(doc))
-    bag = folder / name
-    run_experiment(load_config(config), bag, domain_id=next_domain(), quiet=True)
-    return bag
+    run = sampled_loop(ModelSpec(arm=config.plant_model, effects=config.effects),
+                       config.settings, config.initial_state, config.initial_estimate,
+                       config.duration)
+    return write_sampled_run(bag, run, config.settings)
 
 
-NODE_BAGS = set(NODE_CASES) | {'clean', 'shipped'}     # recorded from nodes: tests marked ros
+NODE_BAGS = {'shipped'}     # recorded from the nodes: tests marked ros (the rest: in-process)
 
 
 class Bags(dict):
     """
     The bags of the module, each made when a test first asks for it: bags[name].
 
-    A case's bag (CASES), ``clean`` (recorded, encoder noise 2e-5 rad) or
-    ``shipped`` (the shipped config hidden_offset.yaml, recorded); tests of
-    the bags in NODE_BAGS are marked ``ros``.
+    A case's bag (CASES), ``clean`` (encoder noise 2e-5 rad), ``shipped``
+    (the shipped config hidden_offset.yaml, recorded from the nodes) or
+    ``offset`` (the same config's run written from the in-process sampled
+    loop, which is the nodes' sample for sample: the test of ``shipped``
+    shows it); tests of the bags in NODE_BAGS are marked ``ros``.
     """
 
     def __init__(self, folder):
@@ -129,15 +129,17 @@ class Bags(dict):
         if name in NODE_BAGS and not rclpy_available():
             pytest.skip('rclpy (ros-jazzy wheels) not installed')
         if name == 'clean':
-            bag = _experiment(self.folder, 'clean', {'encoder_noise': 2e-5, 'seed': 3}, {})
+            bag = _written(self.folder, 'clean', {'encoder_noise': 2e-5, 'seed': 3}, {})
+        elif name == 'offset':
+            bag = _written_config(self.folder / 'offset', load_config(
+                shipped_config('hidden_offset.yaml')))
         elif name == 'shipped':
             bag = self.folder / 'hidden_offset'
             run_experiment(load_config(shipped_config('hidden_offset.yaml')), bag,
                            domain_id=next_domain(), quiet=True)
         else:
             effects, arm, _ = CASES[name]
-            bag = (_experiment if name in NODE_CASES else _written)(self.folder, name, effects,
-                                                                    arm)
+            bag = _written(self.folder, name, effects, arm)
         self[name] = bag
         return bag
 
@@ -169,6 +171,8 @@ def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
     effects, arm, true = CASES[case]
     result = _explain(bags[case], sweep)
     assert result.verdict == 'effect-found', result.reason
+    if case == 'torque_delay':            # whole samples: the one delay candidate names it
+        case, true = 'transport_latency', {'transport_latency': effects['torque_delay'] * 2e-4}
     assert result.missing_effect == case
     true = true or effects
     for name, value in true.items():
@@ -177,7 +181,6 @@ def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
     assert before >= SHRINK * after, (before, after)
 
 
-@pytest.mark.ros
 def test_clean_data_has_no_gap(bags, sweep):
     result = _explain(bags['clean'], sweep)
     assert result.verdict == 'no-gap', result.reason
@@ -225,7 +228,6 @@ def test_bags_of_another_simulator_are_explained_alike(case, effect, true, tmp_p
     assert before >= SHRINK * after, (before, after)
 
 
-@pytest.mark.ros
 def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path, capsys):
     """
     The command on the bag of config/hidden_offset.yaml, as the README shows it.
@@ -239,7 +241,7 @@ def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path,
     from friction_arm.model.spec import load_model
 
     out = tmp_path / 'gap.json'
-    assert main(['explain-gap', str(bags['shipped']), '--json', str(out), '--report',
+    assert main(['explain-gap', str(bags['offset']), '--json', str(out), '--report',
                  str(tmp_path / 'report'), '--scheduler', sweep.cluster.scheduler_address]) == 0
     result = json.loads(out.read_text())
     for key in ('gap_before', 'where', 'missing_effect', 'verdict', 'effect_parameters',

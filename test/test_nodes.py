@@ -32,81 +32,6 @@ def get_doubles(ros, client, names):
     return [list(v.double_array_value) for v in values]
 
 
-# --------------------------------------------------------------------------- the shared run
-
-def test_limit_cycle_matches_shooting(switch_bag):
-    """Row 1 at 5 kHz through the real nodes: peak and period within 2 % of shooting."""
-    from friction_arm.analysis.response import limit_cycle
-    from friction_arm.analysis.shooting import find_cycle
-    from friction_arm.bags import read_bag
-
-    bag, _, _ = switch_bag
-    first = read_bag(bag).segments()[0]
-    settings = first.settings
-    predicted = find_cycle(settings.spec)
-    measured = limit_cycle((first.t, first.x1), tail=0.8)
-    assert measured is not None, 'no settled cycle in the recorded segment'
-    assert measured['amplitude'] == pytest.approx(predicted.amplitude, rel=0.02)
-    assert measured['period'] == pytest.approx(predicted.period, rel=0.02)
-    assert predicted.amplitude == pytest.approx(0.2082, rel=0.01)
-
-
-def test_gain_change_ends_limit_cycling(switch_bag):
-    """The change to the large gains at 7 s (a parameter service call) stops the cycling."""
-    from friction_arm.analysis.response import limit_cycle, steady_state_error
-    from friction_arm.bags import read_bag
-
-    bag, summary, _ = switch_bag
-    segments = read_bag(bag).segments()
-    assert len(segments) == 2
-    assert [c['at'] for c in summary['changes']] == [7.0]
-    large = segments[1]
-    assert large.t[0] == pytest.approx(7.0, abs=1e-9)       # exactly the sample at 7 s
-    assert large.config['gains']['N'] == pytest.approx([-9.386, -0.423])
-    assert limit_cycle((large.t, large.x1)) is None
-    assert steady_state_error((large.t, large.x1), tail=0.5) is not None
-    tail = large.x1[large.t > large.t_end - 1.0]
-    assert np.ptp(tail) <= 3 * RESOLUTION and np.max(np.abs(tail)) < 1e-3
-    # before the change the arm was cycling with the full swing
-    assert np.ptp(segments[0].x1) > 0.4
-
-
-def test_bag_reads_back_every_message(switch_bag):
-    """Every sample, torque and estimate of the run is in the bag, once, in order."""
-    from friction_arm.bags import read_bag
-    import yaml
-
-    bag, _, _ = switch_bag
-    data = read_bag(bag)
-    n = round(10.0 * SAMPLE_RATE) + 1
-    assert data.complete and data.storage == 'mcap'
-    assert data.counts['/arm/joint_states'] == n
-    assert data.counts['/arm/torque_command'] == n
-    assert data.counts['/arm/state_estimate'] == n
-    assert data.counts['/arm/controller/config'] == 2
-    assert data.parameter_events > 0
-    assert data.duplicates == 0
-    np.testing.assert_allclose(data.t, np.arange(n) / SAMPLE_RATE, atol=1e-9)
-    np.testing.assert_allclose(data.estimate_t, data.t, atol=1e-9)
-    # quantised to the encoder's resolution, the torque of each sample recorded as effort next
-    np.testing.assert_allclose(data.x1 / RESOLUTION, np.round(data.x1 / RESOLUTION), atol=1e-6)
-    np.testing.assert_allclose(data.effort[1:], data.torque[:-1], rtol=0, atol=1e-12)
-    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    stored = {t['topic_metadata']['name']: t['message_count']
-              for t in meta['topics_with_message_count']}
-    assert stored == {topic: data.counts.get(topic, 0) for topic in stored}
-
-
-def test_lockstep_rate_is_reported(switch_bag):
-    bag, summary, wall = switch_bag
-    print(f'\nshared experiment: 10 s simulated in {wall:.1f} s wall')
-    assert wall < 240
-    # samples at the controller's sample_rate: judged so, no error, no zero-torque hold
-    log = (bag.parent / 'logs' / 'controller.log').read_text()
-    assert 'samples arrive at 5000 Hz, as sample_rate 5000 Hz says' in log
-    assert '[ERROR]' not in log and 'until they agree' not in log
-
-
 # --------------------------------------------------------------------------- parameters
 
 def test_rejected_update_keeps_gains(nodes, ros):
@@ -306,21 +231,27 @@ def test_recorder_sigint_closes_bag(nodes, ros, tmp_path):
     data = read_bag(bag)
     assert data.complete and data.storage == 'sqlite3'
     assert data.counts['/arm/joint_states'] == 5001
-    assert data.counts['/arm/torque_command'] == 5001
+    assert data.counts['/arm/joint_command'] == 5001
 
 
 # --------------------------------------------------------------------------- controller safety
 
 def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
-    """Realtime: samples stop -> one 0 N m command and a warning."""
+    """Realtime: samples stop -> one 0 N m command (stamped with the last sample) and a warning."""
     from friction_arm.bags import contract
+    from friction_arm.nodes import wire
     from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
-    torques = []
-    ros.node.create_subscription(Float64, '/arm/torque_command',
-                                 lambda m: torques.append(m.data), DATA_QOS)
+    torques, stamps = [], []
+
+    def on_command(data):
+        stamp, u = wire.read_command(data)
+        stamps.append(stamp)
+        torques.append(u)
+
+    ros.node.create_subscription(JointState, '/arm/joint_command', on_command, DATA_QOS,
+                                 raw=True)
     pub = ros.node.create_publisher(JointState, '/arm/joint_states', DATA_QOS)
     nodes.start('controller', 'encoder_timeout:=0.3')
     ros.until(lambda: pub.get_subscription_count() > 0, 60.0, 'the controller')
@@ -332,11 +263,13 @@ def test_controller_holds_zero_torque_when_samples_stop(nodes, ros):
     assert all(abs(u) > 0.1 for u in torques[:20])        # x1 = 0.2 rad: a real command
     ros.until(lambda: len(torques) >= 21, 5.0, 'the zero torque')
     assert torques[20] == 0.0
+    assert stamps == [k * 200_000 for k in range(20)] + [19 * 200_000]   # the sample answered
     holding = 'no encoder samples for 0.3 s: holding zero torque'
     ros.until(lambda: holding in nodes.log('controller'),
               5.0, 'the warning')
 
 
+@pytest.mark.alone
 def test_plant_realtime_mode(nodes, ros, tmp_path):
     """Realtime at 1 kHz: samples on the wall clock, torques applied as they arrive."""
     stats = tmp_path / 'stats.json'
@@ -369,13 +302,14 @@ def test_controller_holds_zero_torque_at_a_wrong_sample_rate(nodes, ros):
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from friction_arm.bags import contract
+    from friction_arm.nodes import wire
     from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     torques, efforts, statuses = [], {}, []
-    torque_sub = ros.node.create_subscription(Float64, '/arm/torque_command',
-                                              lambda m: torques.append(m.data), DATA_QOS)
+    torque_sub = ros.node.create_subscription(
+        JointState, '/arm/joint_command', lambda m: torques.append(wire.read_command(m)[1]),
+        DATA_QOS, raw=True)
 
     def on_sample(data):
         stamp, _, _, _, effort = contract.decode_joint_state(data)
@@ -429,13 +363,13 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
     (each sample's effort is the answer to the sample before).
     """
     from friction_arm.bags import contract
+    from friction_arm.nodes import wire
     from friction_arm.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     lost, late = 50, 120
     seen = []                                   # (k, effort) of every sample received
-    pub = ros.node.create_publisher(Float64, '/arm/torque_command', DATA_QOS)
+    pub = ros.node.create_publisher(JointState, '/arm/joint_command', DATA_QOS)
 
     def answer(k):
         return 1e-4 * (k + 1)
@@ -449,7 +383,7 @@ def test_lockstep_survives_lost_and_late_torques(nodes, ros):
             return                              # this answer is lost
         if k == late and first:
             time.sleep(1.5)                     # and this one comes late
-        pub.publish(contract.encode_float64(answer(k)))
+        pub.publish(wire.command(stamp, answer(k)))
 
     ros.node.create_subscription(JointState, '/arm/joint_states', on_sample, DATA_QOS, raw=True)
     plant = nodes.start('plant', 'duration:=0.06', 'wait_subscribers:=1')

@@ -123,8 +123,14 @@ def test_plant_node_applies_effects(tmp_path, nodes):
     data = read_bag(bag)
     n = data.t.size
     assert n == 2501
-    # effort of sample k = torque of sample k - 1 - delay, plus the offset
-    np.testing.assert_allclose(data.effort[4:], data.torque[:n - 4] + 0.05, atol=1e-12)
+    # effort of sample k = torque of sample k - 1 - delay, plus the offset; each torque is
+    # placed by the sample it answers (a recorder started late on a busy machine may miss
+    # the first ones)
+    answered = np.round((data.torque_t - data.t[0]) * 5000.0).astype(int)
+    later = answered + 4 < n
+    assert later.sum() > 0.9 * n
+    np.testing.assert_allclose(data.effort[answered[later] + 4], data.torque[later] + 0.05,
+                               atol=1e-12)
     np.testing.assert_allclose(data.effort[1:4], 0.05, atol=1e-12)
     assert 'effects on: torque_offset, torque_delay, encoder_noise' in nodes.log('plant')
 

@@ -63,7 +63,7 @@ def _messages(n):
     for k in range(n):
         t_ns = k * PERIOD_NS
         out += [(contract.JOINT_STATES, t_ns, wire.sample(t_ns, 1e-3 * k, 0.1)),
-                (contract.TORQUE, t_ns, wire.torque(-0.2)),
+                (contract.COMMAND, t_ns, wire.command(t_ns, -0.2)),
                 (contract.ESTIMATE, t_ns, wire.estimate(t_ns, 1e-3 * k, 0.3))]
     return out
 
@@ -93,7 +93,7 @@ def test_batched_writes_give_the_bag_rosbags_writes(tmp_path, storage):
     if storage == 'mcap':
         assert (one / 'bag.mcap').read_bytes() == (batched / 'bag.mcap').read_bytes()
     a, b = read_bag(one), read_bag(batched)
-    assert a.counts == b.counts == {contract.JOINT_STATES: 12_000, contract.TORQUE: 12_000,
+    assert a.counts == b.counts == {contract.JOINT_STATES: 12_000, contract.COMMAND: 12_000,
                                     contract.ESTIMATE: 12_000, contract.CONFIG: 1}
     for field in ('t', 'x1', 'torque_t', 'torque', 'estimate_t', 'estimate'):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
@@ -109,7 +109,7 @@ def test_a_batched_bag_killed_reads_to_its_last_flush(tmp_path):
     shutil.copytree(tmp_path / 'bag', tmp_path / 'copy')
     data = read_bag(tmp_path / 'copy', require=())
     assert not data.complete
-    assert data.counts == {contract.JOINT_STATES: 3000, contract.TORQUE: 3000,
+    assert data.counts == {contract.JOINT_STATES: 3000, contract.COMMAND: 3000,
                            contract.ESTIMATE: 3000}
     writer.close()
 
@@ -132,9 +132,10 @@ class FakeSubscription:
     def __exit__(self, *exc):
         return False
 
-    def publish(self, data, source_ns, skip=0):
+    def publish(self, data, source_ns, skip=0, received_ns=None):
         self.sequence += 1 + skip
         self.queue.append((data, {'source_timestamp': source_ns,
+                                  'received_timestamp': received_ns or source_ns + 30_000,
                                   'publication_sequence_number': self.sequence}))
 
     def take_message(self, msg_type, raw):
@@ -145,7 +146,10 @@ class Loop:
     """
     A lockstep run as the recorder sees it, with a clock the test moves.
 
-    Sample k is published at source time T0 + k * 50 us, its torque 10 us
+    The torques are std_msgs/Float64 without a stamp (the layout before, still
+    recorded when asked for), the case where the recorder must find the
+    sample a message belongs to. Sample k is published at source time
+    T0 + k * 50 us, its torque 10 us
     and its estimate 20 us later; the messages are handed to the recorder at
     once or held back by the test (``late``: a topic held back from some
     sample on until :meth:`arrive`, as a reliable reader delivers a writer's
@@ -173,7 +177,7 @@ class Loop:
         source = self.T0 + k * 50_000
         t_ns = k * PERIOD_NS
         for topic, data, dt in ((contract.JOINT_STATES, wire.sample(t_ns, 1e-3 * k, 0.1), 0),
-                                (contract.TORQUE, wire.torque(-1e-3 * k), 10_000),
+                                (contract.TORQUE, contract.encode_float64(-1e-3 * k), 10_000),
                                 (contract.ESTIMATE, wire.estimate(t_ns, 1e-3 * k, 0.3), 20_000)):
             if topic in hold:
                 self.late.append((topic, data, source + dt))
@@ -253,13 +257,32 @@ def test_messages_without_a_sample_before_them(tmp_path):
 def test_no_sample_ever_logs_at_the_clock(tmp_path):
     loop = Loop(tmp_path)
     loop.subs[contract.CONFIG].publish(contract.encode_string('gains: {}'), Loop.T0)
-    loop.subs[contract.TORQUE].publish(wire.torque(1.0), Loop.T0)
+    loop.subs[contract.TORQUE].publish(contract.encode_float64(1.0), Loop.T0)
     loop.batch(Loop.T0 + 10 * HOLD_NS)
     loop.backlog.finish(clock_ns=4_000_000_000)
     from rosbags.rosbag2 import Reader
 
     with Reader(loop.path) as reader:
         assert [t for _, t, _ in reader.messages()] == [4_000_000_000, 4_000_000_000]
+
+
+def test_commands_are_logged_at_their_arrival_on_a_wall_clock(tmp_path):
+    """Realtime stamps: a command at the time it was received; simulated stamps: at its stamp."""
+    from friction_arm.nodes.recorder import Backlog, Stream
+
+    backlog = Backlog(BagWriter(tmp_path / 'bag'), HOLD_NS)
+    sub = FakeSubscription()
+    backlog.writer.add_topic(contract.COMMAND)
+    backlog.streams.append(Stream(contract.COMMAND, sub, True, True, arrival=True))
+    wall = Loop.T0 + 5 * PERIOD_NS
+    sub.publish(wire.command(Loop.T0, 0.5), wall - 40_000, received_ns=wall)
+    sub.publish(wire.command(3 * PERIOD_NS, 0.25), wall + 1000, received_ns=wall + 2000)
+    backlog.take(wall + 10 * HOLD_NS)
+    backlog.finish(clock_ns=0)
+    data = read_bag(tmp_path / 'bag', require=())
+    assert data.torque.tolist() == [0.25, 0.5]           # in log time order
+    np.testing.assert_array_equal(np.round(data.torque_t * 1e9), [3 * PERIOD_NS, Loop.T0])
+    np.testing.assert_array_equal(np.round(data.arrival * 1e9), [3 * PERIOD_NS, wall])
 
 
 def test_gaps_in_sequence_numbers_are_counted(tmp_path):
@@ -298,6 +321,7 @@ def _file_order(bag):
                 for _, channel, message in reader.iter_messages(log_time_order=False)]
 
 
+@pytest.mark.alone
 def test_full_rate_lockstep_run_loses_and_reorders_nothing(nodes, tmp_path):
     """
     Plant, controller and recorder as processes, lockstep at full speed: every message, in order.
@@ -318,14 +342,15 @@ def test_full_rate_lockstep_run_loses_and_reorders_nothing(nodes, tmp_path):
     n = 20_001
     data = read_bag(bag)
     assert data.complete and data.duplicates == 0
-    for topic in (contract.JOINT_STATES, contract.TORQUE, contract.ESTIMATE):
+    for topic in (contract.JOINT_STATES, contract.COMMAND, contract.ESTIMATE):
         assert data.counts[topic] == n, topic
     np.testing.assert_allclose(data.t, np.arange(n) / RATE, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(data.torque_t, data.t)
+    np.testing.assert_array_equal(data.arrival, data.t)            # lockstep: at its sample
     np.testing.assert_array_equal(data.estimate_t, data.t)
     np.testing.assert_allclose(data.effort[1:], data.torque[:-1], rtol=0, atol=1e-12)
     order = _file_order(bag)
-    for topic in (contract.JOINT_STATES, contract.TORQUE, contract.ESTIMATE):
+    for topic in (contract.JOINT_STATES, contract.COMMAND, contract.ESTIMATE):
         times = np.array([t for name, t in order if name == topic])
         assert np.all(np.diff(times) > 0), f'{topic} out of order in the file'
     log = nodes.log('recorder')

@@ -157,7 +157,11 @@ def test_continuation_in_chunks_matches_one_run(row1):
     assert np.all(np.diff(joined.t) > 0)
     assert len(joined.events) == len(row1.events)
     np.testing.assert_allclose(joined.events.t, row1.events.t, atol=1e-6)
-    assert response.limit_cycle(joined) == pytest.approx(response.limit_cycle(row1), rel=1e-6)
+    chunked, whole = response.limit_cycle(joined), response.limit_cycle(row1)
+    for key in ('amplitude', 'period'):
+        assert chunked[key] == pytest.approx(whole[key], rel=1e-6)
+    for key in ('amplitude_spread', 'period_spread'):        # both at the integration error
+        assert chunked[key] == pytest.approx(whole[key], abs=1e-8)
 
 
 # ---- measuring responses from samples --------------------------------------------------
@@ -190,8 +194,8 @@ def test_settled_encoder_record_has_no_cycle_and_a_steady_error(large):
 def test_decaying_and_growing_oscillations_are_not_cycles():
     t = np.linspace(0.0, 40.0, 200001)
     steady = np.sin(2 * np.pi * t / 2.0) * 0.2
-    assert response.limit_cycle((t, steady)) == pytest.approx({'amplitude': 0.2, 'period': 2.0},
-                                                              rel=1e-3)
+    cycle = response.limit_cycle((t, steady))
+    assert (cycle['amplitude'], cycle['period']) == pytest.approx((0.2, 2.0), rel=1e-3)
     assert response.limit_cycle((t, steady * np.exp(-t / 20))) is None
     assert response.limit_cycle((t, steady * np.exp((t - 40) / 20))) is None
     stops_late = np.where(t < 25, steady, 0.01)     # rests for the last 15 s of the 20 s tail
@@ -201,6 +205,40 @@ def test_decaying_and_growing_oscillations_are_not_cycles():
     assert response.limit_cycle((t, stops_early)) is None
     assert response.steady_state_error((t, stops_early)) == pytest.approx(0.01)
     assert response.steady_state_error((t, steady)) is None
+
+
+def test_a_jittery_cycle_is_measured_with_the_spread_of_its_peaks():
+    """
+    Peaks and periods that jitter (a realtime loop): measured, the spreads reported.
+
+    A 2 s cycle of 0.2 rad whose every swing has its own peak (0.2 + 1e-3 z) and period
+    (2 + 2e-3 z), z standard normal, and encoder noise of 1e-5 rad (more than an encoder
+    count from peak to peak): few maxima lie within 1e-3 of the swing of the highest, too
+    few to span the record (a tolerance for noise-free data finds no cycle); with the
+    jitter and the noise from the data it is measured, the period within 1e-3, the
+    spreads (robust, of 9 periods) within 35 % and 30 %.
+    Alternate peaks of 0.2 and 0.15 (two maxima a period) jitter at lag 2 only: the
+    period is the two swings'. A decay of 2 % a period is still no cycle.
+    """
+    rng = np.random.default_rng(5)
+    swings = 20
+    periods = 2.0 + 2e-3 * rng.standard_normal(swings)
+    peaks = 0.2 + 1e-3 * rng.standard_normal(swings)
+    edges = np.concatenate([[0.0], np.cumsum(periods)])
+    t = np.arange(0.0, edges[-1], 2e-4)
+    k = np.searchsorted(edges, t, side='right') - 1
+    phase = (t - edges[k]) / periods[k]
+    x1 = peaks[k] * np.sin(2 * np.pi * phase) + 1e-5 * rng.standard_normal(t.size)
+    cycle = response.limit_cycle((t, x1), tol=3.84e-5)
+    assert cycle['period'] == pytest.approx(2.0, rel=1e-3)
+    assert cycle['amplitude'] == pytest.approx(peaks[swings // 2:].max(), abs=5e-5)
+    assert cycle['amplitude_spread'] == pytest.approx(1e-3, rel=0.35)
+    # a maximum a quarter period into its swing: spacings 0.75 T_k + 0.25 T_k+1
+    assert cycle['period_spread'] == pytest.approx(2e-3 * np.sqrt(0.625), rel=0.3)
+    assert response.peak_jitter(np.tile([0.2, 0.15], 8) + 1e-4 * rng.standard_normal(16)) \
+        == pytest.approx(1e-4, rel=0.5)
+    decaying = (0.2 * 0.98 ** (t / 2.0)) * np.sin(2 * np.pi * t / 2.0)
+    assert response.limit_cycle((t, decaying)) is None
 
 
 def test_hysteresis_ignores_steps_smaller_than_tol():

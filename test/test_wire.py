@@ -11,7 +11,6 @@ STORE = contract.typestore()
 Header = STORE.types['std_msgs/msg/Header']
 Time = STORE.types['builtin_interfaces/msg/Time']
 JointState = STORE.types['sensor_msgs/msg/JointState']
-Float64 = STORE.types['std_msgs/msg/Float64']
 JS = 'sensor_msgs/msg/JointState'
 
 
@@ -29,13 +28,12 @@ def _joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id='',
 def test_packed_bytes_are_rosbags_bytes(t_ns):
     assert wire.sample(t_ns, 0.25, -0.5) == _joint_state(t_ns, ['arm'], [0.25], effort=[-0.5])
     assert wire.estimate(t_ns, 0.25, 1.5) == _joint_state(t_ns, ['arm'], [0.25], [1.5])
-    assert wire.torque(-0.75) == bytes(STORE.serialize_cdr(Float64(data=-0.75),
-                                                           'std_msgs/msg/Float64'))
+    assert wire.command(t_ns, -0.75) == _joint_state(t_ns, ['arm'], effort=[-0.75])
 
 
 def test_reading_own_and_foreign_layouts():
     assert wire.read_sample(wire.sample(1_000_000_007, 0.125, 2.0)) == (1_000_000_007, 0.125)
-    assert wire.read_torque(wire.torque(3.5)) == 3.5
+    assert wire.read_command(wire.command(1_000_000_007, 3.5)) == (1_000_000_007, 3.5)
     # other publishers: no effort, a frame id, several joints, big-endian: rosbags reads them
     cases = [(_joint_state(5, ['arm'], [0.5]), 0.5),
              (_joint_state(5, ['arm'], [0.5], frame_id='base', effort=[1.0]), 0.5),
@@ -44,9 +42,11 @@ def test_reading_own_and_foreign_layouts():
              (_joint_state(5, ['arm'], [0.5], effort=[1.0], little_endian=False), 0.5)]
     for data, x1 in cases:
         assert wire.read_sample(data) == (5, x1)
-    big = bytes(STORE.serialize_cdr(Float64(data=-2.5), 'std_msgs/msg/Float64',
-                                    little_endian=False))
-    assert wire.read_torque(big) == -2.5
+    commands = [_joint_state(5, ['arm'], effort=[-2.5], little_endian=False),
+                _joint_state(5, ['other', 'arm'], [1.0, 2.0], effort=[1.0, -2.5]),
+                _joint_state(5, ['arm'], [0.5], effort=[-2.5], frame_id='base')]
+    for data in commands:
+        assert wire.read_command(data) == (5, -2.5)
 
 
 def test_unreadable_messages_raise_value_error():
@@ -54,5 +54,7 @@ def test_unreadable_messages_raise_value_error():
         wire.read_sample(_joint_state(5, ['arm']))
     with pytest.raises(ValueError):
         wire.read_sample(wire.sample(5, 0.1, 0.2)[:-3])
+    with pytest.raises(ValueError, match='effort'):
+        wire.read_command(_joint_state(5, ['arm'], [0.5]))
     with pytest.raises(ValueError):
-        wire.read_torque(b'\x00\x01\x00\x00\x01')
+        wire.read_command(b'\x00\x01\x00\x00\x01')

@@ -15,12 +15,13 @@ absolute stamp): a realtime bag is stamped in seconds since 1970.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 import math
 from typing import Literal, TYPE_CHECKING
 
 from .response import ENCODER_RESOLUTION, limit_cycle, smallest_step, steady_state_error
 from ..bags import ExperimentBag, read_bag
+from ..bags.timing import Figures
 from ..model.params import ModelError
 
 if TYPE_CHECKING:
@@ -33,10 +34,19 @@ _JSON_CYCLE = {'cycle': True, 'no-cycle': False, 'not-modelled': None}   # predi
 
 @dataclass(frozen=True)
 class MeasuredCycle:
-    """A limit cycle measured in a record: ``amplitude`` peak of x1 [rad], ``period`` [s]."""
+    """
+    A limit cycle measured in a record: ``amplitude`` peak of x1 [rad], ``period`` [s].
+
+    amplitude_spread [rad], period_spread [s]: the standard deviations of
+    the maxima at the peak and of their spacings; periods: how many spacings
+    (:func:`friction_arm.analysis.response.cycle_from_turning_points`).
+    """
 
     amplitude: float
     period: float
+    amplitude_spread: float = 0.0
+    period_spread: float = 0.0
+    periods: int = 0
 
     def relative_error(self, cycle: Cycle) -> dict:
         """|measured - predicted| / |predicted| of the amplitude and the period of ``cycle``."""
@@ -44,7 +54,7 @@ class MeasuredCycle:
                 for key in ('amplitude', 'period')}
 
     def as_dict(self) -> dict:
-        return {'amplitude': self.amplitude, 'period': self.period}
+        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -142,7 +152,11 @@ class BagAnalysis:
     ``counts``: messages per topic; ``duplicates``: samples dropped for a
     repeated stamp; ``encoder_resolution`` [rad]: the quantum the samples show;
     ``t0`` [s]: the stamp of the first sample (simulated time, or seconds since
-    1970 on a wall clock), from which the segments' times count.
+    1970 on a wall clock), from which the segments' times count; ``clock``:
+    "lockstep" or "realtime" (:attr:`~friction_arm.bags.ExperimentBag.clock`);
+    ``timing``: the realtime plant's figures (:class:`~friction_arm.bags.timing.Figures`,
+    None if the bag has none); ``timing_note``: what the bag cannot tell
+    about timing (commands of the layout before), else None.
     """
 
     bag: str
@@ -154,12 +168,19 @@ class BagAnalysis:
     encoder_resolution: float
     t0: float
     segments: tuple[SegmentAnalysis, ...]
+    clock: str = 'lockstep'
+    timing: Figures | None = None
+    timing_note: str | None = None
 
     def as_dict(self) -> dict:
         """JSON-ready: what ``friction-arm analyze-bag --json`` writes."""
+        timing = None if self.timing is None else {
+            'kept': self.timing.kept, 'message': self.timing.message(),
+            **asdict(self.timing)}
         return {'bag': self.bag, 'storage': self.storage, 'complete': self.complete,
                 'note': self.note, 'counts': self.counts, 'duplicates': self.duplicates,
                 'encoder_resolution': self.encoder_resolution, 't0': self.t0,
+                'clock': self.clock, 'realtime': timing, 'timing_note': self.timing_note,
                 'segments': [segment.as_dict() for segment in self.segments]}
 
 
@@ -179,7 +200,8 @@ def analyze(bag, tail: float | None = None, predict: bool = True) -> BagAnalysis
         counts=data.counts, duplicates=data.duplicates, encoder_resolution=resolution,
         t0=data.t0,
         segments=tuple(_segment(seg, resolution, tail, predict, data.t0)
-                       for seg in data.segments()))
+                       for seg in data.segments()),
+        clock=data.clock, timing=data.timing, timing_note=data.timing_note)
 
 
 def _since(t: float, t0: float) -> float:

@@ -29,6 +29,12 @@ from ..model.params import ENCODER_RESOLUTION
 SETTLE_COUNTS = 3               # "constant" means within this many tol
 DEFAULT_TAIL = 0.5              # fraction of the record taken as settled
 DEFAULT_REL_TOL = 1e-3          # maxima this close to the peak (share of the swing): "at the peak"
+JITTER_COUNTS = 4               # or within this many standard deviations of the maxima's jitter
+MAX_JITTER = 0.05               # share of the swing: maxima that jitter more are no settled cycle
+MAX_LAG = 4                     # a cycle may have up to this many maxima per period
+NOISE_COUNTS = 8                # sampled x1: turns within this many noise deviations are noise
+REACH = 2.5                     # periods from the ends the maxima at the peak reach (one swing
+#                                 may miss the peak, thrown out by a stall)
 
 
 @dataclass(frozen=True)
@@ -105,6 +111,18 @@ def turning_points_of_trajectory(traj) -> TurningPoints:
                          traj.xi[before, 1] > 0)
 
 
+def sample_noise(x1) -> float:
+    """
+    Return the standard deviation [rad] of the white noise in samples ``x1`` (n,).
+
+    From the second differences, which the motion leaves nearly untouched
+    at the sample rate: their robust spread over sqrt 6. 0 for quantised
+    samples without noise (their second differences are mostly 0).
+    """
+    x1 = np.asarray(x1, dtype=float)
+    return _robust_spread(x1[2:] - 2.0 * x1[1:-1] + x1[:-2]) / np.sqrt(6.0)
+
+
 def _turning_points(data, samples, tol: float) -> TurningPoints:
     if hasattr(data, 'extrema_t'):
         return turning_points_of_trajectory(data)
@@ -112,6 +130,13 @@ def _turning_points(data, samples, tol: float) -> TurningPoints:
     if x2 is not None:
         return turning_points_of_velocity(t, x1, x2)
     return turning_points_of_samples(t, x1, tol)
+
+
+def _resolution(data, samples, tol: float) -> float:
+    """Return the resolution of x1 [rad]: ``tol``, or NOISE_COUNTS times the samples' noise."""
+    if hasattr(data, 'extrema_t') or samples[2] is not None:
+        return tol
+    return max(tol, NOISE_COUNTS * sample_noise(samples[1]))
 
 
 def turning_points(data, tol: float = ENCODER_RESOLUTION) -> TurningPoints:
@@ -126,36 +151,103 @@ def tail_start(t, tail: float = DEFAULT_TAIL) -> float:
     return float(t[-1] - tail * (t[-1] - t[0]))
 
 
+def peak_jitter(*extrema) -> float:
+    """
+    Return the standard deviation [rad] of the extrema of a settled cycle about their pattern.
+
+    ``extrema``: sequences of turning values in time order (the maxima, the
+    minima), each (m,). A cycle with k maxima per period repeats them at lag
+    k, so the second differences at that lag, e[i] = m[i + 2k] - 2 m[i + k]
+    + m[i], are the jitter alone (sqrt 6 times one extremum's), and a steady
+    drift of the levels (a decay, a growth) leaves them about 0. The jitter
+    is the smallest robust spread of the second differences of all sequences
+    pooled (1.4826 times their median absolute value, over sqrt 6) over the
+    lags 1 ... MAX_LAG that give at least three; 0 when none does. Noise-free
+    data give about 0; a realtime loop's varying latency and the encoder's
+    noise give their spread.
+    """
+    seqs = [np.asarray(e, dtype=float) for e in extrema]
+    spreads = []
+    for k in range(1, MAX_LAG + 1):
+        e = [m[2 * k:] - 2.0 * m[k:-k] + m[:-2 * k] for m in seqs if m.size > 2 * k]
+        e = np.concatenate(e) if e else np.zeros(0)
+        if e.size >= 3:
+            spreads.append(1.4826 * float(np.median(np.abs(e))) / np.sqrt(6.0))
+    return min(spreads) if spreads else 0.0
+
+
+def at_peak(maxima, band: float) -> np.ndarray | None:
+    """
+    Return which of a cycle's maxima (m,) are at its peak, a mask (m,), or None.
+
+    Each maximum counts the maxima within ``band`` [rad] of it (itself
+    too). The peak's level is found from the highest maximum whose count is
+    within one of the largest, and at least two: a maximum above the others
+    by more than the band (a transient, or one swing thrown out by a stall)
+    is not the peak, nor is a lower level of a cycle with several maxima per
+    period. The maxima at the peak are those within the band of the median
+    of that maximum's company; None if fewer than two are.
+    """
+    m = np.asarray(maxima, dtype=float)
+    counts = (np.abs(m[:, None] - m[None, :]) <= band).sum(axis=1)
+    often = counts >= max(2, counts.max() - 1)
+    if not often.any():
+        return None
+    top = m[often].max()
+    near = np.abs(m - np.median(m[np.abs(m - top) <= band])) <= band
+    return near if near.sum() >= 2 else None
+
+
+def _robust_spread(values) -> float:
+    """Return 1.4826 times the median absolute deviation of ``values``: a robust std."""
+    v = np.asarray(values, dtype=float)
+    return 1.4826 * float(np.median(np.abs(v - np.median(v))))
+
+
 def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
                               tol: float = ENCODER_RESOLUTION,
                               rel_tol: float = DEFAULT_REL_TOL):
     """
-    Return {"amplitude", "period"} of a settled oscillation in [t_start, t_end], or None.
+    Return the settled oscillation in [t_start, t_end] as a dict, or None.
 
-    The amplitude is the highest maximum; the period the median spacing of the
-    maxima within max(rel_tol * swing, 2 tol) of it (so a cycle with several
-    maxima per period still gives its true period). It is no cycle when the
-    swing is within SETTLE_COUNTS tol (converged), when fewer than two maxima
-    reach the peak, or when those maxima do not span the window to within
-    1.5 spacings at both ends (a decaying or growing oscillation).
+    The maxima "at the peak" (:func:`at_peak`) are found with the band
+    max(rel_tol * swing, 2 tol, JITTER_COUNTS * jitter), the jitter taken
+    from the data (:func:`peak_jitter`): a noise-free cycle is held to the
+    first two, a jittery one (a realtime loop) to its own spread.
+    ``amplitude`` [rad] is the highest of them and ``period`` [s] the median spacing of
+    the maxima at it (so a cycle with several maxima per period still gives
+    its true period); ``amplitude_spread`` [rad] and ``period_spread`` [s] are
+    the robust standard deviations (1.4826 times the median absolute
+    deviation) of those maxima and spacings, ``periods`` the number of
+    spacings. It is no cycle when the swing is within
+    SETTLE_COUNTS tol (converged), when the jitter exceeds MAX_JITTER of the
+    swing, when no two maxima are at the peak, or when those maxima do not span
+    the window to within REACH periods at both ends (a decaying or growing
+    oscillation).
     """
     inside = tp.t >= t_start
     maxima_t, maxima = tp.t[inside & tp.is_max], tp.x1[inside & tp.is_max]
     minima = tp.x1[inside & ~tp.is_max]
     if maxima.size < 2 or minima.size < 1:
         return None
-    peak = float(maxima.max())
-    swing = peak - float(minima.min())
+    swing = float(maxima.max()) - float(minima.min())
     if swing <= SETTLE_COUNTS * tol:
         return None
-    at_peak = maxima_t[maxima >= peak - max(rel_tol * swing, 2.0 * tol)]
-    if at_peak.size < 2:
+    jitter = peak_jitter(maxima, minima)
+    if jitter > MAX_JITTER * swing:
         return None
-    spacing = np.diff(at_peak)
-    reach = 1.5 * float(spacing.max())
-    if at_peak[0] - t_start > reach or t_end - at_peak[-1] > reach:
+    band = max(rel_tol * swing, 2.0 * tol, JITTER_COUNTS * jitter)
+    near = at_peak(maxima, band)
+    if near is None:
         return None
-    return {'amplitude': peak, 'period': float(np.median(spacing))}
+    times = maxima_t[near]
+    spacing = np.diff(times)
+    reach = REACH * float(np.median(spacing))
+    if times[0] - t_start > reach or t_end - times[-1] > reach:
+        return None
+    return {'amplitude': float(maxima[near].max()), 'period': float(np.median(spacing)),
+            'amplitude_spread': _robust_spread(maxima[near]),
+            'period_spread': _robust_spread(spacing), 'periods': int(spacing.size)}
 
 
 def _measured_start(t, tail: float, start: float | None) -> float:
@@ -170,15 +262,17 @@ def _measured_start(t, tail: float, start: float | None) -> float:
 def limit_cycle(data, *, tail: float = DEFAULT_TAIL, tol: float = ENCODER_RESOLUTION,
                 rel_tol: float = DEFAULT_REL_TOL, start: float | None = None):
     """
-    Return the settled limit cycle {"amplitude": peak x1 [rad], "period": [s]} or None.
+    Return the settled limit cycle (:func:`cycle_from_turning_points`) or None.
 
     ``data`` is a Trajectory or (t, x1[, x2]) arrays; ``tail`` the fraction
     of the record measured, or ``start`` [s] the time the measured part
     begins; ``tol`` [rad] the resolution of x1 (hysteresis for sampled
-    turning points and the "constant" threshold).
+    turning points and the "constant" threshold), for samples of x1 alone at
+    least NOISE_COUNTS times their white noise (:func:`sample_noise`).
     """
     samples = _samples(data)
     t = samples[0]
+    tol = _resolution(data, samples, tol)
     return cycle_from_turning_points(_turning_points(data, samples, tol),
                                      _measured_start(t, tail, start), float(t[-1]), tol, rel_tol)
 

@@ -15,18 +15,24 @@ import struct
 import numpy as np
 
 JOINT_STATES = '/arm/joint_states'
-TORQUE = '/arm/torque_command'
+COMMAND = '/arm/joint_command'         # the torque, stamped with the sample it answers
+TORQUE = '/arm/torque_command'         # the torque as std_msgs/Float64: the layout before
 ESTIMATE = '/arm/state_estimate'
 CONFIG = '/arm/controller/config'
 PARAMETER_EVENTS = '/parameter_events'
+DIAGNOSTICS = '/diagnostics'
 CONTRACT_TOPICS = {
     JOINT_STATES: 'sensor_msgs/msg/JointState',
-    TORQUE: 'std_msgs/msg/Float64',
+    COMMAND: 'sensor_msgs/msg/JointState',
     ESTIMATE: 'sensor_msgs/msg/JointState',
     CONFIG: 'std_msgs/msg/String',
     PARAMETER_EVENTS: 'rcl_interfaces/msg/ParameterEvent',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
 }
-REQUIRED_TOPICS = (JOINT_STATES, TORQUE, CONFIG)
+LEGACY_TOPICS = {TORQUE: 'std_msgs/msg/Float64'}
+COMMAND_TOPICS = (COMMAND, TORQUE)     # a bag needs one of them
+# what a bag must hold; COMMAND here means: commands on COMMAND or TORQUE
+REQUIRED_TOPICS = (JOINT_STATES, COMMAND, CONFIG)
 JOINT_NAME = 'arm'
 
 
@@ -97,6 +103,25 @@ def decode_joint_state(data):
     stamp = msg.header.stamp
     return (stamp.sec * 1_000_000_000 + stamp.nanosec, tuple(msg.name),
             tuple(msg.position.tolist()), tuple(msg.velocity.tolist()), tuple(msg.effort.tolist()))
+
+
+def decode_diagnostics(data) -> list[tuple[str, int, str, dict]]:
+    """Return (name, level, message, {key: value}) of each status of a DiagnosticArray."""
+    msg = _deserialize(data, 'diagnostic_msgs/msg/DiagnosticArray')
+    return [(s.name, int(s.level), s.message, {kv.key: kv.value for kv in s.values})
+            for s in msg.status]
+
+
+def encode_diagnostics(t_ns: int, statuses) -> bytes:
+    """Serialize a DiagnosticArray stamped t_ns of (name, level, message, {key: value})."""
+    header = _message('std_msgs/msg/Header', stamp=_time(t_ns), frame_id='')
+    status = [_message('diagnostic_msgs/msg/DiagnosticStatus', level=level, name=name,
+                       message=message, hardware_id=JOINT_NAME,
+                       values=[_message('diagnostic_msgs/msg/KeyValue', key=k, value=str(v))
+                               for k, v in values.items()])
+              for name, level, message, values in statuses]
+    msg = _message('diagnostic_msgs/msg/DiagnosticArray', header=header, status=status)
+    return bytes(typestore().serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
 
 
 def decode_float64(data) -> float:

@@ -24,9 +24,11 @@ import numpy as np
 import yaml
 
 from .contract import (
-    BagError, CONFIG, decode_float64, decode_joint_state, decode_string, ESTIMATE, JOINT_NAME,
-    JOINT_STATES, PARAMETER_EVENTS, REQUIRED_TOPICS, TORQUE
+    BagError, COMMAND, COMMAND_TOPICS, CONFIG, decode_diagnostics, decode_float64,
+    decode_joint_state, decode_string, DIAGNOSTICS, ESTIMATE, JOINT_NAME, JOINT_STATES,
+    PARAMETER_EVENTS, REQUIRED_TOPICS, TORQUE
 )
+from .timing import Figures, STATUS
 
 
 @dataclass
@@ -43,8 +45,11 @@ class Recording:
     The contract's time series; times in seconds (header stamps, else log time).
 
     t, x1, effort: one entry per /arm/joint_states sample (effort NaN where
-    absent); torque_t, torque: /arm/torque_command; estimate_t, estimate
-    (n, 2): /arm/state_estimate [xhat1, xhat2] (xhat2 NaN where absent).
+    absent); torque_t, torque, arrival: the commands, the time of the sample
+    each answers, its torque [N m] and when it arrived (/arm/joint_command: its
+    stamp and log time; /arm/torque_command, the layout before: its log time
+    for both); estimate_t, estimate (n, 2): /arm/state_estimate [xhat1, xhat2]
+    (xhat2 NaN where absent).
     """
 
     t: np.ndarray
@@ -52,6 +57,7 @@ class Recording:
     effort: np.ndarray
     torque_t: np.ndarray
     torque: np.ndarray
+    arrival: np.ndarray
     estimate_t: np.ndarray
     estimate: np.ndarray
 
@@ -62,6 +68,7 @@ class Recording:
         me = (self.estimate_t >= start) & (self.estimate_t < end)
         return {'t': self.t[m], 'x1': self.x1[m], 'effort': self.effort[m],
                 'torque_t': self.torque_t[mu], 'torque': self.torque[mu],
+                'arrival': self.arrival[mu],
                 'estimate_t': self.estimate_t[me], 'estimate': self.estimate[me]}
 
 
@@ -96,8 +103,13 @@ class ExperimentBag(Recording):
     The contract topics of a bag: the recording, and what the bag says about it.
 
     configs: the /arm/controller/config messages in time order; counts:
-    messages per topic as stored; parameter_events: their number. Times are
-    as stamped; :attr:`t0` is the first sample's.
+    messages per topic as stored; parameter_events: their number;
+    command_topic: the topic the commands came on (COMMAND, or TORQUE in a
+    bag of the layout before: then which sample a command answers is only
+    known from when it was logged, see :attr:`timing_note`); reports: the
+    realtime plant's timing figures on /diagnostics
+    (:class:`~friction_arm.bags.timing.Figures`, in time order). Times are as
+    stamped; :attr:`t0` is the first sample's.
     """
 
     path: Path
@@ -109,6 +121,34 @@ class ExperimentBag(Recording):
     parameter_events: int
     duplicates: int = 0
     extra: dict = field(default_factory=dict)
+    command_topic: str = COMMAND
+    reports: list = field(default_factory=list)
+
+    @property
+    def clock(self) -> str:
+        """
+        Return "lockstep" or "realtime": the clock the samples were stamped by.
+
+        Realtime stamps are wall-clock seconds since 1970 (docs/bag-contract.md),
+        lockstep stamps simulated time, which starts at 0 by default; a bag
+        whose first sample is stamped after 2001 is taken as realtime.
+        """
+        return 'realtime' if self.t0 > 1e9 else 'lockstep'
+
+    @property
+    def timing(self):
+        """Return the realtime figures of the whole run (Figures), else the last window's."""
+        runs = [f for f in self.reports if f.scope == 'run']
+        return runs[-1] if runs else (self.reports[-1] if self.reports else None)
+
+    @property
+    def timing_note(self) -> str | None:
+        """Say what the bag cannot tell about timing (None: nothing)."""
+        if self.command_topic == TORQUE:
+            return (f'commands on {TORQUE} (std_msgs/Float64, the layout before) carry no '
+                    f'stamp: each is taken to answer the last sample logged before it, so '
+                    f'their timing is approximate')
+        return None
 
     @property
     def t0(self) -> float:
@@ -225,7 +265,9 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     path = Path(path)
     state: dict = {}
     js_t, js_x, js_e = [], [], []
-    u_t, u = [], []
+    u_t, u_arr, u = [], [], []
+    legacy_t, legacy = [], []
+    reports = []
     est_t, est = [], []
     configs = []
     counts: dict[str, int] = {}
@@ -242,9 +284,21 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
                 js_t.append(stamp)
                 js_x.append(pos[i])
                 js_e.append(eff[i] if len(eff) > i else math.nan)
+            elif topic == COMMAND:
+                stamp, names, _, _, eff = decode_joint_state(data)
+                i = names.index(JOINT_NAME) if JOINT_NAME in names else 0
+                if len(eff) <= i:
+                    continue
+                u_t.append(stamp)
+                u_arr.append(log_ns)
+                u.append(eff[i])
             elif topic == TORQUE:
-                u_t.append(log_ns)
-                u.append(decode_float64(data))
+                legacy_t.append(log_ns)
+                legacy.append(decode_float64(data))
+            elif topic == DIAGNOSTICS:
+                for name, _, _, values in decode_diagnostics(data):
+                    if name == STATUS:
+                        reports.append((log_ns, Figures.from_values(values)))
             elif topic == ESTIMATE:
                 stamp, names, pos, vel, _ = decode_joint_state(data)
                 if len(pos):
@@ -275,9 +329,14 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
                        f'{err}') from None
     except Exception as err:  # noqa: BLE001 - rosbags' ReaderError and friends
         raise _reading_error(path, err) from None
-    missing = [topic for topic in require if not counts.get(topic)]
+    missing = [topic for topic in require if topic != COMMAND and not counts.get(topic)]
     if missing:
         raise BagError(f"bag {path} has no messages on {', '.join(missing)}")
+    command_topic = COMMAND
+    if not u and legacy:
+        command_topic, u_t, u_arr, u = TORQUE, legacy_t, legacy_t, legacy
+    elif not u and COMMAND_TOPICS[0] in require:
+        raise BagError(f"bag {path} has no commands: no messages on {' or '.join(COMMAND_TOPICS)}")
 
     t = np.array(js_t, dtype=np.int64)
     order = np.argsort(t, kind='stable')
@@ -300,6 +359,8 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
         path=path, storage=state.get('storage', '?'), complete=state.get('complete', True),
         note=note, t=t[keep] * 1e-9, x1=np.array(js_x, dtype=float)[order][keep],
         effort=np.array(js_e, dtype=float)[order][keep], torque_t=ut[uorder] * 1e-9,
-        torque=np.array(u, dtype=float)[uorder], estimate_t=et[eorder] * 1e-9,
+        torque=np.array(u, dtype=float)[uorder],
+        arrival=np.array(u_arr, dtype=np.int64)[uorder] * 1e-9, estimate_t=et[eorder] * 1e-9,
         estimate=est_arr, configs=configs, counts=counts, parameter_events=n_events,
-        duplicates=duplicates, extra=extra)
+        duplicates=duplicates, extra=extra, command_topic=command_topic,
+        reports=[f for _, f in sorted(reports, key=lambda r: r[0])])

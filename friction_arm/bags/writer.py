@@ -29,8 +29,8 @@ import numpy as np
 import yaml
 
 from .contract import (
-    BagError, CONFIG, CONTRACT_TOPICS, encode_float64, encode_joint_state, encode_string, ESTIMATE,
-    JOINT_STATES, TORQUE, typestore
+    BagError, COMMAND, CONFIG, CONTRACT_TOPICS, DIAGNOSTICS, encode_diagnostics, encode_float64,
+    encode_joint_state, encode_string, ESTIMATE, JOINT_STATES, LEGACY_TOPICS, TORQUE, typestore
 )
 
 # MCAP message record as rosbags writes it: opcode 0x05, record length, channel id,
@@ -74,7 +74,7 @@ class BagWriter:
         """Register ``topic`` (type from the contract unless given); return its connection."""
         if topic in self._connections:
             return self._connections[topic]
-        msgtype = msgtype or CONTRACT_TOPICS.get(topic)
+        msgtype = msgtype or CONTRACT_TOPICS.get(topic) or LEGACY_TOPICS.get(topic)
         if msgtype is None:
             raise BagError(f'type of topic {topic} unknown: give it')
         try:
@@ -194,8 +194,20 @@ class BagWriter:
         t_ns = round(t * 1e9)
         self.write_raw(JOINT_STATES, t_ns, encode_joint_state(t_ns, position, effort))
 
-    def torque(self, t: float, u: float) -> None:
+    def command(self, t: float, u: float, arrival: float | None = None) -> None:
+        """Write the command u [N m] answering the sample at t [s], logged at ``arrival`` [s]."""
+        t_ns = round(t * 1e9)
+        self.write_raw(COMMAND, t_ns if arrival is None else round(arrival * 1e9),
+                       encode_joint_state(t_ns, None, effort=u))
+
+    def legacy_torque(self, t: float, u: float) -> None:
+        """Write u [N m] as the layout before did: std_msgs/Float64 on TORQUE, logged at t [s]."""
         self.write_raw(TORQUE, round(t * 1e9), encode_float64(u))
+
+    def diagnostics(self, t: float, statuses) -> None:
+        """Write a /diagnostics array at t [s] of (name, level, message, {key: value})."""
+        t_ns = round(t * 1e9)
+        self.write_raw(DIAGNOSTICS, t_ns, encode_diagnostics(t_ns, statuses))
 
     def estimate(self, t: float, xhat1: float, xhat2: float | None = None) -> None:
         t_ns = round(t * 1e9)
@@ -206,21 +218,25 @@ class BagWriter:
 
 
 def write_experiment(path, t, x1, torque=None, configs=(), storage: str = 'mcap',
-                     effort=None, estimate=None) -> Path:
+                     effort=None, estimate=None, arrival=None, legacy: bool = False) -> Path:
     """
     Write arrays as an experiment bag: a helper for tests and for tools that simulate.
 
-    t, x1: samples [s], [rad]; torque: u per sample [N m]; configs: (t [s], doc)
-    pairs; effort: torque applied per sample [N m]; estimate: (n, 2) [xhat1
-    rad, xhat2 rad/s].
+    t, x1: samples [s], [rad]; torque: u per sample [N m] (on /arm/joint_command,
+    stamped with its sample; ``legacy``: as std_msgs/Float64 on
+    /arm/torque_command, the layout before); arrival: when each command
+    arrived [s] (default: at its sample); configs: (t [s], doc) pairs; effort:
+    torque applied per sample [N m]; estimate: (n, 2) [xhat1 rad, xhat2 rad/s].
     """
     with BagWriter(path, storage) as bag:
         for t_cfg, doc in configs:
             bag.config(t_cfg, doc)
         for k, tk in enumerate(np.asarray(t, dtype=float)):
             bag.joint_state(tk, float(x1[k]), None if effort is None else float(effort[k]))
-            if torque is not None:
-                bag.torque(tk, float(torque[k]))
+            if torque is not None and legacy:
+                bag.legacy_torque(tk, float(torque[k]))
+            elif torque is not None:
+                bag.command(tk, float(torque[k]), None if arrival is None else float(arrival[k]))
             if estimate is not None:
                 bag.estimate(tk, float(estimate[k][0]), float(estimate[k][1]))
     return Path(path)

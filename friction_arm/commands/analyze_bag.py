@@ -36,6 +36,14 @@ def format_report(report: dict) -> str:
              ', '.join(f'{t} {n}' for t, n in report['counts'].items())]
     if report['note']:
         lines.append(f"  note: {report['note']}")
+    realtime = report['realtime']
+    lines.append(f"  clock: {report['clock']}" + (
+        ' (no timing figures in the bag)' if realtime is None and report['clock'] == 'realtime'
+        else ''))
+    if realtime is not None:
+        lines.append(f"  {'' if realtime['kept'] else 'WARNING: '}{realtime['message']}")
+    if report['timing_note']:
+        lines.append(f"  timing: {report['timing_note']}")
     lines.append(f"  t [s] from the first sample, at t0 = {report['t0']:.3f} s")
     head = (f"{'seg':>3} {'t [s]':>15} {'controller poles':>18} {'observer poles':>18} "
             f"{'peak':>9} {'(shoot)':>9} {'period':>8} {'(shoot)':>8} {'d peak':>7} "
@@ -55,6 +63,9 @@ def format_report(report: dict) -> str:
             f"{_fmt(err.get('amplitude'), '.2%') if err else '-':>7} "
             f"{_fmt(err.get('period'), '.2%') if err else '-':>7} "
             f"{_fmt(row['steady_state_error'], '.3g'):>9}")
+    lines += [f"  seg {row['segment']}: peak spread {m['amplitude_spread']:.3g} rad, period "
+              f"spread {m['period_spread']:.3g} s over {m['periods']} periods"
+              for row in report['segments'] if (m := row['measured'])]
     return '\n'.join(lines)
 
 

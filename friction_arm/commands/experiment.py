@@ -25,11 +25,14 @@ def register(subparsers) -> None:
     parser.add_argument('--log-dir', metavar='DIR', help="keep the nodes' logs here")
     parser.add_argument('--timeout', type=float, help='wall seconds for the whole run')
     parser.add_argument('--quiet', action='store_true', help='print nothing on success')
+    parser.add_argument('--accept-late', action='store_true',
+                        help='realtime: exit 0 even when the plant says realtime was not kept '
+                             '(samples or commands late, commands timed out)')
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
     cfg = load_config(shipped_config(args.config))
     run_experiment(cfg, args.bag, domain_id=args.domain_id, log_dir=args.log_dir,
-                   timeout=args.timeout, quiet=args.quiet)
+                   timeout=args.timeout, quiet=args.quiet, accept_late=args.accept_late)
     return 0

@@ -74,6 +74,28 @@ def summary(result: dict) -> str:
                  f"(a model fits within {result['fit_limit']:.3g})")
     if result['augmented_model']:
         lines.append(f"augmented model: {result['augmented_model']}")
+    for run in result.get('timing', []):
+        if run['clock'] == 'lockstep' and not run['note']:
+            continue                      # commands act at their samples: nothing to say
+        lat = run['latency_ms']
+        text = f"{run['source']}: {run['clock']}"
+        if run['clock'] == 'realtime' and lat:
+            text += (f", commands {lat['mean']:.3g} +- {lat['std']:.2g} ms after their samples "
+                     f"(p99 {lat['p99']:.3g} ms, max {lat['max']:.3g} ms)")
+        if run['realtime'] is not None and not run['realtime']['kept']:
+            text += f"; WARNING: {run['realtime']['message']}"
+        if run['note']:
+            text += f"; {run['note']}"
+        lines.append(text)
+    delay = result.get('transport_delay')
+    if delay:
+        measured = delay['measured_ms']
+        lines.append(
+            f"transport delay{'' if delay['named'] else ' (it hardly matters)'}: the commands "
+            f"acted {measured['p50']:.3g} ms (median, spread {measured['spread']:.2g} ms) after "
+            f"their samples (logged); fitted to the positions: {delay['fitted_ms']:.3g} ms, "
+            f"{main} {delay['error_at_samples']:.3g} -> {delay['error_fitted']:.3g} with the "
+            'commands at their samples')
     return '\n'.join(lines)
 
 
@@ -105,7 +127,7 @@ def _load(args, nominal):
 
 def run(args) -> int:
     from ..gap.report import check_folder, write_report
-    from ..gap.selection import candidate_names, explain, explain_cycles
+    from ..gap.selection import candidate_names, explain, explain_cycles, transport_delay
     from ..model.spec import load_model
 
     if bool(args.bags) == bool(args.cycles):
@@ -129,10 +151,17 @@ def run(args) -> int:
                 explanation = explain_cycles(rows, nominal, names, sweep)
             else:
                 explanation = explain(runs, nominal, names, sweep)
+                delay = transport_delay(runs, explanation.augmented or explanation.nominal,
+                                        sweep)
         except ValueError as err:
             raise CommandError(str(err)) from None
     sources = [str(args.cycles)] if rows is not None else [str(b) for b in args.bags]
     result = explanation.as_dict()
+    if runs is not None:
+        from ..gap.runs import timing_of
+
+        result['timing'] = [timing_of(run) for run in runs]
+        result['transport_delay'] = delay
     if args.report:
         result['report'] = str(write_report(explanation, runs, args.report, sources))
     written = explanation.write_augmented(augmented_path, gains)

@@ -46,7 +46,8 @@ def register(subparsers) -> None:
                         help='simulate the sampled-data loop the nodes run (discrete '
                              'controller at HZ, encoder quantised) instead of the continuous '
                              f'one; implied at {SAMPLE_RATE:g} Hz by a model with effects '
-                             'that act per sample (torque_delay, torque_saturation, '
+                             'that act per sample (torque_delay, transport_latency, '
+                             'latency_jitter, torque_saturation, '
                              "encoder_noise, an encoder_resolution other than the rig's)")
     parser.add_argument('--encoder-resolution', type=float, metavar='RAD',
                         help="sampled loop: the encoder quantum, the model's effect "

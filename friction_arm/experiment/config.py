@@ -171,6 +171,10 @@ def load_config(path) -> ExperimentConfig:
         model = ArmParams.from_mapping(doc.get('model'))
         cfg.plant_model, cfg.effects = _true_arm(doc, model, path)
         cfg.effects.check(cfg.plant_model)
+        if cfg.clock == 'realtime' and (cfg.effects.transport_latency or
+                                        cfg.effects.latency_jitter):
+            raise CommandError(f'config {path}: effects transport_latency and latency_jitter '
+                               "act in lockstep; in realtime the loop's own latency acts")
         start = _changes({k: doc[k] for k in CONTROLLER_KEYS if k in doc}, 'config')
         if not any(k in start for k in ('controller_poles', 'N')) or \
                 not any(k in start for k in ('observer_poles', 'L')):

@@ -65,25 +65,28 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
     return files
 
 
-def _loop_rate(stats: Path) -> float | None:
-    """Return the samples per second of wall time in the plant's stats (None: not there)."""
+def _plant_stats(stats: Path) -> dict:
+    """Return the plant's stats ({} if it wrote none)."""
     try:
-        return float(json.loads(stats.read_text())['samples_per_second'])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+        return json.loads(stats.read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                    log_dir=None, timeout: float | None = None, quiet: bool = False,
-                   stats_file: str | None = None) -> dict:
+                   stats_file: str | None = None, accept_late: bool = False) -> dict:
     """
     Run ``cfg`` and leave one bag at ``bag``; return a summary dict.
 
     The summary: bag, domain_id, duration [s], clock, wall_time [s], messages
     (per topic), the changes applied ({"at" [s], "changes"}) and the loop's
     samples_per_second (from the plant's stats: samples over the wall time
-    of its run, pauses for scheduled changes included; None if it wrote none). CommandError
-    on failure (the nodes are stopped; a partial bag stays for inspection).
+    of its run, pauses for scheduled changes included; None if it wrote none); in realtime
+    also realtime_kept and the plant's verdict on it (:mod:`friction_arm.bags.timing`).
+    CommandError on failure (the nodes are stopped; a partial bag stays for inspection),
+    and when a realtime run did not keep realtime, unless ``accept_late``: the bag is
+    then complete, and its figures say what happened.
     ``timeout``: wall seconds for the whole run (default: generous);
     ``log_dir``: keep the nodes' logs there; ``stats_file``: the plant's.
     """
@@ -216,7 +219,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             code = run.stop(name)
             if code not in (None, 0):
                 raise CommandError(f'node {name} ended with code {code}: {run.log_tail(name)}')
-        rate = _loop_rate(stats)
+        plant_stats = _plant_stats(stats)
     except BaseException:
         run.stop_all()
         raise
@@ -235,9 +238,17 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['topics_with_message_count']}
     wall = time.monotonic() - t_start
+    rate = plant_stats.get('samples_per_second')
     summary = {'bag': str(bag), 'domain_id': domain_id, 'duration': cfg.duration,
                'clock': cfg.clock, 'wall_time': wall, 'messages': counts, 'changes': applied,
                'samples_per_second': rate}
     say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
         f"in {wall:.1f} s{'' if rate is None else f' (the loop ran at {rate:.0f} samples/s)'}")
+    if cfg.clock == 'realtime':
+        summary['realtime_kept'] = plant_stats.get('realtime_kept')
+        summary['verdict'] = plant_stats.get('verdict')
+        say(f"plant: {summary['verdict']}")
+        if not summary['realtime_kept'] and not accept_late:
+            raise CommandError(f"{summary['verdict']}: the bag {bag} is complete, but its loop "
+                               f'is not the one configured (--accept-late to accept it)')
     return summary

@@ -5,8 +5,11 @@ A candidate is an effect of :mod:`friction_arm.model.effects` (or the
 re-identification of the arm's own parameters) with the parameters a fit
 may move, their physical bounds and a start grid. :func:`fit` fits one
 candidate to the fit horizons (a grid search, then bounded least squares
-from the best grid point; an integer parameter is searched on its grid only)
-and scores it on the test horizons, which it has not seen.
+from the best grid point) and scores it on the test horizons, which it has
+not seen.
+
+A delay between command and arm is one candidate, ``transport_latency`` [s]:
+whole samples (the model's ``torque_delay``) and fractions alike.
 
 The encoder's quantum is not fitted but read off the samples (their
 smallest step, the problem's ``measured``): the data show it directly. A fit
@@ -26,7 +29,7 @@ from scipy.optimize import least_squares
 from ..model.params import ModelError
 from ..sim.hybrid import SimulationError
 
-MAX_DELAY = 40        # samples
+MAX_LATENCY = 8e-3    # s: 40 samples at 5 kHz
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,7 @@ class Candidate:
     name: the effect's name (``reidentify``: the arm's J, D, Fc, Fs, vs);
     parameters: the ModelSpec parameters it moves; lower, upper: their bounds
     (None: relative to the nominal value, ``relative`` times it); grids: the
-    start values searched per parameter; integer: searched on the grid only;
+    start values searched per parameter;
     measured: the one parameter is read off the data, not fitted.
     """
 
@@ -46,7 +49,6 @@ class Candidate:
     lower: tuple
     upper: tuple
     grids: tuple
-    integer: bool = False
     relative: bool = False
     measured: bool = False
 
@@ -67,8 +69,7 @@ class Candidate:
 
     def apply(self, nominal, theta):
         """Return ModelSpec ``nominal`` with the parameters set to ``theta`` (k,)."""
-        values = [int(round(v)) if self.integer else float(v) for v in theta]
-        return nominal.replace(**dict(zip(self.parameters, values)))
+        return nominal.replace(**dict(zip(self.parameters, map(float, theta))))
 
 
 def library() -> dict[str, Candidate]:
@@ -91,8 +92,8 @@ def library() -> dict[str, Candidate]:
                   (np.geomspace(100.0, 3e4, 8),)),
         Candidate('stribeck_exponent', ('stribeck_exponent',), (0.5,), (6.0,),
                   ((0.75, 1.0, 1.5, 2.5, 3.5, 5.0),)),
-        Candidate('torque_delay', ('torque_delay',), (0,), (MAX_DELAY,),
-                  (np.arange(MAX_DELAY + 1),), integer=True),
+        Candidate('transport_latency', ('transport_latency',), (0.0,), (MAX_LATENCY,),
+                  (np.append(0.0, np.geomspace(1e-4, MAX_LATENCY, 16)),)),
         Candidate('torque_saturation', ('torque_saturation',), (0.01,), (20.0,),
                   (np.geomspace(0.05, 5.0, 12),)),
         Candidate('encoder_quantisation', ('encoder_resolution',), (0.0,), (0.1,), ((),),
@@ -159,13 +160,12 @@ def _search(task: Task, size: int) -> tuple[np.ndarray, float]:
     starts = [np.clip(s, lo, hi) for s in c.starts(task.nominal)]
     costs = [float(np.mean(_residuals(task, s, size) ** 2)) for s in starts]
     best, cost = starts[int(np.argmin(costs))], min(costs)
-    if not c.integer:
-        scale = np.maximum(np.abs(best), 1e-3 * (hi - lo))
-        result = least_squares(lambda th: _residuals(task, th, size), best, bounds=(lo, hi),
-                               x_scale=scale, diff_step=1e-4, xtol=1e-6, ftol=1e-8, max_nfev=60)
-        refined = float(np.mean(_residuals(task, result.x, size) ** 2))
-        if refined <= cost:
-            best, cost = result.x, refined
+    scale = np.maximum(np.abs(best), 1e-3 * (hi - lo))
+    result = least_squares(lambda th: _residuals(task, th, size), best, bounds=(lo, hi),
+                           x_scale=scale, diff_step=1e-4, xtol=1e-6, ftol=1e-8, max_nfev=60)
+    refined = float(np.mean(_residuals(task, result.x, size) ** 2))
+    if refined <= cost:
+        best, cost = result.x, refined
     return best, cost
 
 
@@ -184,8 +184,7 @@ def fit(task: Task) -> Fit:
         cost = float(np.mean(_residuals(task, best, size) ** 2))
     else:
         best, cost = _search(task, size)
-    parameters = {n: (int(round(v)) if c.integer else float(v))
-                  for n, v in zip(c.parameters, best)}
+    parameters = {n: float(v) for n, v in zip(c.parameters, best)}
     try:
         spec = c.apply(task.nominal, best)
         return Fit(c.name, parameters, float(np.sqrt(cost)),

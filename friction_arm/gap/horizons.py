@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import savgol_filter
 
-from ..analysis.response import smallest_step
+from ..analysis.response import sample_noise, smallest_step
 from ..model import lugre
 from ..model.params import ENCODER_RESOLUTION
 from ..sim.replay import replay
@@ -91,15 +91,10 @@ def encoder(y) -> tuple[float, float]:
     Return (resolution, noise) [rad] of the encoder seen in samples ``y``.
 
     The resolution is the smallest step between sample values (0 if none);
-    the noise the standard deviation of its white part, from the second
-    differences (which the motion leaves nearly untouched at the sample
-    rate): 1.4826 MAD / sqrt(6).
+    the noise the standard deviation of its white part
+    (:func:`~friction_arm.analysis.response.sample_noise`).
     """
-    y = np.asarray(y, dtype=float)
-    q = smallest_step(y)
-    d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
-    spread = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0)
-    return q, spread
+    return smallest_step(y), sample_noise(y)
 
 
 def window(y) -> int:

@@ -2,21 +2,28 @@
 Recorded runs of the loop, as the gap workflow reads them: one per bag segment.
 
 A run is what one controller configuration saw: the encoder samples, the
-torque the controller commanded in answer to each sample (held until the
-next), the controller's settings and where the loop started. The commanded
-torque, not the recorded effort, drives the model: what the actuator makes
-of a command (an offset, a delay, a limit) is part of what may be missing.
+torque the controller commanded as it acted over each sample period, the
+controller's settings and where the loop started. The commanded torque, not
+the recorded effort, drives the model: what the actuator makes of a command
+(an offset, a delay, a limit) is part of what may be missing.
+
+A command acts from when it arrived (:func:`friction_arm.bags.timing.acting_torque`):
+in lockstep that is its sample's time, so each sample's period is under the
+command that answered it; in realtime it is later by the loop's latency,
+which the bag's arrival times give, and past the plant's command timeout
+(in the bag's timing figures) zero acts.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..bags import read_bag
 from ..bags.contract import BagError
+from ..bags.timing import acting_torque
 from ..model.controller import ControllerSettings
 
 MIN_SAMPLES = 200       # a segment shorter than this says too little to be a run
@@ -29,9 +36,14 @@ class Run:
     One recorded run.
 
     t (n,) [s] from the run's first sample; y (n,): encoder angle [rad];
-    commands (n,): the torque [N m] answering each sample; settings: the
-    controller's (its ``sample_rate`` gives dt); x0, xhat0: arm state and
-    estimate at the first sample [rad, rad/s]; source: where it came from.
+    commands (n,): the mean commanded torque [N m] acting over each sample's
+    period; settings: the controller's (its ``sample_rate`` gives dt); x0,
+    xhat0: arm state and estimate at the first sample [rad, rad/s]; source:
+    where it came from; latency (m,): each command's arrival after its
+    sample [s] (zeros in lockstep); answers (n,): the command answering
+    each sample, as if it acted at the sample's time (the loop the model
+    assumes; ``commands`` again in lockstep); clock, timing, timing_note: the
+    bag's (:class:`~friction_arm.bags.ExperimentBag`).
     """
 
     t: np.ndarray
@@ -41,18 +53,22 @@ class Run:
     x0: tuple
     xhat0: tuple
     source: str
+    latency: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    answers: np.ndarray | None = None
+    clock: str = 'lockstep'
+    timing: object = None
+    timing_note: str | None = None
 
     @property
     def dt(self) -> float:
         return 1.0 / self.settings.sample_rate
 
 
-def _commands(seg) -> np.ndarray:
-    """Return the torque answering each sample: the last one logged at or before its time."""
+def _commands(seg, timeout: float, arrival) -> np.ndarray:
+    """Return the mean command acting over each sample's period, arriving at ``arrival`` (m,)."""
     if seg.torque.size == 0:
         raise BagError(f'segment {seg.index} has no torque commands')
-    i = np.searchsorted(seg.torque_t, seg.t + 1e-9, side='right') - 1
-    return np.where(i >= 0, seg.torque[np.clip(i, 0, None)], 0.0)
+    return acting_torque(seg.t, seg.torque_t, arrival, seg.torque, timeout)
 
 
 def runs_from_bag(path) -> list[Run]:
@@ -64,6 +80,8 @@ def runs_from_bag(path) -> list[Run]:
     a later segment.
     """
     bag = read_bag(path)
+    timing = bag.timing
+    timeout = timing.command_timeout if timing is not None else np.inf
     runs = []
     for seg in bag.segments():
         if seg.t.size < MIN_SAMPLES:
@@ -79,13 +97,37 @@ def runs_from_bag(path) -> list[Run]:
                            f'disagrees); the replay needs every sample')
         xhat = seg.estimate[0] if seg.estimate.size else np.array([seg.x1[0], 0.0])
         v0 = 0.0 if seg.index == 0 else float(np.nan_to_num(xhat[1]))
-        runs.append(Run(t=seg.t - seg.t[0], y=seg.x1.copy(), commands=_commands(seg),
+        commands = _commands(seg, timeout, seg.arrival)
+        answers = (commands if bag.clock == 'lockstep' else
+                   _commands(seg, timeout, seg.torque_t))
+        runs.append(Run(t=seg.t - seg.t[0], y=seg.x1.copy(), commands=commands,
                         settings=seg.settings, x0=(float(seg.x1[0]), v0),
                         xhat0=(float(xhat[0]), float(np.nan_to_num(xhat[1]))),
-                        source=f'{Path(path).name}#{seg.index}'))
+                        source=f'{Path(path).name}#{seg.index}',
+                        latency=seg.arrival - seg.torque_t, answers=answers, clock=bag.clock,
+                        timing=timing, timing_note=bag.timing_note))
     if not runs:
         raise BagError(f'{path}: no segment of at least {MIN_SAMPLES} samples')
     return runs
+
+
+def timing_of(run: Run) -> dict:
+    """
+    Return what a run says of its timing: its clock, the plant's verdict, the latency.
+
+    latency_ms: the distribution of the commands' arrival after their samples
+    (mean, spread and percentiles, ms); realtime: the plant's verdict (None
+    without figures); note: what the bag cannot tell (None: nothing).
+    """
+    lat = run.latency * 1e3
+    latency = None if lat.size == 0 else {
+        'mean': float(lat.mean()), 'std': float(lat.std()),
+        **{f'p{q:g}': float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)},
+        'max': float(lat.max())}
+    realtime = None if run.timing is None else {'kept': run.timing.kept,
+                                                'message': run.timing.message()}
+    return {'source': run.source, 'clock': run.clock, 'latency_ms': latency,
+            'realtime': realtime, 'note': run.timing_note}
 
 
 def runs_from_bags(paths) -> list[Run]:

@@ -16,11 +16,19 @@ parameters paid for, and a model fits within CYCLE_TOL. The verdict:
   times better than the runner-up and than the nominal model;
 - ``unexplained``: anything else (a real gap that no candidate closes, or two
   candidates that close it equally well). A wrong name is worse than none.
+
+The runs of a realtime bag are replayed with the commands acting from their
+arrival, the loop's own latency included. :func:`transport_delay` says how
+much that latency matters: it fits ``transport_latency`` with every command
+acting at its sample's time, as the model of the loop assumes, beside the
+latency the arrivals give.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+
+import numpy as np
 
 from . import candidates as cands, cycles, horizons as hz, metrics
 from ..model.spec import ModelSpec
@@ -172,3 +180,35 @@ def explain_cycles(rows, nominal: ModelSpec | None = None, names=None,
     """
     nominal = ModelSpec() if nominal is None else nominal
     return _explain(cycles.CycleProblem(list(rows)), nominal, names, sweep, cycles.MAIN)
+
+
+def transport_delay(runs, nominal: ModelSpec | None = None, sweep=None) -> dict | None:
+    """
+    Return how late the commands of the realtime ``runs`` acted, measured and fitted.
+
+    None when no run is realtime. measured_ms: the mean, median and spread
+    (half the range of the middle 68 %: a standard deviation that a stall
+    does not inflate) of the commands' arrival after their samples [ms] (the
+    recorder's log); fitted_ms: ``transport_latency`` fitted to the positions
+    with every command acting at its sample's time (``Run.answers``) [ms],
+    on ``nominal`` (explain-gap passes its augmented model: the latency given
+    what else was found); error_at_samples, error_fitted: the main metric
+    [rad] on those runs without and with it; named: whether the latency clearly matters
+    (error_at_samples more than CLEARLY times error_fitted): a transport
+    delay the model of the loop does not have.
+    """
+    late = [r for r in runs if r.clock == 'realtime' and r.latency.size]
+    if not late:
+        return None
+    found = explain([replace(r, commands=r.answers) for r in late], nominal,
+                    ['transport_latency'], sweep)
+    fit = found.candidates[0]
+    before = found.gap_before[found.main]
+    after = fit.gap_after[found.main] if fit.gap_after else float('inf')
+    lat = np.concatenate([r.latency for r in late]) * 1e3
+    low, mid, high = np.percentile(lat, [15.87, 50.0, 84.13])
+    return {'measured_ms': {'mean': float(lat.mean()), 'p50': float(mid),
+                            'spread': float(high - low) / 2},
+            'fitted_ms': float(fit.parameters['transport_latency']) * 1e3,
+            'error_at_samples': before, 'error_fitted': after,
+            'named': bool(before > CLEARLY * after)}

@@ -25,7 +25,14 @@ the closed-loop simulator and the shooting method. How each one enters:
 - ``stribeck_exponent`` [-]: the shape of the arm's Stribeck curve,
   g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta); the switch model has delta = 2.
 - ``torque_delay`` [samples]: the actuator applies the command of that many
-  samples ago (transport delay).
+  samples ago (a delay of whole samples).
+- ``transport_latency`` [s], ``latency_jitter`` [s]: the command answering
+  a sample acts that long after the sample (a fraction of a sample, or
+  more: a controller or a bus slower than the model assumes), its latency
+  drawn per sample with that standard deviation (clipped at 0, from a
+  generator seeded with ``seed``); a command overtaken by a later one never
+  acts, as a realtime plant drops it. Over the sample period the arm is
+  under the command before it until it acts.
 - ``torque_saturation`` [N m]: the actuator delivers at most this much torque
   (the command is clipped to +-torque_saturation before the offset is added;
   inf: no limit).
@@ -41,9 +48,10 @@ the closed-loop simulator and the shooting method. How each one enters:
   rounded to a multiple of it (0: not quantised). Its default is the rig's
   encoder, ENCODER_RESOLUTION = 3.84e-5 rad; another value is the effect.
 
-The first seven act in the flow (kind ``"flow"``): they are part of the exact
-hybrid integration, in the plant and in the closed loop alike. Delay,
-saturation, LuGre friction and noise act on the sampled loop only (kind
+The ones listed before ``torque_delay`` act in the flow (kind ``"flow"``):
+they are part of the exact hybrid integration, in the plant and in the
+closed loop alike. Delay, latency, saturation, LuGre friction and noise act
+on the sampled loop only (kind
 ``"sample"``): :class:`friction_arm.sim.sampled.SampledArm` applies them (in
 the plant node, the sampled-loop simulation and the replay of recorded
 commands), and the continuous-time loop of the switch law, with its
@@ -87,6 +95,10 @@ class Effects:
 
     torque_offset: float = _effect(0.0, 'flow', 'N m', 'constant torque added to the command')
     torque_delay: int = _effect(0, 'sample', 'samples', 'samples between command and actuator')
+    transport_latency: float = _effect(0.0, 'sample', 's',
+                                       'time from a sample to its command acting')
+    latency_jitter: float = _effect(0.0, 'sample', 's',
+                                    'standard deviation of the latency from sample to sample')
     torque_saturation: float = _effect(math.inf, 'sample', 'N m',
                                        'largest torque the actuator delivers')
     gravity: float = _effect(0.0, 'flow', 'N m', 'unbalance torque -gravity sin(x1)')
@@ -130,6 +142,9 @@ class Effects:
             object.__setattr__(self, f.name, value)
         if self.torque_delay < 0:
             raise ModelError(f'torque_delay must be >= 0 samples, got {self.torque_delay}')
+        for name in ('transport_latency', 'latency_jitter'):
+            if getattr(self, name) < 0:
+                raise ModelError(f'{name} must be >= 0 s, got {getattr(self, name)}')
         if not self.torque_saturation > 0:
             raise ModelError(f'torque_saturation must be positive (inf: none), got '
                              f'{self.torque_saturation}')

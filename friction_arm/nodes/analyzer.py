@@ -54,6 +54,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
 from . import common
+from ..bags import contract
 from ..model.params import ArmParams, Gains
 from ..model.spec import ModelSpec
 from ..sim.warmup import warm_up_loop
@@ -128,7 +129,7 @@ class AnalyzerNode(Node):
         self.cache = {}
         self.lock = threading.Lock()
         self.clients_ = {}
-        self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         group = ReentrantCallbackGroup()
         self.services_ = [
             self.create_service(Trigger, f'~/{name}',

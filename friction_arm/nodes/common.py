@@ -34,7 +34,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..model.params import ArmParams
 
 CLOCK = '/clock'
-DIAGNOSTICS = '/diagnostics'
 # Samples and torques: reliable, and deep enough that a subscriber lagging by a
 # couple of seconds at 5 kHz (the recorder under load) loses nothing.
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20000,
@@ -58,6 +57,7 @@ SPIN_TIMEOUT = 0.05      # s: how long a loop may sleep before it looks at its s
 SERVICE_PERIOD = 0.002   # s: a polling loop gives its executor a turn this often
 IDLE_AFTER = 0.1         # s without messages after which a polling loop polls gently,
 IDLE_POLL = 0.001        # every this many s
+REALTIME_NAP = 5e-5      # s: a realtime polling loop sleeps this long between empty takes
 # s at most a stopping node waits for its subscribers to acknowledge what it sent (a
 # writer gone before a lost datagram is repaired loses the tail of its stream)
 LINGER = 5.0
@@ -190,7 +190,11 @@ class Inbox:
     The one subscription a node's loop waits on, handed to ``callback`` by :meth:`serve`.
 
     In realtime mode it is reliable (DATA_QOS); in ``lockstep`` it is best
-    effort (LOCKSTEP_QOS) and polled if ``busy_poll``.
+    effort (LOCKSTEP_QOS). Either is polled if ``busy_poll``: in lockstep
+    busily, in realtime with naps of REALTIME_NAP between empty takes (a
+    message waits at most about that long, and the core stays mostly free:
+    the executor's wake-up, which it replaces, cost the realtime plant up to
+    a sample period per message at 5 kHz, so that it applied commands late).
 
     Not polled: an ordinary raw subscription of ``node``: :meth:`serve`
     sleeps in the node's executor until it (or anything else) has something.
@@ -210,7 +214,8 @@ class Inbox:
     def __init__(self, node: Node, msg_class, topic: str, callback, lockstep: bool,
                  busy_poll: bool):
         self.callback = callback
-        self.poll = lockstep and busy_poll
+        self.poll = busy_poll
+        self.nap = 0.0 if lockstep else REALTIME_NAP
         self.tap = tap_node(node, 'inbox') if self.poll else None
         owner = self.tap if self.poll else node
         self.sub = owner.create_subscription(msg_class, topic,
@@ -223,25 +228,37 @@ class Inbox:
         return self.sub.get_publisher_count()
 
     def serve(self, executor, timeout: float) -> None:
-        """Handle the next message, or return after ``timeout`` s or a turn of ``executor``."""
+        """
+        Handle the next message, or return after ``timeout`` s or a turn of ``executor``.
+
+        Returns whether a message was handled (polled only; False otherwise).
+        Polled, the callback gets the message and when DDS received it, on the
+        perf_counter clock [s] (its ``received_timestamp``): a node that was
+        busy meanwhile acts on it as of then.
+        """
         if not self.poll:
             executor.spin_once(timeout_sec=timeout)
-            return
+            return False
         deadline = time.perf_counter() + timeout
         while True:
             got = take(self.sub)
             if got is not None:
-                self._last_message = time.perf_counter()
-                self.callback(got[0])
-                return
+                now = time.perf_counter()
+                self._last_message = now
+                received = got[1].get('received_timestamp')
+                late = 0.0 if received is None else max(0.0, (time.time_ns() - received) * 1e-9)
+                self.callback(got[0], now - late)
+                return True
             now = time.perf_counter()
             if now >= self._next_turn:
                 self._next_turn = now + SERVICE_PERIOD
                 executor.spin_once(timeout_sec=0.0)
-                return
+                return False
             if now >= deadline:
-                return
-            if now - self._last_message > IDLE_AFTER:
+                return False
+            if self.nap:
+                time.sleep(min(self.nap, max(deadline - now, 0.0)))
+            elif now - self._last_message > IDLE_AFTER:
                 time.sleep(IDLE_POLL)         # nothing for a while: poll gently
             else:
                 os.sched_yield()

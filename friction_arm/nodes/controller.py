@@ -2,8 +2,9 @@
 ``controller``: the observer-based controller with friction compensation.
 
 For every ``/arm/joint_states`` sample it publishes the torque
-(``/arm/torque_command``) computed from its estimate, and the estimate itself
-(``/arm/state_estimate``, stamped with the sample's time), then advances the
+(``/arm/joint_command``, effort [u], stamped with the sample's time: the
+sample it answers) computed from its estimate, and the estimate itself
+(``/arm/state_estimate``, stamped the same), then advances the
 observer with the sample (:class:`friction_arm.model.controller.DiscreteController`,
 exact ZOH discretisation for ``sample_rate``).
 
@@ -20,10 +21,16 @@ start) the controller publishes its configuration on ``/arm/controller/config``
 ``torque_limit`` and ``stamp``: the time from which it holds, half a sample
 after the last sample computed with the settings before).
 
+``reply_delay`` [s] (0 by default; realtime only) holds each reply that
+long before publishing it, the samples after it answered meanwhile: a
+controller or a bus slower than the model assumes (a transport delay), for
+tests and for seeing what a slow computer does to the loop.
+
 If no sample arrives for ``encoder_timeout`` seconds (wall clock) after the
 first one, the controller warns and holds zero torque: in realtime mode it
-publishes 0 N m; in lockstep mode (``use_sim_time``) the plant is waiting
-for it anyway and nothing is published unasked, so the loop stays in step.
+publishes 0 N m (stamped with the last sample's time); in lockstep mode
+(``use_sim_time``) the plant is waiting for it anyway and nothing is
+published unasked, so the loop stays in step.
 
 The samples must come at ``sample_rate``, the rate the observer is
 discretised for. The controller measures their rate from the header stamps
@@ -49,6 +56,7 @@ back) keeps the verdict until its own first window is judged.
 
 from __future__ import annotations
 
+from collections import deque
 import math
 import time
 
@@ -56,7 +64,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import String
 import yaml
 
 from . import common, wire
@@ -92,10 +100,12 @@ class ControllerNode(Node):
         self.declare_parameter('initial_estimate', [3.0, 0.0],
                                d('xhat(0) = [xhat1 rad, xhat2 rad/s]', True))
         self.declare_parameter('busy_poll', True,
-                               d('lockstep (use_sim_time): poll for samples instead of sleeping',
-                                 True))
+                               d('poll for samples instead of sleeping (faster replies, one '
+                                 'core busy)', True))
         self.declare_parameter('encoder_timeout', 0.5, d('s without samples before the '
                                                          'controller holds zero torque'))
+        self.declare_parameter('reply_delay', 0.0, d('s each reply is held before it is '
+                                                     'published (realtime only)', True))
         common.refuse_unknown_parameters(self)
 
         given = {name: common.optional_array(self, name) for name in GAIN_KEYS}
@@ -110,16 +120,21 @@ class ControllerNode(Node):
         self.encoder_timeout = common.finite_positive(
             'encoder_timeout', self.get_parameter('encoder_timeout').value)
         self.initial_estimate = list(self.get_parameter('initial_estimate').value)
+        self.reply_delay = float(self.get_parameter('reply_delay').value)
+        if not (math.isfinite(self.reply_delay) and self.reply_delay >= 0):
+            raise ModelError(f'reply_delay must be a finite number of seconds >= 0, got '
+                             f'{self.reply_delay}')
+        self.delayed = deque()          # (perf_counter time due, reply) held by reply_delay
         self.core = DiscreteController(self.settings, self.initial_estimate)
         self.core.torque()                      # compiles the friction kernel now, not in the loop
         self.set_parameters(self._gain_parameters(self.settings))
         self.half_sample_ns = round(0.5e9 / self.settings.sample_rate)
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
 
-        self.torque_pub = self.create_publisher(Float64, contract.TORQUE, common.DATA_QOS)
+        self.torque_pub = self.create_publisher(JointState, contract.COMMAND, common.DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, contract.ESTIMATE, common.DATA_QOS)
         self.config_pub = self.create_publisher(String, contract.CONFIG, common.CONFIG_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.rate = RateCheck(self.settings.sample_rate)
         self.hold = False               # the samples' rate disagrees: zero torque
         self.rate_repeat_at = math.inf
@@ -230,7 +245,7 @@ class ControllerNode(Node):
         self.config_pub.publish(String(data=yaml.safe_dump(doc, sort_keys=False)))
 
     # ------------------------------------------------------------------ the loop
-    def _on_sample(self, data) -> None:
+    def _on_sample(self, data, _received: float | None = None) -> None:
         try:
             stamp, x1 = wire.read_sample(data)
         except ValueError as err:
@@ -255,10 +270,20 @@ class ControllerNode(Node):
             self.get_logger().warning('sample without a finite position: ignored')
             return
         u, xhat1, xhat2 = self.core.update(x1, self.hold)
-        reply = wire.torque(u)
-        self.torque_pub.publish(reply)
+        reply = wire.command(stamp, u)
+        if self.reply_delay > 0 and not self.lockstep:
+            self.delayed.append((time.perf_counter() + self.reply_delay, reply))
+        else:
+            self.torque_pub.publish(reply)
         self.estimate_pub.publish(wire.estimate(stamp, xhat1, xhat2))
         self.last_ns, self.last_reply = stamp, reply
+
+    def publish_due(self) -> float:
+        """Publish the held replies that are due; return the s until the next one (or a spin)."""
+        now = time.perf_counter()
+        while self.delayed and self.delayed[0][0] <= now:
+            self.torque_pub.publish(self.delayed.popleft()[1])
+        return self.delayed[0][0] - now if self.delayed else common.SPIN_TIMEOUT
 
     def rate_judged(self) -> None:
         """Act on a new verdict on the samples' rate: hold zero torque (ERROR) or go on (OK)."""
@@ -296,13 +321,14 @@ class ControllerNode(Node):
                     f'no encoder samples for {self.encoder_timeout:g} s: holding zero torque '
                     f'(lockstep: the plant is stopped, nothing to send)')
             else:
-                self.torque_pub.publish(wire.torque(0.0))
+                self.torque_pub.publish(wire.command(self.last_ns, 0.0))
                 self.get_logger().warning(
                     f'no encoder samples for {self.encoder_timeout:g} s: holding zero torque')
 
     def run(self) -> int:
         while not self.stop:
-            self.inbox.serve(self.executor_, common.SPIN_TIMEOUT)
+            self.inbox.serve(self.executor_, min(self.publish_due(), common.SPIN_TIMEOUT))
+            self.publish_due()
             self.check_encoder()
             if self.hold and time.monotonic() >= self.rate_repeat_at:
                 self.publish_rate_status()

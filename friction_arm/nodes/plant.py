@@ -3,7 +3,7 @@
 
 Publishes ``/arm/joint_states`` (position = the encoder angle, quantised to
 ``effects.encoder_resolution``; effort = the torque that acted on the arm over the
-sample before) at ``sample_rate`` and applies the latest ``/arm/torque_command``,
+sample before) at ``sample_rate`` and applies the latest ``/arm/joint_command``,
 held constant.
 
 Two clock modes (``clock_mode``):
@@ -21,9 +21,21 @@ Two clock modes (``clock_mode``):
   publishing the sample at that time and sets its parameter ``paused``;
   setting ``paused`` to false goes on. This is how the experiment command
   makes a gain change take effect at an exact sample.
-- ``realtime``: wall-clock time. Sample k is taken at start + k / sample_rate;
-  a torque takes effect when it arrives (the arm is integrated up to that
-  instant under the torque before), as on the rig.
+- ``realtime``: wall-clock time. Sample k is taken at start + k / sample_rate
+  (and stamped so, on the ROS clock); a command takes effect when it arrives
+  (DDS received it: when the plant is busy meanwhile, it catches up as of
+  then; the arm is integrated up to that instant under the torque before),
+  as on the rig (one that answers a sample older than the command held is
+  stale and dropped), and the effort published with a sample is the mean torque on the
+  arm over the sample period before it. The plant measures how late it
+  publishes each sample and how late each command comes after the sample it
+  answers (its ``header.stamp``), against ``late_limit`` and
+  ``late_fraction``, and publishes the figures on ``/diagnostics`` (status
+  "friction_arm: realtime"; every second for that second, at the end for the
+  run; :mod:`friction_arm.bags.timing` says what they mean). No command for
+  ``command_timeout`` seconds of run time and the plant applies zero torque,
+  as a drive does, and says so (ERROR on its log and on ``/diagnostics``)
+  until commands come again.
 
 ``duration`` [s] ends the run (0: run until stopped); the node then exits by
 itself. ``stats_file`` names a JSON file for the loop rate and the reply
@@ -32,20 +44,21 @@ latencies, written at exit.
 
 from __future__ import annotations
 
-from collections import deque
 import json
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
 from . import common, wire
 from ..bags import contract
+from ..bags.timing import COMMAND_TIMEOUT, Figures, LATE_FRACTION, LATE_LIMIT, Limits, STATUS
+from ..bags.timing import TimingLog
 from ..model.effects import Effects
 from ..model.params import ArmParams, ModelError
 from ..model.spec import load_model, ModelSpec
@@ -54,7 +67,7 @@ from ..sim.warmup import warm_up_arm
 
 MODES = ('lockstep', 'realtime')
 RESEND_AFTER = 1.0        # lockstep: s without a reply before the sample is sent again
-DRAIN_AFTER_RESEND = 0.3  # s to swallow duplicate replies after a resend
+REPORT_PERIOD = 1.0       # realtime: s (wall) between timing reports on /diagnostics
 # /clock: often enough for rclpy timers under use_sim_time, rarely enough that a polling
 # loop (common.Inbox) keeps up with it with one executor turn per SERVICE_PERIOD
 CLOCK_PERIOD = 0.01       # s of simulated time
@@ -87,9 +100,18 @@ class PlantNode(Node):
         self.declare_parameter('start_timeout', 60.0,
                                d('s to wait for subscribers before giving up', True))
         self.declare_parameter('busy_poll', True,
-                               d('lockstep: poll for the torque instead of sleeping (faster '
-                                 'loop, one core busy)', True))
+                               d('poll for the torque instead of sleeping (faster loop, one '
+                                 'core busy)', True))
         self.declare_parameter('stats_file', '', d('JSON file for loop statistics at exit', True))
+        self.declare_parameter('late_limit', LATE_LIMIT,
+                               d('realtime: a sample published, or a command arriving, later '
+                                 'than this after its sample time is late [s]', True))
+        self.declare_parameter('late_fraction', LATE_FRACTION,
+                               d('realtime: realtime is kept when at most this share of samples '
+                                 'and of commands is late (and no command timed out)', True))
+        self.declare_parameter('command_timeout', COMMAND_TIMEOUT,
+                               d('realtime: s of run time without a command after which the '
+                                 'plant applies zero torque', True))
         self.declare_parameter('model_file', '',
                                d('model file (model: and effects:, as explain-gap writes it) '
                                  'giving the arm and its effects instead of model.* and '
@@ -105,6 +127,10 @@ class PlantNode(Node):
         self.mode = self.get_parameter('clock_mode').value
         if self.mode not in MODES:
             raise ModelError(f'clock_mode must be lockstep or realtime, got {self.mode!r}')
+        if self.mode == 'realtime' and (self.effects.transport_latency or
+                                        self.effects.latency_jitter):
+            raise ModelError('effects.transport_latency and latency_jitter act in lockstep; in '
+                             "realtime the loop's own latency acts (the bag measures it)")
         clock_period = float(self.get_parameter('clock_period').value)
         if not clock_period >= MIN_CLOCK_PERIOD:
             raise ModelError(f'clock_period must be at least {MIN_CLOCK_PERIOD:g} s, got '
@@ -120,6 +146,12 @@ class PlantNode(Node):
         self.start_timeout = float(self.get_parameter('start_timeout').value)
         self.stats_file = self.get_parameter('stats_file').value
         self.busy_poll = bool(self.get_parameter('busy_poll').value)
+        try:
+            limits = Limits(*(float(self.get_parameter(name).value) for name in
+                              ('late_limit', 'late_fraction', 'command_timeout')))
+        except ValueError as err:
+            raise ModelError(str(err)) from None
+        self.timing = TimingLog(limits, self.dt)
         warm_up_arm()                            # compile or load the kernels before the loop
         self.arm = SampledArm(ModelSpec(arm=self.params, effects=self.effects), x0)
         self.start_ns = round(float(self.get_parameter('start_time').value) * 1e9)
@@ -127,21 +159,24 @@ class PlantNode(Node):
         self.pub = self.create_publisher(JointState, contract.JOINT_STATES, common.DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK, common.CLOCK_QOS)
                           if self.mode == 'lockstep' else None)
-        self.inbox = common.Inbox(self, Float64, contract.TORQUE, self._on_torque,
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.inbox = common.Inbox(self, JointState, contract.COMMAND, self._on_command,
                                   lockstep=self.mode == 'lockstep', busy_poll=self.busy_poll)
         self.add_on_set_parameters_callback(self._on_set)
         self.executor_ = common.events_executor(self)
 
         self.k = 0                 # index of the sample published last (or about to be)
         self.applied = 0.0         # torque on the arm over the sample before sample k
-        self.u_hold = 0.0          # realtime: torque held now
+        self.u_hold = 0.0          # realtime: torque the actuator delivers now
+        self.commanded_at = 0.0    # realtime: run time [s] of the last command's arrival
+        self.command_stamp = -1    # realtime: the stamp of the sample it answered [ns]
+        self.timed_out = False     # realtime: zero torque for want of commands
+        self.impulse = 0.0         # realtime: integral of the torque on the arm since the sample
         self.sample = b''          # the sample published last (serialized)
+        self.sent_wall = 0.0       # wall time it was published (perf_counter)
         self.replies = []          # lockstep, phase "wait": answers to the sample published last
         self.phase = 'start'       # start -> (wait <-> run) -> done
         self.paused = False
-        self.sent_at = deque()     # wall times of samples awaiting their torque
-        self.latency = []
-        self.late = 0
         self.t_wall0 = None
         self.t_wall1 = None
         if self.effects.active():
@@ -176,7 +211,7 @@ class PlantNode(Node):
         t_ns = self.stamp_ns(self.k)
         self.sample = wire.sample(t_ns, self.arm.measure(), self.applied)
         self.pub.publish(self.sample)
-        self.sent_at.append(time.perf_counter())
+        self.sent_wall = time.perf_counter()
         if self.clock_pub is not None and self.k % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
 
@@ -192,29 +227,36 @@ class PlantNode(Node):
                     self.publish_sample()
         return common.accept()
 
-    # ------------------------------------------------------------------ torque replies
-    def _on_torque(self, data) -> None:
-        now = time.perf_counter()
+    # ------------------------------------------------------------------ commands
+    def _on_command(self, data, received: float | None = None) -> None:
+        """Take a command, received at perf_counter time ``received`` [s] (None: now)."""
+        now = time.perf_counter() if received is None else min(received, time.perf_counter())
         try:
-            u = wire.read_torque(data)
+            stamp, u = wire.read_command(data)
         except ValueError as err:
-            self.get_logger().warning(f'ignoring a torque: {err}', throttle_duration_sec=1.0)
+            self.get_logger().warning(f'ignoring a command: {err}', throttle_duration_sec=1.0)
             return
-        if self.sent_at:
-            self.latency.append(now - self.sent_at.popleft())
         if not math.isfinite(u):
             self.get_logger().warning(f'ignoring a non-finite torque {u}')
             u = 0.0
         if self.mode == 'realtime':
             if self.phase == 'run':
+                self.timing.reply(now - self.t_wall0 - (stamp - self.start_ns) * 1e-9)
+                self.take_samples(now)
+                if stamp < self.command_stamp:
+                    return            # overtaken by the answer to a later sample: stale
+                self.command_stamp = stamp
                 self.advance_to(now)
-                self.u_hold = self.arm.actuate(u)
+                self.command(u)
             return
+        if stamp != self.stamp_ns(self.k):
+            return                    # the answer to a sample before, sent twice
         if self.phase == 'wait':
             self.replies.append(u)
             return
         if self.phase != 'run' or self.paused:
             return
+        self.timing.reply(now - self.sent_wall)
         self.step_lockstep(u)
 
     def step_lockstep(self, u: float) -> None:
@@ -234,36 +276,106 @@ class PlantNode(Node):
         self.publish_sample()
 
     # ------------------------------------------------------------------ realtime
+    def command(self, u: float) -> None:
+        """Take command u [N m], arrived now (the arm is integrated up to now)."""
+        self.u_hold = self.arm.actuate(u)
+        self.commanded_at = self.arm.stepper.t
+        if self.timed_out:
+            self.timed_out = False
+            self.get_logger().info(f'commands again at t = {self.commanded_at:.6g} s after '
+                                   f'{self.timing.timeouts[-1]:.3g} s of zero torque')
+
+    def hold(self, delivered: float, h: float) -> None:
+        """Advance the arm h [s] under the delivered torque [N m], adding to the impulse."""
+        self.impulse += self.arm.hold(delivered, h) * h
+
     def advance_to(self, wall: float) -> None:
-        """Integrate the arm up to wall time ``wall`` under the torque held."""
+        """
+        Integrate the arm up to wall time ``wall`` under the torque delivered.
+
+        Past ``command_timeout`` after the last command the delivered torque
+        is zero (from that instant of run time on) until a command comes.
+        """
         target = wall - self.t_wall0
-        h = target - self.arm.stepper.t
-        if h > 1e-9:
-            self.arm.hold(self.u_hold, h)
+        t = self.arm.stepper.t
+        if target - t <= 1e-9:
+            return
+        if not self.timed_out:
+            cutoff = self.commanded_at + self.timing.limits.command_timeout
+            if cutoff >= target:
+                self.hold(self.u_hold, target - t)
+                return
+            if cutoff - t > 1e-9:
+                self.hold(self.u_hold, cutoff - t)
+            self.time_out(max(cutoff, t))
+            t = self.arm.stepper.t
+        self.hold(0.0, target - t)
+        self.timing.extend_timeout(target - t)
+
+    def time_out(self, t: float) -> None:
+        """No command for command_timeout: zero torque from run time t [s] on, and say so."""
+        self.timed_out = True
+        self.u_hold = 0.0
+        self.timing.timeout(0.0)
+        text = (f'no command for {self.timing.limits.command_timeout * 1e3:g} ms at t = '
+                f'{t:.6g} s: applying zero torque until commands come again')
+        self.get_logger().error(text)
+        self.report(self.timing.figures(time.perf_counter() - self.report_wall, window=True),
+                    text)
+
+    def report(self, figures: Figures, message: str | None = None) -> None:
+        """Publish ``figures`` on /diagnostics (status STATUS, at their level)."""
+        self.diag_pub.publish(common.diagnostic(self, STATUS, bytes([figures.level]),
+                                                message or figures.message(),
+                                                figures.as_values()))
+
+    def take_samples(self, now: float) -> None:
+        """
+        Take and publish every sample due at or before wall time ``now`` (perf_counter).
+
+        Each is measured at its own time, the arm integrated up to it under
+        the torque delivered; its effort is the mean torque on the arm over
+        the period before. A plant that fell behind catches up here, before
+        a command that came meanwhile takes effect.
+        """
+        while self.phase == 'run':
+            due = self.t_wall0 + self.k * self.dt
+            if now < due:
+                return
+            self.advance_to(due)
+            self.applied = self.impulse / self.dt if self.k else self.arm.on_arm(self.u_hold)
+            self.impulse = 0.0
+            self.publish_sample()
+            self.timing.sample(self.sent_wall - due)
+            if self.last_k is not None and self.k >= self.last_k:
+                self.phase = 'done'
+                return
+            self.k += 1
 
     def run_realtime(self) -> int:
         ex = self.executor_
         if not self.wait_for_peers():
             return 0 if self.stop else 1
-        self.start_ns = self.get_clock().now().nanoseconds
         self.get_logger().info(f'realtime at {self.rate:g} Hz from x = {self.arm.x.tolist()}')
         self.t_wall0 = time.perf_counter()
+        self.start_ns = self.get_clock().now().nanoseconds
+        self.report_wall = self.t_wall0
         self.phase = 'run'
-        while not self.stop:
-            due = self.t_wall0 + self.k * self.dt
+        while not self.stop and self.phase == 'run':
+            while self.inbox.serve(ex, 0.0):
+                pass                  # what came meanwhile acts from when it was received
             now = time.perf_counter()
-            if now >= due:
-                self.advance_to(due)
-                if now - due > self.dt:
-                    self.late += 1
-                self.applied = self.arm.on_arm(self.u_hold)
-                self.publish_sample()
-                if self.last_k is not None and self.k >= self.last_k:
-                    break
-                self.k += 1
-                continue
-            self.inbox.serve(ex, min(due - now, common.SPIN_TIMEOUT))
+            self.take_samples(now)
+            if now - self.report_wall >= REPORT_PERIOD:
+                self.report(self.timing.figures(now - self.report_wall, window=True))
+                self.timing.mark()
+                self.report_wall = now
+            due = self.t_wall0 + self.k * self.dt
+            self.inbox.serve(ex, max(0.0, min(due - time.perf_counter(), common.SPIN_TIMEOUT)))
         self.t_wall1 = time.perf_counter()
+        figures = self.timing.figures(self.t_wall1 - self.t_wall0)
+        (self.get_logger().info if figures.kept else self.get_logger().error)(figures.message())
+        self.report(figures)
         return 0
 
     # ------------------------------------------------------------------ lockstep
@@ -290,9 +402,8 @@ class PlantNode(Node):
         """Publish the last sample again, the same bytes: its torque did not come."""
         self.get_logger().warning(f'no torque for the sample at t = '
                                   f'{self.stamp_ns(self.k) * 1e-9:.6g} s: sending it again')
-        self.sent_at.clear()
         self.pub.publish(self.sample)
-        self.sent_at.append(time.perf_counter())
+        self.sent_wall = time.perf_counter()
 
     def reply(self, resend: bool) -> float | None:
         """
@@ -300,26 +411,19 @@ class PlantNode(Node):
 
         The sample is sent again right away if ``resend``, and every
         RESEND_AFTER s without an answer: the loop's subscriptions are best
-        effort, so a lost message must not stall it. After a resend the
-        answers arriving within DRAIN_AFTER_RESEND of the first are duplicates
-        (the controller answers a repeated sample with the same torque) and
-        are dropped.
+        effort, so a lost message must not stall it. The controller answers a
+        repeated sample again; answers whose stamp is not the sample's are
+        dropped (:meth:`_on_command`).
         """
         ex = self.executor_
         self.phase = 'wait'
         self.replies = []
         if resend:
             self.send_again()
-        sent = time.monotonic()
         while not self.stop and not self.replies:
-            if time.monotonic() - sent > RESEND_AFTER:
+            if time.perf_counter() - self.sent_wall > RESEND_AFTER:
                 self.send_again()
-                sent, resend = time.monotonic(), True
             self.inbox.serve(ex, common.SPIN_TIMEOUT)
-        if resend:
-            until = time.monotonic() + DRAIN_AFTER_RESEND
-            while not self.stop and time.monotonic() < until:
-                self.inbox.serve(ex, common.SPIN_TIMEOUT)
         self.phase = 'run'
         return None if self.stop else self.replies[0]
 
@@ -333,12 +437,11 @@ class PlantNode(Node):
         if u is None:
             return 0
         self.t_wall0 = time.perf_counter()
-        self.sent_at.clear()
-        self.latency.clear()
         self.step_lockstep(u)
         while not self.stop and self.phase == 'run':
             self.inbox.serve(ex, common.SPIN_TIMEOUT)
-            if self.sent_at and time.perf_counter() - self.sent_at[0] > RESEND_AFTER:
+            if (not self.paused and self.phase == 'run'
+                    and time.perf_counter() - self.sent_wall > RESEND_AFTER):
                 u = self.reply(resend=True)
                 if u is not None:
                     self.step_lockstep(u)
@@ -353,13 +456,19 @@ class PlantNode(Node):
         return code
 
     def stats(self) -> dict:
+        """Return the loop's figures for ``stats_file`` (latencies in us)."""
         wall = (self.t_wall1 or time.perf_counter()) - (self.t_wall0 or time.perf_counter())
         samples = self.k
-        lat = np.array(self.latency) * 1e6
+        lat = np.array(self.timing.latency) * 1e6
         out = {'clock_mode': self.mode, 'sample_rate': self.rate, 'samples': samples,
                'wall_time': wall, 'samples_per_second': samples / wall if wall > 0 else None,
                'real_time_factor': samples / self.rate / wall if wall > 0 else None,
-               'late_samples': self.late, 'replies': int(lat.size)}
+               'replies': int(lat.size)}
+        if self.mode == 'realtime' and wall > 0:
+            figures = self.timing.figures(wall)
+            out.update(late_samples=figures.late_samples, late_replies=figures.late_replies,
+                       command_timeouts=figures.command_timeouts, realtime_kept=figures.kept,
+                       verdict=figures.message())
         if lat.size:
             out['latency_us'] = {f'p{q}': float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)}
             out['latency_us']['max'] = float(lat.max())
@@ -367,7 +476,7 @@ class PlantNode(Node):
         return out
 
     def close(self) -> None:
-        common.linger(self, (self.pub,))
+        common.linger(self, (self.pub, self.diag_pub))
         if self.stats_file:
             with open(self.stats_file, 'w') as fh:
                 json.dump(self.stats(), fh, indent=1)

@@ -9,9 +9,15 @@ seconds straight from the subscriptions (a sink needs no callbacks, and at
 back for ``hold_time`` seconds (so that a message from a slower writer
 published before them can still go first), and written in the order of
 their log times (messages of one sample in the order of their source
-timestamps: sample, torque, estimate). The log time of a
-message with a header is its ``header.stamp`` (the sample time); a message
-without one (the torque, the config, parameter events) gets the stamp of the
+timestamps: sample, command, estimate). The log time of a
+message with a header is its ``header.stamp`` (the sample time), but for
+the command (``/arm/joint_command``, stamped with the sample it answers),
+whose log time is when it arrived: on a wall clock (realtime: the stamps
+are within ARRIVAL_WINDOW of the recorder's clock) the time the recorder
+received it, which is when the plant did, to the spread of DDS's delivery;
+on simulated time (lockstep) its stamp, the instant the plant applies it. A
+message without a header (the config, parameter events, the Float64 torque
+of the layout before) gets the stamp of the
 last ``/arm/joint_states`` sample published before it, the sample it belongs
 to, found by its source timestamp among the samples taken (see
 :class:`SampleTimes`), so that a message which comes later than
@@ -76,7 +82,9 @@ def _msg_class(msgtype: str):
 STAMPED = {'sensor_msgs/msg/JointState', 'diagnostic_msgs/msg/DiagnosticArray',
            'std_msgs/msg/Header'}
 DEFAULT_TOPICS = list(contract.CONTRACT_TOPICS)
-GAP_CHECKED = {contract.JOINT_STATES, contract.TORQUE, contract.ESTIMATE}  # topics with one writer
+GAP_CHECKED = {contract.JOINT_STATES, contract.COMMAND, contract.TORQUE,
+               contract.ESTIMATE}                                       # topics with one writer
+ARRIVAL_WINDOW = 10 * 10**9      # ns: a stamp this close to the recorder's clock is wall time
 SAMPLE_WAIT = 10                 # hold times a message without a header waits for a sample
 _SOURCE_TIME = itemgetter(0)     # of (source time, topic, data, stamp)
 _LOG_TIME = itemgetter(1)        # of (topic, log time, data)
@@ -91,11 +99,13 @@ class Stream:
     topic with one writer (``single``) is taken in publication order, and
     gaps in the writer's sequence numbers are counted in ``lost``; the
     messages of a topic with several writers are sorted by source time as
-    they are taken.
+    they are taken. An ``arrival`` topic is logged when it arrived (see the
+    module docstring): its ``stamps`` are then the arrival times.
     """
 
-    def __init__(self, topic: str, sub, stamped: bool, single: bool):
+    def __init__(self, topic: str, sub, stamped: bool, single: bool, arrival: bool = False):
         self.topic, self.sub, self.stamped, self.single = topic, sub, stamped, single
+        self.arrival = arrival
         self.times: list[int] = []
         self.data: list[bytes] = []
         self.stamps: list[int | None] = []
@@ -106,14 +116,20 @@ class Stream:
     def take(self) -> int:
         """Take every message waiting on the subscription; return how many."""
         handle, msg_type = self.sub.handle, self.sub.msg_type
-        times, data, sequences = self.times, self.data, []
+        times, data, sequences, received = self.times, self.data, [], []
         with handle:
             while (item := handle.take_message(msg_type, True)) is not None:
                 data.append(item[0])
                 times.append(item[1]['source_timestamp'])
                 sequences.append(item[1].get('publication_sequence_number'))
+                received.append(item[1].get('received_timestamp'))
         n = len(sequences)
-        self.stamps += map(self.stamp, data[len(data) - n:]) if self.stamped else repeat(None, n)
+        if not self.stamped:
+            self.stamps += repeat(None, n)
+        elif self.arrival:
+            self.stamps += map(self.arrived, data[len(data) - n:], received)
+        else:
+            self.stamps += map(self.stamp, data[len(data) - n:])
         if self.single:
             self.count_gaps(sequences)
         elif n:
@@ -129,6 +145,13 @@ class Stream:
         except ValueError:
             self.unreadable += 1
             return None
+
+    def arrived(self, data, received_ns: int | None) -> int | None:
+        """Return the log time [ns] of a message logged at its arrival (module docstring)."""
+        stamp = self.stamp(data)
+        if stamp is None or not received_ns or abs(received_ns - stamp) > ARRIVAL_WINDOW:
+            return stamp
+        return received_ns
 
     def count_gaps(self, sequences: list) -> None:
         """Add the publication sequence numbers skipped before and within ``sequences`` to lost."""
@@ -290,7 +313,7 @@ class RecorderNode(Node):
                                                    'arrivals published before it go first',
                                                    True))
         self.declare_parameter('sync_start', True,
-                               d('subscribe to /arm/joint_states only once torque and estimate '
+                               d('subscribe to /arm/joint_states only once command and estimate '
                                  'publishers are matched (see sync())', True))
         self.declare_parameter('sync_timeout', 10.0, d('s to wait for them at most', True))
         self.declare_parameter('max_drain', 30.0, d('on stop: s at most spent draining', True))
@@ -301,7 +324,7 @@ class RecorderNode(Node):
                                                    self.get_parameter('flush_period').value)
         self.drain_time = float(self.get_parameter('drain_time').value)
         self.max_drain = float(self.get_parameter('max_drain').value)
-        types = dict(contract.CONTRACT_TOPICS)
+        types = {**contract.CONTRACT_TOPICS, **contract.LEGACY_TOPICS}
         for item in common.optional_array(self, 'types') or []:
             topic, _, msgtype = str(item).partition('=')
             if not msgtype:
@@ -342,7 +365,8 @@ class RecorderNode(Node):
                else common.CONFIG_QOS if topic == contract.CONFIG else common.DATA_QOS)
         sub = self.tap.create_subscription(_msg_class(msgtype), topic, common.never, qos,
                                            raw=True)
-        stream = Stream(topic, sub, msgtype in STAMPED, topic in GAP_CHECKED)
+        stream = Stream(topic, sub, msgtype in STAMPED, topic in GAP_CHECKED,
+                        arrival=topic == contract.COMMAND)
         self.backlog.streams.append(stream)
 
     def sync(self) -> None:
@@ -354,7 +378,7 @@ class RecorderNode(Node):
         first samples goes by before the recorder hears it.
         """
         waiting = [s for s in self.backlog.streams
-                   if s.topic in (contract.TORQUE, contract.ESTIMATE)
+                   if s.topic in (contract.COMMAND, contract.ESTIMATE)
                    and s.sub.get_publisher_count() < 1]
         timed_out = time.monotonic() > self.sync_until
         if not waiting or timed_out:

@@ -14,7 +14,7 @@ rosbags.
 
 - ``/arm/joint_states`` sample: name ["arm"], position [x1], effort [u]
 - ``/arm/state_estimate``: name ["arm"], position [xhat1], velocity [xhat2]
-- ``/arm/torque_command``: std_msgs/Float64
+- ``/arm/joint_command``: stamped with the sample it answers, name ["arm"], effort [u]
 
 The recorder reads the ``header.stamp`` of every stamped message it writes,
 10 000 a second, with :func:`stamp_ns` (0.2 us against 1.8 us with rosbags'
@@ -32,7 +32,7 @@ _CDR_LE = b'\x00\x01\x00\x00'
 _HEAD = '<4siII4sII4s'
 _SAMPLE = struct.Struct(_HEAD + 'Id' + 'I' + 'Id')          # position [p], velocity [], effort [e]
 _ESTIMATE = struct.Struct(_HEAD + 'Id' + 'I4xd' + 'I')      # position [p], velocity [v], effort []
-_FLOAT64 = struct.Struct('<4sd')
+_COMMAND = struct.Struct(_HEAD + 'I' + 'I' + 'Id')          # position [], velocity [], effort [u]
 _NAMES = (b'\x00\x00\x00\x00', 1, 4, b'arm\x00')           # frame_id "", name ["arm"]
 # builtin_interfaces/Time (int32 sec, uint32 nanosec) by the CDR byte-order flag (data[1])
 _STAMP = {0: struct.Struct('>iI'), 1: struct.Struct('<iI')}
@@ -53,9 +53,9 @@ def estimate(t_ns: int, xhat1: float, xhat2: float) -> bytes:
     return _ESTIMATE.pack(*_head(t_ns), 1, xhat1, 1, xhat2, 0)
 
 
-def torque(u: float) -> bytes:
-    """Serialize an /arm/torque_command (std_msgs/Float64) [N m]."""
-    return _FLOAT64.pack(_CDR_LE, u)
+def command(t_ns: int, u: float) -> bytes:
+    """Serialize an /arm/joint_command: torque u [N m] answering the sample stamped t_ns [ns]."""
+    return _COMMAND.pack(*_head(t_ns), 0, 0, 1, u)
 
 
 def read_sample(data) -> tuple[int, float]:
@@ -76,11 +76,22 @@ def read_sample(data) -> tuple[int, float]:
     return stamp, position[i]
 
 
-def read_torque(data) -> float:
-    """Return the value of a serialized std_msgs/Float64 (ValueError if it is none)."""
-    if len(data) == _FLOAT64.size and data[:4] == _CDR_LE:
-        return _FLOAT64.unpack(data)[1]
-    return contract.decode_float64(data)
+def read_command(data) -> tuple[int, float]:
+    """
+    Return (stamp [ns], torque of joint "arm" [N m]) of a serialized JointState command.
+
+    ValueError if it is no JointState or has no effort for "arm" (or for its
+    only joint, when it names none "arm").
+    """
+    if len(data) == _COMMAND.size and data[:4] == _CDR_LE:
+        fields = _COMMAND.unpack(data)
+        if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:11] == (0, 0, 1):
+            return fields[1] * 1_000_000_000 + fields[2], fields[11]
+    stamp, names, _, _, effort = contract.decode_joint_state(data)
+    i = names.index(contract.JOINT_NAME) if contract.JOINT_NAME in names else 0
+    if len(effort) <= i:
+        raise ValueError('command without an effort')
+    return stamp, effort[i]
 
 
 def stamp_ns(data) -> int:

@@ -11,8 +11,12 @@ the exact hybrid integration of :class:`~friction_arm.sim.sampled.PlantStepper`
 stepper of :mod:`friction_arm.model.lugre`, whose bristles start each horizon
 at the deflection the states give (a third column), or else at their
 quasi-static deflection (:func:`~friction_arm.model.lugre.quasi_static_deflection`
-under the first command); the actuator's delay and saturation act on the
-commands as in :class:`~friction_arm.sim.sampled.SampledArm`.
+under the first command); the actuator's delay and saturation and the
+transport latency act on the commands as in
+:class:`~friction_arm.sim.sampled.SampledArm`: a latency of n + f samples
+(0 <= f < 1) puts each period under the command n + 1 samples back for its
+first f and the one n back for the rest. The latency's jitter is not
+replayed (its draws are not the rig's): the replay is the mean latency's.
 """
 
 from __future__ import annotations
@@ -49,8 +53,10 @@ def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
     if width not in (2, 3) or width == 3 and not spec.effects.bristle_stiffness > 0:
         raise ValueError(f'replay states must be (h, 2) [x1, x2] (or (h, 3) with the '
                          f'bristles of a LuGre arm), got {states.shape}')
+    late = round(spec.effects.transport_latency / dt, 9)      # [samples]
     status = _replay(p, np.ascontiguousarray(commands, dtype=float), float(dt), starts, states,
-                     lengths, spec.effects.torque_delay, float(spec.effects.torque_saturation),
+                     lengths, spec.effects.torque_delay + int(np.floor(late)),
+                     float(late - np.floor(late)), float(spec.effects.torque_saturation),
                      float(tol), out)
     if status != integrator.OK:
         raise SimulationError(f'replay failed: {integrator.STATUS_MESSAGES[status]}')
@@ -60,15 +66,17 @@ def replay(spec: ModelSpec, commands, dt: float, starts, states, lengths,
 
 
 @kernel
-def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, out):
+def _replay(p, commands, dt, starts, states, lengths, delay, fraction, limit, tol, out):
     """
     Run the horizons of :func:`replay` into ``out``; return the integrator's status.
 
-    Each sample is the plant's own step (:func:`integrator.step_plant`,
+    ``delay`` [samples] and ``fraction`` [-]: the latency, whole samples and
+    the rest. Each step is the plant's own (:func:`integrator.step_plant`,
     the kernel PlantStepper runs, linked in, not compiled again).
     """
     if p[SIGMA0] > 0.0:
-        return _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out)
+        return _replay_lugre(p, commands, dt, starts, states, lengths, delay, fraction, limit,
+                             out)
     x = np.empty(2)
     pos = 0
     for j in range(starts.size):
@@ -76,8 +84,14 @@ def _replay(p, commands, dt, starts, states, lengths, delay, limit, tol, out):
         x[1] = states[j, 1]
         mode = np.int64(-1)          # not a literal -1, for which step_plant would compile again
         for k in range(lengths[j]):
+            i = starts[j] + k - delay
+            if fraction > 0.0:
+                status, mode, _ = integrator.step_plant(
+                    x, mode, _delivered(commands, i - 1, limit), fraction * dt, p, tol)
+                if status != integrator.OK:
+                    return status
             status, mode, _ = integrator.step_plant(
-                x, mode, _delivered(commands, starts[j] + k - delay, limit), dt, p, tol)
+                x, mode, _delivered(commands, i, limit), (1.0 - fraction) * dt, p, tol)
             if status != integrator.OK:
                 return status
             out[pos] = x[0]
@@ -93,7 +107,7 @@ def _delivered(commands, i, limit):
 
 
 @allocating
-def _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out):
+def _replay_lugre(p, commands, dt, starts, states, lengths, delay, fraction, limit, out):
     """:func:`_replay` for an arm with LuGre friction."""
     s = np.empty(3)
     work = np.empty((5, 3))
@@ -107,7 +121,11 @@ def _replay_lugre(p, commands, dt, starts, states, lengths, delay, limit, out):
             s[2] = lugre.quasi_static_deflection(
                 s[0], s[1], _delivered(commands, starts[j] - delay, limit), p)
         for k in range(lengths[j]):
-            lugre.step(s, _delivered(commands, starts[j] + k - delay, limit), dt, p,
+            i = starts[j] + k - delay
+            if fraction > 0.0:
+                lugre.step(s, _delivered(commands, i - 1, limit), fraction * dt, p,
+                           work[0], work[1], work[2], work[3], work[4])
+            lugre.step(s, _delivered(commands, i, limit), (1.0 - fraction) * dt, p,
                        work[0], work[1], work[2], work[3], work[4])
             out[pos] = s[0]
             pos += 1

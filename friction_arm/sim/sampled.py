@@ -7,8 +7,8 @@ Three layers, each used by the plant node and by the in-process sampled loop:
   (:class:`LugreStepper` instead for an arm with LuGre friction,
   :mod:`friction_arm.model.lugre`);
 - :class:`SampledArm`: that flow behind the sampled-loop effects of
-  :mod:`friction_arm.model.effects` (actuator delay and saturation, encoder
-  noise) and the encoder's quantisation;
+  :mod:`friction_arm.model.effects` (actuator delay and saturation, the
+  transport latency, encoder noise) and the encoder's quantisation;
 - :func:`sampled_loop`: a SampledArm closed by the discrete controller
   (:class:`friction_arm.model.controller.DiscreteController`), sample for
   sample what a lockstep experiment of plant and controller nodes records.
@@ -121,7 +121,9 @@ class SampledArm:
     ``actuate(u)`` turns a command [N m] into what the actuator delivers now
     (the command of ``torque_delay`` samples ago, clipped to
     ``torque_saturation``); ``step(u, dt)`` actuates u and advances the arm by
-    dt [s], returning the torque on the arm over the step (the effort the
+    dt [s], the delivered command acting ``transport_latency`` (drawn with
+    ``latency_jitter``) after the step's start and the one before until then,
+    and returns the mean torque on the arm over the step (the effort the
     plant node publishes: delivered command plus ``torque_offset``);
     ``measure()`` is the encoder angle [rad] (noise drawn from a generator
     seeded with the effects' ``seed``, then rounded to a multiple of their
@@ -134,6 +136,10 @@ class SampledArm:
         self.stepper = stepper(spec, x0, tol)
         self._delay = deque([0.0] * self.effects.torque_delay)
         self._rng = np.random.default_rng(self.effects.seed)
+        self._late = self.effects.transport_latency > 0 or self.effects.latency_jitter > 0
+        self._latency_rng = np.random.default_rng([self.effects.seed, 1])
+        self._in_flight = deque()      # (run time it acts [s], delivered torque [N m])
+        self._acting = 0.0             # the delivered torque acting now [N m]
 
     @property
     def x(self) -> np.ndarray:
@@ -164,8 +170,27 @@ class SampledArm:
         return self.on_arm(delivered)
 
     def step(self, u: float, dt: float) -> float:
-        """Actuate command u [N m] and advance dt [s]; return the torque on the arm [N m]."""
-        return self.hold(self.actuate(u), dt)
+        """Actuate command u [N m] and advance dt [s]; return the mean torque on the arm [N m]."""
+        delivered = self.actuate(u)
+        return self._step_late(delivered, dt) if self._late else self.hold(delivered, dt)
+
+    def _step_late(self, delivered: float, dt: float) -> float:
+        """:meth:`step` with the transport latency: ``delivered`` acts when it arrives."""
+        start = self.stepper.t
+        latency = self.effects.transport_latency + (
+            self.effects.latency_jitter * float(self._latency_rng.standard_normal()))
+        arrives = start + max(0.0, latency)
+        while self._in_flight and self._in_flight[-1][0] >= arrives:
+            self._in_flight.pop()                  # overtaken: it would arrive stale
+        self._in_flight.append((arrives, delivered))
+        end, t, impulse = start + dt, start, 0.0
+        while self._in_flight and self._in_flight[0][0] < end:
+            at, torque = self._in_flight.popleft()
+            if at > t:
+                impulse += self.hold(self._acting, at - t) * (at - t)
+                t = at
+            self._acting = torque
+        return (impulse + self.hold(self._acting, end - t) * (end - t)) / dt
 
 
 @dataclass(frozen=True)
