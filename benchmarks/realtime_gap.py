@@ -9,7 +9,7 @@ start, fast poles, encoder noise 1e-5 rad) and explain the bag
 candidate of the library): the verdict, the effect named and its fitted
 value against the hidden one, the short-horizon error before and after, the
 plant's verdict on realtime and the commands' latency
-(:func:`~friction_arm.gap.selection.transport_delay`). A run the machine
+(:func:`~friction_arm.gap.runs.latency_ms`). A run the machine
 could not keep in realtime says so; the script never fails on a timing.
 
     python benchmarks/realtime_gap.py [--effects gravity ...] [--value V] [--seconds 2]
@@ -25,8 +25,8 @@ import tempfile
 
 from friction_arm.experiment.config import load_config
 from friction_arm.experiment.runner import run_experiment
-from friction_arm.gap.runs import runs_from_bag
-from friction_arm.gap.selection import explain, transport_delay
+from friction_arm.gap.runs import latency_ms, runs_from_bag
+from friction_arm.gap.selection import explain
 from friction_arm.parallel import Sweep
 import yaml
 
@@ -49,13 +49,12 @@ def case(name: str, folder: Path, seconds: float, clock: str, sweep, value=None)
     runs = runs_from_bag(bag)
     result = explain(runs, sweep=sweep).as_dict()
     main = result['main_metric']
-    delay = transport_delay(runs)
     return {'hidden': name, 'true': hidden, 'clock': clock, 'verdict': result['verdict'],
             'missing_effect': result['missing_effect'],
             'effect_parameters': result['effect_parameters'],
             'before': result['gap_before'][main], 'after': result['gap_after'][main],
             'realtime_kept': summary.get('realtime_kept'),
-            'latency_ms': delay and delay['measured_ms'], 'reason': result['reason']}
+            'latency_ms': latency_ms(runs), 'reason': result['reason']}
 
 
 def main() -> None:

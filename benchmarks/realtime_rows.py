@@ -36,8 +36,7 @@ from friction_arm.analysis.response import limit_cycle
 from friction_arm.analysis.shooting import find_cycle
 from friction_arm.experiment.config import load_config
 from friction_arm.experiment.runner import run_experiment
-from friction_arm.gap.runs import runs_from_bag
-from friction_arm.gap.selection import transport_delay
+from friction_arm.gap.runs import latency_ms, runs_from_bag
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.sampled import sampled_loop
 import yaml
@@ -57,7 +56,7 @@ def row(number: int, folder: Path, duration: float, on_cycle: bool = True) -> di
     summary = run_experiment(config, bag, quiet=True, accept_late=True)
     segment = analyze(bag).as_dict()['segments'][0]
     measured, predicted = segment['measured'], segment['predicted']
-    latency = transport_delay(runs_from_bag(bag))['measured_ms']
+    latency = latency_ms(runs_from_bag(bag))
     spec = ModelSpec(arm=config.plant_model, effects=config.effects).replace(
         transport_latency=latency['mean'] * 1e-3, latency_jitter=latency['spread'] * 1e-3)
     run = sampled_loop(spec, config.settings, config.initial_state, config.initial_estimate,

@@ -105,6 +105,17 @@ def decode_joint_state(data):
             tuple(msg.position.tolist()), tuple(msg.velocity.tolist()), tuple(msg.effort.tolist()))
 
 
+def arm_value(names, values) -> float | None:
+    """
+    Return the entry of joint "arm" in a JointState field ``values``, or None if it has none.
+
+    ``names``: the message's joint names; without "arm" among them, the
+    first joint is taken (a one-joint message that names its joint otherwise).
+    """
+    i = names.index(JOINT_NAME) if JOINT_NAME in names else 0
+    return values[i] if len(values) > i else None
+
+
 def decode_diagnostics(data) -> list[tuple[str, int, str, dict]]:
     """Return (name, level, message, {key: value}) of each status of a DiagnosticArray."""
     msg = _deserialize(data, 'diagnostic_msgs/msg/DiagnosticArray')

@@ -24,8 +24,8 @@ import numpy as np
 import yaml
 
 from .contract import (
-    BagError, COMMAND, COMMAND_TOPICS, CONFIG, decode_diagnostics, decode_float64,
-    decode_joint_state, decode_string, DIAGNOSTICS, ESTIMATE, JOINT_NAME, JOINT_STATES,
+    arm_value, BagError, COMMAND, COMMAND_TOPICS, CONFIG, decode_diagnostics, decode_float64,
+    decode_joint_state, decode_string, DIAGNOSTICS, ESTIMATE, JOINT_STATES,
     PARAMETER_EVENTS, REQUIRED_TOPICS, TORQUE
 )
 from .timing import Figures, STATUS
@@ -278,20 +278,21 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
             counts[topic] = counts.get(topic, 0) + 1
             if topic == JOINT_STATES:
                 stamp, names, pos, _, eff = decode_joint_state(data)
-                i = names.index(JOINT_NAME) if JOINT_NAME in names else 0
-                if len(pos) <= i:
+                x1 = arm_value(names, pos)
+                if x1 is None:
                     continue
+                effort = arm_value(names, eff)
                 js_t.append(stamp)
-                js_x.append(pos[i])
-                js_e.append(eff[i] if len(eff) > i else math.nan)
+                js_x.append(x1)
+                js_e.append(math.nan if effort is None else effort)
             elif topic == COMMAND:
                 stamp, names, _, _, eff = decode_joint_state(data)
-                i = names.index(JOINT_NAME) if JOINT_NAME in names else 0
-                if len(eff) <= i:
+                torque = arm_value(names, eff)
+                if torque is None:
                     continue
                 u_t.append(stamp)
                 u_arr.append(log_ns)
-                u.append(eff[i])
+                u.append(torque)
             elif topic == TORQUE:
                 legacy_t.append(log_ns)
                 legacy.append(decode_float64(data))

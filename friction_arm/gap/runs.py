@@ -111,19 +111,32 @@ def runs_from_bag(path) -> list[Run]:
     return runs
 
 
+def latency_ms(runs) -> dict | None:
+    """
+    Return the distribution of the commands' arrival after their samples in ``runs`` [ms].
+
+    mean, std, spread (half the range of the middle 68 %: a standard
+    deviation that a stall does not inflate), the percentiles p50, p90, p99,
+    p99.9 and max, over the commands of all runs pooled; None without any.
+    """
+    lat = np.concatenate([np.zeros(0), *(run.latency for run in runs)]) * 1e3
+    if lat.size == 0:
+        return None
+    low, high = np.percentile(lat, [15.87, 84.13])
+    return {'mean': float(lat.mean()), 'std': float(lat.std()),
+            'spread': float(high - low) / 2,
+            **{f'p{q:g}': float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)},
+            'max': float(lat.max())}
+
+
 def timing_of(run: Run) -> dict:
     """
     Return what a run says of its timing: its clock, the plant's verdict, the latency.
 
-    latency_ms: the distribution of the commands' arrival after their samples
-    (mean, spread and percentiles, ms); realtime: the plant's verdict (None
-    without figures); note: what the bag cannot tell (None: nothing).
+    latency_ms: :func:`latency_ms` of the run; realtime: the plant's verdict
+    (None without figures); note: what the bag cannot tell (None: nothing).
     """
-    lat = run.latency * 1e3
-    latency = None if lat.size == 0 else {
-        'mean': float(lat.mean()), 'std': float(lat.std()),
-        **{f'p{q:g}': float(np.percentile(lat, q)) for q in (50, 90, 99, 99.9)},
-        'max': float(lat.max())}
+    latency = latency_ms([run])
     realtime = None if run.timing is None else {'kept': run.timing.kept,
                                                 'message': run.timing.message()}
     return {'source': run.source, 'clock': run.clock, 'latency_ms': latency,

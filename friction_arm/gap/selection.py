@@ -28,9 +28,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from . import candidates as cands, cycles, horizons as hz, metrics
+from .runs import latency_ms
 from ..model.spec import ModelSpec
 
 CLEARLY = 1.5         # a winner scores more than this many times better than the runner-up
@@ -186,10 +185,9 @@ def transport_delay(runs, nominal: ModelSpec | None = None, sweep=None) -> dict 
     """
     Return how late the commands of the realtime ``runs`` acted, measured and fitted.
 
-    None when no run is realtime. measured_ms: the mean, median and spread
-    (half the range of the middle 68 %: a standard deviation that a stall
-    does not inflate) of the commands' arrival after their samples [ms] (the
-    recorder's log); fitted_ms: ``transport_latency`` fitted to the positions
+    None when no run is realtime. measured_ms: the commands' arrival after
+    their samples, from the recorder's log (:func:`~friction_arm.gap.runs.latency_ms`);
+    fitted_ms: ``transport_latency`` fitted to the positions
     with every command acting at its sample's time (``Run.answers``) [ms],
     on ``nominal`` (explain-gap passes its augmented model: the latency given
     what else was found); error_at_samples, error_fitted: the main metric
@@ -205,10 +203,7 @@ def transport_delay(runs, nominal: ModelSpec | None = None, sweep=None) -> dict 
     fit = found.candidates[0]
     before = found.gap_before[found.main]
     after = fit.gap_after[found.main] if fit.gap_after else float('inf')
-    lat = np.concatenate([r.latency for r in late]) * 1e3
-    low, mid, high = np.percentile(lat, [15.87, 50.0, 84.13])
-    return {'measured_ms': {'mean': float(lat.mean()), 'p50': float(mid),
-                            'spread': float(high - low) / 2},
+    return {'measured_ms': latency_ms(late),
             'fitted_ms': float(fit.parameters['transport_latency']) * 1e3,
             'error_at_samples': before, 'error_fitted': after,
             'named': bool(before > CLEARLY * after)}

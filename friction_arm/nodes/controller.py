@@ -280,6 +280,8 @@ class ControllerNode(Node):
 
     def publish_due(self) -> float:
         """Publish the held replies that are due; return the s until the next one (or a spin)."""
+        if not self.delayed:
+            return common.SPIN_TIMEOUT
         now = time.perf_counter()
         while self.delayed and self.delayed[0][0] <= now:
             self.torque_pub.publish(self.delayed.popleft()[1])

@@ -70,10 +70,10 @@ def read_sample(data) -> tuple[int, float]:
         if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:12:2] == (1, 0):
             return fields[1] * 1_000_000_000 + fields[2], fields[9]
     stamp, names, position, _, _ = contract.decode_joint_state(data)
-    i = names.index(contract.JOINT_NAME) if contract.JOINT_NAME in names else 0
-    if len(position) <= i:
+    x1 = contract.arm_value(names, position)
+    if x1 is None:
         raise ValueError('sample without a position')
-    return stamp, position[i]
+    return stamp, x1
 
 
 def read_command(data) -> tuple[int, float]:
@@ -88,10 +88,10 @@ def read_command(data) -> tuple[int, float]:
         if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:11] == (0, 0, 1):
             return fields[1] * 1_000_000_000 + fields[2], fields[11]
     stamp, names, _, _, effort = contract.decode_joint_state(data)
-    i = names.index(contract.JOINT_NAME) if contract.JOINT_NAME in names else 0
-    if len(effort) <= i:
+    u = contract.arm_value(names, effort)
+    if u is None:
         raise ValueError('command without an effort')
-    return stamp, effort[i]
+    return stamp, u
 
 
 def stamp_ns(data) -> int:
