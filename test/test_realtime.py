@@ -139,20 +139,26 @@ def test_a_slow_controller_is_named_a_transport_delay(nodes, tmp_path):
     """
     A controller that holds each reply 1 ms (reply_delay) is a transport delay, named.
 
-    Three clocks agree: the recorder's arrivals (the bag), the plant's receipt (its
-    reply latency, stats file) and the positions (transport_latency fitted with every
-    command at its sample's time), each within 25 % of the next.
+    Three clocks agree: the recorder's arrivals (the bag) and the plant's receipt (its
+    reply latency, stats file) on the median within 25 %; the positions and the
+    arrivals: the replay with each command acting from its logged arrival is more
+    than CLEARLY times closer to the encoder than with it at its sample's time, and
+    the constant latency fitted to the positions is at least 3/4 of the median. (Not
+    the mean: the fit weighs where the arm moves, the first tenth of a second, and a
+    CI run whose loop stalled there fitted 7 ms beside a median of 1.9 ms.)
     """
-    from friction_arm.gap.selection import transport_delay
+    from friction_arm.gap.selection import CLEARLY, transport_delay
 
     delay = 1e-3
     runs, report = _realtime_run(nodes, tmp_path, controller=(f'reply_delay:={delay}',))
     found = transport_delay(runs)
     measured = found['measured_ms']
-    assert found['named'], found
     assert measured['p50'] >= delay * 1e3
     assert measured['p50'] == pytest.approx(report['latency_us']['p50'] * 1e-3, rel=0.25)
-    assert found['fitted_ms'] == pytest.approx(measured['mean'], rel=0.25)
+    assert measured['max'] < 250.0          # the controller's zero at its shutdown is not in
+    assert found['error_at_samples'] > CLEARLY * found['error_as_arrived'], found
+    assert found['named']
+    assert found['fitted_ms'] >= 0.75 * measured['p50']
 
 
 def _config(tmp_path, name, effects, duration):

@@ -94,8 +94,9 @@ def summary(result: dict) -> str:
             f"transport delay{'' if delay['named'] else ' (it hardly matters)'}: the commands "
             f"acted {measured['p50']:.3g} ms (median, spread {measured['spread']:.2g} ms) after "
             f"their samples (logged); fitted to the positions: {delay['fitted_ms']:.3g} ms, "
-            f"{main} {delay['error_at_samples']:.3g} -> {delay['error_fitted']:.3g} with the "
-            'commands at their samples')
+            f"{main} {delay['error_at_samples']:.3g} with the commands at their samples, "
+            f"{delay['error_as_arrived']:.3g} as they arrived, {delay['error_fitted']:.3g} "
+            'at their samples with the fitted latency')
     return '\n'.join(lines)
 
 

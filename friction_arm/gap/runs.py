@@ -40,7 +40,8 @@ class Run:
     period; settings: the controller's (its ``sample_rate`` gives dt); x0,
     xhat0: arm state and estimate at the first sample [rad, rad/s]; source:
     where it came from; latency (m,): each command's arrival after its
-    sample [s] (zeros in lockstep); answers (n,): the command answering
+    sample [s], of the commands that came within the run (not the
+    controller's zero at its shutdown; zeros in lockstep); answers (n,): the command answering
     each sample, as if it acted at the sample's time (the loop the model
     assumes; ``commands`` again in lockstep); clock, timing, timing_note: the
     bag's (:class:`~friction_arm.bags.ExperimentBag`).
@@ -100,12 +101,13 @@ def runs_from_bag(path) -> list[Run]:
         commands = _commands(seg, timeout, seg.arrival)
         answers = (commands if bag.clock == 'lockstep' else
                    _commands(seg, timeout, seg.torque_t))
+        within = seg.arrival <= seg.t[-1] + dt
         runs.append(Run(t=seg.t - seg.t[0], y=seg.x1.copy(), commands=commands,
                         settings=seg.settings, x0=(float(seg.x1[0]), v0),
                         xhat0=(float(xhat[0]), float(np.nan_to_num(xhat[1]))),
                         source=f'{Path(path).name}#{seg.index}',
-                        latency=seg.arrival - seg.torque_t, answers=answers, clock=bag.clock,
-                        timing=timing, timing_note=bag.timing_note))
+                        latency=(seg.arrival - seg.torque_t)[within], answers=answers,
+                        clock=bag.clock, timing=timing, timing_note=bag.timing_note))
     if not runs:
         raise BagError(f'{path}: no segment of at least {MIN_SAMPLES} samples')
     return runs

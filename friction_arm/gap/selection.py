@@ -190,20 +190,28 @@ def transport_delay(runs, nominal: ModelSpec | None = None, sweep=None) -> dict 
     fitted_ms: ``transport_latency`` fitted to the positions
     with every command acting at its sample's time (``Run.answers``) [ms],
     on ``nominal`` (explain-gap passes its augmented model: the latency given
-    what else was found); error_at_samples, error_fitted: the main metric
-    [rad] on those runs without and with it; named: whether the latency clearly matters
-    (error_at_samples more than CLEARLY times error_fitted): a transport
+    what else was found; default: the controller's model); error_at_samples,
+    error_as_arrived, error_fitted: the main metric [rad] on those runs with
+    the commands at their samples, at their logged arrivals, and at their
+    samples with the fitted latency; named: whether the latency clearly matters
+    (error_at_samples more than CLEARLY times error_as_arrived): a transport
     delay the model of the loop does not have.
+
+    The fitted latency is one constant, weighed where the arm moves most: when the
+    latency varied (a stall at the start, say), it is the latency of those moments,
+    not the mean, and error_fitted stays above error_as_arrived.
     """
     late = [r for r in runs if r.clock == 'realtime' and r.latency.size]
     if not late:
         return None
+    nominal = nominal_from_runs(late) if nominal is None else nominal
     found = explain([replace(r, commands=r.answers) for r in late], nominal,
                     ['transport_latency'], sweep)
     fit = found.candidates[0]
     before = found.gap_before[found.main]
     after = fit.gap_after[found.main] if fit.gap_after else float('inf')
+    arrived = hz.rms(found.nominal, late, hz.split(late)[1])
     return {'measured_ms': latency_ms(late),
             'fitted_ms': float(fit.parameters['transport_latency']) * 1e3,
-            'error_at_samples': before, 'error_fitted': after,
-            'named': bool(before > CLEARLY * after)}
+            'error_at_samples': before, 'error_as_arrived': arrived, 'error_fitted': after,
+            'named': bool(before > CLEARLY * arrived)}
