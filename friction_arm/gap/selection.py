@@ -204,7 +204,6 @@ def transport_delay(runs, nominal: ModelSpec | None = None, sweep=None) -> dict 
     late = [r for r in runs if r.clock == 'realtime' and r.latency.size]
     if not late:
         return None
-    nominal = nominal_from_runs(late) if nominal is None else nominal
     found = explain([replace(r, commands=r.answers) for r in late], nominal,
                     ['transport_latency'], sweep)
     fit = found.candidates[0]
