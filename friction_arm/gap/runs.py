@@ -41,10 +41,10 @@ class Run:
     xhat0: arm state and estimate at the first sample [rad, rad/s]; source:
     where it came from; latency (m,): each command's arrival after its
     sample [s], of the commands that came within the run (not the
-    controller's zero at its shutdown; zeros in lockstep); answers (n,): the command answering
-    each sample, as if it acted at the sample's time (the loop the model
-    assumes; ``commands`` again in lockstep); clock, timing, timing_note: the
-    bag's (:class:`~friction_arm.bags.ExperimentBag`).
+    controller's zero at its shutdown; zeros in lockstep); answers (n,): the
+    command answering each sample, as if it acted at the sample's time (the
+    loop the model assumes; ``commands`` again in lockstep); clock, timing,
+    timing_note: the bag's (:class:`~friction_arm.bags.ExperimentBag`).
     """
 
     t: np.ndarray
