@@ -73,6 +73,8 @@ START_ALPHA = 1.2                        # the boundary is first located here (w
 R_RANGE = (2.0, 30.0)                    # r over which the fold is first located
 GRID = (13, 15)                          # (alpha, r) points of the error-bound grid
 SAMPLE_SHARES = (0.98, 0.9)   # of the nominal fold r, where a sample's fold cycle is sought
+MAX_RADIUS = 1000.0           # 1/s: no gains past this pole radius (a 5 kHz loop is no longer
+#                               the continuous one there); the doubling search stops at it
 CAP = 3.0                     # a sample's branch still there at CAP x the nominal fold: no fold
 
 
@@ -280,19 +282,20 @@ def smallest_radius(chart_: Chart, alpha: float, r_min: float, max_error: float)
     Return the smallest r >= r_min whose worst steady-state error bound is at most max_error.
 
     The bound falls as r grows (the gains hold the arm closer); the radius is
-    found by doubling, then by Brent's method to 1e-6 relative.
+    found by doubling up to MAX_RADIUS, then by Brent's method to 1e-6
+    relative. ModelError when no radius up to MAX_RADIUS is enough.
     """
     def excess(r):
         return worst_bound(chart_, r, alpha) - max_error
     if excess(r_min) <= 0:
         return r_min
     hi = r_min
-    for _ in range(20):
-        hi *= 2.0
+    while hi < MAX_RADIUS:
+        hi = min(2.0 * hi, MAX_RADIUS)
         if excess(hi) <= 0:
             return brentq(excess, hi / 2, hi, rtol=1e-6)
-    raise ModelError(f'no pole radius up to {hi:.4g} keeps the steady-state error bound within '
-                     f'{max_error:g} rad at alpha {alpha:g}')
+    raise ModelError(f'no pole radius up to {MAX_RADIUS:g} keeps the steady-state error bound '
+                     f'within {max_error:g} rad at alpha {alpha:g}')
 
 
 def recommend(chart_: Chart, max_error: float, margin: float) -> dict | None:
