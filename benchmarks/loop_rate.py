@@ -5,7 +5,11 @@ The closed loop over DDS: plant, controller (and recorder) as separate processes
    real-time factor (target: 5000 samples/s, i.e. factor 1, on a 2-core machine),
    the loop alone and as in an experiment, with the recorder writing the bag;
    for the latter, whether the bag holds every sample, torque and estimate
-   once, at its sample's time;
+   once, at its sample's time; and the same with the analyzer watching the
+   encoder (started ANALYZER_WARM_UP s before the plant, so that its start-up,
+   the loading of its kernels, is not counted: the watch's cost alone), and
+   what it detected (the plant's default run is row 1 from the study's start,
+   whose cycle settles by 7 s: ``--seconds 14`` shows the detection at 5 kHz);
 2. realtime at 1 kHz: the reply latency (sample published -> torque back at
    the plant) as percentiles, and how many samples were taken late.
 
@@ -39,6 +43,7 @@ from friction_arm.experiment.processes import loop_cores, NodeProcesses, ros_env
 import numpy as np
 
 POLL = 0.05                 # s between looks at the running plant
+ANALYZER_WARM_UP = 8.0      # s the analyzer is given to start before the plant
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -48,6 +53,22 @@ def _cpu_seconds(pid: int) -> float:
     except (OSError, IndexError):
         return 0.0
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _tree_cpu_seconds(pid: int) -> float:
+    """Return the CPU time [s] process ``pid`` and its live descendants have used so far."""
+    parents = {}
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            parents[int(stat.parent.name)] = int(stat.read_text().rsplit(')', 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+    tree, grown = {pid}, True
+    while grown:
+        more = {p for p, parent in parents.items() if parent in tree} - tree
+        tree |= more
+        grown = bool(more)
+    return sum(_cpu_seconds(p) for p in tree)
 
 
 def _busy_seconds() -> float:
@@ -103,12 +124,14 @@ def check_bag(bag: Path, n: int, rate: float) -> dict:
 
 
 def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
-             busy_poll: bool = True, pin: bool = True, record: bool = False) -> dict:
+             busy_poll: bool = True, pin: bool = True, record: bool = False,
+             watch: bool = False) -> dict:
     """
-    Run plant and controller (and the recorder if ``record``) once; return the plant's stats.
+    Run plant and controller (the recorder if ``record``, the analyzer's watch if ``watch``).
 
-    Added: ``other_cores`` (see :class:`OtherLoad`) and, if recorded, ``bag``
-    (:func:`check_bag`).
+    Return the plant's stats.
+    Added: ``other_cores`` (see :class:`OtherLoad`), ``cpu_seconds`` (of each node and
+    its worker processes, up to the plant's end) and, if recorded, ``bag`` (:func:`check_bag`).
     """
     run = folder / f'{mode}-{len(list(folder.iterdir()))}'
     run.mkdir()
@@ -120,10 +143,13 @@ def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
             nodes.start('recorder', '-p', f'bag:={bag}')
         nodes.start('controller', '-p', f'sample_rate:={rate}',
                     '-p', f'use_sim_time:={lockstep}', '-p', f'busy_poll:={poll}')
+        if watch:
+            nodes.start('analyzer')                  # wall clock, as in an experiment
+            time.sleep(ANALYZER_WARM_UP)
         plant = nodes.start('plant', '-p', f'clock_mode:={mode}', '-p', f'sample_rate:={rate}',
                             '-p', f'duration:={float(seconds)}', '-p', f'stats_file:={stats}',
                             '-p', f'busy_poll:={poll}',
-                            '-p', f'wait_subscribers:={2 if record else 1}')
+                            '-p', f'wait_subscribers:={1 + record + watch}')
         load = OtherLoad(p.pid for p in nodes.procs.values())
         load.start()
         deadline = time.monotonic() + 120 + 20 * seconds
@@ -131,13 +157,18 @@ def run_loop(mode: str, rate: float, seconds: float, domain: int, folder: Path,
             load.sample()
             time.sleep(POLL)
         other = load.stop()
+        cpu = {name: _tree_cpu_seconds(proc.pid) for name, proc in nodes.procs.items()}
     finally:
         nodes.stop_all(60.0)          # the last started first: the recorder closes its bag last
     if plant.returncode != 0:
         raise RuntimeError(f"plant failed ({plant.returncode}): {nodes.log_tail('plant')}")
-    result = {**json.loads(stats.read_text()), 'other_cores': other}
+    result = {**json.loads(stats.read_text()), 'other_cores': other, 'cpu_seconds': cpu}
     if record:
         result['bag'] = check_bag(bag, round(seconds * rate) + 1, rate)
+    if watch:
+        from friction_arm.bags import read_bag
+
+        result['events'] = [{'t': e.t, **e.doc} for e in read_bag(bag).events]
     return result
 
 
@@ -154,7 +185,9 @@ def _lockstep_line(res: dict) -> str:
                  f"{'' if whole else ' (MESSAGES LOST)'}, "
                  f"{'in order' if bag['in_order'] else 'NOT IN ORDER'}")
     other = res['other_cores']
-    return line + ('' if other is None else f'; other processes: {other:.2f} cores')
+    cpu = ', '.join(f'{name} {sec:.1f}' for name, sec in res['cpu_seconds'].items())
+    return line + ('' if other is None else f'; other processes: {other:.2f} cores') + \
+        f'; CPU s: {cpu}'
 
 
 def _summary(runs: list) -> str:
@@ -181,29 +214,41 @@ def main(argv=None) -> int:
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
     args = parser.parse_args(argv)
     domain = 1 + (os.getpid() * 13) % 200
-    cases = {'lockstep': False} if args.no_recorder else {'lockstep': False,
-                                                          'lockstep_recorded': True}
+    cases = {'lockstep': (False, False)} if args.no_recorder else {  # (record, watch)
+        'lockstep': (False, False), 'lockstep_recorded': (True, False),
+        'lockstep_watched': (True, True)}
     results = {'cpus': os.cpu_count(), 'domain_id': domain, 'pin': not args.no_pin,
                **{case: [] for case in cases}}
     with tempfile.TemporaryDirectory(prefix='loop-rate-') as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
         for _ in range(args.repeat):
-            for case, record in cases.items():
+            for case, (record, watch) in cases.items():
                 results[case].append(run_loop('lockstep', 5000.0, args.seconds, domain, folder,
                                               busy_poll=not args.no_busy_poll, pin=not args.no_pin,
-                                              record=record))
+                                              record=record, watch=watch))
         rt = run_loop('realtime', 1000.0, args.realtime_seconds, domain, folder,
                       pin=not args.no_pin)
         results['realtime'] = rt
         results['benchmark_wall_time'] = time.perf_counter() - t0
     print(f"machine: {results['cpus']} cores{', plant and controller pinned' * (not args.no_pin)}")
-    titles = {'lockstep': 'the loop alone', 'lockstep_recorded': 'with the recorder'}
+    titles = {'lockstep': 'the loop alone', 'lockstep_recorded': 'with the recorder',
+              'lockstep_watched': "with the recorder and the analyzer's watch"}
     for case in cases:
         print(f'lockstep 5 kHz, {args.seconds:g} s simulated, {titles[case]}: '
               f'{_summary(results[case])}')
         for i, res in enumerate(results[case], 1):
             print(f'  run {i}: {_lockstep_line(res)}')
+            for e in res.get('events', []):
+                print(f"    analyzer: {e['event']} at {e['t']:.3f} s" + (
+                    f", peak {e['peak']:.5g} rad, period {e['period']:.5g} s"
+                    if e['event'] == 'detected' else ''))
+    if 'lockstep_watched' in results:
+        ratio = (statistics.median(r['samples_per_second'] for r in results['lockstep_watched'])
+                 / statistics.median(r['samples_per_second']
+                                     for r in results['lockstep_recorded']))
+        results['watched_over_recorded'] = ratio
+        print(f'watched / recorded (medians): {ratio:.3f} (target: >= 0.95)')
     lat = rt.get('latency_us', {})
     print(f"realtime 1 kHz, {args.realtime_seconds:g} s: {rt['samples']} samples, real-time "
           f"factor {rt['real_time_factor']:.3f}, {rt['late_samples']} taken late (> 1 sample), "

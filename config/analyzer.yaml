@@ -1,5 +1,6 @@
 # The limit-cycle analyzer: ~/analyze shoots for the cycles of the live gains, ~/verify checks
-# whether they can limit-cycle at all, ~/recommend designs gains that cannot.
+# whether they can limit-cycle at all, ~/recommend designs gains that cannot; it watches the
+# encoder for a limit cycle (/diagnostics) and ~/cure (or auto_cure) sets verified gains.
 #
 # Every parameter analyzer declares, at its default. Start the node from this file:
 #   ros2 run friction_arm analyzer --ros-args --params-file $(ros2 pkg prefix friction_arm)/share/friction_arm/config/analyzer.yaml
@@ -30,3 +31,25 @@ analyzer:
     recommend.workers: 1
     # ~/recommend: address of a running Dask scheduler (empty: embedded)
     recommend.scheduler: ''
+    # scheduling niceness of this process and its workers (0-19): the loop goes first (read only)
+    nice: 10
+    # watch the encoder for limit cycles (read only)
+    watch: true
+    # watch: s of encoder samples kept (read only)
+    watch.window: 30.0
+    # watch: encoder samples kept per second (read only)
+    watch.rate: 500.0
+    # watch: the encoder's count [rad] (read only)
+    watch.resolution: 3.84e-05
+    # watch: share of peak and period a sustained oscillation spreads by at most (read only)
+    watch.tolerance: 0.02
+    # watch: s of sample time between checks (read only)
+    watch.check_period: 1.0
+    # cure a limit cycle the watch sees (once per gains)
+    auto_cure: false
+    # periods of the cycle the arm has to come to rest after a cure, else it is undone
+    cure.periods: 5.0
+    # lockstep: hold the plant while asking the model and curing (no simulated time passes meanwhile)
+    hold_plant: false
+    # node to hold (hold_plant)
+    plant_node: 'plant'

@@ -28,6 +28,8 @@ plant:
     # pause_at: [10.0, 20.0]   (unset by default: no pauses)
     # lockstep: paused (set false to go on)
     paused: false
+    # lockstep: held by another node while it decides (set false to go on)
+    held: false
     # encoder sample rate [Hz] (read only)
     sample_rate: 5000.0
     # lockstep: simulated time of sample 0 [s] (read only)

@@ -24,6 +24,6 @@ recorder:
     # s to wait for them at most (read only)
     sync_timeout: 10.0
     # topics to record (read only)
-    topics: ['/arm/joint_states', '/arm/joint_command', '/arm/state_estimate', '/arm/controller/config', '/parameter_events', '/diagnostics']
+    topics: ['/arm/joint_states', '/arm/joint_command', '/arm/state_estimate', '/arm/controller/config', '/parameter_events', '/diagnostics', '/arm/events']
     # types of topics outside the contract, 'topic=pkg/msg/Type' (read only)
     # types: ['/my/topic=std_msgs/msg/Float64']   (unset by default: contract topics only)

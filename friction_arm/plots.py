@@ -312,6 +312,61 @@ def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
     return save_figure(fig, path)
 
 
+EVENT_STYLE = {'detected': 'C3', 'gains-set': 'C2', 'cured': 'C0', 'reverted': 'C1'}
+EVENT_LINE = {'detected': '--'}
+
+
+def plot_watch(data, path, title: str | None = None) -> Path:
+    """
+    Plot the encoder of a watched run with the analyzer's events marked.
+
+    ``data`` is a :class:`friction_arm.bags.ExperimentBag` with /arm/events.
+    Top: the angle over the run, the detection (and the part of the cycle it
+    measured), the gain change and the cure or its undoing marked; bottom:
+    the angle from the change to the end in encoder counts about its last
+    value (symmetric log scale, linear within one count), where the rest (or
+    the cycle going on) is seen.
+    """
+    t0 = data.t0
+    events = {e.name: e for e in data.events}
+    fig = Figure(figsize=(10, 6.5), layout='constrained')
+    ax1, ax2 = fig.subplots(2, 1)
+    ax1.plot(data.t - t0, data.x1, lw=0.8, color='0.2', label='x1 (encoder)')
+    detected = events.get('detected')
+    if detected is not None:
+        doc = detected.doc
+        ax1.axvspan(doc['since'] - t0, doc['stamp'] - t0, color='C3', alpha=0.1,
+                    label=f"cycle measured: peak {doc['peak']:.4g} rad, period "
+                          f"{doc['period']:.4g} s")
+        span = 1.6 * doc['peak']
+        ax1.set_ylim(-span, span)
+    for name, color in EVENT_STYLE.items():
+        if name in events:
+            ax1.axvline(events[name].t - t0, color=color, lw=1.2, ls=EVENT_LINE.get(name, '-'),
+                        label=f'{name} at {events[name].t - t0:.2f} s')
+    changed = events.get('gains-set')
+    start = changed.t if changed else data.t[0]
+    tail = data.t >= start
+    counts = (data.x1[tail] - data.x1[-1]) / max(response.smallest_step(data.x1[tail]), 1e-12)
+    ax2.plot(data.t[tail] - t0, counts, lw=0.8, color='0.2')
+    ax2.set_yscale('symlog', linthresh=1.0)
+    for name, color in EVENT_STYLE.items():
+        if name in events and events[name].t >= start:
+            ax2.axvline(events[name].t - t0, color=color, lw=1.2)
+    if changed is not None:
+        poles = changed.doc['controller_poles']
+        ax2.annotate(f'controller poles {poles[0]:.4g}+-{abs(poles[1]):.4g}i',
+                     (changed.t - t0, 0.95), xycoords=('data', 'axes fraction'), va='top',
+                     fontsize=8)
+    ax1.set_ylabel('angle [rad]')
+    ax2.set_ylabel('angle - final [encoder counts]')
+    ax2.set_xlabel('time from the first sample [s]')
+    ax1.legend(loc='lower left', fontsize=8)
+    if title:
+        ax1.set_title(title)
+    return save_figure(fig, path)
+
+
 BIFURCATION_MARKERS = {'fold': 's', 'symmetry-breaking': 'D', 'period-doubling': 'v',
                        'discontinuous': 'X', 'torus': 'o'}
 

@@ -12,12 +12,14 @@ import subprocess
 import sys
 
 from friction_arm import cli
+from friction_arm.bags import read_bag
 from friction_arm.model import Gains
 from friction_arm.model.effects import Effects
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
 import numpy as np
 import pytest
+from test_watch import check_cure
 
 ROW1 = ['--gains', '-0.26', '-0.06', '2.3077', '1.4793']
 LARGE = ['--gains', '-3.016', '-0.449', '21.2677', '101.8901']
@@ -101,6 +103,11 @@ def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
     assert gap['  its torque_offset'] == pytest.approx(0.03, rel=0.01)
     assert 'torque_offset' in (out_dir / 'h-gap-report' / 'report.md').read_text()
     assert (out_dir / 'h-gap-report' / 'augmented_model.yaml').exists()
+    cure = {r['quantity']: r['value'] for r in rows[4]['rows']}
+    assert cure['predicted by the model'] is True
+    assert cure['swing after the cure [counts]'] == 0.0
+    assert (out_dir / 'e-cure.png').read_bytes()[:8] == PNG
+    check_cure(read_bag(out_dir / 'e-cure-bag'))      # the watch and the cure: test_watch.py
 
 
 @pytest.mark.parametrize('argv, message', [

@@ -87,7 +87,11 @@ def test_rejected_update_keeps_gains(nodes, ros):
 
 
 def test_analyzer_answers_for_gains_in_force(nodes, ros):
-    """~/analyze, ~/verify and ~/recommend read the controller's loop live and answer for it."""
+    """
+    ~/analyze and ~/verify read the controller's loop live and answer for it.
+
+    ~/recommend is checked in test_watch.py, where the cure's design is cached.
+    """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
     from std_srvs.srv import Trigger
@@ -145,23 +149,7 @@ def test_analyzer_answers_for_gains_in_force(nodes, ros):
     assert response.success and checked['verdict'] == 'cycle-free'
     assert checked['gains']['N'] == third['gains']['N']
     assert checked['margin'] == pytest.approx(19.0 - 17.735, abs=2e-3)
-
-    # ~/recommend for the controller's arm, settings set at runtime: over alpha in [1.2, 1.5]
-    # the fold III is lowest at 1.5 (r 13.217, docs/model.md), so with a loose error bound
-    # the least effort is 13.217 + margin there
-    assert ros.wait(analyzer.set_parameters_atomically(
-        [Parameter('recommend.alpha_min', value=1.2), Parameter('recommend.alpha_max', value=1.5),
-         Parameter('recommend.max_steady_state_error', value=1e-3),
-         Parameter('recommend.margin', value=0.5)])).result.successful
-    recommend = ros.node.create_client(Trigger, '/analyzer/recommend')
-    response = ros.wait(recommend.call_async(Trigger.Request()), timeout=240.0)
-    design = json.loads(response.message)
-    assert response.success, design
-    assert design['recommended']['alpha'] == pytest.approx(1.5)
-    assert design['recommended']['r'] == pytest.approx(13.217 + 0.5, abs=2e-3)
-    assert design['recommended']['steady_state_error_bound'] <= 1e-3
-    assert design['verified']['verdict'] == 'cycle-free'
-    assert design['settings']['alpha_range'] == [1.2, 1.5]
+    # ~/recommend: test_watch.py::test_cure_refusals_say_why (the cure's design, cached)
 
 
 # --------------------------------------------------------------------------- recorder

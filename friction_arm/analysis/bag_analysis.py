@@ -15,7 +15,7 @@ absolute stamp): a realtime bag is stamped in seconds since 1970.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 import math
 from typing import Literal, TYPE_CHECKING
 
@@ -156,7 +156,10 @@ class BagAnalysis:
     "lockstep" or "realtime" (:attr:`~friction_arm.bags.ExperimentBag.clock`);
     ``timing``: the realtime plant's figures (:class:`~friction_arm.bags.timing.Figures`,
     None if the bag has none); ``timing_note``: what the bag cannot tell
-    about timing (commands of the layout before), else None.
+    about timing (commands of the layout before), else None; ``events``: the
+    analyzer's events on /arm/events, each {"t" [s from t0], "segment" (the
+    one it falls in, which a gain change it reports starts), "event", and the
+    event's details}.
     """
 
     bag: str
@@ -171,6 +174,7 @@ class BagAnalysis:
     clock: str = 'lockstep'
     timing: Figures | None = None
     timing_note: str | None = None
+    events: tuple = ()
 
     def as_dict(self) -> dict:
         """JSON-ready: what ``friction-arm analyze-bag --json`` writes."""
@@ -181,7 +185,8 @@ class BagAnalysis:
                 'note': self.note, 'counts': self.counts, 'duplicates': self.duplicates,
                 'encoder_resolution': self.encoder_resolution, 't0': self.t0,
                 'clock': self.clock, 'realtime': timing, 'timing_note': self.timing_note,
-                'segments': [segment.as_dict() for segment in self.segments]}
+                'segments': [segment.as_dict() for segment in self.segments],
+                'events': list(self.events)}
 
 
 def analyze(bag, tail: float | None = None, predict: bool = True) -> BagAnalysis:
@@ -201,7 +206,10 @@ def analyze(bag, tail: float | None = None, predict: bool = True) -> BagAnalysis
         t0=data.t0,
         segments=tuple(_segment(seg, resolution, tail, predict, data.t0)
                        for seg in data.segments()),
-        clock=data.clock, timing=data.timing, timing_note=data.timing_note)
+        clock=data.clock, timing=data.timing, timing_note=data.timing_note,
+        events=tuple({'t': _since(e.t, data.t0), 'segment': data.segment_of_event(e),
+                      **{k: v for k, v in e.doc.items() if k != 'stamp'}}
+                     for e in data.events))
 
 
 def _since(t: float, t0: float) -> float:
@@ -229,7 +237,8 @@ def _segment(seg: Segment, resolution: float, tail: float | None, predict: bool,
     measured = sse = None
     if seg.t.size >= 3:
         found = limit_cycle((seg.t, seg.x1), tail=tail, tol=resolution)
-        measured = MeasuredCycle(**found) if found else None
+        measured = MeasuredCycle(**{k.name: found[k.name] for k in fields(MeasuredCycle)}) \
+            if found else None
         sse = steady_state_error((seg.t, seg.x1), tail=tail, tol=resolution)
     settled = seg.x1[seg.t >= seg.t_end - tail * seg.duration]
     relative_error = None

@@ -219,11 +219,11 @@ def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
     its true period); ``amplitude_spread`` [rad] and ``period_spread`` [s] are
     the robust standard deviations (1.4826 times the median absolute
     deviation) of those maxima and spacings, ``periods`` the number of
-    spacings. It is no cycle when the swing is within
-    SETTLE_COUNTS tol (converged), when the jitter exceeds MAX_JITTER of the
-    swing, when no two maxima are at the peak, or when those maxima do not span
-    the window to within REACH periods at both ends (a decaying or growing
-    oscillation).
+    spacings, ``since`` [s] the time of the first of those maxima. It is no
+    cycle when the swing is within SETTLE_COUNTS tol (converged), when the
+    jitter exceeds MAX_JITTER of the swing, when no two maxima are at the
+    peak, or when those maxima do not span the window to within REACH
+    periods at both ends (a decaying or growing oscillation).
     """
     inside = tp.t >= t_start
     maxima_t, maxima = tp.t[inside & tp.is_max], tp.x1[inside & tp.is_max]
@@ -247,7 +247,8 @@ def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
         return None
     return {'amplitude': float(maxima[near].max()), 'period': float(np.median(spacing)),
             'amplitude_spread': _robust_spread(maxima[near]),
-            'period_spread': _robust_spread(spacing), 'periods': int(spacing.size)}
+            'period_spread': _robust_spread(spacing), 'periods': int(spacing.size),
+            'since': float(times[0])}
 
 
 def _measured_start(t, tail: float, start: float | None) -> float:

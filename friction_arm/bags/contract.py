@@ -21,6 +21,7 @@ ESTIMATE = '/arm/state_estimate'
 CONFIG = '/arm/controller/config'
 PARAMETER_EVENTS = '/parameter_events'
 DIAGNOSTICS = '/diagnostics'
+EVENTS = '/arm/events'                 # the analyzer's watch and cure, one JSON document each
 CONTRACT_TOPICS = {
     JOINT_STATES: 'sensor_msgs/msg/JointState',
     COMMAND: 'sensor_msgs/msg/JointState',
@@ -28,6 +29,7 @@ CONTRACT_TOPICS = {
     CONFIG: 'std_msgs/msg/String',
     PARAMETER_EVENTS: 'rcl_interfaces/msg/ParameterEvent',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    EVENTS: 'std_msgs/msg/String',
 }
 LEGACY_TOPICS = {TORQUE: 'std_msgs/msg/Float64'}
 COMMAND_TOPICS = (COMMAND, TORQUE)     # a bag needs one of them

@@ -15,6 +15,7 @@ message.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import json
 import math
 from pathlib import Path
 import struct
@@ -25,7 +26,7 @@ import yaml
 
 from .contract import (
     arm_value, BagError, COMMAND, COMMAND_TOPICS, CONFIG, decode_diagnostics, decode_float64,
-    decode_joint_state, decode_string, DIAGNOSTICS, ESTIMATE, JOINT_STATES,
+    decode_joint_state, decode_string, DIAGNOSTICS, ESTIMATE, EVENTS, JOINT_STATES,
     PARAMETER_EVENTS, REQUIRED_TOPICS, TORQUE
 )
 from .timing import Figures, STATUS
@@ -37,6 +38,24 @@ class ConfigMessage:
 
     t: float
     doc: dict
+
+
+@dataclass
+class LoopEvent:
+    """
+    One /arm/events message: what the analyzer's watch or cure did (``doc``).
+
+    ``t`` [s] is its log time, the stamp of the last sample published before
+    it (docs/bag-contract.md), so a gain change it reports lies in the
+    segment the change starts; ``doc["event"]`` names it.
+    """
+
+    t: float
+    doc: dict
+
+    @property
+    def name(self) -> str:
+        return str(self.doc.get('event', '?'))
 
 
 @dataclass
@@ -108,7 +127,8 @@ class ExperimentBag(Recording):
     bag of the layout before: then which sample a command answers is only
     known from when it was logged, see :attr:`timing_note`); reports: the
     realtime plant's timing figures on /diagnostics
-    (:class:`~friction_arm.bags.timing.Figures`, in time order). Times are as
+    (:class:`~friction_arm.bags.timing.Figures`, in time order); events: the
+    /arm/events messages (:class:`LoopEvent`, in time order). Times are as
     stamped; :attr:`t0` is the first sample's.
     """
 
@@ -123,6 +143,7 @@ class ExperimentBag(Recording):
     extra: dict = field(default_factory=dict)
     command_topic: str = COMMAND
     reports: list = field(default_factory=list)
+    events: list = field(default_factory=list)
 
     @property
     def clock(self) -> str:
@@ -176,6 +197,24 @@ class ExperimentBag(Recording):
             t_end = end if math.isfinite(end) else (float(t[-1]) if t.size else t_start)
             out.append(Segment(index=i, t_start=t_start, t_end=t_end, config=cfg.doc, **arrays))
         return out
+
+    def segment_of(self, t: float) -> int | None:
+        """Return the index of the segment holding time ``t`` [s] (None: no config message)."""
+        if not self.configs:
+            return None
+        return max(0, int(np.searchsorted([c.t for c in self.configs], t, side='right')) - 1)
+
+    def segment_of_event(self, event: LoopEvent) -> int | None:
+        """
+        Return the index of the segment an event starts or falls in (None: no config message).
+
+        An event is logged at the last sample before it, and a gain change it
+        reports holds from half a sample after that sample (the controller's
+        config ``stamp``): the event counts half a sample (the median spacing
+        of the samples) later.
+        """
+        half = 0.5 * float(np.median(np.diff(self.t))) if self.t.size > 1 else 0.0
+        return self.segment_of(event.t + half)
 
 
 def _storage_files(path: Path) -> list[Path]:
@@ -270,6 +309,7 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     reports = []
     est_t, est = [], []
     configs = []
+    events = []
     counts: dict[str, int] = {}
     n_events = 0
     extra: dict = {}
@@ -317,6 +357,14 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
                 t_cfg = doc.get('stamp')
                 configs.append(ConfigMessage(float(t_cfg) if isinstance(t_cfg, (int, float))
                                              else log_ns * 1e-9, doc))
+            elif topic == EVENTS:
+                try:
+                    doc = json.loads(decode_string(data))
+                except json.JSONDecodeError as err:
+                    raise BagError(f'bag {path}: an {EVENTS} message is not JSON: {err}') from None
+                if not isinstance(doc, dict):
+                    raise BagError(f'bag {path}: an {EVENTS} message is not a JSON object')
+                events.append(LoopEvent(log_ns * 1e-9, doc))
             elif topic == PARAMETER_EVENTS:
                 n_events += 1
             else:
@@ -364,4 +412,5 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
         arrival=np.array(u_arr, dtype=np.int64)[uorder] * 1e-9, estimate_t=et[eorder] * 1e-9,
         estimate=est_arr, configs=configs, counts=counts, parameter_events=n_events,
         duplicates=duplicates, extra=extra, command_topic=command_topic,
-        reports=[f for _, f in sorted(reports, key=lambda r: r[0])])
+        reports=[f for _, f in sorted(reports, key=lambda r: r[0])],
+        events=sorted(events, key=lambda e: e.t))

@@ -22,6 +22,7 @@ rosbags writes.
 from __future__ import annotations
 
 from collections import Counter
+import json
 from pathlib import Path
 import struct
 
@@ -30,7 +31,8 @@ import yaml
 
 from .contract import (
     BagError, COMMAND, CONFIG, CONTRACT_TOPICS, DIAGNOSTICS, encode_diagnostics, encode_float64,
-    encode_joint_state, encode_string, ESTIMATE, JOINT_STATES, LEGACY_TOPICS, TORQUE, typestore
+    encode_joint_state, encode_string, ESTIMATE, EVENTS, JOINT_STATES, LEGACY_TOPICS, TORQUE,
+    typestore
 )
 
 # MCAP message record as rosbags writes it: opcode 0x05, record length, channel id,
@@ -215,6 +217,10 @@ class BagWriter:
 
     def config(self, t: float, doc: dict) -> None:
         self.write_raw(CONFIG, round(t * 1e9), encode_string(yaml.safe_dump(doc, sort_keys=False)))
+
+    def event(self, t: float, doc: dict) -> None:
+        """Write an /arm/events message logged at t [s]: ``doc`` as JSON."""
+        self.write_raw(EVENTS, round(t * 1e9), encode_string(json.dumps(doc)))
 
 
 def write_experiment(path, t, x1, torque=None, configs=(), storage: str = 'mcap',

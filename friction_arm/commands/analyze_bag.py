@@ -13,6 +13,7 @@ marked. Times in all three count from the bag's first sample; the JSON's
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -66,7 +67,24 @@ def format_report(report: dict) -> str:
     lines += [f"  seg {row['segment']}: peak spread {m['amplitude_spread']:.3g} rad, period "
               f"spread {m['period_spread']:.3g} s over {m['periods']} periods"
               for row in report['segments'] if (m := row['measured'])]
+    for e in report['events']:
+        details = {k: v for k, v in e.items() if k not in ('t', 'segment', 'event')}
+        lines.append(f"  event at {e['t']:.3f} s (segment {e['segment']}): {e['event']} "
+                     f'{_event_details(details)}')
     return '\n'.join(lines)
+
+
+def _event_details(details: dict) -> str:
+    """Return an event's details on one line: numbers to 5 digits, the rest as JSON."""
+    def short(value):
+        if isinstance(value, float):
+            return float(f'{value:.5g}')
+        if isinstance(value, list):
+            return [short(v) for v in value]
+        if isinstance(value, dict):
+            return {k: short(v) for k, v in value.items()}
+        return value
+    return json.dumps(short(details))
 
 
 def plot_bag(data, report: dict, out) -> Path:

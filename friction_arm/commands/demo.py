@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import time
 
+import numpy as np
+
 from .simulate import check_time_and_tol
 from ..cli import CommandError
 from ..files import write_json
@@ -134,37 +136,56 @@ def hidden_cycle_section(ctx: Context) -> Section:
     return Section(title, rows, [figure])
 
 
-def experiment_section(ctx: Context) -> Section:
-    """(e) The loop as ROS 2 nodes: row 1 on its cycle, large gains at 7 s, one bag analysed."""
+def _pole_pair(pair) -> str:
+    """Return a pole pair [re, im] as "re +- im i" to 4 digits."""
+    return f'{pair[0]:.4g} +- {abs(pair[1]):.4g}i'
+
+
+def cure_section(ctx: Context) -> Section:
+    """
+    (e) The loop as ROS 2 nodes, watched: row 1 from the study's start detected and cured.
+
+    config/cure.yaml: plant, controller, recorder and the analyzer (auto_cure)
+    in lockstep; the rows come from the bag's /arm/events.
+    """
     import shutil
 
-    from ..analysis.bag_analysis import analyze
     from ..bags import read_bag
     from ..experiment.config import load_config, shipped_config
     from ..experiment.runner import run_experiment
-    from .analyze_bag import plot_bag
+    from ..model.params import ENCODER_RESOLUTION
+    from ..plots import plot_watch
 
-    title = ('(e) ROS 2 nodes in lockstep at 5 kHz (config small_to_large.yaml): row 1, then '
-             'gains past the fold set at 7 s through the parameter service')
-    bag = ctx.out / 'experiment-bag'
+    title = ('(e) ROS 2 nodes in lockstep, the analyzer watching (config cure.yaml): row 1 from '
+             "the study's start, detected, cured with auto_cure")
+    bag = ctx.out / 'e-cure-bag'
     if bag.exists():
         shutil.rmtree(bag)          # the demo's own bag from an earlier run
-    run_experiment(load_config(shipped_config('small_to_large.yaml')), bag, quiet=True)
+    run_experiment(load_config(shipped_config('cure.yaml')), bag, quiet=True)
     data = read_bag(bag)
-    report = analyze(data).as_dict()
-    figure = plot_bag(data, report, ctx.out / 'e-experiment.png')
-    rows = []
-    for seg in report['segments']:
-        measured, predicted = seg['measured'] or {}, seg.get('predicted') or {}
-        label = f"segment {seg['segment']} ({seg['t_start']:.1f}-{seg['t_end']:.1f} s)"
-        if predicted.get('cycle'):
-            rows += [_row(f'{label}: peak x1 (shooting)', measured.get('amplitude'),
-                          predicted['amplitude'], 'rad'),
-                     _row(f'{label}: period (shooting)', measured.get('period'),
-                          predicted['period'], 's')]
-        else:
-            rows += [_row(f'{label}: limit cycle', 'none' if not measured else 'found', 'none'),
-                     _row(f'{label}: steady-state error', seg['steady_state_error'], None, 'rad')]
+    figure = plot_watch(data, ctx.out / 'e-cure.png',
+                        title='(e) the analyzer on the running loop (config cure.yaml): row 1 '
+                              'detected and cured')
+    events = {e.name: e for e in data.events}
+    missing = [n for n in ('detected', 'gains-set', 'cured') if n not in events]
+    if missing:
+        raise CommandError(f"(e): the analyzer's events lack {', '.join(missing)}: "
+                           f'{[e.doc for e in data.events]}')
+    found, changed = events['detected'].doc, events['gains-set']
+    model = (events.get('predicted') or events.get('not-predicted')).doc
+    after = data.x1[data.t >= events['cured'].t]
+    rows = [_row('detected at', found['stamp'] - data.t0, None, 's'),
+            _row('measured peak (shooting)', found['peak'], model['model_cycle']['amplitude'],
+                 'rad'),
+            _row('measured period (shooting)', found['period'], model['model_cycle']['period'],
+                 's'),
+            _row('predicted by the model', model['predicted'], True),
+            _row('controller poles set', _pole_pair(changed.doc['controller_poles']), None),
+            _row('observer poles set', _pole_pair(changed.doc['observer_poles']), None),
+            _row('gains set at', changed.t - data.t0, None, 's'),
+            _row('at rest after the change', events['cured'].t - changed.t, None, 's'),
+            _row('swing after the cure [counts]', float(np.ptp(after)) / ENCODER_RESOLUTION,
+                 None)]
     return Section(title, rows, [figure, bag])
 
 
@@ -245,7 +266,7 @@ def gap_section(ctx: Context) -> Section:
 
 # Sections in print order.
 SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section,
-            experiment_section, bifurcation_section, design_section, gap_section]
+            cure_section, bifurcation_section, design_section, gap_section]
 
 
 def register(subparsers) -> None:

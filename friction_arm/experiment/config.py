@@ -19,7 +19,8 @@ Config (YAML; unknown keys are errors):
     effects: {torque_offset: 0.0, ...}  # physical effects of the true arm (model/effects.py),
                                     # the encoder's encoder_resolution among them
     storage: mcap                   # or sqlite3
-    analyzer: false                 # also start the analyzer node
+    analyzer: false                 # also start the analyzer node; or its parameters:
+                                    # {auto_cure: true, recommend.alpha_min: 1.2, ...}
     schedule:                       # runtime changes, in time order
       - at: 8.0
         controller_poles: [-9.5, 16.4545]
@@ -71,10 +72,20 @@ class ExperimentConfig:
     plant_model: ArmParams = field(default_factory=ArmParams)
     effects: Effects = field(default_factory=Effects)
     storage: str = 'mcap'
-    analyzer: bool = False
+    analyzer: dict | None = None
     schedule: list = field(default_factory=list)
     description: str = ''
     source: str = ''
+
+
+def _analyzer(value, path) -> dict | None:
+    """Return the analyzer's parameters ({} for true), None for false (not started)."""
+    if isinstance(value, bool):
+        return {} if value else None
+    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+        raise CommandError(f'config {path}: analyzer must be true, false or a mapping of the '
+                           f"analyzer node's parameters, got {value!r}")
+    return dict(value)
 
 
 def _pair(name, value):
@@ -166,7 +177,7 @@ def load_config(path) -> ExperimentConfig:
     cfg.storage = doc.get('storage', 'mcap')
     if cfg.storage not in ('mcap', 'sqlite3'):
         raise CommandError(f'storage must be mcap or sqlite3, got {cfg.storage!r}')
-    cfg.analyzer = bool(doc.get('analyzer', False))
+    cfg.analyzer = _analyzer(doc.get('analyzer', False), path)
     try:
         model = ArmParams.from_mapping(doc.get('model'))
         cfg.plant_model, cfg.effects = _true_arm(doc, model, path)

@@ -55,7 +55,10 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
                   'torque_limit': float(s.torque_limit),
                   'initial_estimate': [float(v) for v in cfg.initial_estimate]}
     recorder = {'bag': str(bag), 'storage': cfg.storage}
-    analyzer = {**common}
+    # on the wall clock (it needs no /clock); in lockstep it holds the plant while it decides
+    analyzer = {'hold_plant': lockstep, **(cfg.analyzer or {})}
+    if cfg.analyzer is not None and analyzer.get('watch', True):
+        plant['wait_subscribers'] += 1                   # the analyzer's watch takes samples
     files = {}
     for name, params in (('plant', plant), ('controller', controller), ('recorder', recorder),
                          ('analyzer', analyzer)):
@@ -106,7 +109,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     if not 0 <= domain_id <= 232:
         raise CommandError(f'domain id must be in 0..232, got {domain_id}')
     warm_up_arm()                      # the nodes then load their kernels from the cache
-    if cfg.analyzer:
+    if cfg.analyzer is not None:
         warm_up_loop()
     tmp = Path(tempfile.mkdtemp(prefix='friction-arm-experiment-'))
     logs = Path(log_dir) if log_dir else tmp
@@ -162,7 +165,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             f'{cfg.sample_rate:g} Hz on ROS domain {domain_id}, bag {bag}')
         run.start('recorder', '--params-file', str(files['recorder']))
         run.start('controller', '--params-file', str(files['controller']))
-        if cfg.analyzer:
+        if cfg.analyzer is not None:
             run.start('analyzer', '--params-file', str(files['analyzer']))
         controller = AsyncParameterClient(node, 'controller')
         plant = AsyncParameterClient(node, 'plant')

@@ -37,6 +37,33 @@ not hold the Python interpreter of this node: its other services (parameters,
 further requests) keep answering, and the controller, a process of its own,
 is never involved beyond one parameter read. Results are cached per service,
 loop and settings.
+
+The watch (``watch``, true by default): the node also takes the plant's
+encoder samples (``/arm/joint_states``, best effort, taken every TAKE_PERIOD
+s) into a :class:`~friction_arm.analysis.watch.Watch` of ``watch.window`` s
+and checks it every ``watch.check_period`` s of sample time. While a
+sustained oscillation lasts (at least two periods with peak and period
+within ``watch.tolerance``), the status "friction_arm: limit cycle watch" on
+``/diagnostics`` is WARN with the measured peak, period and how long it has
+lasted, and whether the model predicts it
+(:func:`~friction_arm.analysis.watch.predicted` for the controller's loop:
+"predicted by the model", or "not predicted by the model", naming
+``friction-arm explain-gap`` on the recorded bag as the next step); OK
+otherwise.
+
+The cure: ``~/cure`` (Trigger), or by itself once per gains when
+``auto_cure`` is true, takes the gains ``~/recommend`` gives (``design``
+for the controller's model and the ``recommend.*`` settings; verified
+cycle-free by ``verify``, or there are none), sets their poles on the
+controller through its parameter service, and watches: the arm at rest over
+a period of the cycle is cured; still moving ``cure.periods`` periods of
+the measured cycle after the change, the previous gains are set back. It is
+refused, with the reason, when no oscillation is being watched, a cure is
+in progress, the controller does not answer, no gains meet the constraints,
+or the controller rejects them. Every step is an event on ``/arm/events``
+(std_msgs/String, one JSON object: ``event`` one of EVENTS, ``stamp`` the
+sample time [s] and the step's details), which the recorder writes into
+the bag.
 """
 
 from __future__ import annotations
@@ -44,22 +71,43 @@ from __future__ import annotations
 from concurrent.futures import ProcessPoolExecutor
 import json
 import multiprocessing
+import os
 import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.callback_groups import ReentrantCallbackGroup
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from . import common
+from . import common, wire
+from ..analysis import watch
 from ..bags import contract
-from ..model.params import ArmParams, Gains
+from ..model.params import ArmParams, ENCODER_RESOLUTION, Gains
 from ..model.spec import ModelSpec
 from ..sim.warmup import warm_up_loop
 
 READ = ['N', 'L', 'compensation'] + [f'model.{k}' for k in ArmParams().as_dict()]
+TAKE_PERIOD = 0.05       # s (wall) between takes of the encoder samples
+# The watch's tap: best effort (it must never slow the loop), deep enough for TAKE_PERIOD
+# at 5 kHz many times over.
+WATCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                       reliability=ReliabilityPolicy.BEST_EFFORT)
+EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE)
+EVENTS = ('detected', 'predicted', 'not-predicted', 'gains-chosen', 'gains-set', 'cured',
+          'reverted', 'cure-refused')
+WATCH_STATUS = 'friction_arm: limit cycle watch'
+
+
+class Refused(RuntimeError):
+    """A cure that cannot be done; the message is the reason."""
 
 
 def analyse(spec: ModelSpec, tol: float) -> dict:
@@ -96,10 +144,17 @@ def recommend_gains(spec: ModelSpec, tol: float, alpha_min: float, alpha_max: fl
                       margin=margin, samples=samples, compensation=compensation, tol=tol)[1]
 
 
+def predict_cycle(spec: ModelSpec, osc: watch.Oscillation, tolerance: float,
+                  tol: float) -> dict:
+    """Compute, in a worker, :func:`friction_arm.analysis.watch.predicted` (JSON-ready)."""
+    return watch.predicted(spec, osc, tolerance, tol)
+
+
 SERVICES = {'analyze': analyse, 'verify': verify_gains,       # service: worker function
             'recommend': recommend_gains}
 RECOMMEND = ('alpha_min', 'alpha_max', 'max_steady_state_error', 'margin',   # recommend.*
              'uncertainty', 'samples', 'compensation', 'workers', 'scheduler')  # in arg order
+POLES = ('controller_poles', 'observer_poles')
 
 
 class AnalyzerNode(Node):
@@ -122,7 +177,27 @@ class AnalyzerNode(Node):
                 ('workers', 1, 'worker processes of the embedded Dask cluster'),
                 ('scheduler', '', 'address of a running Dask scheduler (empty: embedded)')]:
             self.declare_parameter(f'recommend.{name}', default, d(f'~/recommend: {text}'))
+        self.declare_parameter('watch', True, d('watch the encoder for limit cycles', True))
+        for name, default, text in [
+                ('window', watch.WINDOW, 's of encoder samples kept'),
+                ('rate', watch.RATE, 'encoder samples kept per second'),
+                ('resolution', ENCODER_RESOLUTION, "the encoder's count [rad]"),
+                ('tolerance', watch.TOLERANCE, 'share of peak and period a sustained '
+                                               'oscillation spreads by at most'),
+                ('check_period', 1.0, 's of sample time between checks')]:
+            self.declare_parameter(f'watch.{name}', default, d(f'watch: {text}', True))
+        self.declare_parameter('auto_cure', False, d('cure a limit cycle the watch sees (once '
+                                                     'per gains)'))
+        self.declare_parameter('cure.periods', 5.0, d('periods of the cycle the arm has to come '
+                                                      'to rest after a cure, else it is undone'))
+        self.declare_parameter('hold_plant', False, d('lockstep: hold the plant while asking the '
+                                                      'model and curing (no simulated time '
+                                                      'passes meanwhile)'))
+        self.declare_parameter('plant_node', 'plant', d('node to hold (hold_plant)'))
+        self.declare_parameter('nice', 10, d('scheduling niceness of this process and its '
+                                             'workers (0-19): the loop goes first', True))
         common.refuse_unknown_parameters(self)
+        os.nice(max(0, min(19, int(self.get_parameter('nice').value))))
         self.pool = ProcessPoolExecutor(max_workers=1,
                                         mp_context=multiprocessing.get_context('spawn'))
         self.pool.submit(warm_up_loop)
@@ -130,20 +205,295 @@ class AnalyzerNode(Node):
         self.lock = threading.Lock()
         self.clients_ = {}
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.events_pub = self.create_publisher(String, contract.EVENTS, EVENTS_QOS)
         group = ReentrantCallbackGroup()
         self.services_ = [
             self.create_service(Trigger, f'~/{name}',
                                 lambda request, response, name=name:
                                 self._answer(name, response), callback_group=group)
             for name in SERVICES]
+        self.services_.append(self.create_service(
+            Trigger, '~/cure', lambda request, response: self._cure_answer(response),
+            callback_group=group))
+        self.watch = None
+        self.cure = None             # the cure in progress: {"t_set", "deadline", "previous"}
+        self.cured_gains = set()     # gains auto_cure has cured (or tried to) already
+        self.prediction = None       # predicted()'s answer for the oscillation watched
+        if self.get_parameter('watch').value:
+            self._start_watch()
+        if self.get_parameter('auto_cure').value:
+            threading.Thread(target=self._prepare_cure, daemon=True).start()
         from rclpy.executors import MultiThreadedExecutor
 
         self.executor_ = MultiThreadedExecutor(num_threads=4)
         self.executor_.add_node(self)
-        names = ', '.join(f'/{self.get_name()}/{name}' for name in SERVICES)
+        names = ', '.join(f'/{self.get_name()}/{name}' for name in (*SERVICES, 'cure'))
         self.get_logger().info(f'ready: {names} analyse the gains of '
-                               f"/{self.get_parameter('controller_node').value}")
+                               f"/{self.get_parameter('controller_node').value}"
+                               + (f'; watching {contract.JOINT_STATES}' if self.watch else ''))
 
+    # ------------------------------------------------------------ the watch
+    def _start_watch(self) -> None:
+        value = {name: float(self.get_parameter(f'watch.{name}').value)
+                 for name in ('window', 'rate', 'resolution', 'tolerance', 'check_period')}
+        if not value['check_period'] > 0:
+            raise ValueError(f"watch.check_period must be positive, got {value['check_period']}")
+        self.watch = watch.Watch(value['window'], value['rate'], value['resolution'],
+                                 value['tolerance'])
+        self.check_period = value['check_period']
+        self.next_check = -np.inf
+        self.tap = common.tap_node(self, 'watch')
+        self.samples = self.tap.create_subscription(JointState, contract.JOINT_STATES,
+                                                    common.never, WATCH_QOS, raw=True)
+        self.create_timer(TAKE_PERIOD, self._take, callback_group=MutuallyExclusiveCallbackGroup())
+
+    def _take(self) -> None:
+        """Take the samples waiting, add them to the watch, and check it when it is time."""
+        t, x1 = [], []
+        while (item := common.take(self.samples)) is not None:
+            try:
+                stamp, position = wire.read_sample(item[0])
+            except ValueError:
+                continue
+            t.append(stamp * 1e-9)
+            x1.append(position)
+        if not t:
+            return
+        order = np.argsort(t, kind='stable')
+        t, x1 = np.asarray(t)[order], np.asarray(x1)[order]
+        if self.watch.t.size and t[0] < self.watch.t[-1]:
+            self.next_check = -np.inf               # a new run: the watch starts anew
+        self.watch.add(t, x1)
+        now = float(self.watch.t[-1])
+        if now >= self.next_check:
+            self.next_check = now + self.check_period
+            self._check(now)
+
+    def _check(self, now: float) -> None:
+        osc, new = self.watch.check()
+        if new:
+            self.prediction = None
+            self.publish_event('detected', now, **osc.as_dict())
+            self.hold(True)
+            threading.Thread(target=self._predict, args=(osc,), daemon=True).start()
+        if self.cure is not None:
+            self._follow_cure(now, osc)
+        self.publish_watch(osc)
+
+    def _predict(self, osc: watch.Oscillation) -> None:
+        """Ask the model about ``osc`` (in a thread: the controller read and the worker wait)."""
+        try:
+            spec = self.live_spec(self.read_controller())
+            answer = self.pool.submit(predict_cycle, spec, osc, self.watch.tolerance,
+                                      float(self.get_parameter('tol').value)).result()
+        except Exception as err:  # noqa: BLE001 - said in the event
+            answer = {'predicted': False, 'model_cycle': None, 'reason': str(err)}
+        self.prediction = answer
+        self.publish_event('predicted' if answer['predicted'] else 'not-predicted',
+                           float(self.watch.t[-1]), measured=osc.as_dict(), **answer)
+        self.publish_watch(osc)
+        try:
+            if self.get_parameter('auto_cure').value:
+                self._auto_cure()
+        finally:
+            self.hold(False)
+
+    def hold(self, on: bool) -> None:
+        """
+        Hold (or release) the lockstep plant, if ``hold_plant``: decisions take no sample time.
+
+        A plant that does not answer within ``timeout`` is logged and left
+        alone: the watch goes on without holding it.
+        """
+        if not self.get_parameter('hold_plant').value:
+            return
+        name = self.get_parameter('plant_node').value
+        timeout = float(self.get_parameter('timeout').value)
+        done = threading.Event()
+        future = self._client(name).set_parameters([Parameter('held', value=on)],
+                                                   callback=lambda _f: done.set())
+        if not done.wait(timeout) or not future.result().results[0].successful:
+            self.get_logger().warning(f'/{name} did not take held={on}: hold_plant is for a '
+                                      f'lockstep plant')
+
+    def _auto_cure(self) -> None:
+        """Cure the oscillation watched unless a cure is on, or these gains had one already."""
+        if self.cure is not None:
+            return                      # the cure on watches the arm and undoes itself
+        try:
+            live = self.read_controller()
+        except RuntimeError as err:
+            self.publish_event('cure-refused', float(self.watch.t[-1]), reason=str(err))
+            return
+        key = (tuple(live['N']), tuple(live['L']))
+        if key in self.cured_gains:
+            return
+        self.cured_gains.add(key)
+        self.start_cure()
+
+    def _prepare_cure(self) -> None:
+        """Compute the design for the controller's model ahead, so that a cure waits for none."""
+        while not self.stop:
+            try:
+                live = self.read_controller()
+            except RuntimeError:
+                continue
+            self.compute('recommend', self.live_spec(live))
+            return
+
+    def publish_watch(self, osc: watch.Oscillation | None) -> None:
+        """Publish the watch's status on /diagnostics (WARN while an oscillation lasts)."""
+        if osc is None:
+            level, message, values = DiagnosticStatus.OK, 'no sustained oscillation', {}
+        else:
+            level = DiagnosticStatus.WARN
+            p = self.prediction
+            message = (f'limit cycle on the encoder: peak {osc.peak:.4g} rad, period '
+                       f'{osc.period:.4g} s, for {osc.lasted:.3g} s; ')
+            if p is None:
+                message += 'the model is being asked'
+            elif p['predicted']:
+                message += (f"predicted by the model (peak {p['model_cycle']['amplitude']:.4g} "
+                            f"rad, period {p['model_cycle']['period']:.4g} s)")
+            else:
+                message += ('not predicted by the model: run friction-arm explain-gap on the '
+                            'recorded bag')
+            values = {**osc.as_dict(), 'predicted': None if p is None else p['predicted']}
+        if self.cure is not None:
+            values['cure'] = 'in progress'
+        self.publish_status(WATCH_STATUS, level, message, values)
+
+    def publish_status(self, name: str, level: bytes, message: str, values: dict) -> None:
+        """
+        Publish one status on /diagnostics, stamped with the last sample's time if any.
+
+        The recorder logs a stamped message at its stamp, so in a lockstep bag
+        the analyzer's status must carry simulated time, which the watch has
+        from the samples; without samples, the node's clock.
+        """
+        msg = common.diagnostic(self, name, level, message, values)
+        if self.watch is not None and self.watch.t.size:
+            msg.header.stamp = common.ns_to_stamp(round(self.watch.t[-1] * 1e9))
+        self.diag_pub.publish(msg)
+
+    def publish_event(self, event: str, stamp: float, **details) -> dict:
+        """Publish one event on /arm/events and return its document."""
+        doc = {'event': event, 'stamp': stamp, **details}
+        self.events_pub.publish(String(data=json.dumps(doc)))
+        self.get_logger().info(f'{event}: {json.dumps(details)}')
+        return doc
+
+    # ------------------------------------------------------------- the cure
+    def _cure_answer(self, response):
+        self.hold(True)
+        try:
+            response.message = json.dumps(self.start_cure())
+            response.success = True
+        except Refused as err:
+            response.success = False
+            response.message = json.dumps({'event': 'cure-refused', 'reason': str(err)})
+        finally:
+            self.hold(False)
+        return response
+
+    def start_cure(self) -> dict:
+        """
+        Set verified gains on the controller for the oscillation watched; the gains-set event.
+
+        Raises Refused (after publishing a cure-refused event) with the reason.
+        """
+        stamp = float(self.watch.t[-1]) if self.watch is not None and self.watch.t.size else 0.0
+        try:
+            with self.lock:
+                if self.cure is not None:
+                    t_set = self.cure['t_set']
+                    raise Refused('a cure is in progress (' + (
+                        'choosing the gains' if t_set is None else
+                        f'gains set at {t_set:.4g} s, watched until '
+                        f"{self.cure['deadline']:.4g} s") + ')')
+                self.cure = {'t_set': None}
+            try:
+                return self._cure()
+            except BaseException:
+                self.cure = None
+                raise
+        except Refused as err:
+            self.publish_event('cure-refused', stamp, reason=str(err))
+            raise
+
+    def _cure(self) -> dict:
+        osc = self.watch.last if self.watch is not None else None
+        if osc is None:
+            raise Refused('no sustained oscillation on the encoder to cure')
+        try:
+            live = self.read_controller()
+        except RuntimeError as err:
+            raise Refused(str(err)) from None
+        design = self.compute('recommend', self.live_spec(live))
+        if 'error' in design:
+            raise Refused(f"no gains meet the constraints: {design['error']}")
+        chosen = design['recommended']
+        if chosen is None:
+            why = ('verify found a cycle for the gains recommended' if design['rejected']
+                   else 'no pole ratio in the range keeps every arm cycle-free')
+            raise Refused(f'no gains meet the constraints ({why}; recommend.* settings '
+                          f"{json.dumps(design['settings'])})")
+        now = float(self.watch.t[-1])
+        self.publish_event('gains-chosen', now, r=chosen['r'], alpha=chosen['alpha'],
+                           **{k: chosen[k] for k in POLES},
+                           steady_state_error_bound=chosen['steady_state_error_bound'],
+                           verified=design['verified']['verdict'])
+        previous = self.poles_of(live)
+        self.set_poles({k: chosen[k] for k in POLES}, 'the gains chosen')
+        now = float(self.watch.t[-1])
+        periods = float(self.get_parameter('cure.periods').value)
+        self.cure = {'t_set': now, 'deadline': now + periods * osc.period, 'period': osc.period,
+                     'previous': previous}
+        return self.publish_event('gains-set', now, **{k: chosen[k] for k in POLES},
+                                  previous=previous, watch_until=self.cure['deadline'])
+
+    def _follow_cure(self, now: float, osc: watch.Oscillation | None) -> None:
+        """Say cured when the arm rests over a period; undo the change at the deadline."""
+        cure = self.cure
+        if cure['t_set'] is None or now <= cure['t_set']:
+            return
+        if now - cure['t_set'] >= cure['period'] and self.watch.resting(cure['period']):
+            self.cure = None
+            self.publish_event('cured', now, after=now - cure['t_set'])
+        elif now >= cure['deadline']:
+            self.cure = None
+            self.hold(True)
+            try:
+                self.set_poles(cure['previous'], 'the previous gains')
+            except Refused as err:
+                self.publish_event('cure-refused', now, reason=f'cannot undo the cure: {err}')
+                return
+            finally:
+                self.hold(False)
+            self.publish_event('reverted', now, **cure['previous'],
+                               reason=f"the arm still moves {now - cure['t_set']:.3g} s after "
+                                      f"the change ({osc.as_dict() if osc else 'no cycle'})")
+
+    def poles_of(self, live: dict) -> dict:
+        spec = self.live_spec(live)
+        return {'controller_poles': [float(v) for v in spec.controller_poles],
+                'observer_poles': [float(v) for v in spec.observer_poles]}
+
+    def set_poles(self, poles: dict, what: str) -> None:
+        """Set controller_poles and observer_poles atomically; Refused with the reason."""
+        name = self.get_parameter('controller_node').value
+        timeout = float(self.get_parameter('timeout').value)
+        done = threading.Event()
+        future = self._client(name).set_parameters_atomically(
+            [Parameter(k, value=[float(v) for v in poles[k]]) for k in POLES],
+            callback=lambda _f: done.set())
+        if not done.wait(timeout):
+            raise Refused(f'no answer from /{name} to setting {what} within {timeout:g} s')
+        result = future.result().result
+        if not result.successful:
+            raise Refused(f'/{name} rejected {what}: {result.reason}')
+
+    # ------------------------------------------------------- the analyses
     def _client(self, name: str) -> AsyncParameterClient:
         if name not in self.clients_:
             self.clients_[name] = AsyncParameterClient(self, name)
@@ -168,6 +518,27 @@ class AnalyzerNode(Node):
                 'model': {k.split('.', 1)[1]: float(got[k])
                           for k in READ if k.startswith('model.')}}
 
+    @staticmethod
+    def live_spec(live: dict) -> ModelSpec:
+        """Return the controller's loop (its model as the arm's) from :meth:`read_controller`."""
+        return ModelSpec(arm=ArmParams.from_mapping(live['model']),
+                         gains=Gains(N=live['N'], L=live['L']),
+                         compensation=live['compensation'])
+
+    def compute(self, service: str, spec: ModelSpec) -> dict:
+        """Return ``service``'s result for ``spec`` (cached), or {"error": why} if it failed."""
+        settings = self.settings(service)
+        with self.lock:
+            cached = self.cache.get((service, spec, settings))
+        if cached is None:
+            try:
+                cached = self.pool.submit(SERVICES[service], spec, *settings).result()
+            except Exception as err:  # noqa: BLE001
+                return {'error': f'analysis failed: {err}'}
+            with self.lock:
+                self.cache[(service, spec, settings)] = cached
+        return cached
+
     def _answer(self, service: str, response):
         t0 = time.perf_counter()
         try:
@@ -176,31 +547,16 @@ class AnalyzerNode(Node):
             response.success = False
             response.message = json.dumps({'error': str(err)})
             return response
-        spec = ModelSpec(arm=ArmParams.from_mapping(live['model']),
-                         gains=Gains(N=live['N'], L=live['L']),
-                         compensation=live['compensation'])
+        spec = self.live_spec(live)
         result = {'gains': {'N': live['N'], 'L': live['L']},
                   'controller_poles': list(spec.controller_poles),
                   'observer_poles': list(spec.observer_poles),
-                  'compensation': live['compensation'], 'model': live['model']}
-        settings = self.settings(service)
-        with self.lock:
-            cached = self.cache.get((service, spec, settings))
-        if cached is None:
-            try:
-                cached = self.pool.submit(SERVICES[service], spec, *settings).result()
-            except Exception as err:  # noqa: BLE001
-                response.success = False
-                result['error'] = f'analysis failed: {err}'
-                response.message = json.dumps(result)
-                return response
-            with self.lock:
-                self.cache[(service, spec, settings)] = cached
-        result.update(cached)
+                  'compensation': live['compensation'], 'model': live['model'],
+                  **self.compute(service, spec)}
         result['elapsed'] = time.perf_counter() - t0
-        response.success = True
+        response.success = 'error' not in result
         response.message = json.dumps(result)
-        if service == 'analyze':
+        if response.success and service == 'analyze':
             self.publish_diagnostics(result)
         return response
 
@@ -221,8 +577,7 @@ class AnalyzerNode(Node):
         keys = ('amplitude', 'period', 'stable', 'symmetric', 'stick_phases', 'reason')
         values = {'N': json.dumps(result['gains']['N']), 'L': json.dumps(result['gains']['L']),
                   **{k: result[k] for k in keys if k in result}}
-        self.diag_pub.publish(common.diagnostic(self, 'friction_arm: limit cycle', level, message,
-                                                values))
+        self.publish_status('friction_arm: limit cycle', level, message, values)
 
     def run(self) -> int:
         while not self.stop:
@@ -230,6 +585,8 @@ class AnalyzerNode(Node):
         return 0
 
     def close(self) -> None:
+        if self.watch is not None:
+            self.tap.destroy_node()
         self.pool.shutdown(wait=False, cancel_futures=True)
         self.executor_.shutdown(timeout_sec=1.0)
 

@@ -20,7 +20,10 @@ Two clock modes (``clock_mode``):
   lists simulated times at which the plant stops before
   publishing the sample at that time and sets its parameter ``paused``;
   setting ``paused`` to false goes on. This is how the experiment command
-  makes a gain change take effect at an exact sample.
+  makes a gain change take effect at an exact sample. ``held`` does the same
+  for another node that must decide before the loop goes on (the analyzer
+  while it asks the model and cures): true stops before the next sample,
+  false goes on; it is no scheduled stop, so ``paused`` stays as it is.
 - ``realtime``: wall-clock time. Sample k is taken at start + k / sample_rate
   (and stamped so, on the ROS clock); a command takes effect when it arrives
   (DDS received it: when the plant is busy meanwhile, it catches up as of
@@ -94,6 +97,8 @@ class PlantNode(Node):
         self.declare_parameter('pause_at', Parameter.Type.DOUBLE_ARRAY,
                                d('lockstep: simulated times [s] to pause at', True))
         self.declare_parameter('paused', False, d('lockstep: paused (set false to go on)'))
+        self.declare_parameter('held', False, d('lockstep: held by another node while it '
+                                                'decides (set false to go on)'))
         self.declare_parameter('wait_subscribers', 1,
                                d('subscribers of /arm/joint_states to wait for before the '
                                  'first sample', True))
@@ -177,6 +182,7 @@ class PlantNode(Node):
         self.replies = []          # lockstep, phase "wait": answers to the sample published last
         self.phase = 'start'       # start -> (wait <-> run) -> done
         self.paused = False
+        self.held = False
         self.t_wall0 = None
         self.t_wall1 = None
         if self.effects.active():
@@ -217,12 +223,12 @@ class PlantNode(Node):
 
     def _on_set(self, params):
         for p in params:
-            if p.name == 'paused':
+            if p.name in ('paused', 'held'):
                 if self.mode != 'lockstep':
-                    return common.reject('paused applies to lockstep mode only')
-                resume = self.paused and not p.value
-                self.paused = bool(p.value)
-                if resume and self.phase == 'run':
+                    return common.reject(f'{p.name} applies to lockstep mode only')
+                stopped = self.paused or self.held
+                setattr(self, p.name, bool(p.value))
+                if stopped and not (self.paused or self.held) and self.phase == 'run':
                     self.get_logger().info(f'resuming at t = {self.stamp_ns(self.k) * 1e-9:.6g} s')
                     self.publish_sample()
         return common.accept()
@@ -254,7 +260,7 @@ class PlantNode(Node):
         if self.phase == 'wait':
             self.replies.append(u)
             return
-        if self.phase != 'run' or self.paused:
+        if self.phase != 'run' or self.paused or self.held:
             return
         self.timing.reply(now - self.sent_wall)
         self.step_lockstep(u)
@@ -440,7 +446,7 @@ class PlantNode(Node):
         self.step_lockstep(u)
         while not self.stop and self.phase == 'run':
             self.inbox.serve(ex, common.SPIN_TIMEOUT)
-            if (not self.paused and self.phase == 'run'
+            if (not (self.paused or self.held) and self.phase == 'run'
                     and time.perf_counter() - self.sent_wall > RESEND_AFTER):
                 u = self.reply(resend=True)
                 if u is not None:
