@@ -377,7 +377,9 @@ class AnalyzerNode(Node):
         self.diag_pub.publish(msg)
 
     def publish_event(self, event: str, stamp: float, **details) -> dict:
-        """Publish one event on /arm/events and return its document."""
+        """Publish one event (one of EVENTS) on /arm/events and return its document."""
+        if event not in EVENTS:
+            raise ValueError(f'no such event: {event}')
         doc = {'event': event, 'stamp': stamp, **details}
         self.events_pub.publish(String(data=json.dumps(doc)))
         self.get_logger().info(f'{event}: {json.dumps(details)}')
