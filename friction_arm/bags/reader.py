@@ -46,8 +46,8 @@ class LoopEvent:
     One /arm/events message: what the analyzer's watch or cure did (``doc``).
 
     ``t`` [s] is its log time, the stamp of the last sample published before
-    it (docs/bag-contract.md), so a gain change it reports lies in the
-    segment the change starts; ``doc["event"]`` names it.
+    it (docs/bag-contract.md); :meth:`ExperimentBag.segment_of_event` gives the
+    segment a gain change it reports starts; ``doc["event"]`` names it.
     """
 
     t: float
@@ -210,11 +210,13 @@ class ExperimentBag(Recording):
 
         An event is logged at the last sample before it, and a gain change it
         reports holds from half a sample after that sample (the controller's
-        config ``stamp``): the event counts half a sample (the median spacing
-        of the samples) later.
+        config ``stamp``): the event counts one sample (the median spacing of
+        the samples) later, which takes in that config message and no later
+        one (the next could only be stamped a sample and a half after), with
+        no rounding of the half to decide it.
         """
-        half = 0.5 * float(np.median(np.diff(self.t))) if self.t.size > 1 else 0.0
-        return self.segment_of(event.t + half)
+        dt = float(np.median(np.diff(self.t))) if self.t.size > 1 else 0.0
+        return self.segment_of(event.t + dt)
 
 
 def _storage_files(path: Path) -> list[Path]:
