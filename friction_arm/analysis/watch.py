@@ -90,12 +90,17 @@ class Watch:
         self.x1 = np.zeros(0)
         self.last: Oscillation | None = None
 
-    def add(self, t, x1) -> None:
-        """Add samples: times t [s] (n,) in increasing order, angles x1 [rad] (n,)."""
+    def add(self, t, x1) -> bool:
+        """
+        Add samples: times t [s] (n,) in increasing order, angles x1 [rad] (n,).
+
+        Return whether the window started anew (their time went back).
+        """
         t, x1 = np.asarray(t, dtype=float), np.asarray(x1, dtype=float)
         if t.size == 0:
-            return
-        if self.t.size and t[0] < self.t[-1]:
+            return False
+        anew = bool(self.t.size and t[0] < self.t[-1])
+        if anew:
             self.t, self.x1, self.last = np.zeros(0), np.zeros(0), None
         slot = np.floor(t * self.rate)
         keep = np.concatenate(([True], slot[1:] != slot[:-1]))
@@ -103,6 +108,7 @@ class Watch:
             keep &= slot > np.floor(self.t[-1] * self.rate)
         self.t = np.concatenate((self.t, t[keep]))[-self.size:]
         self.x1 = np.concatenate((self.x1, x1[keep]))[-self.size:]
+        return anew
 
     def measure(self) -> Oscillation | None:
         """Return the sustained oscillation the window ends in, or None (module docstring)."""

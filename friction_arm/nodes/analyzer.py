@@ -144,12 +144,6 @@ def recommend_gains(spec: ModelSpec, tol: float, alpha_min: float, alpha_max: fl
                       margin=margin, samples=samples, compensation=compensation, tol=tol)[1]
 
 
-def predict_cycle(spec: ModelSpec, osc: watch.Oscillation, tolerance: float,
-                  tol: float) -> dict:
-    """Compute, in a worker, :func:`friction_arm.analysis.watch.predicted` (JSON-ready)."""
-    return watch.predicted(spec, osc, tolerance, tol)
-
-
 SERVICES = {'analyze': analyse, 'verify': verify_gains,       # service: worker function
             'recommend': recommend_gains}
 RECOMMEND = ('alpha_min', 'alpha_max', 'max_steady_state_error', 'margin',   # recommend.*
@@ -261,9 +255,8 @@ class AnalyzerNode(Node):
             return
         order = np.argsort(t, kind='stable')
         t, x1 = np.asarray(t)[order], np.asarray(x1)[order]
-        if self.watch.t.size and t[0] < self.watch.t[-1]:
-            self.next_check = -np.inf               # a new run: the watch starts anew
-        self.watch.add(t, x1)
+        if self.watch.add(t, x1):
+            self.next_check = -np.inf               # a new run: the watch started anew
         now = float(self.watch.t[-1])
         if now >= self.next_check:
             self.next_check = now + self.check_period
@@ -284,7 +277,7 @@ class AnalyzerNode(Node):
         """Ask the model about ``osc`` (in a thread: the controller read and the worker wait)."""
         try:
             spec = self.live_spec(self.read_controller())
-            answer = self.pool.submit(predict_cycle, spec, osc, self.watch.tolerance,
+            answer = self.pool.submit(watch.predicted, spec, osc, self.watch.tolerance,
                                       float(self.get_parameter('tol').value)).result()
         except Exception as err:  # noqa: BLE001 - said in the event
             answer = {'predicted': False, 'model_cycle': None, 'reason': str(err)}
@@ -308,11 +301,9 @@ class AnalyzerNode(Node):
         if not self.get_parameter('hold_plant').value:
             return
         name = self.get_parameter('plant_node').value
-        timeout = float(self.get_parameter('timeout').value)
-        done = threading.Event()
-        future = self._client(name).set_parameters([Parameter('held', value=on)],
-                                                   callback=lambda _f: done.set())
-        if not done.wait(timeout) or not future.result().results[0].successful:
+        answer = self._ask(name, lambda client, done: client.set_parameters(
+            [Parameter('held', value=on)], callback=done))
+        if answer is None or not answer.results[0].successful:
             self.get_logger().warning(f'/{name} did not take held={on}: hold_plant is for a '
                                       f'lockstep plant')
 
@@ -329,7 +320,7 @@ class AnalyzerNode(Node):
         if key in self.cured_gains:
             return
         self.cured_gains.add(key)
-        self.start_cure()
+        self.start_cure(live)
 
     def _prepare_cure(self) -> None:
         """Compute the design for the controller's model ahead, so that a cure waits for none."""
@@ -398,11 +389,12 @@ class AnalyzerNode(Node):
             self.hold(False)
         return response
 
-    def start_cure(self) -> dict:
+    def start_cure(self, live: dict | None = None) -> dict:
         """
         Set verified gains on the controller for the oscillation watched; the gains-set event.
 
-        Raises Refused (after publishing a cure-refused event) with the reason.
+        ``live``: the controller's parameters (:meth:`read_controller`) if read
+        already. Raises Refused (after publishing a cure-refused event) with the reason.
         """
         stamp = float(self.watch.t[-1]) if self.watch is not None and self.watch.t.size else 0.0
         try:
@@ -415,7 +407,7 @@ class AnalyzerNode(Node):
                         f"{self.cure['deadline']:.4g} s") + ')')
                 self.cure = {'t_set': None}
             try:
-                return self._cure()
+                return self._cure(live)
             except BaseException:
                 self.cure = None
                 raise
@@ -423,12 +415,12 @@ class AnalyzerNode(Node):
             self.publish_event('cure-refused', stamp, reason=str(err))
             raise
 
-    def _cure(self) -> dict:
+    def _cure(self, live: dict | None) -> dict:
         osc = self.watch.last if self.watch is not None else None
         if osc is None:
             raise Refused('no sustained oscillation on the encoder to cure')
         try:
-            live = self.read_controller()
+            live = live or self.read_controller()
         except RuntimeError as err:
             raise Refused(str(err)) from None
         design = self.compute('recommend', self.live_spec(live))
@@ -484,14 +476,13 @@ class AnalyzerNode(Node):
     def set_poles(self, poles: dict, what: str) -> None:
         """Set controller_poles and observer_poles atomically; Refused with the reason."""
         name = self.get_parameter('controller_node').value
-        timeout = float(self.get_parameter('timeout').value)
-        done = threading.Event()
-        future = self._client(name).set_parameters_atomically(
-            [Parameter(k, value=[float(v) for v in poles[k]]) for k in POLES],
-            callback=lambda _f: done.set())
-        if not done.wait(timeout):
-            raise Refused(f'no answer from /{name} to setting {what} within {timeout:g} s')
-        result = future.result().result
+        change = [Parameter(k, value=[float(v) for v in poles[k]]) for k in POLES]
+        answer = self._ask(name, lambda client, done: client.set_parameters_atomically(
+            change, callback=done))
+        if answer is None:
+            raise Refused(f'no answer from /{name} to setting {what} within '
+                          f"{float(self.get_parameter('timeout').value):g} s")
+        result = answer.result
         if not result.successful:
             raise Refused(f'/{name} rejected {what}: {result.reason}')
 
@@ -501,17 +492,28 @@ class AnalyzerNode(Node):
             self.clients_[name] = AsyncParameterClient(self, name)
         return self.clients_[name]
 
+    def _ask(self, name: str, send):
+        """
+        Send one parameter request to node ``name`` and wait ``timeout`` s for the answer.
+
+        ``send(client, callback)`` makes the request; returns its response, or
+        None when none came in time.
+        """
+        done = threading.Event()
+        future = send(self._client(name), lambda _f: done.set())
+        if not done.wait(float(self.get_parameter('timeout').value)):
+            return None
+        return future.result()
+
     def read_controller(self) -> dict:
         name = self.get_parameter('controller_node').value
         timeout = float(self.get_parameter('timeout').value)
-        client = self._client(name)
-        if not client.wait_for_services(timeout_sec=timeout):
+        if not self._client(name).wait_for_services(timeout_sec=timeout):
             raise RuntimeError(f'controller node /{name} does not answer parameter requests')
-        done = threading.Event()
-        future = client.get_parameters(READ, callback=lambda _f: done.set())
-        if not done.wait(timeout):
+        answer = self._ask(name, lambda client, done: client.get_parameters(READ, callback=done))
+        if answer is None:
             raise RuntimeError(f'no answer from /{name} within {timeout:g} s')
-        values = future.result().values
+        values = answer.values
         from rclpy.parameter import parameter_value_to_python
 
         got = dict(zip(READ, (parameter_value_to_python(v) for v in values)))
