@@ -1,9 +1,11 @@
 """
 Benchmark: the whole bifurcation diagram of the study's r family (alpha 1.2, 2.5 <= r <= 19).
 
-Reports the wall time of the diagram (target < 10 s once numba's cache is warm), the
-continuation points, the time per continuation step and per shooting solve (a
-flow map with its monodromy matrix and the parameter derivative), and, as the
+Reports the wall time of the diagram (target < 10 s once numba's cache is warm; period
+doublings followed up to 4x), the continuation points, the time per continuation step
+and per shooting solve (a flow map with its monodromy matrix and the parameter
+derivative), the whole diagram with the attractor census of 40 values on 2 Dask workers,
+cluster start included (target < 60 s), and, as the
 baseline run in the same process, natural-parameter continuation over the same
 parameter values (shooting at each value from the cycle at the value before),
 which costs about as much per point but fails at folds.
@@ -19,9 +21,11 @@ import friction_arm.analysis.continuation as continuation
 from friction_arm.analysis.shooting import find_cycle, ShootingError
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
+from friction_arm.parallel import Sweep
 from friction_arm.sim.warmup import warm_up
 
 TARGET = 10.0
+CENSUS_TARGET = 60.0
 
 
 def main() -> int:
@@ -62,7 +66,18 @@ def main() -> int:
     print(f'baseline, natural continuation at the same {solved + failed} values: {natural:.2f} s, '
           f'{failed} of them failed; pseudo-arclength (with seeding, switching and locating) '
           f'/ natural = {wall / natural:.2f}')
-    return 0 if wall < TARGET else 1
+    start = time.perf_counter()
+    with Sweep(workers=2) as sweep:
+        whole = diagram(family, 'r', 2.5, 19.0, census=40, sweep=sweep)
+    with_census = time.perf_counter() - start
+    attractors = [a for c in whole.census for a in c.attractors]
+    print(f'with the census on 2 workers: {with_census:.2f} s (target < {CENSUS_TARGET:g} s), '
+          f'{len(whole.census)} values, {len(attractors)} attractors, '
+          f'{sum(a.branch is not None for a in attractors)} on a branch or at rest in SE, '
+          f"{sum(a.kind in ('quasi-periodic', 'chaotic') for a in attractors)} quasi-periodic "
+          f'or chaotic; {len(whole.branches)} branches; / the diagram alone = '
+          f'{with_census / wall:.1f}')
+    return 0 if wall < TARGET and with_census < CENSUS_TARGET else 1
 
 
 if __name__ == '__main__':

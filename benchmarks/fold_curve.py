@@ -3,7 +3,7 @@ Benchmark: the fold boundary r(alpha) of the r family vs one-parameter diagrams.
 
 The fold III is located on the diagram at alpha 1.2 (r in [2, 30]) and the
 boundary of the gains without limit cycles is continued in (r, alpha) over
-alpha in [0.8, 3] (friction_arm.analysis.two_parameter.fold_boundary: III,
+alpha in [0.8, 3] (friction_arm.analysis.fold_boundary.fold_boundary: III,
 then the folds past each change of the fold cycle's switching sequence),
 with points exactly at ALPHAS. The baseline computes the one-parameter
 diagram in r at each of ALPHAS (through the Dask sweep, two workers) and
@@ -19,7 +19,7 @@ import sys
 import time
 
 from friction_arm.analysis.bifurcation import diagram
-from friction_arm.analysis.two_parameter import fold_boundary
+from friction_arm.analysis.fold_boundary import fold_boundary
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
 from friction_arm.parallel import Sweep

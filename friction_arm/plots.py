@@ -375,55 +375,135 @@ def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Pat
     """
     Plot the bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter.
 
-    Stable branches are solid, unstable ones dashed, all labelled; bifurcations are
-    marked by type; the equilibrium sets' extent in x1 is shaded (stable: the origin's,
-    unstable: the outer ones). ``curves`` (the JSON of ``bifurcation --continue``):
-    a second panel with each continued bifurcation in the plane of the two parameters.
+    Upper panel, a linear peak axis: every branch, stable solid and unstable
+    dashed, one colour and one legend entry per branch and its mirror image
+    (named by what it is, with the study's letter where it has one);
+    bifurcations marked by type, the study's I, II, III written beside them;
+    the census's attractors (a dot on a branch, a cross where none explains
+    it, a bar over the peak range of a quasi-periodic or chaotic one). Lower
+    panel, log axis: the equilibrium sets' extent in x1 (stable: the
+    origin's, unstable: the outer ones). ``curves`` (the JSON of
+    ``bifurcation --continue``): a third panel with each continued
+    bifurcation in the plane of the two parameters.
     """
-    fig = Figure(figsize=(11, 6.2) if not curves else (17, 6.2), layout='constrained')
-    ax, *plane = fig.subplots(1, 2 if curves else 1, squeeze=False,
-                              width_ratios=[11, 6] if curves else None)[0]
+    fig = Figure(figsize=(13, 7.5) if not curves else (19, 7.5), layout='constrained')
+    grid = fig.add_gridspec(2, 2 if curves else 1, height_ratios=[3, 1],
+                            width_ratios=[13, 6] if curves else None)
+    ax = fig.add_subplot(grid[0, 0])
+    low = fig.add_subplot(grid[1, 0], sharex=ax)
     if curves:
-        _plot_curves(plane[0], curves, result.parameter)
-    colours = {}
-    palette = [f'C{i}' for i in range(10)]
+        _plot_curves(fig.add_subplot(grid[:, 1]), curves, result.parameter)
+    palette = [f'tab:{c}' for c in ('blue', 'orange', 'green', 'red', 'purple', 'brown',
+                                    'pink', 'olive', 'cyan', 'gray')]
+    heads = [b for b in result.branches if not b.label.endswith("'")]
+    colours = {b.label: palette[k % len(palette)] for k, b in enumerate(heads)}
     for branch in result.branches:
+        head = branch.label.rstrip("'")
         v = np.array([p.value for p in branch.points])
         peak = np.array([p.peak for p in branch.points])
-        stable = branch.points[0].stable
-        colour = colours.setdefault(branch.label, palette[len(colours) % len(palette)])
-        ax.plot(v, peak, '-' if stable else '--', color=colour, lw=2.0 if stable else 1.3)
-        middle = len(v) // 2
-        ax.annotate(branch.label, (v[middle], peak[middle]), textcoords='offset points',
-                    xytext=(4, 4), color=colour, fontsize=9, fontweight='bold')
+        ax.plot(v, peak, '-' if branch.stable else '--', color=colours[head],
+                lw=2.0 if branch.stable else 1.2,
+                label=None if branch.label.endswith("'") else _branch_legend(branch))
     for kind, marker in BIFURCATION_MARKERS.items():
         found = [b for b in result.bifurcations if b.kind == kind]
         if found:
             ax.plot([b.value for b in found], [b.peak for b in found], marker, color='black',
-                    ms=7, ls='none', label=kind, zorder=4)
+                    ms=6, ls='none', label=kind, zorder=4)
+    for b in (b for b in result.bifurcations if b.study_label):
+        ax.annotate(b.study_label, (b.value, b.peak), textcoords='offset points',
+                    xytext=(4, 14), fontsize=11, fontweight='bold', zorder=6,
+                    bbox={'boxstyle': 'round,pad=0.15', 'fc': 'white', 'ec': 'none'})
+    _plot_census(ax, result.census)
+    crowd = _crowded(result)
+    if crowd is not None:
+        zoom = ax.inset_axes([0.5, 0.38, 0.48, 0.58])
+        for line in ax.get_lines():
+            zoom.plot(*line.get_data(), ls=line.get_linestyle(), marker=line.get_marker(),
+                      color=line.get_color(), lw=line.get_linewidth(), ms=line.get_markersize())
+        _plot_census(zoom, result.census)
+        zoom.set_xlim(*crowd)
+        shown = [p.peak for b in result.branches for p in b.points
+                 if crowd[0] <= p.value <= crowd[1]]
+        zoom.set_ylim(0.9 * min(shown), 1.05 * max(shown))
+        zoom.grid(True, alpha=0.3)
+        zoom.tick_params(labelsize=7)
+        ax.indicate_inset_zoom(zoom, edgecolor='black')
+    _plot_equilibria(low, result.equilibria)
+    ax.set_ylabel('peak of x1 on the cycle [rad]')
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlim(result.lo, result.hi)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+    ax.set_title(title or f'limit cycles and equilibria over {result.parameter}')
+    low.set_xlabel(result.parameter)
+    return save_figure(fig, path)
+
+
+def _crowded(result) -> tuple[float, float] | None:
+    """
+    Return the parameter interval to magnify, or None.
+
+    It is the shortest interval holding half of the bifurcations, when it is
+    shorter than a tenth of the range.
+    """
+    values = sorted(b.value for b in result.bifurcations)
+    half = len(values) // 2
+    if half < 4:
+        return None
+    lo, hi = min(((values[k], values[k + half]) for k in range(len(values) - half)),
+                 key=lambda pair: pair[1] - pair[0])
+    pad = 0.1 * (hi - lo)
+    if hi - lo > 0.1 * (result.hi - result.lo):
+        return None
+    return max(result.lo, lo - pad), min(result.hi, hi + pad)
+
+
+def _branch_legend(branch) -> str:
+    """Return the legend entry of a branch and its mirror: label, study letter, name, range."""
+    labels = branch.label + (f', {branch.mirror}' if branch.mirror else '')
+    study = branch.study_label and f"study's {branch.study_label}" + (
+        '/D' if branch.study_label == 'C' else '')
+    head = f'{labels} ({study})' if study else labels
+    return f'{head}: {branch.name}, {branch.start:.4g}-{branch.stop:.4g}'
+
+
+def _plot_census(ax, census) -> None:
+    """Mark the census's attractors on the peak axis (module docstring of plot_bifurcation)."""
+    matched = [(c.value, a.peak) for c in census for a in c.attractors
+               if a.kind == 'periodic' and a.branch is not None]
+    unmatched = [(c.value, a.peak) for c in census for a in c.attractors
+                 if a.kind == 'periodic' and a.branch is None]
+    irregular = [(c.value, a) for c in census for a in c.attractors
+                 if a.kind in ('quasi-periodic', 'chaotic')]
+    if matched:
+        ax.plot(*zip(*matched), '.', color='black', ms=3, zorder=5,
+                label='census: on a branch')
+    if unmatched:
+        ax.plot(*zip(*unmatched), 'x', color='red', ms=7, zorder=5,
+                label='census: on no branch')
+    for k, (value, a) in enumerate(irregular):
+        ax.vlines(value, *a.peak_range, color='magenta', lw=3, zorder=5,
+                  label='census: quasi-periodic or chaotic (peak range)' if k == 0 else None)
+
+
+def _plot_equilibria(ax, equilibria) -> None:
+    """Draw the equilibrium sets' x1 extent over the parameter (log axis)."""
     for stable, colour, label in ((True, 'tab:green', 'stable equilibria (x1 extent)'),
                                   (False, 'tab:grey', 'unstable equilibria (x1 extent)')):
         # the origin's segment from 0 to its extent, the outer ones (x1 > 0 side) over theirs
-        rows = [e for e in result.equilibria if e['stable'] == stable and e['extent'][1] > 0]
-        for r_value in sorted({e['r'] for e in rows}):
-            for e in (e for e in rows if e['r'] == r_value):
-                lo = 1e-12 if e['around_origin'] else max(e['extent'][0], 1e-12)
-                ax.vlines(r_value, lo, e['extent'][1], color=colour, alpha=0.35, lw=4)
+        rows = [e for e in equilibria if e['stable'] == stable and e['extent'][1] > 0]
+        for e in rows:
+            lo = 1e-12 if e['around_origin'] else max(e['extent'][0], 1e-12)
+            ax.vlines(e['r'], lo, e['extent'][1], color=colour, alpha=0.5, lw=4)
         if rows:
-            ax.plot([], [], 's', color=colour, alpha=0.35, label=label)
-    ax.plot([], [], '-', color='black', label='stable cycles')
-    ax.plot([], [], '--', color='black', label='unstable cycles')
-    ax.set_xlabel(result.parameter)
-    ax.set_ylabel('peak of x1 on the cycle [rad]')
+            ax.plot([], [], 's', color=colour, alpha=0.5, label=label)
     ax.set_yscale('log')
-    origin = [e['extent'][1] for e in result.equilibria if e['around_origin']]
+    origin = [e['extent'][1] for e in equilibria if e['around_origin']]
     if origin:
         ax.set_ylim(bottom=0.3 * min(origin))
-    ax.set_xlim(result.lo, result.hi)
+    ax.set_ylabel('x1 at rest [rad]')
     ax.grid(True, which='both', alpha=0.3)
-    ax.legend(loc='upper right', fontsize=8)
-    ax.set_title(title or f'limit cycles and equilibria over {result.parameter}')
-    return save_figure(fig, path)
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
 
 
 def _plot_curves(ax, curves, first: str) -> None:

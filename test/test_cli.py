@@ -103,6 +103,12 @@ def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
     assert gap['  its torque_offset'] == pytest.approx(0.03, rel=0.01)
     assert 'torque_offset' in (out_dir / 'h-gap-report' / 'report.md').read_text()
     assert (out_dir / 'h-gap-report' / 'augmented_model.yaml').exists()
+    diagram = {r['quantity']: r['value'] for r in rows[5]['rows']}
+    iii, = [v for k, v in diagram.items() if k.startswith('III: fold')]
+    assert iii == pytest.approx(17.735, abs=2e-3)
+    census, = [v for k, v in diagram.items() if k.startswith('census attractors')]
+    assert census == diagram['... on a branch or at rest in SE'] + \
+        diagram['... quasi-periodic or chaotic']          # every attractor explained or named
     cure = {r['quantity']: r['value'] for r in rows[4]['rows']}
     assert cure['predicted by the model'] is True
     assert cure['swing after the cure [counts]'] == 0.0
@@ -190,9 +196,18 @@ def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     out_json, out_png = tmp_path / 'bif.json', tmp_path / 'bif.png'
     code, out, err = run('bifurcation', '--r-min', 14, '--r-max', 19, '--no-progress',
                          '--continue', 'alpha', 1.0, 1.5, '--kinds', 'fold',
-                         '--json', out_json, '--plot', out_png)
+                         '--census', 3, '--workers', 1, '--json', out_json, '--plot', out_png)
     assert code == 0, err
     doc = json.loads(out_json.read_text())
+    # the census on the Dask layer: 14, 16.5 and 19, and 17.735 halfway between nothing: past
+    # III everything rests, below it the stable symmetric cycles (E) or rest
+    census = {round(c['r'], 3): c['attractors'] for c in doc['census']}
+    assert sorted(census) == [14.0, 16.5, 19.0]
+    assert [a['kind'] for a in census[19.0]] == ['rest']
+    assert census[19.0][0]['starts'] == 16 and census[19.0][0]['branch'] == 'SE'
+    E, = [b for b in doc['branches'] if b['study_label'] == 'E']
+    assert {a['branch'] for a in census[14.0] if a['kind'] == 'periodic'} == {E['label']}
+    assert 'census: 3 values of r over [14, 19]' in out and 'on a stable branch' in out
     # the fold III continued in (r, alpha): docs/model.md's 21.754 at alpha 1, 13.217 at 1.5
     curve, = doc['curves']
     assert curve['kind'] == 'fold' and curve['parameters'] == ['r', 'alpha']
@@ -205,7 +220,9 @@ def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     point = doc['branches'][0]['points'][0]
     assert set(point) == {'r', 'peak', 'period', 'stable', 'symmetric', 'stick_phases',
                           'floquet_multipliers'}
-    assert all(b['ends'] for b in doc['branches']) and doc['equilibria']
+    assert all(b['ends'] and b['name'] for b in doc['branches']) and doc['equilibria']
+    assert fold['study_label'] == 'III' and {b['study_label'] for b in doc['branches']} == {
+        'E', 'F'}
     assert {'r', 'extent', 'stable'} <= set(doc['equilibria'][0])
     assert out_png.read_bytes()[:8] == PNG and 'fold' in out
 
@@ -218,6 +235,8 @@ def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     (['--continue', 'alpha', 'one', '2'], '--continue needs SECOND LO HI with numbers'),
     (['--continue', 'alpha', '1.3', '1.5'], 'the start has alpha = 1.2, outside [1.3, 1.5]'),
     (['--continue', 'zeta', '1', '2'], "unknown model parameter 'zeta'"),
+    (['--census', '-1'], 'need --max-period >= 1 and --census >= 0, got 4 and -1'),
+    (['--max-period', '0'], 'need --max-period >= 1 and --census >= 0, got 0 and 40'),
 ])
 def test_bifurcation_bad_input_is_one_line(run, tmp_path, argv, message):
     code, out, err = run('bifurcation', *argv, '--json', tmp_path / 'b.json')

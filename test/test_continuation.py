@@ -9,7 +9,7 @@ bifurcation.
 from friction_arm.analysis.bifurcation import diagram
 from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
 from friction_arm.analysis.response import limit_cycle
-from friction_arm.analysis.shooting import find_cycle, ShootingError
+from friction_arm.analysis.shooting import find_cycle, finite_difference_flow, ShootingError
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
@@ -247,3 +247,95 @@ def test_continuation_in_alpha_holds_r():
     assert varied.value('r') == pytest.approx(10.0, rel=1e-12)
     shot = find_cycle(varied, (p.state, p.period))
     assert shot.period == pytest.approx(p.period, rel=1e-7)
+
+
+def test_period_two_branch_through_r3(result):
+    """
+    Between the period doublings at r = 2.830 and 3.049 a cycle of twice the period attracts.
+
+    The branch switched at 3.049 passes r = 3.0 with peak 0.1332 rad (its mirror image
+    0.5026) and period 6.626 s. Shooting at r = 3.0 from its point converges to a stable
+    cycle whose multipliers (variational equations with saltation jumps) are the eigenvalues
+    of the Jacobian of the flow by central differences of the flow map, 0.484 and 0.042
+    beside the trivial one; half a period on, the state is far from where it was (not a
+    period-1 cycle traversed twice).
+    """
+    doubled = [(peak, period, b) for b in result.branches if b.multiple == 2 and b.stable
+               for peak, period in b.at(3.0)]
+    (peak, period, branch), = [c for c in doubled if abs(c[0] - 0.1332) < 2e-3]
+    assert period == pytest.approx(6.626, abs=5e-3)
+    mirror, = [b for b in result.branches if b.label == branch.mirror]
+    assert [p for p, _ in mirror.at(3.0)] == pytest.approx([0.5026], abs=2e-3)
+    p = point_at(branch, 3.0)
+    spec = at(3.0)
+    cycle = find_cycle(spec, (p.state, p.period))
+    assert cycle.stable and not cycle.symmetric
+    assert (cycle.amplitude, cycle.period) == pytest.approx((0.1332, 6.626), abs=5e-4)
+    by_differences = finite_difference_flow(spec, cycle.state, cycle.period)
+    expected = np.sort(np.abs(np.linalg.eigvals(by_differences.jacobian)))[::-1]
+    variational = np.sort(np.abs(cycle.floquet_multipliers))[::-1]
+    assert variational == pytest.approx(expected, abs=2e-3)
+    assert expected[1:3] == pytest.approx([0.484, 0.042], abs=3e-3)
+    half = simulate(spec, cycle.state, cycle.period / 2).final_state
+    assert np.linalg.norm(half - cycle.state) > 0.05
+
+
+def test_every_doubled_branch_by_shooting_and_simulation(result):
+    """
+    A second method behind each branch born at a period doubling, at its middle point.
+
+    Shooting at fixed r converges to a cycle of the branch's peak and period that is no
+    shorter cycle traversed twice; a stable branch is where a simulation from that point,
+    perturbed by 1e-3, settles (response.limit_cycle measures it, to 0.5 % in peak and 1 %
+    in period). The doubled branches reach period 4.
+    """
+    doubled = [b for b in result.branches if b.multiple > 1 and not b.label.endswith("'")]
+    assert {b.multiple for b in doubled} == {2, 4} and sum(b.stable for b in doubled) >= 4
+    for b in doubled:
+        p = b.points[len(b.points) // 2]
+        spec = at(p.value)
+        cycle = find_cycle(spec, (p.state, p.period))
+        assert (cycle.amplitude, cycle.period) == pytest.approx((p.peak, p.period), rel=1e-6)
+        half = simulate(spec, cycle.state, cycle.period / 2).final_state
+        assert np.linalg.norm(half - cycle.state) > 1e-3 * (p.peak - p.trough), b.label
+        if b.stable:
+            traj = simulate(spec, p.state * (1 + 1e-3), 80 * p.period)
+            measured = limit_cycle(traj, tail=0.2)
+            assert measured is not None, b.label
+            assert measured['amplitude'] == pytest.approx(p.peak, rel=5e-3), b.label
+            assert measured['period'] == pytest.approx(p.period, rel=1e-2), b.label
+
+
+def test_the_study_letters_follow_the_properties(result):
+    """
+    The study's A ... F and I, II, III, found by what they are, checked by shooting.
+
+    A: stable symmetric with two stick phases; E: stable symmetric without sticking, F
+    unstable symmetric, the two meeting at the fold III; B unstable symmetric born where A
+    loses stability (I); C and D a stable asymmetric mirror pair ending on E (II). Each
+    letter's cycle, shot at fixed r from the branch's middle, has the properties its letter
+    says; the other branches carry no letter.
+    """
+    letters = {b.study_label: b for b in result.branches if b.study_label}
+    assert sorted(letters) == list('ABCDEF')
+    numerals = {f.study_label: f for f in result.bifurcations if f.study_label}
+    assert sorted(numerals) == ['I', 'II', 'III']
+    assert numerals['I'].kind == 'symmetry-breaking' and numerals['I'].value == \
+        pytest.approx(3.849, abs=2e-3)
+    assert numerals['II'].kind == 'symmetry-breaking' and numerals['II'].value == \
+        pytest.approx(5.523, abs=2e-3)
+    assert numerals['III'].kind == 'fold' and numerals['III'].value == \
+        pytest.approx(FOLD_III, abs=2e-3)
+    assert {letters[x].label for x in 'EF'} == set(numerals['III'].branches)
+    assert {letters[x].label for x in 'AB'} <= set(numerals['I'].branches)
+    assert {letters[x].label for x in 'CDE'} <= set(numerals['II'].branches)
+    assert letters['C'].mirror == letters['D'].label
+    says = {'A': (True, True, {2}), 'B': (False, True, None), 'C': (True, False, {0, 1}),
+            'D': (True, False, {0, 1}), 'E': (True, True, {0}), 'F': (False, True, None)}
+    for letter, (stable, symmetric, sticks) in says.items():
+        b = letters[letter]
+        p = b.points[len(b.points) // 2]
+        cycle = find_cycle(at(p.value), (p.state, p.period))
+        assert (cycle.stable, cycle.symmetric) == (stable, symmetric), letter
+        assert sticks is None or cycle.stick_phases in sticks, letter
+    assert letters['C'].name == 'stable asymmetric, 0 or 1 stick phases'

@@ -15,8 +15,9 @@ from conftest import fixed_point_limit
 from friction_arm import simulate
 from friction_arm.analysis.bifurcation import diagram
 from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
+from friction_arm.analysis.fold_boundary import fold_boundary
 from friction_arm.analysis.shooting import find_cycle, ShootingError
-from friction_arm.analysis.two_parameter import continue_bifurcation, fold_boundary
+from friction_arm.analysis.two_parameter import continue_bifurcation
 from friction_arm.analysis.verify import verify
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.params import ModelError

@@ -1,11 +1,11 @@
 """
 The bifurcation diagram of the loop in one parameter.
 
-It holds every branch of limit cycles met in a parameter range, and the
-equilibrium sets, with the bifurcations between them found, located and
-classified.
+It holds every branch of limit cycles met in a parameter range, the
+equilibrium sets, the bifurcations between them found, located and
+classified, and a census of where simulations settle.
 
-:func:`diagram` works in four steps:
+:func:`diagram` works in six steps:
 
 1. Seeds. At a few parameter values the loop is simulated from several
    starts (SEED_STARTS) and the oscillations it settles on are shot to cycles.
@@ -13,19 +13,37 @@ classified.
    both directions (:class:`~friction_arm.analysis.continuation.Tracer`, on
    the half map for a symmetric cycle) until the curve leaves the range,
    returns onto itself or Newton fails; folds are passed by arclength.
-3. Branch switching. At every symmetry-breaking point of a symmetric curve
-   the asymmetric cycles are sought along the critical eigenvector of the
-   half map on both sides of the point, and at every discontinuous point new
-   cycles along the eigenvectors of the monodromy matrix on either side of
-   it; what is found is traced. Each asymmetric curve has a mirror image
-   (-xi), added as a curve of its own. Folds need no switching: arclength
-   continuation passes them onto the other branch.
-4. Branches and bifurcations. Curves are cut into branches wherever the
-   cycle's stability or symmetry changes (the number of stick phases may
-   change along a branch, at a "switching" point); branches
-   are labelled A, B, ... in the order of the parameter where they start
-   (symmetric before asymmetric, then by peak), and each located change
-   becomes a bifurcation naming the branches that meet there.
+3. Branch switching, on every curve once, the new ones too. At a
+   symmetry-breaking point of a symmetric curve the asymmetric cycles are
+   sought along the critical eigenvector of the half map on both sides of
+   the point; at a discontinuous point new cycles along the eigenvectors of
+   the monodromy matrix on either side of it; at a period doubling the cycle
+   of twice the period leaves along the monodromy matrix's critical
+   eigenvector (:func:`~friction_arm.analysis.continuation.leave_period_doubling`)
+   and is traced on the twice-period map like any other curve, its own
+   changes switched in turn, while its period stays within ``max_multiple``
+   periods of the cycle the doubling began from; a doubled curve ends where
+   it meets the cycles it doubled from. Each asymmetric curve has a mirror
+   image (-xi), added as a curve of its own. Folds need no switching:
+   arclength continuation passes them onto the other branch.
+4. Census (``census`` > 0). At ``census`` values spread evenly over the range
+   and at the middle of every interval between two bifurcations, the loop is
+   simulated from CENSUS_STARTS and from near every traced cycle there until
+   it settles (:mod:`~friction_arm.analysis.census`). Each attractor is
+   matched to a stable branch (peak and period within MATCH of the branch,
+   interpolated at the value) or to the stable equilibrium set (SE); a
+   periodic attractor that nothing explains seeds a curve, which is traced
+   and switched (step 3), and the census is matched again.
+5. Branches. Curves are cut into branches wherever the cycle's stability or
+   symmetry changes (the number of stick phases may change along a branch, at
+   a "switching" point). A branch and its mirror image share a number, the
+   image's primed (3 and 3'); numbers go in the order of the parameter where
+   the branches start (symmetric before asymmetric, then by peak). Each
+   branch is named by what it is (:func:`branch_name`), and those that are
+   the study's A ... F carry its letter, decided by those properties
+   (:func:`study_labels`), never by the order of discovery.
+6. Bifurcations. Each located change becomes a bifurcation naming the
+   branches that meet there; the study's I, II and III are named too.
 
 The equilibrium sets come from :func:`friction_arm.analysis.equilibria.equilibrium_set`
 on a grid of the parameter: the extent in x1 of the stable segment around the
@@ -34,16 +52,19 @@ origin and of the unstable outer ones.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-import string
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import census as attractor_census
 from .continuation import (
-    Branch, BranchPoint, Change, critical_vector, monodromy_directions, Tracer
+    Branch, BranchPoint, Change, critical_vector, leave_period_doubling, LOCATE_TOL,
+    monodromy_directions, PARENT_AT, repeat_distance, Tracer
 )
 from .equilibria import equilibrium_set
-from .shooting import find_cycle, guess_from_simulation, SEARCH_STARTS, ShootingError
+from .shooting import (
+    find_cycle, guess_from_simulation, REST_SWING, SEARCH_STARTS, ShootingError
+)
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL
@@ -59,6 +80,9 @@ SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle'
 MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
 EQUILIBRIUM_POINTS = 60
 BIFURCATION_KINDS = ('fold', 'symmetry-breaking', 'period-doubling', 'discontinuous', 'torus')
+MAX_MULTIPLE = 4          # doubled cycles are traced up to this many periods of their origin
+MATCH = 1e-2              # relative: an attractor this close in peak and period is on a branch
+EQUILIBRIA = 'SE'         # what a census attractor at rest in the stable equilibrium set matches
 
 
 @dataclass(frozen=True)
@@ -66,32 +90,82 @@ class Segment:
     """
     A labelled branch: consecutive points of one curve with one stability and symmetry.
 
-    ``ends``: how it ends (at its last point).
+    label: its number, primed for the mirror image of another branch; name:
+    what it is (:func:`branch_name`); study_label: the study's letter A ... F
+    or None; mirror: the label of its mirror image (asymmetric branches, else
+    None); multiple: its period in periods of the cycle it doubled from;
+    ends: how it ends (at its last point).
     """
 
     label: str
     points: tuple
     ends: str
+    multiple: int = 1
+    name: str = ''
+    study_label: str | None = None
+    mirror: str | None = None
 
     @property
     def start(self) -> float:
         return min(p.value for p in self.points)
 
+    @property
+    def stop(self) -> float:
+        return max(p.value for p in self.points)
+
+    @property
+    def stable(self) -> bool:
+        return self.points[0].stable
+
+    @property
+    def sticks(self) -> set:
+        """Return the numbers of stick phases per period along the branch."""
+        return {p.stick_phases for p in self.points}
+
+    def at(self, value: float) -> list[tuple[float, float]]:
+        """
+        Return (peak [rad], period [s]) of every cycle of the branch at the parameter ``value``.
+
+        Each is interpolated linearly between the two consecutive points that
+        bracket it (more than one where the branch folds).
+        """
+        out = []
+        for a, b in zip(self.points[:-1], self.points[1:]):
+            if a.value != b.value and min(a.value, b.value) <= value <= max(a.value, b.value):
+                s = (value - a.value) / (b.value - a.value)
+                out.append((a.peak + s * (b.peak - a.peak), a.period + s * (b.period - a.period)))
+        return out
+
     def as_dict(self) -> dict:
-        return {'label': self.label, 'points': [p.as_dict() for p in self.points],
-                'ends': self.ends}
+        return {'label': self.label, 'name': self.name, 'study_label': self.study_label,
+                'mirror': self.mirror, 'multiple': self.multiple,
+                'points': [p.as_dict() for p in self.points], 'ends': self.ends}
 
 
 @dataclass(frozen=True)
 class Bifurcation:
+    """A located bifurcation: its kind, parameter value, peak [rad], branches and study name."""
+
     kind: str
     value: float
     peak: float
     branches: tuple
+    study_label: str | None = None
 
     def as_dict(self) -> dict:
         return {'type': self.kind, 'r': self.value, 'peak': self.peak,
-                'branches': list(self.branches)}
+                'branches': list(self.branches), 'study_label': self.study_label}
+
+
+@dataclass(frozen=True)
+class CensusEntry:
+    """The attractors found at one parameter value, each with the branch it matched."""
+
+    value: float
+    attractors: tuple
+
+    def as_dict(self) -> dict:
+        return {'r': self.value, 'attractors': [a.as_dict() for a in self.attractors]}
 
 
 @dataclass
@@ -105,12 +179,15 @@ class Diagram:
     bifurcations: list = field(default_factory=list)
     equilibria: list = field(default_factory=list)
     curves: list = field(default_factory=list)
+    census: list = field(default_factory=list)
+    census_starts: int = 0
 
     def as_dict(self) -> dict:
         return {'parameter': self.parameter, 'range': [self.lo, self.hi],
                 'branches': [b.as_dict() for b in self.branches],
                 'bifurcations': [b.as_dict() for b in self.bifurcations],
-                'equilibria': self.equilibria}
+                'equilibria': self.equilibria,
+                'census': [c.as_dict() for c in self.census]}
 
 
 def _attributes(p: BranchPoint) -> tuple:
@@ -146,10 +223,12 @@ def _on_curve(cycle_point: BranchPoint, curve: Branch) -> bool:
 
 
 class _Builder:
-    def __init__(self, spec, name, lo, hi, tol, progress):
+    def __init__(self, spec, name, lo, hi, tol, progress, max_multiple):
         self.spec, self.name, self.lo, self.hi, self.tol = spec, name, lo, hi, tol
-        self.progress = progress
+        self.progress, self.max_multiple = progress, max_multiple
         self.curves: list[Branch] = []
+        self.originals: dict[int, int] = {}     # curve index of a mirror image: its original's
+        self.switched = 0                        # curves before this index are switched
 
     def _tracer(self, value: float) -> Tracer:
         return Tracer(self.spec.replace(**{self.name: value}), self.name, self.tol)
@@ -177,12 +256,24 @@ class _Builder:
                     found.append((value, point, half, tracer))
         return found
 
-    def _stop(self, first: BranchPoint, half: bool):
+    def add(self, tracer: Tracer, point: BranchPoint, half: bool, multiple: int = 1) -> list:
+        """
+        Trace the curve through ``point`` (and its mirror image) unless it is known.
+
+        A cycle of a shorter one traversed two, three or four times is not new either.
+        """
+        if self.known(point) or any(self._repeat(point, k) < PARENT_AT for k in (2, 3, 4)):
+            return []
+        curve = self.trace_both_ways(tracer, point, half, multiple)
+        return [curve] if half or point.symmetric else [curve, self.mirror(curve)]
+
+    def _stop(self, first: BranchPoint, half: bool, multiple: int):
         """
         Return the ``stop`` test of a curve traced from ``first``.
 
         The curve stops when it meets a symmetric cycle (if it is an asymmetric
-        curve), a traced curve, or itself.
+        curve), a traced curve, itself, or (a doubled curve) the cycles of
+        half its period.
         """
         state = {'away': False}
 
@@ -192,6 +283,8 @@ class _Builder:
                 return f'meets the symmetric cycles at {self.name} = {point.value:.6g}'
             if any(_on_curve(point, curve) for curve in self.curves):
                 return f'joins a traced branch at {self.name} = {point.value:.6g}'
+            if multiple > 1 and self._repeat(point) < PARENT_AT:
+                return f'meets the cycles of half its period at {self.name} = {point.value:.6g}'
             close = _close(point, first)
             if state['away'] and close:
                 return 'closes on itself'
@@ -199,14 +292,18 @@ class _Builder:
             return None
         return stop
 
-    def trace_both_ways(self, tracer: Tracer, point: BranchPoint, half: bool) -> Branch:
+    def _repeat(self, point: BranchPoint, times: int = 2) -> float:
+        return repeat_distance(point, self._tracer(point.value).spec, self.tol, times)
+
+    def trace_both_ways(self, tracer: Tracer, point: BranchPoint, half: bool,
+                        multiple: int = 1) -> Branch:
         """One curve through ``point``: the decreasing part reversed, then the increasing."""
         down = tracer.trace(point, half, self.lo, self.hi, direction=-1.0,
-                            progress=self.progress, stop=self._stop(point, half))
+                            progress=self.progress, stop=self._stop(point, half, multiple))
         up = tracer.trace(point, half, self.lo, self.hi, direction=1.0, progress=self.progress,
-                          stop=self._stop(point, half))
+                          stop=self._stop(point, half, multiple))
         n = len(down.points)
-        curve = Branch(self.name, half, down.points[::-1] + up.points[1:])
+        curve = Branch(self.name, half, down.points[::-1] + up.points[1:], multiple=multiple)
         curve.changes = ([_reindex(c, n - c.index) for c in down.changes]
                          + [_reindex(c, n - 1 + c.index) for c in up.changes])
         curve.changes.sort(key=lambda c: c.index)
@@ -214,7 +311,8 @@ class _Builder:
         self.curves.append(curve)
         return curve
 
-    def switch(self, change: Change, directions, asymmetric_only: bool) -> list[Branch]:
+    def switch(self, change: Change, directions, asymmetric_only: bool,
+               multiple: int) -> list[Branch]:
         """
         Find the new curves near a located change.
 
@@ -236,19 +334,49 @@ class _Builder:
                             point, half = tracer.first_point(cycle)
                         except (ShootingError, ModelError):
                             continue
-                        if (asymmetric_only and point.symmetric) or self.known(point):
-                            continue
-                        new = self.trace_both_ways(tracer, point, half)
-                        out += [new] if half else [new, self.mirror(new)]
+                        if not (asymmetric_only and point.symmetric):
+                            out += self.add(tracer, point, half, multiple)
             if out:
                 return out
         return out
 
+    def double(self, change: Change, multiple: int) -> list[Branch]:
+        """Trace the curve of twice the period born at a period doubling (and its mirror)."""
+        tracer = self._tracer(change.at.value)
+        point = leave_period_doubling(tracer, change.at)
+        return [] if point is None else self.add(tracer, point, False, 2 * multiple)
+
+    def switch_all(self) -> None:
+        """Switch branches at the changes of every curve not switched yet, new ones included."""
+        while self.switched < len(self.curves):
+            k = self.switched
+            self.switched += 1
+            curve = self.curves[k]
+            if k in self.originals:
+                continue                  # its original's switching finds the mirror images
+            for change in curve.changes:
+                spec_at = self._tracer(change.at.value).spec
+                if change.kind == 'symmetry-breaking' and curve.half_map:
+                    self.switch(change, [critical_vector(change.at, spec_at, self.tol)],
+                                asymmetric_only=True, multiple=curve.multiple)
+                elif change.kind == 'discontinuous':
+                    self.switch(change, monodromy_directions(change.after, spec_at, self.tol)
+                                + monodromy_directions(change.before, spec_at, self.tol),
+                                asymmetric_only=False, multiple=curve.multiple)
+                elif (change.kind == 'period-doubling' and not curve.half_map
+                      and 2 * curve.multiple <= self.max_multiple):
+                    self.double(change, curve.multiple)
+
     def mirror(self, curve: Branch) -> Branch:
-        image = Branch(self.name, False, [p.mirrored() for p in curve.points])
-        image.changes = [Change(c.kind, c.index, c.at.mirrored(), c.before.mirrored(),
-                                c.after.mirrored()) for c in curve.changes]
+        image = Branch(self.name, False, [p.mirrored() for p in curve.points],
+                       multiple=curve.multiple)
+        # a change's points are the curve's own, so that its branches can be told by them
+        own = {id(p): q for p, q in zip(curve.points, image.points)}
+        image.changes = [Change(c.kind, c.index, *(own.get(id(p)) or p.mirrored()
+                                                   for p in (c.at, c.before, c.after)))
+                         for c in curve.changes]
         image.ends = curve.ends
+        self.originals[len(self.curves)] = self.curves.index(curve)
         self.curves.append(image)
         return image
 
@@ -291,19 +419,104 @@ def _segments(curves: list[Branch]) -> list[tuple[int, int, int]]:
     return pieces
 
 
-def _label(curves, pieces) -> dict:
+def _label(curves, pieces, originals) -> dict:
     """
-    Return letters for the pieces, in the order of the parameter where they start.
+    Return the labels of the pieces: numbers, a mirror image's primed.
 
-    Pieces that start together are ordered symmetric first, then by peak.
+    Numbers go in the order of the parameter where the pieces start; pieces
+    that start together are ordered symmetric first, then by peak. Of a mirror
+    pair the piece leaning to positive x1 has the plain number.
     """
-    def key(j):
+    index = {piece: j for j, piece in enumerate(pieces)}
+    partner = {}
+    for j, (k, i0, i1) in enumerate(pieces):
+        if k in originals:
+            o = index[(originals[k], i0, i1)]
+            partner[j], partner[o] = o, j
+
+    def points(j):
         k, i0, i1 = pieces[j]
-        points = curves[k].points[i0:i1 + 1]
-        return (round(min(p.value for p in points), 3), not points[0].symmetric,
-                -max(p.peak for p in points))
-    letters = list(string.ascii_uppercase) + [f'Z{i}' for i in range(1, 1000)]
-    return {j: letters[n] for n, j in enumerate(sorted(range(len(pieces)), key=key))}
+        return curves[k].points[i0:i1 + 1]
+
+    def lean(j):
+        return sum(p.peak + p.trough for p in points(j))
+
+    def key(j):
+        return (round(min(p.value for p in points(j)), 3), not points(j)[0].symmetric,
+                -max(p.peak for p in points(j)))
+    heads = [j for j in range(len(pieces)) if j not in partner
+             or (lean(j), -j) > (lean(partner[j]), -partner[j])]
+    labels = {}
+    for n, j in enumerate(sorted(heads, key=key), start=1):
+        labels[j] = str(n)
+        if j in partner:
+            labels[partner[j]] = f"{n}'"
+    return labels
+
+
+def branch_name(points, multiple: int = 1) -> str:
+    """
+    Name a branch by what it is.
+
+    Stability, symmetry, its period multiple (after period doublings) and
+    its stick phases per period, e.g. "stable asymmetric, period x2, 1 or 2
+    stick phases".
+    """
+    sticks = sorted({p.stick_phases for p in points})
+    stick = ('no stick phase' if sticks == [0] else
+             f"{' or '.join(map(str, sticks))} stick phase{'' if sticks == [1] else 's'}")
+    period = f', period x{multiple}' if multiple > 1 else ''
+    return (f"{'stable' if points[0].stable else 'unstable'} "
+            f"{'symmetric' if points[0].symmetric else 'asymmetric'}{period}, {stick}")
+
+
+def study_labels(branches: list[Segment], bifurcations: list[Bifurcation]) -> tuple[dict, dict]:
+    """
+    Return the study's letters of branches and numerals of bifurcations, by their properties.
+
+    Among the branches of the first period multiple: A is the stable symmetric
+    one with two stick phases per period, E the stable symmetric one without
+    sticking (the widest in the parameter of each); F is an unstable
+    symmetric one that can be without sticking and meets E at a fold (III,
+    the one at the largest parameter); C and D are a stable asymmetric mirror
+    pair with one stick phase at most that meets E (II), C leaning to positive
+    x1; B is an unstable symmetric one that can be without sticking and meets
+    A (I). Return ({branch label: letter}, {bifurcation index: numeral}).
+    """
+    first = [b for b in branches if b.multiple == 1]
+
+    def symmetric(b, stable):
+        return b.points[0].symmetric and b.stable == stable
+
+    def meeting(b, kinds=BIFURCATION_KINDS):
+        return [(k, c) for k, f in enumerate(bifurcations) if b.label in f.branches
+                and f.kind in kinds for c in first if c.label in f.branches and c is not b]
+
+    def widest(candidates):
+        return max(candidates, key=lambda b: b.stop - b.start, default=None)
+    letters, numerals = {}, {}
+    A = widest([b for b in first if symmetric(b, True) and b.sticks == {2}])
+    E = widest([b for b in first if symmetric(b, True) and b.sticks == {0}])
+    if E is not None:
+        letters[E.label] = 'E'
+        folds = [(k, c) for k, c in meeting(E, ('fold',)) if symmetric(c, False) and 0 in c.sticks]
+        if folds:
+            k, F = max(folds, key=lambda kc: bifurcations[kc[0]].value)
+            letters[F.label], numerals[k] = 'F', 'III'
+        pairs = [(k, c) for k, c in meeting(E) if not c.points[0].symmetric and c.stable
+                 and c.mirror is not None and 1 in c.sticks and max(c.sticks) <= 1]
+        if pairs:
+            k, C = pairs[0]
+            C = C if "'" not in C.label else next(b for b in first if b.label == C.mirror)
+            letters[C.label], letters[C.mirror], numerals[k] = 'C', 'D', 'II'
+    if A is not None:
+        letters[A.label] = 'A'
+        births = [(k, c) for k, c in meeting(A) if symmetric(c, False) and 0 in c.sticks
+                  and c.label not in letters]
+        if births:
+            k, B = min(births, key=lambda kc: bifurcations[kc[0]].value)
+            letters[B.label], numerals[k] = 'B', 'I'
+    return letters, numerals
 
 
 def _equilibria(spec: ModelSpec, name: str, lo: float, hi: float) -> list[dict]:
@@ -321,44 +534,142 @@ def _equilibria(spec: ModelSpec, name: str, lo: float, hi: float) -> list[dict]:
     return out
 
 
+def census_values(lo: float, hi: float, count: int, bifurcations) -> list[float]:
+    """
+    Return where the census looks: ``count`` values over [lo, hi] and every interval's middle.
+
+    The intervals are those between consecutive bifurcations (more than
+    2 LOCATE_TOL apart), so that every stretch the diagram tells apart is
+    visited.
+    """
+    marks = sorted({round(b.value, 6) for b in bifurcations if lo < b.value < hi})
+    middles = [(a + b) / 2 for a, b in zip(marks[:-1], marks[1:]) if b - a > 2 * LOCATE_TOL]
+    return sorted({float(v) for v in np.linspace(lo, hi, count)} | set(middles))
+
+
+def _near_cycles(curves, value: float) -> list[np.ndarray]:
+    """Return a start near every traced cycle at ``value``: its state scaled by 1 + NEAR."""
+    starts = []
+    for curve in curves:
+        for a, b in zip(curve.points[:-1], curve.points[1:]):
+            if min(a.value, b.value) <= value <= max(a.value, b.value):
+                near = a if abs(a.value - value) <= abs(b.value - value) else b
+                starts.append(near.state * (1.0 + attractor_census.NEAR))
+    return starts
+
+
+def _match(attractor, value: float, branches: list[Segment], spec: ModelSpec) -> str | None:
+    """
+    Return the label of what explains an attractor at ``value``, or None.
+
+    A cycle is on a stable branch when its peak and period are within MATCH
+    of the branch's at ``value``; rest is in the stable equilibrium set when
+    x1 lies within REST_SWING of the origin's segment (EQUILIBRIA; what
+    counts as rest may still creep by that much).
+    """
+    if attractor.kind == 'rest':
+        origin = equilibrium_set(spec).origin
+        x1 = attractor.state[0]
+        return EQUILIBRIA if origin.x1_lo - REST_SWING <= x1 <= origin.x1_hi + REST_SWING \
+            else None
+    if attractor.kind != 'periodic':
+        return None
+    for b in branches:
+        if b.stable and any(abs(attractor.peak - peak) <= MATCH * abs(peak)
+                            and abs(attractor.period - period) <= MATCH * period
+                            for peak, period in b.at(value)):
+            return b.label
+    return None
+
+
+def _census(builder: _Builder, values, sweep) -> list[list]:
+    """Return the attractors at each of ``values`` (:func:`~.census.census`), unmatched."""
+    specs = [builder._tracer(v).spec for v in values]
+    starts = [list(attractor_census.CENSUS_STARTS) + _near_cycles(builder.curves, v)
+              for v in values]
+    return attractor_census.census(specs, starts, builder.tol, sweep)
+
+
+def _seed_from_census(builder: _Builder, values, found, branches) -> int:
+    """Trace a curve through every periodic attractor no branch explains; return how many."""
+    traced = 0
+    for value, attractors in zip(values, found):
+        tracer = builder._tracer(value)
+        for a in attractors:
+            if a.kind != 'periodic' or _match(a, value, branches, tracer.spec) is not None:
+                continue
+            try:
+                cycle = find_cycle(tracer.spec, (a.state, a.period), tol=builder.tol)
+                point, half = tracer.first_point(cycle)
+            except (ShootingError, ModelError):
+                continue
+            traced += len(builder.add(tracer, point, half))
+    return traced
+
+
 def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DEFAULT_TOL,
-            progress=None) -> Diagram:
+            progress=None, max_multiple: int = MAX_MULTIPLE, census: int = 0,
+            sweep=None) -> Diagram:
     """
     Compute the bifurcation diagram of ``spec`` in parameter ``name`` over [lo, hi].
 
     See the module docstring. ``progress(point)`` is called for every
-    continuation point.
+    continuation point; max_multiple: doubled cycles are traced while their
+    period is at most this many periods of the cycle they doubled from (1:
+    no period doubling is followed); census: values of the parameter for the
+    attractor census (0: none); sweep: a :class:`friction_arm.parallel.Sweep`
+    the census runs on (None: in this process).
     """
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise ModelError(f'need a finite range lo < hi for the parameter, got [{lo}, {hi}]')
+    if max_multiple < 1 or census < 0:
+        raise ModelError(f'need max_multiple >= 1 and census >= 0, got {max_multiple} and '
+                         f'{census}')
     spec.value(name)
-    builder = _Builder(spec, name, lo, hi, tol, progress)
+    builder = _Builder(spec, name, lo, hi, tol, progress, max_multiple)
     for value, point, half, tracer in builder.seeds():
-        if not builder.known(point):
-            curve = builder.trace_both_ways(tracer, point, half)
-            if not half:
-                builder.mirror(curve)
-    for curve in list(builder.curves):
-        for change in curve.changes:
-            if change.kind == 'symmetry-breaking' and curve.half_map:
-                vector = critical_vector(change.at, builder._tracer(change.at.value).spec, tol)
-                builder.switch(change, [vector], asymmetric_only=True)
-            elif change.kind == 'discontinuous':
-                spec_at = builder._tracer(change.at.value).spec
-                builder.switch(change, monodromy_directions(change.after, spec_at, tol)
-                               + monodromy_directions(change.before, spec_at, tol),
-                               asymmetric_only=False)
-    result = Diagram(name, lo, hi, curves=builder.curves)
-    pieces = _segments(builder.curves)
-    labels = _label(builder.curves, pieces)
+        builder.add(tracer, point, half)
+    builder.switch_all()
+    result = _result(builder, spec)
+    if census:
+        values = census_values(lo, hi, census, result.bifurcations)
+        found = _census(builder, values, sweep)
+        if _seed_from_census(builder, values, found, result.branches):
+            builder.switch_all()
+            result = _result(builder, spec)
+        result.census = [
+            CensusEntry(v, tuple(replace(a, branch=_match(a, v, result.branches,
+                                                          builder._tracer(v).spec))
+                                 for a in attractors))
+            for v, attractors in zip(values, found)]
+        result.census_starts = len(attractor_census.CENSUS_STARTS)
+    return result
+
+
+def _result(builder: _Builder, spec: ModelSpec) -> Diagram:
+    """Return the Diagram of the curves traced so far: branches, bifurcations, names."""
+    curves, name = builder.curves, builder.name
+    result = Diagram(name, builder.lo, builder.hi, curves=curves)
+    pieces = _segments(curves)
+    labels = _label(curves, pieces, builder.originals)
+    index = {piece: j for j, piece in enumerate(pieces)}
     for j, (k, i0, i1) in enumerate(pieces):
-        curve = builder.curves[k]
+        curve = curves[k]
         ends = curve.ends.split(' | ')[-1] if i1 == len(curve.points) - 1 \
             else 'continues as another branch'
-        result.branches.append(Segment(labels[j], tuple(curve.points[i0:i1 + 1]), ends))
-    result.branches.sort(key=lambda b: (len(b.label), b.label))
-    result.bifurcations = _bifurcations(builder.curves, pieces, labels)
-    result.equilibria = _equilibria(spec, name, lo, hi)
+        other = builder.originals.get(k, next((i for i, o in builder.originals.items()
+                                               if o == k), None))
+        points = tuple(curve.points[i0:i1 + 1])
+        result.branches.append(Segment(
+            labels[j], points, ends, curve.multiple, branch_name(points, curve.multiple),
+            mirror=None if other is None else labels[index[(other, i0, i1)]]))
+    result.branches.sort(key=lambda b: _label_order(b.label))
+    result.bifurcations = _bifurcations(curves, pieces, labels)
+    letters, numerals = study_labels(result.branches, result.bifurcations)
+    result.branches = [replace(b, study_label=letters.get(b.label)) for b in result.branches]
+    result.bifurcations = [replace(f, study_label=numerals.get(k))
+                           for k, f in enumerate(result.bifurcations)]
+    result.equilibria = _equilibria(spec, name, builder.lo, builder.hi)
     return result
 
 
@@ -380,9 +691,13 @@ def _bifurcations(curves, pieces, labels) -> list[Bifurcation]:
                     if any(p is at for p in curves[k].points[i0:i1 + 1])
                     or _close(curves[k].points[i0], at, MEETS)
                     or _close(curves[k].points[i1], at, MEETS)}
-            found.append(_Found(change.kind, at, tuple(sorted(meet, key=lambda x: (len(x), x)))))
+            found.append(_Found(change.kind, at, tuple(sorted(meet, key=_label_order))))
     return [Bifurcation(f.kind, f.point.value, f.point.peak, f.branches)
             for f in sorted(found, key=lambda f: f.point.value)]
+
+
+def _label_order(label: str) -> tuple:
+    return int(label.rstrip("'")), label
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,16 @@ bisection in arclength to LOCATE_TOL in the parameter:
   or period doubling (full map), a complex pair a torus;
 - the switching sequence changes (a stick phase appears or vanishes, a
   grazing): together with a multiplier jumping across the unit circle this
-  is a discontinuous bifurcation.
+  is a discontinuous bifurcation; when bisection finds the two apart, they
+  are two changes, a "switching" one and the crossing.
+
+The bisection follows the kind of change it was asked to locate, so that two
+changes between the same two points are not mixed up. At a period doubling
+the cycle of twice the period leaves the branch along the critical
+eigenvector of the monodromy matrix (:func:`leave_period_doubling`), to be
+traced as a curve of its own on the twice-period map;
+:func:`repeat_distance` tells a cycle from a shorter one traversed several
+times.
 """
 
 from __future__ import annotations
@@ -54,6 +63,7 @@ from .shooting import (
 from ..model.loop import N_BRANCHES
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
+from ..sim import integrator
 from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
 
 MAX_CORRECTIONS = 7
@@ -63,6 +73,9 @@ DIVERGED = 3.0            # a Newton iterate this many steps from its prediction
 MAX_TURN = 0.8             # cosine: tangents of consecutive points at least this aligned
 MAX_RELATIVE_JUMP = 0.2    # peak or period changing more than this share: a jump
 LOCATE_TOL = 1e-3          # bifurcations are located to this in the parameter
+DOUBLING_STEPS = (0.03, 0.01, 0.1)   # scaled steps off a period doubling, tried in turn
+PARENT_AT = 5e-3           # share of the swing: a cycle this close to its image 1/k of a period
+#                            later is one of 1/k the period traversed k times
 UNIT_CIRCLE_TOL = 1e-6     # |mu| within this of 1 counts as on the circle (the trivial one)
 
 
@@ -150,13 +163,19 @@ class Change:
 
 @dataclass
 class Branch:
-    """Points in arclength order, the changes located along them, and how the curve ended."""
+    """
+    Points in arclength order, the changes located along them, and how the curve ended.
+
+    multiple: the cycles' period in periods of the cycles they doubled from
+    (1 on a branch not born at a period doubling, 2 after one, 4 after two).
+    """
 
     parameter: str
     half_map: bool
     points: list = field(default_factory=list)
     changes: list = field(default_factory=list)
     ends: str = ''
+    multiple: int = 1
 
 
 class Tracer:
@@ -231,12 +250,16 @@ class Tracer:
         _, jac, fl, spec = self._system(z, half)
         return self._point(z, jac, fl, spec, half), half
 
-    def correct(self, prev: BranchPoint, ds: float, half: bool) -> tuple[BranchPoint, int]:
+    def correct(self, prev: BranchPoint, ds: float, half: bool, *,
+                leaving: bool = False) -> tuple[BranchPoint, int]:
         """
         Find the point at scaled arclength ds from ``prev`` along its tangent by Newton.
 
         Return (the point, Newton iterations); raise ShootingError if Newton
-        fails or the point is not the branch's next.
+        fails or the point is not the branch's next. ``leaving``: ``prev``'s
+        tangent is the direction of another curve through a branch point
+        (:func:`leave_period_doubling`), so the corrected point need not lie
+        within a step of the prediction nor turn little from it.
         """
         w = self._scale(prev.peak, prev.trough, prev.period, prev.value)
         tau = prev.tangent
@@ -262,10 +285,10 @@ class Tracer:
                 raise ShootingError('the correction diverged')
         else:
             raise ShootingError(f'no convergence in {MAX_CORRECTIONS} corrections')
-        if np.linalg.norm((z - z_pred) / w) > abs(ds):
+        if not leaving and np.linalg.norm((z - z_pred) / w) > abs(ds):
             raise ShootingError('the corrected point is farther from its prediction than a step')
         point = self._point(z, jac, fl, spec, half, tau, prev.arclength + ds)
-        if point.tangent @ tau < MAX_TURN:
+        if not leaving and point.tangent @ tau < MAX_TURN:
             raise ShootingError('the branch turns too sharply for this step')
         if (abs(point.period - prev.period) > MAX_RELATIVE_JUMP * prev.period
                 or abs(point.peak - prev.peak) > MAX_RELATIVE_JUMP * (prev.peak - prev.trough)):
@@ -311,7 +334,7 @@ class Tracer:
                 mid = self.correct(lo, 0.5 * (hi.arclength - lo.arclength), half)[0]
             except ShootingError:
                 break
-            if self._kind(lo, mid, half) is not None:
+            if self._kind(lo, mid, half) == kind:
                 hi = mid
             else:
                 lo = mid
@@ -319,6 +342,24 @@ class Tracer:
                 break
         at = lo if kind == 'fold' and abs(lo.tangent[5]) < abs(hi.tangent[5]) else hi
         return Change(kind, 0, at, lo, hi)
+
+    def _located(self, a: BranchPoint, b: BranchPoint, kind: str, half: bool) -> list[Change]:
+        """
+        Locate the change of ``kind`` between consecutive points a and b.
+
+        A "discontinuous" one (a switching change with a multiplier crossing)
+        whose crossing the bisection finds apart from the switching change is
+        two: the "switching" change, and the crossing located on its side.
+        """
+        change = self.locate(a, b, kind, half)
+        if kind != 'discontinuous' or self._kind(change.before, change.after, half) == kind:
+            return [change]
+        out = [replace(change, kind='switching')]
+        for lo, hi in ((a, change.before), (change.after, b)):
+            crossing = None if lo is hi else self._kind(lo, hi, half)
+            if crossing is not None and crossing != 'switching':
+                out.append(self.locate(lo, hi, crossing, half))
+        return sorted(out, key=lambda c: c.after.arclength)
 
     # ------------------------------------------------------------------ a branch
     def trace(self, first: BranchPoint, half: bool, lo: float, hi: float, *, direction=1.0,
@@ -351,13 +392,18 @@ class Tracer:
                 continue
             kind = self._kind(prev, point, half)
             if kind is not None:
-                change = self.locate(prev, point, kind, half)
-                # the points on either side of the change join the branch, so that what
+                # the points on either side of each change join the branch, so that what
                 # changes there changes within LOCATE_TOL
-                branch.points += [p for p in (change.before, change.after)
-                                  if p is not prev and p is not point]
-                after = len(branch.points) if change.after is point else len(branch.points) - 1
-                branch.changes.append(replace(change, index=after))
+                changes = self._located(prev, point, kind, half)
+                between = sorted({id(p): p for c in changes for p in (c.before, c.after)
+                                  if p is not prev and p is not point}.values(),
+                                 key=lambda p: p.arclength)
+                first = len(branch.points)
+                branch.points += between
+                for change in changes:
+                    after = next((first + k for k, p in enumerate(between) if p is change.after),
+                                 len(branch.points))
+                    branch.changes.append(replace(change, index=after))
             branch.points.append(point)
             if progress is not None:
                 progress(point)
@@ -389,15 +435,17 @@ def _signature(events, repeat: int) -> tuple:
     return tuple(sorted(counts.items()))
 
 
-def critical_vector(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL):
+def critical_vector(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL,
+                    half: bool = True):
     """
-    Return the direction in which a symmetric cycle breaks its symmetry.
+    Return the direction in which a cycle breaks its symmetry or doubles its period.
 
-    This is the eigenvector (4,) of the half map P = -phi_{T/2} at ``point``
-    whose multiplier is nearest to -1.
+    This is the unit eigenvector (4,) whose multiplier is nearest to -1: of the
+    half map P = -phi_{T/2} at ``point`` (``half``: where a symmetric cycle
+    breaks its symmetry), else of the monodromy matrix (where it doubles).
     """
-    fl = flow(spec, point.state, point.period / 2, tol)
-    values, vectors = np.linalg.eig(-fl.jacobian)
+    fl = flow(spec, point.state, point.period / 2 if half else point.period, tol)
+    values, vectors = np.linalg.eig(-fl.jacobian if half else fl.jacobian)
     k = int(np.argmin(np.abs(values + 1.0)))
     v = np.real(vectors[:, k])
     return v / np.linalg.norm(v)
@@ -420,3 +468,39 @@ def monodromy_directions(point: BranchPoint, spec: ModelSpec, tol: float = DEFAU
         if k != trivial and np.linalg.norm(v) > 0:
             out.append(v / np.linalg.norm(v))
     return out
+
+
+def repeat_distance(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL,
+                    times: int = 2) -> float:
+    """
+    Return |phi_{T/times}(xi) - xi| over the cycle's swing at ``point``.
+
+    It is zero when the cycle is one of 1/times its period traversed ``times`` times.
+    """
+    part = flow(spec, point.state, point.period / times, tol, variational=integrator.STATE_ONLY)
+    return float(np.linalg.norm(part.xi - point.state) / max(point.peak - point.trough, 1e-9))
+
+
+def leave_period_doubling(tracer: Tracer, at: BranchPoint) -> BranchPoint | None:
+    """
+    Return a first cycle of twice the period on the curve born where ``at`` doubles.
+
+    ``at`` (a period-doubling point on a full-map curve, ``tracer`` at its
+    parameter) traversed twice is a cycle of the twice-period map at a branch
+    point, where the doubled curve leaves along the critical eigenvector v of
+    the monodromy matrix with the parameter still (a pitchfork of that map).
+    One corrector step from it along (v, 0, 0), its arclength condition
+    holding the component along v, cannot fall back on the parent cycle; the
+    steps DOUBLING_STEPS are tried in turn until the point is no parent
+    (:func:`repeat_distance` above PARENT_AT). None when none is.
+    """
+    v = critical_vector(at, tracer.spec, tracer.tol, half=False)
+    start = replace(at, period=2.0 * at.period, tangent=np.concatenate((v, [0.0, 0.0])))
+    for ds in DOUBLING_STEPS:
+        try:
+            point = tracer.correct(start, ds, False, leaving=True)[0]
+        except ShootingError:
+            continue
+        if repeat_distance(point, tracer._at(point.value), tracer.tol) > PARENT_AT:
+            return point
+    return None

@@ -7,7 +7,7 @@ with the controller's model of the arm). Its limit cycles end at the fold
 III; past it, in the pole radius, the loop has none. The chart holds
 
 - the fold boundary r_fold(alpha), continued in (r, alpha)
-  (:func:`friction_arm.analysis.two_parameter.fold_boundary`), for the nominal
+  (:func:`friction_arm.analysis.fold_boundary.fold_boundary`), for the nominal
   arm; under uncertainty u, the fold of each sample of the arm (Fs, Fc, vs
   and D each within +-u of nominal, a Latin hypercube; the controller's
   model kept nominal) at each alpha of the chart, found by shooting the
@@ -59,7 +59,7 @@ from scipy.optimize import brentq
 from scipy.stats import qmc
 
 from .equilibria import steady_state_bound
-from .two_parameter import fold_boundary, NoFold
+from .fold_boundary import fold_boundary, NoFold
 from .verify import folds_on, shoot, simulated_cycles, trace_up, verify
 from ..model.gains import radius_gains
 from ..model.params import ModelError

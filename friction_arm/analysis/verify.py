@@ -47,9 +47,9 @@ import numpy as np
 from .bifurcation import diagram
 from .continuation import Tracer
 from .equilibria import steady_state_bound
+from .fold_boundary import fold_boundary
 from .shooting import (Cycle, find_cycle, guess_from_simulation, REST_SWING, ShootingError,
                        STUDY_START)
-from .two_parameter import fold_boundary
 from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL, simulate, SimulationError
 
@@ -217,7 +217,7 @@ def fold_at_gains(spec: ModelSpec, tol: float = DEFAULT_TOL):
 
     The fold is located in r at alpha = FOLD_ALPHA, where simulation seeds
     reach its branch, and continued in (r, alpha) to the gains' alpha
-    (:func:`~.two_parameter.fold_boundary`), the pole angles kept. None when
+    (:func:`~.fold_boundary.fold_boundary`), the pole angles kept. None when
     it cannot be located or continued there.
     """
     alpha = spec.value('alpha')

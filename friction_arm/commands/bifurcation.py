@@ -7,7 +7,14 @@ varies (r by default; also alpha, n1 ... l2, J, D, Fc, Fs, vs or any other
 name of :mod:`friction_arm.model.spec`), the others held. The range is
 ``--r-min`` .. ``--r-max`` whatever the parameter (the JSON calls its value
 "r" too). See :mod:`friction_arm.analysis.bifurcation` for how branches are
-found, traced, switched and labelled.
+found, traced, switched, named and labelled.
+
+Period doublings are followed while the period stays within ``--max-period``
+periods of the cycle they began from (4); the attractor census (``--census
+N``, 40 values and the middle of every interval between bifurcations; 0
+skips it) runs on the Dask layer (``--scheduler``, ``--workers``) and is
+summarised after the tables: how many attractors, how many a branch or the
+stable equilibrium set explains, and every one that none does.
 
 ``--continue SECOND LO HI`` then continues every fold, symmetry-breaking and
 period-doubling point of the diagram (``--kinds`` picks some) in the plane of
@@ -22,6 +29,7 @@ import math
 import sys
 
 from .simulate import check_distinct, check_output_path
+from .. import parallel
 from ..cli import add_model_options, CommandError, spec_from_args
 from ..files import write_json
 
@@ -47,10 +55,17 @@ def register(subparsers) -> None:
     parser.add_argument('--kinds', nargs='+', metavar='KIND',
                         choices=('fold', 'symmetry-breaking', 'period-doubling'),
                         help='with --continue: only these kinds (default: all three)')
+    parser.add_argument('--max-period', type=int, default=4, metavar='M',
+                        help='follow period doublings while the period stays within M periods '
+                             'of the cycle they began from (4; 1: none)')
+    parser.add_argument('--census', type=int, default=40, metavar='N',
+                        help='attractor census at N values over the range and the middle of '
+                             'every interval between bifurcations (40; 0: none)')
     parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the diagram as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='draw the diagram')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    parallel.add_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -75,24 +90,54 @@ def base_model(args):
 
 
 def describe(result) -> str:
-    """Describe the branches and bifurcations as two small tables."""
+    """Describe the branches, the bifurcations and the census as small tables."""
     name = result.parameter
-    lines = [f"{'branch':<6} {name + ' range':>17} {'peak [rad]':>19} {'stable':>6} "
-             f"{'symmetric':>9} {'sticks':>6}  ends"]
+    lines = [f"{'branch':<7} {'study':<5} {name + ' range':>17} {'peak [rad]':>19}  "
+             'what it is; how it ends']
     for b in result.branches:
-        values = [p.value for p in b.points]
         peaks = [p.peak for p in b.points]
-        sticks = sorted({p.stick_phases for p in b.points})
-        lines.append(f'{b.label:<6} {min(values):>8.4f}-{max(values):<8.4f} '
-                     f'{min(peaks):>9.4g}-{max(peaks):<9.4g} '
-                     f"{'yes' if b.points[0].stable else 'no':>6} "
-                     f"{'yes' if b.points[0].symmetric else 'no':>9} "
-                     f"{'/'.join(map(str, sticks)):>6}  {b.ends}")
+        lines.append(f"{b.label:<7} {b.study_label or '':<5} {b.start:>8.4f}-{b.stop:<8.4f} "
+                     f'{min(peaks):>9.4g}-{max(peaks):<9.4g}  {b.name}; {b.ends}')
     lines.append('')
-    lines.append(f"{'bifurcation':<18} {name:>9} {'peak [rad]':>11}  branches")
+    lines.append(f"{'bifurcation':<18} {'study':<5} {name:>9} {'peak [rad]':>11}  branches")
     for f in result.bifurcations:
-        lines.append(f"{f.kind:<18} {f.value:>9.4f} {f.peak:>11.5g}  {', '.join(f.branches)}")
+        lines.append(f"{f.kind:<18} {f.study_label or '':<5} {f.value:>9.4f} {f.peak:>11.5g}  "
+                     f"{', '.join(f.branches)}")
+    if result.census:
+        lines += ['', describe_census(result)]
     return '\n'.join(lines)
+
+
+def describe_census(result) -> str:
+    """Say what the census found, on which values and starts, and what explains it."""
+    attractors = [(c.value, a) for c in result.census for a in c.attractors]
+    kinds = {kind: [(v, a) for v, a in attractors if a.kind == kind]
+             for kind in ('periodic', 'rest', 'quasi-periodic', 'chaotic')}
+    on_branch = sum(a.branch is not None for _, a in kinds['periodic'])
+    at_rest = sum(a.branch is not None for _, a in kinds['rest'])
+    lines = [f'census: {len(result.census)} values of {result.parameter} over '
+             f'[{result.lo:g}, {result.hi:g}] (evenly spread and the middle of every interval '
+             f'between two bifurcations), {result.census_starts} starts each plus one near '
+             'every traced cycle there, each simulated until it settled',
+             f"  {len(attractors)} attractors: {on_branch} of {len(kinds['periodic'])} cycles "
+             f"on a stable branch, {at_rest} of {len(kinds['rest'])} rests in the stable "
+             f"equilibrium set, {len(kinds['quasi-periodic'])} quasi-periodic, "
+             f"{len(kinds['chaotic'])} chaotic"]
+    for value, a in kinds['periodic'] + kinds['rest']:
+        if a.branch is None:
+            period = f', period {a.period:.4g} s' if a.period else ''
+            lines.append(f'  unexplained {a.kind} at {result.parameter} = {value:.4g}: peak '
+                         f'{a.peak:.4g} rad{period} ({_starts(a.starts)})')
+    for value, a in kinds['quasi-periodic'] + kinds['chaotic']:
+        lines.append(f'  {a.kind} at {result.parameter} = {value:.4g}: peaks '
+                     f'{a.peak_range[0]:.4g}-{a.peak_range[1]:.4g} rad, largest Lyapunov '
+                     f'exponent {a.lyapunov:.2g} 1/s, {len(a.section)} Poincare section points '
+                     f'in the JSON ({_starts(a.starts)})')
+    return '\n'.join(lines)
+
+
+def _starts(n: int) -> str:
+    return f"{n} start{'' if n == 1 else 's'}"
 
 
 def plane(args) -> tuple[str, float, float] | None:
@@ -171,10 +216,24 @@ def run(args) -> int:
         from ..analysis.two_parameter import check_plane
 
         check_plane(spec, 'fold', args.parameter, *second)    # names and range, at once
-    with tqdm(desc='continuation', unit=' points', file=sys.stderr,
-              disable=True if args.no_progress else None) as bar:
-        result = diagram(spec, args.parameter, args.r_min, args.r_max, tol=args.tol,
-                         progress=lambda point: bar.update(1))
+    if args.max_period < 1 or args.census < 0:
+        raise CommandError(f'need --max-period >= 1 and --census >= 0, got {args.max_period} '
+                           f'and {args.census}')
+    sweep = None
+    if args.census:
+        try:
+            sweep = parallel.Sweep(args.scheduler, args.workers)
+        except ValueError as err:
+            raise CommandError(str(err)) from None
+    try:
+        with tqdm(desc='continuation', unit=' points', file=sys.stderr,
+                  disable=True if args.no_progress else None) as bar:
+            result = diagram(spec, args.parameter, args.r_min, args.r_max, tol=args.tol,
+                             progress=lambda point: bar.update(1),
+                             max_multiple=args.max_period, census=args.census, sweep=sweep)
+    finally:
+        if sweep is not None:
+            sweep.close()
     print(describe(result))
     doc = result.as_dict()
     if second is not None:

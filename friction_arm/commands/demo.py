@@ -195,16 +195,27 @@ def bifurcation_section(ctx: Context) -> Section:
     from ..model.gains import radius_gains
     from ..plots import plot_bifurcation
 
-    title = '(f) bifurcation diagram over the pole radius r (alpha = 1.2, 2.5 <= r <= 19)'
-    result = diagram(ctx.model.with_gains(radius_gains(6.9)), 'r', 2.5, 19.0, tol=ctx.tol)
+    title = ('(f) bifurcation diagram over the pole radius r (alpha = 1.2, 2.5 <= r <= 19), '
+             'with the attractor census')
+    result = diagram(ctx.model.with_gains(radius_gains(6.9)), 'r', 2.5, 19.0, tol=ctx.tol,
+                     census=40, sweep=ctx.sweep)
     figure = plot_bifurcation(result, ctx.out / 'f-bifurcation.png',
                               title='limit cycles over the pole radius r (alpha = 1.2)')
     fold = max((b for b in result.bifurcations if b.kind == 'fold'), key=lambda b: b.value)
+    attractors = [a for c in result.census for a in c.attractors]
     rows = [_row('branches traced', len(result.branches), None),
-            _row('stable branches', sum(b.points[0].stable for b in result.branches), None)]
-    rows += [_row(f"{b.kind} ({', '.join(b.branches)})", b.value, None)
-             for b in result.bifurcations if b.kind in ('fold', 'symmetry-breaking')]
-    rows.append(_row('largest r with a cycle (the last fold)', fold.value, None))
+            _row('stable branches', sum(b.stable for b in result.branches), None),
+            _row('branches born at a period doubling',
+                 sum(b.multiple > 1 for b in result.branches), None)]
+    rows += [_row(f"{b.study_label}: {b.kind} ({', '.join(b.branches)})", b.value, None)
+             for b in result.bifurcations if b.study_label]
+    rows += [_row('largest r with a cycle (the last fold)', fold.value, None),
+             _row(f'census attractors ({len(result.census)} values of r)', len(attractors),
+                  None),
+             _row('... on a branch or at rest in SE',
+                  sum(a.branch is not None for a in attractors), None),
+             _row('... quasi-periodic or chaotic',
+                  sum(a.kind in ('quasi-periodic', 'chaotic') for a in attractors), None)]
     return Section(title, rows, [figure])
 
 

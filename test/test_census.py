@@ -1,0 +1,99 @@
+"""
+The attractor census of the bifurcation diagram, checked by other methods.
+
+Near the torus points of the study's r family (alpha 1.2), between r = 3.5 and 4.5, the
+census finds the stable branches, rest in the stable equilibrium set, and an attractor on no
+branch that never settles; long simulations, measured by their own code, say the same.
+"""
+
+from friction_arm.analysis.bifurcation import census_values, diagram, EQUILIBRIA
+from friction_arm.analysis.census import Attractor, merge, settle
+from friction_arm.analysis.response import turning_points
+from friction_arm.analysis.shooting import find_cycle
+from friction_arm.model.gains import radius_gains
+from friction_arm.model.spec import ModelSpec
+from friction_arm.sim.hybrid import simulate
+import numpy as np
+import pytest
+
+FAMILY = ModelSpec(gains=radius_gains(6.9))
+
+
+@pytest.fixture(scope='module')
+def result():
+    return diagram(FAMILY, 'r', 3.5, 4.5, census=2)
+
+
+def test_census_looks_between_every_two_bifurcations(result):
+    values = [c.value for c in result.census]
+    assert values == census_values(3.5, 4.5, 2, result.bifurcations)
+    marks = sorted({round(b.value, 6) for b in result.bifurcations})
+    assert len(marks) >= 4     # I at 3.849, the torus points 3.861 and 4.009, the fold 4.45
+    for a, b in zip(marks[:-1], marks[1:]):
+        assert any(a < v < b for v in values), (a, b)
+    assert values[0] == 3.5 and values[-1] == 4.5
+
+
+def test_every_attractor_is_explained_or_named(result):
+    """
+    Each attractor is on a stable branch, at rest in the stable set, or never settles.
+
+    A periodic one is on a stable branch: shooting at its r from the branch's nearest point
+    converges to a cycle of its peak and period (to 1 %); the counts of starts add up.
+    """
+    for entry in result.census:
+        assert sum(a.starts for a in entry.attractors) >= result.census_starts
+        for a in entry.attractors:
+            if a.kind == 'periodic':
+                branch, = [b for b in result.branches if b.label == a.branch]
+                assert branch.stable
+                near = min(branch.points, key=lambda p: abs(p.value - entry.value))
+                shot = find_cycle(FAMILY.replace(r=entry.value), (near.state, near.period))
+                assert (shot.amplitude, shot.period) == pytest.approx((a.peak, a.period),
+                                                                      rel=1e-2)
+            elif a.kind == 'rest':
+                assert a.branch == EQUILIBRIA and a.peak < 1e-4
+            else:
+                assert a.kind == 'quasi-periodic' and a.branch is None
+
+
+def test_between_the_torus_points_a_quasi_periodic_attractor(result):
+    """
+    At r = 3.935 (between the torus points) a start settles on no cycle at all.
+
+    The census calls it quasi-periodic: its largest Lyapunov exponent is near zero and its
+    Poincare section is a closed curve. A 1500 s simulation from where it ended, its turning
+    points found by response.turning_points, has maxima that never repeat (no lag up to 60
+    maxima brings them within 1e-6 rad) and stay in the reported range.
+    """
+    entry = min(result.census, key=lambda c: abs(c.value - 3.935))
+    assert 3.87 < entry.value < 4.0
+    odd = [a for a in entry.attractors if a.kind == 'quasi-periodic']
+    assert len(odd) == 1
+    a = odd[0]
+    lo, hi = a.peak_range
+    assert 0.08 < lo < 0.1 < 0.14 < hi < 0.16 and abs(a.lyapunov) < 0.02
+    assert a.section.shape[1] == 2 and len(a.section) > 20
+    traj = simulate(FAMILY.replace(r=entry.value), a.state, 1500.0)
+    tp = turning_points(traj)
+    maxima = tp.x1[tp.is_max][-300:]
+    assert maxima.min() > lo * 0.98 and maxima.max() < hi * 1.02
+    for lag in range(1, 61):
+        assert np.abs(maxima[lag:] - maxima[:-lag]).max() > 1e-6, lag
+
+
+def test_settle_tells_rest_cycles_and_their_repetition():
+    """
+    settle: rest past the fold III; the period-2 cycle at r = 3.0 with its own period.
+
+    The cycle of r = 3.0 repeats only after two swings (peaks 0.1332 and, mirrored,
+    0.5026): settle reports 6.626 s, not half; merging counts starts.
+    """
+    rest = settle(FAMILY.replace(r=18.5), (0.3, 0.0, 0.0, 0.0))
+    assert rest.kind == 'rest' and rest.peak < 1e-4
+    cycle = settle(FAMILY.replace(r=3.0), (1.0, 0.0, 0.0, 0.0))
+    assert cycle.kind == 'periodic'
+    assert (cycle.peak, cycle.period) == pytest.approx((0.1332, 6.626), abs=5e-4)
+    same = merge([cycle, cycle, rest])
+    assert [(x.kind, x.starts) for x in same] == [('periodic', 2), ('rest', 1)]
+    assert isinstance(same[0], Attractor)
