@@ -423,14 +423,15 @@ def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Pat
         _plot_census(zoom, result.census)
         zoom.set_xlim(*crowd)
         shown = [p.peak for b in result.branches for p in b.points
-                 if crowd[0] <= p.value <= crowd[1]]
-        zoom.set_ylim(0.9 * min(shown), 1.05 * max(shown))
+                 if crowd[0] <= p.value <= crowd[1]] or [0.0, 1.0]
+        pad = 0.05 * (max(shown) - min(shown)) or 0.05
+        zoom.set_ylim(min(shown) - pad, max(shown) + pad)
         zoom.grid(True, alpha=0.3)
         zoom.tick_params(labelsize=7)
         ax.indicate_inset_zoom(zoom, edgecolor='black')
     _plot_equilibria(low, result.equilibria)
     ax.set_ylabel('peak of x1 on the cycle [rad]')
-    ax.set_ylim(bottom=0.0)
+    ax.set_ylim(bottom=min([0.0] + [p.peak for b in result.branches for p in b.points]))
     ax.set_xlim(result.lo, result.hi)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
@@ -474,7 +475,7 @@ def _plot_census(ax, census) -> None:
     unmatched = [(c.value, a.peak) for c in census for a in c.attractors
                  if a.kind == 'periodic' and a.branch is None]
     irregular = [(c.value, a) for c in census for a in c.attractors
-                 if a.kind in ('quasi-periodic', 'chaotic')]
+                 if a.kind in ('quasi-periodic', 'chaotic', 'unsettled')]
     if matched:
         ax.plot(*zip(*matched), '.', color='black', ms=3, zorder=5,
                 label='census: on a branch')
@@ -483,7 +484,8 @@ def _plot_census(ax, census) -> None:
                 label='census: on no branch')
     for k, (value, a) in enumerate(irregular):
         ax.vlines(value, *a.peak_range, color='magenta', lw=3, zorder=5,
-                  label='census: quasi-periodic or chaotic (peak range)' if k == 0 else None)
+                  label='census: quasi-periodic, chaotic or unsettled (peak range)' if k == 0
+                  else None)
 
 
 def _plot_equilibria(ax, equilibria) -> None:

@@ -6,9 +6,10 @@ census finds the stable branches, rest in the stable equilibrium set, and an att
 branch that never settles; long simulations, measured by their own code, say the same.
 """
 
-from friction_arm.analysis.bifurcation import census_values, diagram, EQUILIBRIA
+from friction_arm.analysis.bifurcation import diagram, EQUILIBRIA
 from friction_arm.analysis.census import Attractor, merge, settle
-from friction_arm.analysis.response import turning_points
+from friction_arm.analysis.continuation import LOCATE_TOL
+from friction_arm.analysis.response import limit_cycle, turning_points
 from friction_arm.analysis.shooting import find_cycle
 from friction_arm.model.gains import radius_gains
 from friction_arm.model.spec import ModelSpec
@@ -26,12 +27,11 @@ def result():
 
 def test_census_looks_between_every_two_bifurcations(result):
     values = [c.value for c in result.census]
-    assert values == census_values(3.5, 4.5, 2, result.bifurcations)
     marks = sorted({round(b.value, 6) for b in result.bifurcations})
     assert len(marks) >= 4     # I at 3.849, the torus points 3.861 and 4.009, the fold 4.45
     for a, b in zip(marks[:-1], marks[1:]):
-        assert any(a < v < b for v in values), (a, b)
-    assert values[0] == 3.5 and values[-1] == 4.5
+        assert b - a <= 2 * LOCATE_TOL or any(a < v < b for v in values), (a, b)
+    assert values[0] == 3.5 and values[-1] == 4.5 and values == sorted(set(values))
 
 
 def test_every_attractor_is_explained_or_named(result):
@@ -39,7 +39,8 @@ def test_every_attractor_is_explained_or_named(result):
     Each attractor is on a stable branch, at rest in the stable set, or never settles.
 
     A periodic one is on a stable branch: shooting at its r from the branch's nearest point
-    converges to a cycle of its peak and period (to 1 %); the counts of starts add up.
+    converges to a cycle of its peak and period (to 1 %), and a simulation from the
+    attractor's state, measured by response.limit_cycle, has them too (to 0.5 %).
     """
     for entry in result.census:
         assert sum(a.starts for a in entry.attractors) >= result.census_starts
@@ -48,26 +49,32 @@ def test_every_attractor_is_explained_or_named(result):
                 branch, = [b for b in result.branches if b.label == a.branch]
                 assert branch.stable
                 near = min(branch.points, key=lambda p: abs(p.value - entry.value))
-                shot = find_cycle(FAMILY.replace(r=entry.value), (near.state, near.period))
+                spec = FAMILY.replace(r=entry.value)
+                shot = find_cycle(spec, (near.state, near.period))
                 assert (shot.amplitude, shot.period) == pytest.approx((a.peak, a.period),
                                                                       rel=1e-2)
+                measured = limit_cycle(simulate(spec, a.state, 30 * a.period), tail=0.5)
+                assert (measured['amplitude'], measured['period']) == pytest.approx(
+                    (a.peak, a.period), rel=5e-3)
             elif a.kind == 'rest':
                 assert a.branch == EQUILIBRIA and a.peak < 1e-4
             else:
                 assert a.kind == 'quasi-periodic' and a.branch is None
 
 
-def test_between_the_torus_points_a_quasi_periodic_attractor(result):
+@pytest.mark.parametrize('r', [3.855, 3.935])
+def test_near_the_torus_points_a_quasi_periodic_attractor(result, r):
     """
-    At r = 3.935 (between the torus points) a start settles on no cycle at all.
+    At r = 3.855 (below the first torus point) and 3.935 a start settles on no cycle.
 
-    The census calls it quasi-periodic: its largest Lyapunov exponent is near zero and its
-    Poincare section is a closed curve. A 1500 s simulation from where it ended, its turning
+    The census calls it quasi-periodic: its largest Lyapunov exponent is near zero, and it
+    returns its Poincare section. A 1500 s simulation from where it ended, its turning
     points found by response.turning_points, has maxima that never repeat (no lag up to 60
-    maxima brings them within 1e-6 rad) and stay in the reported range.
+    maxima brings them within 1e-6 rad) and stay in the reported range: it is not a cycle
+    still settling.
     """
-    entry = min(result.census, key=lambda c: abs(c.value - 3.935))
-    assert 3.87 < entry.value < 4.0
+    entry = min(result.census, key=lambda c: abs(c.value - r))
+    assert abs(entry.value - r) < 5e-3
     odd = [a for a in entry.attractors if a.kind == 'quasi-periodic']
     assert len(odd) == 1
     a = odd[0]

@@ -6,7 +6,7 @@ points, simulation from many starts, and the multipliers on both sides of each
 bifurcation.
 """
 
-from friction_arm.analysis.bifurcation import diagram
+from friction_arm.analysis.bifurcation import diagram, MAX_MULTIPLE
 from friction_arm.analysis.continuation import LOCATE_TOL, Tracer
 from friction_arm.analysis.response import limit_cycle
 from friction_arm.analysis.shooting import find_cycle, finite_difference_flow, ShootingError
@@ -251,9 +251,9 @@ def test_continuation_in_alpha_holds_r():
 
 def test_period_two_branch_through_r3(result):
     """
-    Between the period doublings at r = 2.830 and 3.049 a cycle of twice the period attracts.
+    Where the period-1 pair is unstable (r = 2.830 to 3.049), a cycle of twice its period attracts.
 
-    The branch switched at 3.049 passes r = 3.0 with peak 0.1332 rad (its mirror image
+    The doubled branch from 3.049 passes r = 3.0 with peak 0.1332 rad (its mirror image
     0.5026) and period 6.626 s. Shooting at r = 3.0 from its point converges to a stable
     cycle whose multipliers (variational equations with saltation jumps) are the eigenvalues
     of the Jacobian of the flow by central differences of the flow map, 0.484 and 0.042
@@ -261,11 +261,11 @@ def test_period_two_branch_through_r3(result):
     period-1 cycle traversed twice).
     """
     doubled = [(peak, period, b) for b in result.branches if b.multiple == 2 and b.stable
-               for peak, period in b.at(3.0)]
+               for peak, _, period in b.at(3.0)]
     (peak, period, branch), = [c for c in doubled if abs(c[0] - 0.1332) < 2e-3]
     assert period == pytest.approx(6.626, abs=5e-3)
     mirror, = [b for b in result.branches if b.label == branch.mirror]
-    assert [p for p, _ in mirror.at(3.0)] == pytest.approx([0.5026], abs=2e-3)
+    assert [p for p, _, _ in mirror.at(3.0)] == pytest.approx([0.5026], abs=2e-3)
     p = point_at(branch, 3.0)
     spec = at(3.0)
     cycle = find_cycle(spec, (p.state, p.period))
@@ -339,3 +339,24 @@ def test_the_study_letters_follow_the_properties(result):
         assert (cycle.stable, cycle.symmetric) == (stable, symmetric), letter
         assert sticks is None or cycle.stick_phases in sticks, letter
     assert letters['C'].name == 'stable asymmetric, 0 or 1 stick phases'
+
+
+def test_a_period_doubling_names_the_branch_born_there(result):
+    """
+    Each followed period doubling lists the branch of twice the period born there.
+
+    The doubled curve ends where it meets the cycles it doubled from instead of passing
+    through them: no fold lies at a period doubling. The one at r = 2.798 on the
+    period-4 cycles is not followed (period 8 > MAX_MULTIPLE).
+    """
+    multiple = {b.label: b.multiple for b in result.branches}
+    doublings = [f for f in result.bifurcations if f.kind == 'period-doubling']
+    followed = [f for f in doublings
+                if 2 * min(multiple[x] for x in f.branches) <= MAX_MULTIPLE]
+    assert len(followed) >= 8 and len(doublings) > len(followed)
+    for f in followed:
+        parent = min(multiple[x] for x in f.branches)
+        assert 2 * parent in {multiple[x] for x in f.branches}, f
+    for f in doublings:
+        assert not any(g.kind == 'fold' and abs(g.value - f.value) < 2 * LOCATE_TOL
+                       and abs(g.peak - f.peak) < 1e-2 for g in result.bifurcations), f

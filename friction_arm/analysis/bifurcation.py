@@ -33,7 +33,9 @@ classified, and a census of where simulations settle.
    matched to a stable branch (peak and period within MATCH of the branch,
    interpolated at the value) or to the stable equilibrium set (SE); a
    periodic attractor that nothing explains seeds a curve, which is traced
-   and switched (step 3), and the census is matched again.
+   and switched (step 3), and the census is matched again (its values stay
+   those chosen before: the intervals of bifurcations found on the seeded
+   curves are not visited).
 5. Branches. Curves are cut into branches wherever the cycle's stability or
    symmetry changes (the number of stick phases may change along a branch, at
    a "switching" point). A branch and its mirror image share a number, the
@@ -59,7 +61,7 @@ import numpy as np
 from . import census as attractor_census
 from .continuation import (
     Branch, BranchPoint, Change, critical_vector, leave_period_doubling, LOCATE_TOL,
-    monodromy_directions, PARENT_AT, repeat_distance, Tracer
+    monodromy_directions, PARENT_AT, Tracer
 )
 from .equilibria import equilibrium_set
 from .shooting import (
@@ -83,6 +85,7 @@ BIFURCATION_KINDS = ('fold', 'symmetry-breaking', 'period-doubling', 'discontinu
 MAX_MULTIPLE = 4          # doubled cycles are traced up to this many periods of their origin
 MATCH = 1e-2              # relative: an attractor this close in peak and period is on a branch
 EQUILIBRIA = 'SE'         # what a census attractor at rest in the stable equilibrium set matches
+CONTINUES = 'continues as another branch'   # how a branch ends where another begins
 
 
 @dataclass(frozen=True)
@@ -93,8 +96,8 @@ class Segment:
     label: its number, primed for the mirror image of another branch; name:
     what it is (:func:`branch_name`); study_label: the study's letter A ... F
     or None; mirror: the label of its mirror image (asymmetric branches, else
-    None); multiple: its period in periods of the cycle it doubled from;
-    ends: how it ends (at its last point).
+    None); multiple: its period in periods of the cycle the doublings began
+    from; ends: how it ends (at its last point).
     """
 
     label: str
@@ -118,22 +121,30 @@ class Segment:
         return self.points[0].stable
 
     @property
+    def own(self) -> tuple:
+        """Return its points without the last when that one begins the next branch."""
+        return self.points[:-1] if self.ends == CONTINUES and len(self.points) > 1 \
+            else self.points
+
+    @property
     def sticks(self) -> set:
         """Return the numbers of stick phases per period along the branch."""
-        return {p.stick_phases for p in self.points}
+        return {p.stick_phases for p in self.own}
 
-    def at(self, value: float) -> list[tuple[float, float]]:
+    def at(self, value: float) -> list[tuple[float, float, float]]:
         """
-        Return (peak [rad], period [s]) of every cycle of the branch at the parameter ``value``.
+        Return (peak [rad], trough [rad], period [s]) of every cycle of the branch at ``value``.
 
         Each is interpolated linearly between the two consecutive points that
-        bracket it (more than one where the branch folds).
+        bracket the parameter's value (more than one where the branch folds).
         """
         out = []
         for a, b in zip(self.points[:-1], self.points[1:]):
             if a.value != b.value and min(a.value, b.value) <= value <= max(a.value, b.value):
                 s = (value - a.value) / (b.value - a.value)
-                out.append((a.peak + s * (b.peak - a.peak), a.period + s * (b.period - a.period)))
+                out.append(tuple(x + s * (y - x) for x, y in ((a.peak, b.peak),
+                                                              (a.trough, b.trough),
+                                                              (a.period, b.period))))
         return out
 
     def as_dict(self) -> dict:
@@ -256,24 +267,26 @@ class _Builder:
                     found.append((value, point, half, tracer))
         return found
 
-    def add(self, tracer: Tracer, point: BranchPoint, half: bool, multiple: int = 1) -> list:
+    def add(self, tracer: Tracer, point: BranchPoint, half: bool, multiple: int = 1,
+            origin: BranchPoint | None = None) -> list:
         """
         Trace the curve through ``point`` (and its mirror image) unless it is known.
 
-        A cycle of a shorter one traversed two, three or four times is not new either.
+        A cycle of a shorter one traversed two, three or four times is not new
+        either. ``origin``: the period-doubling point the curve is born at.
         """
         if self.known(point) or any(self._repeat(point, k) < PARENT_AT for k in (2, 3, 4)):
             return []
         curve = self.trace_both_ways(tracer, point, half, multiple)
+        curve.origin = origin
         return [curve] if half or point.symmetric else [curve, self.mirror(curve)]
 
-    def _stop(self, first: BranchPoint, half: bool, multiple: int):
+    def _stop(self, first: BranchPoint, half: bool):
         """
         Return the ``stop`` test of a curve traced from ``first``.
 
         The curve stops when it meets a symmetric cycle (if it is an asymmetric
-        curve), a traced curve, itself, or (a doubled curve) the cycles of
-        half its period.
+        curve), a traced curve, or itself.
         """
         state = {'away': False}
 
@@ -283,8 +296,6 @@ class _Builder:
                 return f'meets the symmetric cycles at {self.name} = {point.value:.6g}'
             if any(_on_curve(point, curve) for curve in self.curves):
                 return f'joins a traced branch at {self.name} = {point.value:.6g}'
-            if multiple > 1 and self._repeat(point) < PARENT_AT:
-                return f'meets the cycles of half its period at {self.name} = {point.value:.6g}'
             close = _close(point, first)
             if state['away'] and close:
                 return 'closes on itself'
@@ -292,16 +303,37 @@ class _Builder:
             return None
         return stop
 
+    def _through_parent(self, previous: BranchPoint, point: BranchPoint) -> str | None:
+        """
+        Return why a doubled curve ends between two points, or None.
+
+        It ends where it passes through the cycles of half its period (the
+        branch point it was born at, or another): their repeat offsets over
+        half the period, joined by a line, pass within PARENT_AT of zero.
+        """
+        a, b = self._offset(previous), self._offset(point)
+        step = b - a
+        t = float(np.clip(-(a @ step) / (step @ step), 0.0, 1.0)) if step @ step > 0 else 0.0
+        if np.linalg.norm(a + t * step) < PARENT_AT:
+            return (f'meets the cycles of half its period at {self.name} = '
+                    f'{previous.value:.6g}')
+        return None
+
+    def _offset(self, point: BranchPoint, times: int = 2) -> np.ndarray:
+        return point.repeat_offset(self._tracer(point.value).spec, self.tol, times)
+
     def _repeat(self, point: BranchPoint, times: int = 2) -> float:
-        return repeat_distance(point, self._tracer(point.value).spec, self.tol, times)
+        return float(np.linalg.norm(self._offset(point, times)))
 
     def trace_both_ways(self, tracer: Tracer, point: BranchPoint, half: bool,
                         multiple: int = 1) -> Branch:
         """One curve through ``point``: the decreasing part reversed, then the increasing."""
+        ends_before = self._through_parent if multiple > 1 else None
         down = tracer.trace(point, half, self.lo, self.hi, direction=-1.0,
-                            progress=self.progress, stop=self._stop(point, half, multiple))
+                            progress=self.progress, stop=self._stop(point, half),
+                            ends_before=ends_before)
         up = tracer.trace(point, half, self.lo, self.hi, direction=1.0, progress=self.progress,
-                          stop=self._stop(point, half, multiple))
+                          stop=self._stop(point, half), ends_before=ends_before)
         n = len(down.points)
         curve = Branch(self.name, half, down.points[::-1] + up.points[1:], multiple=multiple)
         curve.changes = ([_reindex(c, n - c.index) for c in down.changes]
@@ -344,7 +376,7 @@ class _Builder:
         """Trace the curve of twice the period born at a period doubling (and its mirror)."""
         tracer = self._tracer(change.at.value)
         point = leave_period_doubling(tracer, change.at)
-        return [] if point is None else self.add(tracer, point, False, 2 * multiple)
+        return [] if point is None else self.add(tracer, point, False, 2 * multiple, change.at)
 
     def switch_all(self) -> None:
         """Switch branches at the changes of every curve not switched yet, new ones included."""
@@ -369,7 +401,8 @@ class _Builder:
 
     def mirror(self, curve: Branch) -> Branch:
         image = Branch(self.name, False, [p.mirrored() for p in curve.points],
-                       multiple=curve.multiple)
+                       multiple=curve.multiple,
+                       origin=curve.origin and curve.origin.mirrored())
         # a change's points are the curve's own, so that its branches can be told by them
         own = {id(p): q for p, q in zip(curve.points, image.points)}
         image.changes = [Change(c.kind, c.index, *(own.get(id(p)) or p.mirrored()
@@ -479,9 +512,11 @@ def study_labels(branches: list[Segment], bifurcations: list[Bifurcation]) -> tu
     sticking (the widest in the parameter of each); F is an unstable
     symmetric one that can be without sticking and meets E at a fold (III,
     the one at the largest parameter); C and D are a stable asymmetric mirror
-    pair with one stick phase at most that meets E (II), C leaning to positive
-    x1; B is an unstable symmetric one that can be without sticking and meets
-    A (I). Return ({branch label: letter}, {bifurcation index: numeral}).
+    pair with one stick phase (and none in places) that meets E (II), C
+    leaning to positive x1; B is an unstable symmetric one that can be
+    without sticking and meets A (I). A branch's stick phases are those of
+    its own points (:attr:`Segment.own`). Return ({branch label: letter},
+    {bifurcation index: numeral}).
     """
     first = [b for b in branches if b.multiple == 1]
 
@@ -563,23 +598,43 @@ def _match(attractor, value: float, branches: list[Segment], spec: ModelSpec) ->
     Return the label of what explains an attractor at ``value``, or None.
 
     A cycle is on a stable branch when its peak and period are within MATCH
-    of the branch's at ``value``; rest is in the stable equilibrium set when
-    x1 lies within REST_SWING of the origin's segment (EQUILIBRIA; what
-    counts as rest may still creep by that much).
+    of the branch's at ``value`` (the peak as a share of the branch's swing);
+    rest is in the stable equilibrium set when x1 lies within REST_SWING of
+    the origin's segment (EQUILIBRIA; what counts as rest may still creep by
+    that much), and nothing explains it where the set cannot be computed.
     """
     if attractor.kind == 'rest':
-        origin = equilibrium_set(spec).origin
+        try:
+            origin = equilibrium_set(spec).origin
+        except ModelError:
+            return None
         x1 = attractor.state[0]
         return EQUILIBRIA if origin.x1_lo - REST_SWING <= x1 <= origin.x1_hi + REST_SWING \
             else None
     if attractor.kind != 'periodic':
         return None
     for b in branches:
-        if b.stable and any(abs(attractor.peak - peak) <= MATCH * abs(peak)
+        if b.stable and any(abs(attractor.peak - peak) <= MATCH * (peak - trough)
                             and abs(attractor.period - period) <= MATCH * period
-                            for peak, period in b.at(value)):
+                            for peak, trough, period in b.at(value)):
             return b.label
     return None
+
+
+def _multiple_of(point: BranchPoint, value: float, branches: list[Segment]) -> int:
+    """
+    Return a new cycle's period in periods of the cycles of the first multiple at ``value``.
+
+    It is 2 or 4 when a branch of the first multiple there has a cycle of
+    that fraction of its period (to MATCH) and a peak within a fifth of its
+    swing, else 1.
+    """
+    for m in (4, 2):
+        if any(abs(m * period - point.period) <= MATCH * point.period
+               and abs(peak - point.peak) <= 0.2 * (peak - trough)
+               for b in branches if b.multiple == 1 for peak, trough, period in b.at(value)):
+            return m
+    return 1
 
 
 def _census(builder: _Builder, values, sweep) -> list[list]:
@@ -591,7 +646,11 @@ def _census(builder: _Builder, values, sweep) -> list[list]:
 
 
 def _seed_from_census(builder: _Builder, values, found, branches) -> int:
-    """Trace a curve through every periodic attractor no branch explains; return how many."""
+    """
+    Trace a curve through every periodic attractor no branch explains; return how many.
+
+    One that doubles a known cycle's period beyond max_multiple is left out.
+    """
     traced = 0
     for value, attractors in zip(values, found):
         tracer = builder._tracer(value)
@@ -603,7 +662,9 @@ def _seed_from_census(builder: _Builder, values, found, branches) -> int:
                 point, half = tracer.first_point(cycle)
             except (ShootingError, ModelError):
                 continue
-            traced += len(builder.add(tracer, point, half))
+            multiple = _multiple_of(point, value, branches)
+            if multiple <= builder.max_multiple:
+                traced += len(builder.add(tracer, point, half, multiple))
     return traced
 
 
@@ -653,16 +714,14 @@ def _result(builder: _Builder, spec: ModelSpec) -> Diagram:
     pieces = _segments(curves)
     labels = _label(curves, pieces, builder.originals)
     index = {piece: j for j, piece in enumerate(pieces)}
+    images = {o: i for i, o in builder.originals.items()}
     for j, (k, i0, i1) in enumerate(pieces):
         curve = curves[k]
-        ends = curve.ends.split(' | ')[-1] if i1 == len(curve.points) - 1 \
-            else 'continues as another branch'
-        other = builder.originals.get(k, next((i for i, o in builder.originals.items()
-                                               if o == k), None))
-        points = tuple(curve.points[i0:i1 + 1])
-        result.branches.append(Segment(
-            labels[j], points, ends, curve.multiple, branch_name(points, curve.multiple),
-            mirror=None if other is None else labels[index[(other, i0, i1)]]))
+        ends = curve.ends.split(' | ')[-1] if i1 == len(curve.points) - 1 else CONTINUES
+        other = builder.originals.get(k, images.get(k))
+        branch = Segment(labels[j], tuple(curve.points[i0:i1 + 1]), ends, curve.multiple,
+                         mirror=None if other is None else labels[index[(other, i0, i1)]])
+        result.branches.append(replace(branch, name=branch_name(branch.own, curve.multiple)))
     result.branches.sort(key=lambda b: _label_order(b.label))
     result.bifurcations = _bifurcations(curves, pieces, labels)
     letters, numerals = study_labels(result.branches, result.bifurcations)
@@ -691,9 +750,19 @@ def _bifurcations(curves, pieces, labels) -> list[Bifurcation]:
                     if any(p is at for p in curves[k].points[i0:i1 + 1])
                     or _close(curves[k].points[i0], at, MEETS)
                     or _close(curves[k].points[i1], at, MEETS)}
+            meet |= {labels[_born_at(curves, pieces, k)] for k, c in enumerate(curves)
+                     if c.origin is not None and _close(c.origin, at, 1e-9)}
             found.append(_Found(change.kind, at, tuple(sorted(meet, key=_label_order))))
     return [Bifurcation(f.kind, f.point.value, f.point.peak, f.branches)
             for f in sorted(found, key=lambda f: f.point.value)]
+
+
+def _born_at(curves, pieces, k: int) -> int:
+    """Return the piece of curve k born at its period doubling: the end nearest its origin."""
+    origin = curves[k].origin
+    ends = [(abs(curves[k].points[i].value - origin.value), j)
+            for j, (kk, i0, i1) in enumerate(pieces) if kk == k for i in (i0, i1)]
+    return min(ends)[1]
 
 
 def _label_order(label: str) -> tuple:

@@ -8,18 +8,23 @@ space: large and small angles either way, pushes, observer errors; the
 caller adds starts near the cycles it knows) and each response is classified
 by :func:`settle`:
 
-- ``rest``: the last turning points of x1 lie within REST_SWING;
+- ``rest``: the last four turning points of x1 lie within REST_SWING (or x1
+  turns fewer than four times in a stretch of CHUNK s);
 - ``periodic``: the states at the turning points of x1 (x2 = 0) repeat, after
   some lag, to REPEAT_TOL of the swing; the cycle is then shot
   (:func:`~friction_arm.analysis.shooting.find_cycle`) for its exact peak and
   period. A response that repeats only to LOOSE_REPEAT (a cycle that attracts
   slowly, its multiplier near 1) counts as periodic when shooting from it
   finds a stable cycle it lies near;
+- ``unsettled``: the response never repeats within CENSUS_TIME but the range
+  of its maxima still shrinks (by SHRINKING over the last stretch): it has
+  not settled yet, and the census says so rather than guess;
 - otherwise ``quasi-periodic`` or ``chaotic``, told apart by the largest
   Lyapunov exponent from the variational equations with their saltation jumps
-  (positive beyond CHAOTIC: chaotic), and reported with the range of the
-  peaks and the Poincare section (x1, xhat1 at the maxima of x1, x2 = 0
-  crossing downwards).
+  (positive beyond CHAOTIC: chaotic; near zero for a quasi-periodic response,
+  as for a periodic one), and reported with the range of the peaks and the
+  Poincare section (x1, xhat1 at the maxima of x1, x2 = 0 crossing
+  downwards).
 
 :func:`census` maps :func:`attractors_task` over the parameter values on a
 :class:`friction_arm.parallel.Sweep` (or here, without one).
@@ -31,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .shooting import find_cycle, REST_SWING, ShootingError, STUDY_START
+from .shooting import find_cycle, repeat_offset, REST_SWING, ShootingError, STUDY_START
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
 from ..sim.hybrid import DEFAULT_TOL, flow, simulate_chunks, SimulationError
@@ -47,13 +52,17 @@ CENSUS_TIME = 2000.0      # s simulated at most per start
 CHUNK = 100.0             # s between looks at the response
 REPEAT_TOL = 1e-5         # share of the swing: turning states repeating this closely, settled
 LOOSE_REPEAT = 2e-2       # ... this closely: a guess for shooting
+TRAVERSED = 1e-3          # share of the swing: a cycle this close to itself 1/k of a period
+#                           later is a shorter one traversed k times
 MAX_LAG = 16              # turning points per period at most (8 maxima)
 LYAPUNOV_TIME = 500.0     # s over which the largest Lyapunov exponent is estimated
 LYAPUNOV_STEP = 1.0       # s between renormalisations
 CHAOTIC = 0.05            # 1/s: a largest Lyapunov exponent above this is chaos
 SECTION_POINTS = 200      # Poincare section points kept
+SHRINKING = 0.02          # the maxima's range shrinking by this share in the last stretch
+#                           of a response that never repeats: it is still settling
 SAME = 1e-2               # relative: attractors with peak and period this close are one
-KINDS = ('periodic', 'rest', 'quasi-periodic', 'chaotic')
+KINDS = ('periodic', 'rest', 'quasi-periodic', 'chaotic', 'unsettled')
 
 
 @dataclass(frozen=True)
@@ -133,13 +142,14 @@ def _shoot(spec, part, lag, tol):
 
     It is shot from the middle of those turning points. A response that
     alternates while it settles (a multiplier near -1) repeats only after two
-    or three periods, so shooting over a half and a third of the time comes
+    or three periods, so shooting over a third and a half of the time comes
     first (where ``lag`` leaves at least two turning points, a maximum and a
-    minimum, to each); a cycle counts when its period and peak match the
-    response's to SAME.
+    minimum, to each), then over all of it; a cycle counts when its period
+    and peak match the response's to SAME (the peak as a share of the
+    swing) and it is no shorter cycle traversed two or three times.
     """
     t, x1 = part.extrema_t, part.extrema_xi[-lag - 1:, 0]
-    span, peak = float(t[-1] - t[-1 - lag]), float(x1.max())
+    span, peak, swing = float(t[-1] - t[-1 - lag]), float(x1.max()), float(np.ptp(x1))
     start = part.xi[int(np.argmin(np.abs(part.t - 0.5 * (t[-1] + t[-1 - lag]))))]
     for k in (3, 2, 1):
         if lag % k or lag // k < 2:
@@ -148,8 +158,11 @@ def _shoot(spec, part, lag, tol):
             cycle = find_cycle(spec, (start, span / k), tol=tol)
         except (ShootingError, ModelError):
             continue
-        if (cycle.stable and abs(cycle.period - span / k) <= SAME * cycle.period
-                and abs(cycle.amplitude - peak) <= SAME * abs(peak)):
+        repeated = any(np.linalg.norm(repeat_offset(spec, cycle.state, cycle.period, swing, tol,
+                                                    times)) < TRAVERSED
+                       for times in (2, 3))
+        if (cycle.stable and not repeated and abs(cycle.period - span / k) <= SAME * cycle.period
+                and abs(cycle.amplitude - peak) <= SAME * swing):
             return cycle
     return None
 
@@ -170,8 +183,8 @@ def lyapunov(spec: ModelSpec, xi, mode: int, duration: float = LYAPUNOV_TIME,
         fl = flow(spec, xi, LYAPUNOV_STEP, tol, mode)
         v = fl.jacobian @ v
         norm = float(np.linalg.norm(v))
-        if not norm > 0:
-            return -np.inf
+        if not norm > 0:            # contracted to nothing (a stick phase): start afresh
+            v, norm = np.ones(4) / 2.0, 1.0
         growth += np.log(norm)
         v, xi, mode = v / norm, fl.xi, fl.mode
     return growth / (steps * LYAPUNOV_STEP)
@@ -180,10 +193,11 @@ def lyapunov(spec: ModelSpec, xi, mode: int, duration: float = LYAPUNOV_TIME,
 def settle(spec: ModelSpec, xi0, tol: float = DEFAULT_TOL,
            duration: float = CENSUS_TIME) -> Attractor:
     """Simulate the loop from ``xi0`` until it settles and classify where (module docstring)."""
-    part = None
+    part, ranges = None, []
     for part in simulate_chunks(spec, xi0, duration, tol, CHUNK):
         states = part.extrema_xi
         x1 = states[:, 0]
+        ranges.append(float(np.ptp(x1[_maxima(x1)])) if _maxima(x1).size else 0.0)
         if x1.size < 4 or np.ptp(x1[-4:]) < REST_SWING:
             x = part.final_state
             return Attractor('rest', float(abs(x[0])), None, float(-abs(x[0])),
@@ -201,7 +215,9 @@ def settle(spec: ModelSpec, xi0, tol: float = DEFAULT_TOL,
     maxima = maxima if maxima.size else x1
     section = states[_maxima(x1)][-SECTION_POINTS:][:, [0, 2]]
     exponent = lyapunov(spec, part.final_state, part.mode, tol=tol)
-    return Attractor('chaotic' if exponent > CHAOTIC else 'quasi-periodic',
+    shrinking = len(ranges) > 1 and ranges[-1] < (1.0 - SHRINKING) * ranges[-2]
+    kind = 'unsettled' if shrinking else 'chaotic' if exponent > CHAOTIC else 'quasi-periodic'
+    return Attractor(kind,
                      float(maxima.max()), None, float(x1.min()),
                      (float(maxima.min()), float(maxima.max())), section, float(exponent),
                      part.final_state)

@@ -46,8 +46,8 @@ changes between the same two points are not mixed up. At a period doubling
 the cycle of twice the period leaves the branch along the critical
 eigenvector of the monodromy matrix (:func:`leave_period_doubling`), to be
 traced as a curve of its own on the twice-period map;
-:func:`repeat_distance` tells a cycle from a shorter one traversed several
-times.
+:meth:`BranchPoint.repeat_offset` tells a cycle from a shorter one traversed
+several times.
 """
 
 from __future__ import annotations
@@ -58,12 +58,11 @@ import numpy as np
 
 from .shooting import (
     _is_symmetric, _stick_phases, bordered, Cycle, floquet_multipliers, loop_field, NEWTON_TOL,
-    parameter_derivative, ShootingError
+    parameter_derivative, repeat_offset, ShootingError
 )
 from ..model.loop import N_BRANCHES
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
-from ..sim import integrator
 from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
 
 MAX_CORRECTIONS = 7
@@ -127,6 +126,11 @@ class BranchPoint:
     def unstable_count(self) -> int:
         return int(np.sum(np.abs(self.critical) > 1.0))
 
+    def repeat_offset(self, spec: ModelSpec, tol: float = DEFAULT_TOL,
+                      times: int = 2) -> np.ndarray:
+        """Return :func:`~.shooting.repeat_offset` (4,) of this cycle, ``spec`` at its value."""
+        return repeat_offset(spec, self.state, self.period, self.peak - self.trough, tol, times)
+
     def mirrored(self) -> 'BranchPoint':
         """Return the mirror image -xi(t) of this cycle (the loop is odd-symmetric)."""
         return replace(self, state=-self.state, peak=-self.trough, trough=-self.peak)
@@ -166,8 +170,9 @@ class Branch:
     """
     Points in arclength order, the changes located along them, and how the curve ended.
 
-    multiple: the cycles' period in periods of the cycles they doubled from
-    (1 on a branch not born at a period doubling, 2 after one, 4 after two).
+    multiple: the cycles' period in periods of the cycles the doublings began
+    from (1 on a branch not born at a period doubling, 2 after one, 4 after
+    two); origin: the period-doubling point the curve is born at (or None).
     """
 
     parameter: str
@@ -176,6 +181,7 @@ class Branch:
     changes: list = field(default_factory=list)
     ends: str = ''
     multiple: int = 1
+    origin: BranchPoint | None = None
 
 
 class Tracer:
@@ -321,12 +327,28 @@ class Tracer:
             return 'fold'
         return crossing
 
+    def _passed(self, a: BranchPoint, b: BranchPoint, kind: str, half: bool) -> bool:
+        """
+        Return whether a change of ``kind`` lies between a and b.
+
+        The switching sequence differs ("switching", "discontinuous"), the
+        tangent's parameter component changes sign (a fold), or a multiplier
+        crosses the unit circle as ``kind`` says.
+        """
+        if kind in ('switching', 'discontinuous'):
+            return a.signature != b.signature
+        if kind == 'fold' and np.sign(a.tangent[5]) != np.sign(b.tangent[5]):
+            return True
+        return self._crossing(a, b, half) == kind
+
     def locate(self, a: BranchPoint, b: BranchPoint, kind: str, half: bool) -> Change:
         """
         Bisect in arclength between consecutive points a and b, where ``kind`` changes.
 
-        The bisection goes on until the points are LOCATE_TOL apart in the
-        parameter; return the Change at the midpoint.
+        Each half keeps the side where the change of ``kind`` lies
+        (:meth:`_passed`), so that another change between a and b does not
+        draw the bisection away; it goes on until the points are LOCATE_TOL
+        apart in the parameter. Return the Change at the midpoint.
         """
         lo, hi = a, b
         while abs(hi.value - lo.value) > LOCATE_TOL:
@@ -334,7 +356,7 @@ class Tracer:
                 mid = self.correct(lo, 0.5 * (hi.arclength - lo.arclength), half)[0]
             except ShootingError:
                 break
-            if self._kind(lo, mid, half) == kind:
+            if self._passed(lo, mid, kind, half):
                 hi = mid
             else:
                 lo = mid
@@ -348,23 +370,24 @@ class Tracer:
         Locate the change of ``kind`` between consecutive points a and b.
 
         A "discontinuous" one (a switching change with a multiplier crossing)
-        whose crossing the bisection finds apart from the switching change is
-        two: the "switching" change, and the crossing located on its side.
+        is located by its switching change; when the multiplier does not cross
+        there (within LOCATE_TOL), it is two changes: the "switching" one, and
+        the crossing, located on the side where it is.
         """
         change = self.locate(a, b, kind, half)
-        if kind != 'discontinuous' or self._kind(change.before, change.after, half) == kind:
+        if kind != 'discontinuous' or self._crossing(change.before, change.after, half):
             return [change]
         out = [replace(change, kind='switching')]
         for lo, hi in ((a, change.before), (change.after, b)):
-            crossing = None if lo is hi else self._kind(lo, hi, half)
-            if crossing is not None and crossing != 'switching':
+            crossing = None if lo is hi else self._crossing(lo, hi, half)
+            if crossing is not None:
                 out.append(self.locate(lo, hi, crossing, half))
         return sorted(out, key=lambda c: c.after.arclength)
 
     # ------------------------------------------------------------------ a branch
     def trace(self, first: BranchPoint, half: bool, lo: float, hi: float, *, direction=1.0,
               ds: float = 0.02, ds_min: float = 1e-5, ds_max: float = 0.08,
-              max_points: int = 3000, progress=None, stop=None) -> Branch:
+              max_points: int = 3000, progress=None, stop=None, ends_before=None) -> Branch:
         """
         Continue from ``first`` towards increasing (direction > 0) or decreasing parameter.
 
@@ -373,8 +396,10 @@ class Tracer:
 
         The branch ends when it leaves [lo, hi] ("left the range"), when Newton
         fails with a step below ds_min ("Newton failed ..."), when ``stop(point)``
-        returns a reason, or after max_points. ``progress(point)`` is called
-        after every accepted point.
+        returns a reason, when ``ends_before(previous, point)`` returns one (the
+        branch ends at the previous point, nothing between them located), or
+        after max_points. ``progress(point)`` is called after every accepted
+        point.
         """
         if np.sign(first.tangent[5] or 1.0) != np.sign(direction):
             first = replace(first, tangent=-first.tangent)
@@ -390,6 +415,10 @@ class Tracer:
                                    f'({err})')
                     return branch
                 continue
+            reason = ends_before(prev, point) if ends_before is not None else None
+            if reason:
+                branch.ends = reason
+                return branch
             kind = self._kind(prev, point, half)
             if kind is not None:
                 # the points on either side of each change join the branch, so that what
@@ -398,11 +427,12 @@ class Tracer:
                 between = sorted({id(p): p for c in changes for p in (c.before, c.after)
                                   if p is not prev and p is not point}.values(),
                                  key=lambda p: p.arclength)
-                first = len(branch.points)
+                start = len(branch.points)
                 branch.points += between
                 for change in changes:
-                    after = next((first + k for k, p in enumerate(between) if p is change.after),
-                                 len(branch.points))
+                    after = next((start + k for k, p in enumerate(between) if p is change.after),
+                                 None)
+                    after = len(branch.points) if after is None else after
                     branch.changes.append(replace(change, index=after))
             branch.points.append(point)
             if progress is not None:
@@ -470,17 +500,6 @@ def monodromy_directions(point: BranchPoint, spec: ModelSpec, tol: float = DEFAU
     return out
 
 
-def repeat_distance(point: BranchPoint, spec: ModelSpec, tol: float = DEFAULT_TOL,
-                    times: int = 2) -> float:
-    """
-    Return |phi_{T/times}(xi) - xi| over the cycle's swing at ``point``.
-
-    It is zero when the cycle is one of 1/times its period traversed ``times`` times.
-    """
-    part = flow(spec, point.state, point.period / times, tol, variational=integrator.STATE_ONLY)
-    return float(np.linalg.norm(part.xi - point.state) / max(point.peak - point.trough, 1e-9))
-
-
 def leave_period_doubling(tracer: Tracer, at: BranchPoint) -> BranchPoint | None:
     """
     Return a first cycle of twice the period on the curve born where ``at`` doubles.
@@ -490,9 +509,11 @@ def leave_period_doubling(tracer: Tracer, at: BranchPoint) -> BranchPoint | None
     point, where the doubled curve leaves along the critical eigenvector v of
     the monodromy matrix with the parameter still (a pitchfork of that map).
     One corrector step from it along (v, 0, 0), its arclength condition
-    holding the component along v, cannot fall back on the parent cycle; the
-    steps DOUBLING_STEPS are tried in turn until the point is no parent
-    (:func:`repeat_distance` above PARENT_AT). None when none is.
+    holding the component along v, keeps Newton away from the parent cycle
+    (plain shooting from displaced guesses falls back on it in most tries);
+    the steps DOUBLING_STEPS are tried in turn until the point is no parent
+    (its repeat offset over half its period beyond PARENT_AT). None when none
+    is.
     """
     v = critical_vector(at, tracer.spec, tracer.tol, half=False)
     start = replace(at, period=2.0 * at.period, tangent=np.concatenate((v, [0.0, 0.0])))
@@ -501,6 +522,6 @@ def leave_period_doubling(tracer: Tracer, at: BranchPoint) -> BranchPoint | None
             point = tracer.correct(start, ds, False, leaving=True)[0]
         except ShootingError:
             continue
-        if repeat_distance(point, tracer._at(point.value), tracer.tol) > PARENT_AT:
+        if np.linalg.norm(point.repeat_offset(tracer._at(point.value), tracer.tol)) > PARENT_AT:
             return point
     return None

@@ -57,9 +57,10 @@ def last_fold(spec: ModelSpec, r_lo: float, r_hi: float, tol: float = DEFAULT_TO
     Return the fold of cycles at the largest r in [r_lo, r_hi] of the one-parameter diagram.
 
     In the study's r family this is III, beyond which the diagram has no
-    limit cycle. Raise NoFold if the diagram has no fold.
+    limit cycle. Raise NoFold if the diagram has no fold. Period doublings
+    are not followed: the boundary is the fold of the cycles they begin from.
     """
-    folds = [change for curve in diagram(spec, 'r', r_lo, r_hi, tol=tol).curves
+    folds = [change for curve in diagram(spec, 'r', r_lo, r_hi, tol=tol, max_multiple=1).curves
              for change in curve.changes if change.kind == 'fold']
     if not folds:
         raise NoFold(f'no fold of limit cycles in r over [{r_lo:g}, {r_hi:g}] at '

@@ -276,6 +276,22 @@ def finite_difference_flow(spec: ModelSpec, xi, T: float,
                 base.extrema_xi)
 
 
+def repeat_offset(spec: ModelSpec, xi, period: float, swing: float, tol: float = DEFAULT_TOL,
+                  times: int = 2) -> np.ndarray:
+    """
+    Return (phi_{T/times}(xi) - xi) / swing, shape (n,), on a cycle of period T through xi.
+
+    It is zero when the cycle is one of 1/times its period traversed
+    ``times`` times; ``swing`` [rad] scales it (the cycle's peak minus
+    trough). Infinite where the flow cannot be integrated.
+    """
+    try:
+        part = flow(spec, xi, period / times, tol, variational=integrator.STATE_ONLY)
+    except SimulationError:
+        return np.full(np.size(xi), np.inf)
+    return (part.xi - np.asarray(xi, dtype=float)) / max(swing, 1e-9)
+
+
 def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Eigenvalues of the monodromy matrix, the trivial one (eigenvector ~ direction) first."""
     values, vectors = np.linalg.eig(monodromy)

@@ -110,9 +110,10 @@ def describe(result) -> str:
 
 def describe_census(result) -> str:
     """Say what the census found, on which values and starts, and what explains it."""
+    from ..analysis.census import CENSUS_TIME, KINDS
+
     attractors = [(c.value, a) for c in result.census for a in c.attractors]
-    kinds = {kind: [(v, a) for v, a in attractors if a.kind == kind]
-             for kind in ('periodic', 'rest', 'quasi-periodic', 'chaotic')}
+    kinds = {kind: [(v, a) for v, a in attractors if a.kind == kind] for kind in KINDS}
     on_branch = sum(a.branch is not None for _, a in kinds['periodic'])
     at_rest = sum(a.branch is not None for _, a in kinds['rest'])
     lines = [f'census: {len(result.census)} values of {result.parameter} over '
@@ -122,13 +123,14 @@ def describe_census(result) -> str:
              f"  {len(attractors)} attractors: {on_branch} of {len(kinds['periodic'])} cycles "
              f"on a stable branch, {at_rest} of {len(kinds['rest'])} rests in the stable "
              f"equilibrium set, {len(kinds['quasi-periodic'])} quasi-periodic, "
-             f"{len(kinds['chaotic'])} chaotic"]
+             f"{len(kinds['chaotic'])} chaotic, {len(kinds['unsettled'])} not settled after "
+             f'{CENSUS_TIME:g} s']
     for value, a in kinds['periodic'] + kinds['rest']:
         if a.branch is None:
             period = f', period {a.period:.4g} s' if a.period else ''
             lines.append(f'  unexplained {a.kind} at {result.parameter} = {value:.4g}: peak '
                          f'{a.peak:.4g} rad{period} ({_starts(a.starts)})')
-    for value, a in kinds['quasi-periodic'] + kinds['chaotic']:
+    for value, a in kinds['quasi-periodic'] + kinds['chaotic'] + kinds['unsettled']:
         lines.append(f'  {a.kind} at {result.parameter} = {value:.4g}: peaks '
                      f'{a.peak_range[0]:.4g}-{a.peak_range[1]:.4g} rad, largest Lyapunov '
                      f'exponent {a.lyapunov:.2g} 1/s, {len(a.section)} Poincare section points '
