@@ -104,3 +104,32 @@ def test_settle_tells_rest_cycles_and_their_repetition():
     same = merge([cycle, cycle, rest])
     assert [(x.kind, x.starts) for x in same] == [('periodic', 2), ('rest', 1)]
     assert isinstance(same[0], Attractor)
+
+
+def test_a_cycle_no_branch_explains_seeds_a_branch():
+    """
+    An attractor the seeds miss is found by the census and traced.
+
+    Over 2.5 <= r <= 4 (doublings not followed) the simulation seeds, at r = 2.83 and
+    above, never reach the stable asymmetric pair with four stick phases that lives below
+    r = 2.53. The census at r = 2.5 does; the pair is traced from it, and the census's
+    attractors there are on it. Shooting at fixed r from its middle converges to it, and a
+    simulation from there settles on it (response.limit_cycle, to 0.5 %).
+    """
+    def low_pair(result):
+        return [b for b in result.branches if b.stable and not b.points[0].symmetric
+                and b.start < 2.53]
+    assert low_pair(diagram(FAMILY, 'r', 2.5, 4.0, max_multiple=1)) == []
+    result = diagram(FAMILY, 'r', 2.5, 4.0, census=2, max_multiple=1)
+    pair = low_pair(result)
+    assert len(pair) == 2 and pair[0].mirror == pair[1].label
+    assert all(b.sticks == {4} for b in pair)
+    at_start = [a.branch for a in result.census[0].attractors if a.kind == 'periodic']
+    assert {b.label for b in pair} <= set(at_start)
+    for b in pair:
+        p = b.points[len(b.points) // 2]
+        spec = FAMILY.replace(r=p.value)
+        shot = find_cycle(spec, (p.state * 1.001, p.period))
+        assert (shot.amplitude, shot.period) == pytest.approx((p.peak, p.period), rel=1e-6)
+        measured = limit_cycle(simulate(spec, p.state * 1.001, 40 * p.period), tail=0.3)
+        assert measured['amplitude'] == pytest.approx(p.peak, rel=5e-3)
