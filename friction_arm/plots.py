@@ -413,11 +413,10 @@ def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Pat
         ax.annotate(b.study_label, (b.value, b.peak), textcoords='offset points',
                     xytext=(4, 14), fontsize=11, fontweight='bold', zorder=6,
                     bbox={'boxstyle': 'round,pad=0.15', 'fc': 'white', 'ec': 'none'})
-    _plot_census(ax, result.census)
     crowd = _crowded(result)
     if crowd is not None:
         zoom = ax.inset_axes([0.5, 0.38, 0.48, 0.58])
-        for line in ax.get_lines():
+        for line in ax.get_lines():             # the branches and bifurcations, copied
             zoom.plot(*line.get_data(), ls=line.get_linestyle(), marker=line.get_marker(),
                       color=line.get_color(), lw=line.get_linewidth(), ms=line.get_markersize())
         _plot_census(zoom, result.census)
@@ -429,6 +428,7 @@ def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Pat
         zoom.grid(True, alpha=0.3)
         zoom.tick_params(labelsize=7)
         ax.indicate_inset_zoom(zoom, edgecolor='black')
+    _plot_census(ax, result.census)
     _plot_equilibria(low, result.equilibria)
     ax.set_ylabel('peak of x1 on the cycle [rad]')
     ax.set_ylim(bottom=min([0.0] + [p.peak for b in result.branches for p in b.points]))

@@ -197,7 +197,8 @@ def settle(spec: ModelSpec, xi0, tol: float = DEFAULT_TOL,
     for part in simulate_chunks(spec, xi0, duration, tol, CHUNK):
         states = part.extrema_xi
         x1 = states[:, 0]
-        ranges.append(float(np.ptp(x1[_maxima(x1)])) if _maxima(x1).size else 0.0)
+        tops = _maxima(x1)
+        ranges.append(float(np.ptp(x1[tops])) if tops.size else 0.0)
         if x1.size < 4 or np.ptp(x1[-4:]) < REST_SWING:
             x = part.final_state
             return Attractor('rest', float(abs(x[0])), None, float(-abs(x[0])),
@@ -211,9 +212,8 @@ def settle(spec: ModelSpec, xi0, tol: float = DEFAULT_TOL,
         found = _periodic(spec, part, lag, tol, shot_only=True)
         if found is not None:
             return found
-    maxima = x1[_maxima(x1)]
-    maxima = maxima if maxima.size else x1
-    section = states[_maxima(x1)][-SECTION_POINTS:][:, [0, 2]]
+    maxima = x1[tops] if tops.size else x1
+    section = states[tops][-SECTION_POINTS:][:, [0, 2]]
     exponent = lyapunov(spec, part.final_state, part.mode, tol=tol)
     shrinking = len(ranges) > 1 and ranges[-1] < (1.0 - SHRINKING) * ranges[-2]
     kind = 'unsettled' if shrinking else 'chaotic' if exponent > CHAOTIC else 'quasi-periodic'

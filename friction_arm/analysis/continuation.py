@@ -431,8 +431,7 @@ class Tracer:
                 branch.points += between
                 for change in changes:
                     after = next((start + k for k, p in enumerate(between) if p is change.after),
-                                 None)
-                    after = len(branch.points) if after is None else after
+                                 len(branch.points))
                     branch.changes.append(replace(change, index=after))
             branch.points.append(point)
             if progress is not None:
