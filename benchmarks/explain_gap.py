@@ -2,13 +2,16 @@
 Benchmark: one 30 s bag at 5 kHz explained by ``friction-arm explain-gap``, on 1 and 2 workers.
 
 The bag holds a lockstep run of the loop (gains of r = 10, alpha = 1.2, from
-x = [3.1, 0]) whose arm has a hidden effect (default: a torque offset of
-0.03 N m). It is written by the bag writer from the in-process sampled loop,
-which records what the plant and controller nodes record, sample for sample
+x = [3.1, 0]) whose arm has hidden effects (default: two at once, an unbalance
+of 0.15 N m at 0.4 rad and an amplifier saturating at 0.9 N m, so that no single
+candidate fits and the pairs are fitted too). It is written by the bag writer
+from the in-process sampled loop, which records what the plant and controller
+nodes record, sample for sample
 (test_gap::test_the_sampled_loop_is_the_experiment_sample_for_sample). Each
 timing is the whole command, as a user runs it: reading the bag, starting
-the embedded cluster, fitting every candidate of the library, writing the
-JSON and the augmented model. Target: under 60 s on this 2-core machine.
+the embedded cluster, fitting every candidate of the library and then the
+pairs, writing the JSON and the augmented model. Target: under 90 s on 2
+workers of this 2-core machine.
 Prints both wall times and their ratio (the speed-up of the second worker).
 
     python benchmarks/explain_gap.py [--duration S] [--effect NAME=VALUE ...]
@@ -58,8 +61,11 @@ def _effect(text: str) -> tuple[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--duration', type=float, default=30.0, help='bag length [s] (30)')
-    parser.add_argument('--effect', type=_effect, nargs='+', default=[('torque_offset', 0.03)],
-                        metavar='NAME=VALUE', help='the hidden effect (torque_offset=0.03)')
+    parser.add_argument('--effect', type=_effect, nargs='+', metavar='NAME=VALUE',
+                        default=[('gravity', 0.15), ('gravity_angle', 0.4),
+                                 ('torque_saturation', 0.9)],
+                        help='the hidden effects (gravity=0.15 gravity_angle=0.4 '
+                             'torque_saturation=0.9)')
     args = parser.parse_args()
     warm_up()
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,7 +82,8 @@ def main() -> int:
                   f"{result['missing_effect']} {result['effect_parameters']}, {main_metric} "
                   f"{result['gap_before'][main_metric]:.3g} -> "
                   f"{result['gap_after'][main_metric]:.3g}")
-    print(f'speed-up of 2 workers over 1: {times[1] / times[2]:.2f}x (target: each under 60 s)')
+    print(f'speed-up of 2 workers over 1: {times[1] / times[2]:.2f}x (target: 2 workers under '
+          '90 s)')
     return 0
 
 

@@ -49,6 +49,8 @@ plant:
       cogging_amplitude: 0.0
       # angle of one cogging period [rad] (off: 0.0) (read only)
       cogging_period: 0.0
+      # phase of the cogging torque [rad] (off: 0.0) (read only)
+      cogging_phase: 0.0
       # extra Coulomb level for negative velocity [N m] (off: 0.0) (read only)
       coulomb_negative: 0.0
       # standard deviation of encoder noise [rad] (off: 0.0) (read only)
@@ -59,8 +61,12 @@ plant:
       friction_ripple: 0.0
       # angle of one period of the friction ripple [rad] (off: 0.0) (read only)
       friction_ripple_period: 0.0
-      # unbalance torque -gravity sin(x1) [N m] (off: 0.0) (read only)
+      # phase of the friction ripple [rad] (off: 0.0) (read only)
+      friction_ripple_phase: 0.0
+      # unbalance torque -gravity sin(x1 + gravity_angle) [N m] (off: 0.0) (read only)
       gravity: 0.0
+      # angle of the unbalance [rad] (off: 0.0) (read only)
+      gravity_angle: 0.0
       # standard deviation of the latency from sample to sample [s] (off: 0.0) (read only)
       latency_jitter: 0.0
       # seed of the encoder noise (default: 0) (read only)

@@ -11,8 +11,12 @@ together by scipy's solve_ivp (DOP853) with a terminal event at every switch of
 the arm's friction mode and of the compensation's. The controller sees the
 continuous angle plus noise n_k held over each sample interval [t_k, t_k+1)
 (the n_k that enters the logged sample before quantisation). The hidden
-effects: a torque offset, an unbalance, a Coulomb level per direction, the
-Stribeck curve's shape exponent.
+effects, each in its own form: a torque offset; an unbalance whose heavy side
+hangs at an angle (its rest angle ``heavy``); both friction levels per
+direction; the Stribeck curve's shape exponent; cogging and a friction that
+binds over the angle (each a wave number and an angle where it peaks); an
+amplifier that saturates; and one the package has no model for, a base that
+shakes (a torque sinusoidal in time).
 """
 
 from __future__ import annotations
@@ -33,16 +37,41 @@ class Arm:
     vs: float = 0.15
     eta: float = 1e-5
     offset: float = 0.0          # N m added to the command
-    gravity: float = 0.0         # unbalance torque -gravity*sin(x1)
-    dFc_neg: float = 0.0         # Coulomb level for v < 0 is Fc + dFc_neg (static stays Fs)
+    gravity: float = 0.0         # unbalance torque -gravity*sin(x1 - heavy)
+    heavy: float = 0.0           # rad: where the unbalance hangs at rest (gravity > 0)
+    dFc_neg: float = 0.0         # Coulomb level for v < 0 is Fc + dFc_neg
+    dFs_neg: float = 0.0         # static level for v < 0 is Fs + dFs_neg
     delta: float = 2.0           # shape of the Stribeck curve: exp(-|v/vs|^delta)
+    cog: tuple = (0.0, 1.0, 0.0)     # (N m, 1/rad, rad): a cos(k (x1 - peak))
+    bind: tuple = (0.0, 1.0, 0.0)    # (-, 1/rad, rad): levels times 1 + b cos(k (x1 - peak))
+    saturation: float = math.inf     # N m: the amplifier delivers at most this torque
+    shake: tuple = (0.0, 1.0)        # (N m, Hz): a torque a sin(2 pi f t) from the base
+
+    def binding(self, x1):
+        b, k, peak = self.bind
+        return 1.0 + b * math.cos(k * (x1 - peak))
+
+    def levels(self, x1, positive):
+        """(Coulomb, static) level [N m] at angle x1 for slip of that sign."""
+        m = self.binding(x1)
+        if positive:
+            return m * self.Fc, m * self.Fs
+        return m * (self.Fc + self.dFc_neg), m * (self.Fs + self.dFs_neg)
+
+    def g(self, x1, v, positive):
+        fc, fs = self.levels(x1, positive)
+        return fc + (fs - fc) * math.exp(-abs(v / self.vs) ** self.delta)
 
     def g_pos(self, v):
-        return self.Fc + (self.Fs - self.Fc) * math.exp(-abs(v / self.vs) ** self.delta)
+        """Return the design model's curve (no effects) at velocity v."""
+        return self.g(0.0, v, True)
 
-    def g_neg(self, v):
-        fc = self.Fc + self.dFc_neg
-        return fc + (self.Fs - fc) * math.exp(-abs(v / self.vs) ** self.delta)
+    def load(self, t, x1):
+        """Return the torque [N m] of offset, unbalance, cogging and the shaking base."""
+        a, k, peak = self.cog
+        return (self.offset - self.gravity * math.sin(x1 - self.heavy)
+                + a * math.cos(k * (x1 - peak))
+                + self.shake[0] * math.sin(2 * math.pi * self.shake[1] * t))
 
 
 @dataclass
@@ -79,39 +108,39 @@ class Loop:
     def u(self, z, cm):
         return self.ubar(z) + self.fhat(z, cm)
 
-    def w(self, z, cm):
+    def w(self, z, cm, t):
         a = self.a
-        return self.u(z, cm) + a.offset - a.gravity * math.sin(z[0])
+        return min(max(self.u(z, cm), -a.saturation), a.saturation) + a.load(t, z[0])
 
     def friction(self, z, w, am):
         a = self.a
         if am == 'p':
-            return a.g_pos(z[1])
+            return a.g(z[0], z[1], True)
         if am == 'm':
-            return -a.g_neg(z[1])
+            return -a.g(z[0], z[1], False)
         if am == 's':
             return w
-        return a.Fs if am == 'B' else -a.Fs
+        return a.levels(z[0], True)[1] if am == 'B' else -a.levels(z[0], False)[1]
 
     def rhs(self, t, z, am, cm, noise):
         a, m = self.a, self.c.model
         l1, l2 = self.c.L
-        w = self.w(z, cm)
+        w = self.w(z, cm, t)
         f = self.friction(z, w, am)
         e = z[0] + noise - z[2]
         return [z[1], (w - a.D * z[1] - f) / a.J,
                 z[3] + l1 * e, (self.ubar(z) - m.D * z[3]) / m.J + l2 * e]
 
     # ---- classification ----------------------------------------------------
-    def arm_band_mode(self, w):
-        Fs = self.a.Fs
-        return 'B' if w > Fs else ('b' if w < -Fs else 's')
+    def arm_band_mode(self, w, x1):
+        up, down = self.a.levels(x1, True)[1], self.a.levels(x1, False)[1]
+        return 'B' if w > up else ('b' if w < -down else 's')
 
     def comp_band_mode(self, ub):
         Fs = self.c.model.Fs
         return 'B' if ub > Fs else ('b' if ub < -Fs else 's')
 
-    def classify(self, z):
+    def classify(self, z, t=0.0):
         eta_c = self.c.model.eta
         if z[3] > eta_c:
             cm = 'p'
@@ -125,12 +154,18 @@ class Loop:
         elif z[1] < -eta:
             am = 'm'
         else:
-            am = self.arm_band_mode(self.w(z, cm))
+            am = self.arm_band_mode(self.w(z, cm, t), z[0])
         return am, cm
 
     # ---- events: (function, direction, transition) --------------------------
     def events(self, am, cm):
         a, m = self.a, self.c.model
+
+        def up(z):
+            return a.levels(z[0], True)[1]
+
+        def down(z):
+            return a.levels(z[0], False)[1]
         ev = []
         if am == 'p':
             ev.append((lambda z: z[1] - a.eta, -1, ('arm', 'band')))
@@ -140,12 +175,12 @@ class Loop:
             ev.append((lambda z: z[1] - a.eta, +1, ('arm', 'p')))
             ev.append((lambda z: z[1] + a.eta, -1, ('arm', 'm')))
             if am == 's':
-                ev.append((lambda z: self.w(z, cm) - a.Fs, +1, ('arm', 'B')))
-                ev.append((lambda z: self.w(z, cm) + a.Fs, -1, ('arm', 'b')))
+                ev.append((lambda z, t: self.w(z, cm, t) - up(z), +1, ('arm', 'B')))
+                ev.append((lambda z, t: self.w(z, cm, t) + down(z), -1, ('arm', 'b')))
             elif am == 'B':
-                ev.append((lambda z: self.w(z, cm) - a.Fs, -1, ('arm', 's')))
+                ev.append((lambda z, t: self.w(z, cm, t) - up(z), -1, ('arm', 's')))
             else:
-                ev.append((lambda z: self.w(z, cm) + a.Fs, +1, ('arm', 's')))
+                ev.append((lambda z, t: self.w(z, cm, t) + down(z), +1, ('arm', 's')))
         if cm == 'p':
             ev.append((lambda z: z[3] - m.eta, -1, ('comp', 'band')))
         elif cm == 'm':
@@ -162,15 +197,15 @@ class Loop:
                 ev.append((lambda z: self.ubar(z) + m.Fs, +1, ('comp', 's')))
         return ev
 
-    def transition(self, z, am, cm, target):
+    def transition(self, t, z, am, cm, target):
         who, to = target
         if who == 'arm':
-            am = self.arm_band_mode(self.w(z, cm)) if to == 'band' else to
+            am = self.arm_band_mode(self.w(z, cm, t), z[0]) if to == 'band' else to
         else:
             cm = self.comp_band_mode(self.ubar(z)) if to == 'band' else to
             if to in ('band', 'p', 'm') and am in ('s', 'B', 'b'):
                 # the compensation jumps: the torque on a stuck arm jumps with it
-                am = self.arm_band_mode(self.w(z, cm))
+                am = self.arm_band_mode(self.w(z, cm, t), z[0])
         return am, cm
 
     # ---- integrate one interval with constant noise --------------------------
@@ -189,7 +224,7 @@ class Loop:
             funcs = []
             for fn, d, _ in evs:
                 def e(tt, zz, *_, fn=fn):
-                    return fn(zz)
+                    return fn(zz, tt) if fn.__code__.co_argcount == 2 else fn(zz)
                 e.terminal = True
                 e.direction = d
                 funcs.append(e)
@@ -205,7 +240,7 @@ class Loop:
             if sol.status == 1:
                 k = next(i for i, te in enumerate(sol.t_events[:-1]) if len(te))
                 te, ze = sol.t_events[k][0], sol.y_events[k][0]
-                new = self.transition(ze, am, cm, evs[k][2])
+                new = self.transition(te, ze, am, cm, evs[k][2])
                 if te - t < 1e-13 and new == (am, cm):
                     raise RuntimeError(f'event loop at t={te} in modes {am}/{cm}')
                 guard = guard + 1 if te - t < 1e-13 else 0
@@ -258,7 +293,7 @@ def run(arm: Arm, ctrl: Ctrl, x0, xhat0, duration, rate=5000.0, noise_std=0.0, q
     for k in range(n):
         X[k] = z
         U[k] = loop.u(z, cm)
-        W[k] = loop.w(z, cm)
+        W[k] = loop.w(z, cm, t[k])
         if k + 1 < n:
             z, am, cm = loop.advance(t[k], t[k] + dt, z, am, cm, noise[k])
     ymeas = X[:, 0] + noise

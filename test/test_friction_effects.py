@@ -53,6 +53,27 @@ def test_a_moved_stick_band_shoots_with_its_jumps():
     assert limit_cycle(traj)['amplitude'] == pytest.approx(cycle.amplitude, rel=1e-3)
 
 
+@pytest.mark.parametrize('effects', [
+    {'gravity': 0.2, 'gravity_angle': 0.9},
+    {'cogging_amplitude': 0.03, 'cogging_period': 0.3, 'cogging_phase': -1.1},
+    {'friction_ripple': 0.2, 'friction_ripple_period': 0.4, 'friction_ripple_phase': 1.3}])
+def test_a_phase_enters_the_flow_and_its_jacobian(effects):
+    """
+    An effect at a phase: the flow's Jacobian (saltations included) is its finite differences.
+
+    Over 2 s from the study's start at r = 10 (slip, stick, break-away), and
+    the phase changes the end state (it acts).
+    """
+    base = ModelSpec(gains=radius_gains(10.0, 1.2)).replace(**effects)
+    phase = next(name for name in effects if name.endswith(('_angle', '_phase')))
+    xi0 = np.array([3.1, 0.0, 3.0, 0.0])
+    exact = shooting.flow(base, xi0, 2.0, 1e-12)
+    fd = shooting.finite_difference_flow(base, xi0, 2.0, 1e-12, step=1e-6).jacobian
+    assert np.abs(exact.jacobian - fd).max() <= 1e-5 * np.abs(fd).max()
+    unphased = shooting.flow(base.replace(**{phase: 0.0}), xi0, 2.0, 1e-12)
+    assert np.abs(exact.xi - unphased.xi).max() > 1e-4
+
+
 @pytest.mark.parametrize('effects', [{'static_negative': 0.08},
                                      {'friction_ripple': 0.3, 'friction_ripple_period': 0.25}])
 def test_the_stick_band_holds_where_the_effect_puts_it(effects):
@@ -168,6 +189,8 @@ def test_lugre_is_refused_where_the_switch_law_is_assumed():
         Effects(friction_ripple=1.2, friction_ripple_period=0.1)
     with pytest.raises(ModelError, match='negative-side levels'):
         Effects(static_negative=-0.2).check(ArmParams())
+    with pytest.raises(ModelError, match='gravity_angle needs a nonzero gravity'):
+        Effects(gravity_angle=0.5)
 
 
 def test_a_coarser_encoder_is_an_effect_of_the_sampled_loop_alone():

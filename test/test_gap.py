@@ -6,8 +6,9 @@ x = [3.1, 0], gains of the pole radius r = 10, alpha = 1.2) whose arm has one
 effect of the library switched on with parameters drawn at random (seeded,
 so that a failure repeats); the workflow is told nothing about it. For each,
 the right candidate must be named, its parameters must come back within
-20 %, and the short-horizon error (the main gap metric) must shrink at least
-5 times. On clean data (encoder noise only) the verdict must be no-gap, and
+20 % (the effects of the angle sit at a phase drawn at random, which must come
+back within 0.1 rad), and the short-horizon error (the main gap metric) must
+shrink at least 5 times. On clean data (encoder noise only) the verdict must be no-gap, and
 with the true effect left out of the candidates it must be unexplained.
 
 The README's bag (config/hidden_offset.yaml) is recorded from plant and
@@ -34,6 +35,7 @@ SEED = 20261215
 DURATION = 1.5
 POLES = {'controller_poles': [-5.0, 8.660254], 'observer_poles': [-6.0, 10.392305]}
 PARAMETER_TOL = 0.2      # relative
+ANGLE_TOL = 0.1          # rad
 SHRINK = 5.0
 
 
@@ -73,7 +75,22 @@ def draw(rng) -> dict:
     }
 
 
-CASES = draw(np.random.default_rng(SEED))
+def phased(cases: dict, rng) -> dict:
+    """
+    Return ``cases`` with the effects of the angle at a phase drawn in [-1.5, 1.5] rad.
+
+    From a generator of their own, so that every other draw stays as it was.
+    """
+    out = dict(cases)
+    for case, phase in (('gravity', 'gravity_angle'), ('cogging', 'cogging_phase'),
+                        ('friction_ripple', 'friction_ripple_phase')):
+        effects, arm, true = cases[case]
+        drawn = {phase: float(rng.uniform(-1.5, 1.5))}
+        out[case] = ({**effects, **drawn}, arm, true and {**true, **drawn})
+    return out
+
+
+CASES = phased(draw(np.random.default_rng(SEED)), np.random.default_rng(SEED + 1))
 
 
 def _written(folder, name, effects, plant_model):
@@ -176,7 +193,10 @@ def test_the_hidden_effect_is_named_and_the_gap_shrinks(case, bags, sweep):
     assert result.missing_effect == case
     true = true or effects
     for name, value in true.items():
-        assert result.effect_parameters[name] == pytest.approx(value, rel=PARAMETER_TOL), name
+        if name.endswith(('_angle', '_phase')):
+            assert abs(result.effect_parameters[name] - value) < ANGLE_TOL, name
+        else:
+            assert result.effect_parameters[name] == pytest.approx(value, rel=PARAMETER_TOL), name
     before, after = result.gap_before[metrics.MAIN], result.gap_after[metrics.MAIN]
     assert before >= SHRINK * after, (before, after)
 
@@ -196,16 +216,12 @@ def test_an_effect_left_out_of_the_candidates_is_unexplained(bags, sweep):
     assert result.missing_effect is None
 
 
-@pytest.mark.parametrize('case, effect, true', [
-    ('clean', {}, None), ('coulomb_negative', {'dFc_neg': -0.06}, -0.06)])
-def test_bags_of_another_simulator_are_explained_alike(case, effect, true, tmp_path, sweep):
+def test_clean_bags_of_another_simulator_have_no_gap(tmp_path, sweep):
     """
-    Bags of a simulator written apart from the package's (test/independent_arm.py).
+    A clean bag of a simulator written apart from the package's (test/independent_arm.py).
 
     A continuous-time controller and its own noise (1.5e-5 rad, quantised to the
-    rig's 3.84e-5): clean data gives no-gap, and a Coulomb level 0.06 N m lower
-    for negative velocity is named and comes back within 20 %, the gap shrinking
-    at least 5 times.
+    rig's 3.84e-5): no-gap. Its rigs with effects are test_gap_rigs's.
     """
     from friction_arm.bags import write_experiment
     from friction_arm.model.controller import ControllerSettings
@@ -213,19 +229,13 @@ def test_bags_of_another_simulator_are_explained_alike(case, effect, true, tmp_p
     from independent_arm import Arm, Ctrl, run
 
     gains = gains_from_poles(POLES['controller_poles'], POLES['observer_poles'])
-    r = run(Arm(**effect), Ctrl(gains.N, gains.L), (3.1, 0.0), (3.0, 0.0), DURATION,
+    r = run(Arm(), Ctrl(gains.N, gains.L), (3.1, 0.0), (3.0, 0.0), DURATION,
             noise_std=1.5e-5, seed=101)
-    bag = write_experiment(tmp_path / case, r['t'], r['y'], torque=r['u'],
+    bag = write_experiment(tmp_path / 'clean', r['t'], r['y'], torque=r['u'],
                            configs=[(0.0, ControllerSettings(gains=gains).as_config())],
                            effort=r['w'], estimate=r['xhat'])
     result = _explain(bag, sweep)
-    if true is None:
-        assert result.verdict == 'no-gap', result.reason
-        return
-    assert result.verdict == 'effect-found' and result.missing_effect == case, result.reason
-    assert result.effect_parameters[case] == pytest.approx(true, rel=PARAMETER_TOL)
-    before, after = result.gap_before[metrics.MAIN], result.gap_after[metrics.MAIN]
-    assert before >= SHRINK * after, (before, after)
+    assert result.verdict == 'no-gap', result.reason
 
 
 def test_explain_gap_command_writes_json_model_and_report(bags, sweep, tmp_path, capsys):
@@ -429,6 +439,29 @@ def test_a_table_of_cycles_names_the_effect(sweep, tmp_path, capsys):
     assert 'effect-found' in capsys.readouterr().out
 
 
+def test_a_table_no_candidate_or_pair_explains_stays_unexplained(sweep, tmp_path):
+    """
+    --cycles of an arm on a shaking base (an effect outside the library): unexplained.
+
+    The table comes from test/independent_arm.py, whose base shakes the arm
+    with 0.06 N m at 3 Hz; no single candidate fits it, so the pairs are
+    tried, none fits either, and no name is given.
+    """
+    from friction_arm.cli import main
+    from independent_arm import Arm
+
+    table = tmp_path / 'cycles.csv'
+    _table(table, Arm(shake=(0.06, 3.0)), np.random.default_rng(SEED))
+    out = tmp_path / 'gap.json'
+    assert main(['explain-gap', '--cycles', str(table), '--candidates', 'stribeck_exponent',
+                 'torque_offset', 'gravity', '--json', str(out),
+                 '--scheduler', sweep.cluster.scheduler_address]) == 0
+    result = json.loads(out.read_text())
+    assert result['verdict'] == 'unexplained', result['reason']
+    assert result['missing_effect'] is None and result['augmented_model'] is None
+    assert len(result['pairs']) == 2 and 'best pair' in result['reason']
+
+
 def test_a_malformed_table_is_one_line(tmp_path, capsys):
     from friction_arm.cli import main
 
@@ -483,3 +516,59 @@ def test_a_report_never_replaces_a_folder_of_other_files(tmp_path, capsys):
     assert main(['explain-gap', '--cycles', str(table), '--report', str(folder)]) == 2
     assert 'holds other files than a report (thesis.tex' in capsys.readouterr().err
     assert (folder / 'thesis.tex').read_text() == 'keep me'
+
+
+def test_a_canonical_phase_is_the_same_torque_within_a_half_turn():
+    """The canonical phase gives the same a sin(x + phase) on a grid, in [-pi/2, pi/2)."""
+    from friction_arm.model.effects import canonical_phase
+
+    x = np.linspace(-7.0, 7.0, 101)
+    for phase in np.linspace(-9.0, 9.0, 37):
+        for a in (0.3, -0.2):
+            b, folded = canonical_phase(a, phase)
+            assert -np.pi / 2 <= folded < np.pi / 2
+            np.testing.assert_allclose(b * np.sin(x + folded), a * np.sin(x + phase),
+                                       atol=1e-12)
+
+
+def test_the_verdict_ranks_only_what_the_data_can_rank():
+    """
+    The verdict of made-up scores (limit 2.5e-5, floor 1e-5): ties, nesting, pairs, nominal.
+
+    Below the floor a ratio says nothing (2.2e-6 against 4.3e-6: ambiguous);
+    above it CLEARLY does (1e-6 against 1.2e-5 names the first); a candidate
+    holding another's parameters yields to it; a pair counts only when no
+    single fits and it beats every single CLEARLY; the nominal model fitting
+    is no-gap.
+    """
+    from friction_arm.gap.candidates import Fit
+    from friction_arm.gap.selection import judge
+
+    def fit(name, score, *parameters):
+        return Fit(name, dict.fromkeys(parameters or (name,), 0.0), score, score)
+
+    limit, floor = 2.5e-5, 1e-5
+    ripple, cogging = fit('friction_ripple', 2.2e-6), fit('cogging', 4.3e-6)
+    assert judge(1e-3, limit, floor, [ripple, cogging])[:2] == ('ambiguous', [ripple, cogging])
+    far = fit('cogging', 1.2e-5)
+    assert judge(1e-3, limit, floor, [ripple, far])[:2] == ('effect-found', [ripple])
+    assert judge(1e-3, limit, floor, [ripple, fit('cogging', 3.2e-6)])[0] == 'ambiguous'
+    one = fit('coulomb_negative', 2e-6)
+    both = fit('asymmetric_friction', 1.9e-6, 'coulomb_negative', 'static_negative')
+    assert judge(1e-3, limit, floor, [both, one])[:2] == ('effect-found', [one])
+    singles = [fit('gravity', 3e-4), fit('torque_saturation', 5e-4)]
+    pair = fit('gravity + torque_saturation', 2e-6, 'gravity', 'torque_saturation')
+    verdict, chosen, reason = judge(1e-2, limit, floor, singles, [pair])
+    assert (verdict, chosen) == ('effect-found', [pair]) and 'no single candidate' in reason
+    close = [fit('gravity', 3e-5), *singles[1:]]
+    assert judge(1e-2, limit, floor, close, [fit('a + b', 2.4e-5, 'a', 'b')])[0] == \
+        'unexplained'                                  # fits, but not CLEARLY better
+    assert judge(1e-2, limit, floor, singles, [fit('a + b', 3e-5, 'a', 'b')])[0] == \
+        'unexplained'                                  # does not fit
+    assert judge(2e-5, limit, floor, [ripple])[0] == 'no-gap'
+    one_short = fit('coulomb_negative', 3.5e-5)              # within CLEARLY, but no fit
+    both_fit = fit('asymmetric_friction', 2.4e-5, 'coulomb_negative', 'static_negative')
+    assert judge(1e-3, limit, floor, [both_fit, one_short])[:2] == ('effect-found', [both_fit])
+    assert judge(2.6e-5, limit, floor, [fit('gravity', 2.4e-5), fit('cogging', 2.4e-5)])[0] \
+        == 'unexplained'                                  # no better than the nominal model
+    assert judge(1e-3, limit, None, [ripple, fit('cogging', 2e-5)])[0] == 'ambiguous'

@@ -199,8 +199,8 @@ def test_newton_step_solves_the_bordered_system():
 
 def test_every_documented_name_reads_back():
     spec = ModelSpec(gains=radius_gains(5.0), effects=Effects(
-        cogging_period=0.1, friction_ripple_period=0.1, bristle_stiffness=1e3,
-        torque_saturation=2.0))
+        gravity=0.1, cogging_amplitude=0.02, cogging_period=0.1, friction_ripple=0.1,
+        friction_ripple_period=0.1, bristle_stiffness=1e3, torque_saturation=2.0))
     for name in PARAMETER_NAMES:
         value = spec.value(name)
         assert math.isfinite(value)

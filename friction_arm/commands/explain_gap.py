@@ -2,11 +2,14 @@
 
 from pathlib import Path
 
+import yaml
+
 from .simulate import check_distinct, check_output_path
 from .. import parallel
 from ..cli import CommandError
-from ..files import write_json
+from ..files import atomic_output, write_json
 from ..gap.cycles import COLUMNS
+from ..gap.report import EXPERIMENT
 
 AUGMENTED = 'augmented_model.yaml'
 
@@ -16,10 +19,12 @@ def register(subparsers) -> None:
         'explain-gap', help='find where model and data disagree and name the missing effect',
         description='Replay the recorded commands through the model over short horizons, fit '
                     'every candidate effect of the library to half of them and score it on the '
-                    'other half; name the missing effect only when one closes the gap to '
-                    "within the model's encoder error and clearly beats the others "
-                    '(effect-found), else say no-gap or unexplained. Writes the augmented '
-                    'model (YAML), the JSON and a Markdown report with figures.')
+                    'other half (and pairs of them when no single one fits); name the missing '
+                    "effect only when one closes the gap to within the model's encoder error "
+                    'and clearly beats the others (effect-found); when the data cannot rank '
+                    'two, say ambiguous and write the experiment that would separate them; '
+                    'else say no-gap or unexplained. Writes the augmented model (YAML), the '
+                    'JSON and a Markdown report with figures.')
     parser.add_argument('bags', nargs='*', metavar='BAG_DIR', help='recorded experiment bags')
     parser.add_argument('--cycles', metavar='FILE.csv',
                         help='a table of measured cycles instead of bags: a row per '
@@ -41,19 +46,23 @@ def register(subparsers) -> None:
                         help=f'where to write the augmented model (default: {AUGMENTED} in '
                              'the report folder, else beside the JSON, else in the current '
                              'folder); written only when an effect is found')
+    parser.add_argument('--experiment', metavar='FILE.yaml',
+                        help=f'where to write the separating experiment config when the '
+                             f'verdict is ambiguous (default: {EXPERIMENT} where the augmented '
+                             'model would go)')
     parallel.add_options(parser)
     parser.set_defaults(func=run)
 
 
-def _augmented_path(args) -> Path:
-    """Return where the augmented model goes (see --augmented)."""
-    if args.augmented:
-        return Path(args.augmented)
+def _output_path(given, args, name: str) -> Path:
+    """Return where a file goes: ``given``, else the report folder, else beside the JSON."""
+    if given:
+        return Path(given)
     if args.report:
-        return Path(args.report) / AUGMENTED
+        return Path(args.report) / name
     if args.json:
-        return Path(args.json).parent / AUGMENTED
-    return Path(AUGMENTED)
+        return Path(args.json).parent / name
+    return Path(name)
 
 
 def summary(result: dict) -> str:
@@ -63,6 +72,18 @@ def summary(result: dict) -> str:
     if result['missing_effect']:
         params = ', '.join(f'{k} = {v:.5g}' for k, v in result['effect_parameters'].items())
         lines.append(f"missing effect: {result['missing_effect']} ({params})")
+    separation = result['separation']
+    if separation:
+        if separation['separates']:
+            lines.append(f"to separate {' and '.join(result['tied'])}: run "
+                         f"{separation['experiment']} ({separation['run']}; predicted "
+                         f"difference {separation['contrast']:.3g} noise floors) and give its "
+                         'bag to explain-gap with these')
+        else:
+            best = separation['contrast']
+            lines.append(f"no run of the library separates {' and '.join(result['tied'])} "
+                         + ('(none could be simulated)' if best is None else
+                            f'(the best: {best:.3g} noise floors)'))
     where = result['where']
     if 'rows' in where:
         lines.append(f"the gap sits mostly in row {where['rows'][0]['row']} of the table")
@@ -134,10 +155,12 @@ def run(args) -> int:
     if bool(args.bags) == bool(args.cycles):
         raise CommandError('give bag folders or --cycles FILE.csv (one of the two)')
     check_output_path(args.json)
-    augmented_path = _augmented_path(args)
-    if not args.report or args.augmented:
-        check_output_path(augmented_path)
-    check_distinct(args.json, augmented_path)
+    augmented_path = _output_path(args.augmented, args, AUGMENTED)
+    experiment_path = _output_path(args.experiment, args, EXPERIMENT)
+    for path, given in ((augmented_path, args.augmented), (experiment_path, args.experiment)):
+        if not args.report or given:
+            check_output_path(path)
+    check_distinct(args.json, augmented_path, experiment_path)
     try:
         if args.report:
             check_folder(args.report)
@@ -168,6 +191,12 @@ def run(args) -> int:
     written = explanation.write_augmented(augmented_path, gains)
     if written is not None:
         result['augmented_model'] = str(written)
+    config = explanation.separation and explanation.separation.config(
+        f"separates {' and '.join(explanation.tied)} (explain-gap of {', '.join(sources)})")
+    if config:
+        with atomic_output(experiment_path) as tmp:
+            Path(tmp).write_text(yaml.safe_dump(config, sort_keys=False))
+        result['separation']['experiment'] = str(experiment_path)
     if args.json:
         write_json(args.json, result)
     print(summary(result))

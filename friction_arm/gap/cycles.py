@@ -181,6 +181,10 @@ class CycleProblem:
         """Return None: a table of cycles has no encoder samples, so no noise floor."""
         return None
 
+    def missing_torque(self, spec) -> None:
+        """Return None: a table of cycles has no samples to read a torque off."""
+        return None
+
     def measured(self, name: str) -> None:
         """Return None: a table of cycles shows no parameter directly."""
         return None

@@ -35,6 +35,7 @@ from scipy.signal import savgol_filter
 
 from . import horizons as hz
 from ..analysis.response import limit_cycle, steady_state_error
+from ..model import effects, layout
 from ..sim.sampled import sampled_loop
 
 MAIN = 'trajectory_error'
@@ -45,6 +46,7 @@ BREAK_AWAY = 0.02     # s after a rest: breaking away
 REVERSAL = 0.02       # s around a sign change of the velocity (not at rest): a reversal
 VELOCITY_BINS = np.concatenate([-np.geomspace(2.0, 0.01, 12), np.geomspace(0.01, 2.0, 12)])
 MIN_PER_BIN = 20      # samples in a velocity bin for its mean to count
+SLIP = 0.02           # rad/s: slower samples are left out of the missing torque
 PHASES = ('stick', 'break-away', 'slip', 'reversal')
 NOISE_FACTOR = 2.5    # a model within this many times its encoder's error fits the data
 
@@ -114,6 +116,34 @@ def friction_map(y, commands, dt: float, J: float) -> np.ndarray:
         if mine.sum() >= MIN_PER_BIN:
             out[b] = float(f[mine].mean())
     return out
+
+
+def missing_torque(spec, runs, horizons: hz.Horizons) -> tuple[np.ndarray, ...]:
+    """
+    Return (x1 [rad], missing [N m], f [N m]) at the slipping samples of ``horizons``, (m,) each.
+
+    missing = J a + D v + f - w: the torque model ``spec`` misses, with the
+    angle x1, velocity v and acceleration a of a Savitzky-Golay fit of the
+    samples, w the commanded torque (saturated) with the model's effect
+    torques at x1, and f = sign(v) g its friction (effects.curve). Samples
+    slower than SLIP [rad/s] (stick, reversals) are left out.
+    """
+    p = layout.pack(spec)
+    limit = spec.effects.torque_saturation
+    out = []
+    for r in np.unique(horizons.run):
+        run = runs[r]
+        n = hz.window(run.y)
+        x1, v, a = (savgol_filter(run.y, n, hz.POLYORDER, deriv=d, delta=run.dt) for d in range(3))
+        index = np.concatenate([i for i, mine in zip(horizons.sample_index(), horizons.run == r)
+                                if mine])
+        index = index[np.abs(v[index]) > SLIP]
+        for j in index:
+            s = 1.0 if v[j] > 0 else -1.0
+            f = s * effects.curve(x1[j], abs(v[j]), s, p)[0]
+            w = effects.torque(x1[j], min(max(run.commands[j], -limit), limit), p)
+            out.append((x1[j], spec.arm.J * a[j] + spec.arm.D * v[j] + f - w, f))
+    return tuple(np.array(column) for column in zip(*out)) if out else (np.zeros(0),) * 3
 
 
 def data_features(runs, J: float) -> list[dict]:
@@ -255,6 +285,10 @@ class HorizonProblem:
 
     def residuals(self, spec) -> np.ndarray:
         return hz.residuals(spec, self.runs, self.fit)
+
+    def missing_torque(self, spec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return :func:`missing_torque` of ``spec`` on the fit horizons."""
+        return missing_torque(spec, self.runs, self.fit)
 
     def score(self, spec, parameters: int = 0) -> float:
         """Return the RMS short-horizon error [rad] on the test horizons."""

@@ -4,6 +4,8 @@ The gap report: Markdown with four figures, written into a folder at once.
 The figures overlay the data, the nominal model and the augmented one (when
 one was found) on the first run: the angle over time, the phase plane, the
 friction-velocity map, and a bar chart of every metric before and after.
+When the verdict is ambiguous, a fifth shows what each tied model predicts
+for the separating run (:mod:`~friction_arm.gap.separation`).
 """
 
 from __future__ import annotations
@@ -17,8 +19,11 @@ from matplotlib.figure import Figure
 import numpy as np
 
 from . import horizons as hz, metrics
+from .separation import SEPARATES
 
 FIGURES = ('time_series.png', 'phase_plane.png', 'friction_map.png', 'metrics.png')
+SEPARATION = 'separation.png'
+EXPERIMENT = 'separating_experiment.yaml'
 STYLES = {'data': {'color': 'black', 'lw': 1.0}, 'nominal': {'color': 'tab:blue', 'lw': 1.0},
           'augmented': {'color': 'tab:red', 'lw': 1.0, 'ls': '--'}}
 
@@ -91,6 +96,37 @@ def _bars(explanation, path: Path) -> None:
     _save(fig, path)
 
 
+def _separation_figure(separation, path: Path) -> None:
+    """Plot each tied model's predicted angle over the separating run."""
+    fig = Figure(figsize=(7, 3.5), layout='constrained')
+    ax = fig.add_subplot()
+    for name, y in separation.predictions.items():
+        ax.plot(separation.t, y, lw=1.0, label=name)
+    ax.set(xlabel='t [s]', ylabel='x1 [rad]', title=separation.chosen.label)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def _separation_lines(e) -> list[str]:
+    """Return the report's section on the tie and the run that would settle it."""
+    lines = ['## The tie', '', f"The data cannot tell apart: {', '.join(e.tied)}.", '']
+    sep = e.separation
+    if sep is None:
+        return lines
+    if sep.chosen is None:
+        return lines + [f'No run of the library predicts a difference of {SEPARATES:g} noise '
+                        f'floors between them (the best: {sep.contrast:.3g}): the runs the '
+                        'nodes can do do not tell them apart.', '']
+    lines += [f'The run that separates them: **{sep.chosen.label}** (predicted difference '
+              f'{sep.contrast:.3g} noise floors, RMS over the run); the experiment config '
+              'explain-gap writes (--experiment) runs it (friction-arm experiment). Give its '
+              'bag to explain-gap with the first ones.', '',
+              '| run | predicted difference [noise floors] |', '|---|---|']
+    best = sorted(sep.contrasts.items(), key=lambda kv: -np.nan_to_num(kv[1], nan=-1.0))
+    lines += [f'| {label} | {value:.3g} |' for label, value in best]
+    return lines + ['', f'![separation]({SEPARATION})', '']
+
+
 def _where(where: dict) -> str:
     if 'rows' in where:
         worst = where['rows'][0]
@@ -114,16 +150,21 @@ def _markdown(explanation, sources, figures) -> str:
     floor = '' if e.floor is None else f" (the model's encoder error: {e.floor:.3g} rad)"
     lines += ['', f'A model fits when {e.main} is within {e.limit:.3g}{floor}.', '',
               '| candidate | score | parameters |', '|---|---|---|']
-    for c in e.candidates:
+    for c in [*e.candidates, *e.pairs]:
         params = ', '.join(f'{k} = {v:.4g}' for k, v in c.parameters.items())
         lines.append(f'| {c.name} | {c.score:.3g} | {params} |')
     lines += ['']
+    if e.pairs:
+        lines += ['No single candidate fits, so each other one was fitted together with the '
+                  f'best, {e.candidates[0].name} (the pairs above).', '']
+    if e.tied:
+        lines += _separation_lines(e)
     for name in figures:
         lines += [f'![{name[:-4]}]({name})', '']
     return '\n'.join(lines)
 
 
-REPORT_FILES = {'report.md', *FIGURES, 'augmented_model.yaml'}
+REPORT_FILES = {'report.md', *FIGURES, SEPARATION, 'augmented_model.yaml', EXPERIMENT}
 
 
 def check_folder(folder) -> None:
@@ -167,6 +208,8 @@ def write_report(explanation, runs, folder, sources) -> Path:
             _phase_plane(traces, run.dt, tmp / FIGURES[1])
             _friction_map(traces, run.dt, J, tmp / FIGURES[2])
         _bars(explanation, tmp / FIGURES[3])
+        if explanation.separation is not None and explanation.separation.chosen is not None:
+            _separation_figure(explanation.separation, tmp / SEPARATION)
         (tmp / 'report.md').write_text(_markdown(explanation, sources, figures))
         if folder.exists():
             shutil.rmtree(folder)

@@ -9,13 +9,35 @@ test horizons the fit has not seen, and a model fits within NOISE_FACTOR
 times the error of the nominal model's encoder (its quantum, with the white
 noise the data show); on a
 table, by the relative error of the peaks and periods with the fitted
-parameters paid for, and a model fits within CYCLE_TOL. The verdict:
+parameters paid for, and a model fits within CYCLE_TOL.
+
+When no single candidate fits, pairs are tried by forward selection: the
+best single one with each other candidate, refitted jointly (its start from
+the single fit) and scored alike. A pair counts only if it fits and scores
+more than CLEARLY times better than every single candidate.
+
+The contenders are the candidates that fit (singles, or pairs if no single
+fits) and that the data cannot rank below the best: those within CLEARLY
+of it, and every one within the noise floor (below the noise a ratio of
+scores says nothing; a table of cycles, which has no floor, counts its
+limit). A contender whose parameters hold another contender's
+(``asymmetric_friction`` holds ``coulomb_negative``) is dropped: the
+smaller one explains the data without the rest. The verdict:
 
 - ``no-gap``: the nominal model fits;
-- ``effect-found``: the best candidate fits, and it scores more than CLEARLY
-  times better than the runner-up and than the nominal model;
-- ``unexplained``: anything else (a real gap that no candidate closes, or two
-  candidates that close it equally well). A wrong name is worse than none.
+- ``effect-found``: one contender is left, and it scores more than CLEARLY
+  times better than the nominal model (a pair's ``missing_effect`` is
+  "first + second");
+- ``ambiguous``: two or more contenders are left (``tied``), the best
+  clearly better than the nominal model: the data cannot tell them apart;
+  :mod:`~friction_arm.gap.separation` designs the run that would (for
+  recorded runs);
+- ``unexplained``: anything else (a real gap that no candidate or pair
+  closes). A wrong name is worse than none.
+
+A torque offset o is the arm whose friction levels are o lower for
+positive slip and o higher for negative: no position data can tell the two
+apart, and the offset is the name given.
 
 The runs of a realtime bag are replayed with the commands acting from their
 arrival, the loop's own latency included. :func:`transport_delay` says how
@@ -26,14 +48,17 @@ latency the arrivals give.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+
+import numpy as np
 
 from . import candidates as cands, cycles, horizons as hz, metrics
 from .runs import latency_ms
+from .separation import separate
 from ..model.spec import ModelSpec
 
 CLEARLY = 1.5         # a winner scores more than this many times better than the runner-up
-VERDICTS = ('effect-found', 'no-gap', 'unexplained')
+VERDICTS = ('effect-found', 'no-gap', 'ambiguous', 'unexplained')
 
 
 @dataclass(frozen=True)
@@ -47,7 +72,11 @@ class Explanation:
     metric's name; limit: the score within which a model fits; floor: the
     encoder's noise [rad] (None for a table); the metrics before (nominal) and
     after (augmented, or nominal again); where: the gap's place;
-    candidates: every Fit, best first.
+    candidates: every Fit, best first; pairs: the pairs' Fits, best first
+    (empty when a single one fits); tied: the contenders' names when
+    ambiguous; models: {name: fitted ModelSpec} of every candidate and pair;
+    separation: the separating experiment when ambiguous
+    (:func:`~friction_arm.gap.separation.separate`).
     """
 
     verdict: str
@@ -63,15 +92,21 @@ class Explanation:
     gap_after: dict
     where: dict
     candidates: list
+    pairs: list = field(default_factory=list)
+    tied: list = field(default_factory=list)
+    models: dict = field(default_factory=dict)
+    separation: object = None
 
     def as_dict(self) -> dict:
-        """Return the JSON document (augmented_model: null; the command sets its path)."""
+        """Return the JSON document (augmented_model, experiment: null; the command sets them)."""
         return {'verdict': self.verdict, 'reason': self.reason,
                 'missing_effect': self.missing_effect,
                 'effect_parameters': self.effect_parameters,
                 'gap_before': self.gap_before, 'gap_after': self.gap_after,
                 'main_metric': self.main, 'fit_limit': self.limit, 'noise_floor': self.floor,
                 'where': self.where, 'candidates': [c.as_dict() for c in self.candidates],
+                'pairs': [c.as_dict() for c in self.pairs], 'tied': list(self.tied),
+                'separation': self.separation.as_dict() if self.separation else None,
                 'augmented_model': None}
 
     def write_augmented(self, path, gains):
@@ -86,28 +121,61 @@ def nominal_from_runs(runs) -> ModelSpec:
     return runs[0].settings.spec
 
 
-def judge(nominal_score: float, limit: float, fits: list) -> tuple[str, object, str]:
-    """
-    Return (verdict, the winning Fit or None, reason) from the scores (module docstring).
+def needs_pairs(nominal_score: float, limit: float, fits: list) -> bool:
+    """Whether pairs are tried: there is a gap and no single candidate fits."""
+    return nominal_score > limit and bool(fits) and fits[0].score > limit
 
-    ``fits`` are sorted by score, best first.
+
+def contenders(fits: list, limit: float, floor: float) -> list:
+    """
+    Return the Fits that fit and that the data cannot rank below the best (module docstring).
+
+    ``fits`` sorted by score; limit: the score within which a model fits;
+    floor: the score below which the data rank nothing. A contender whose
+    parameters hold another contender's is dropped.
+    """
+    close = [f for f in fits if f.score <= min(limit, max(floor, CLEARLY * fits[0].score))]
+    return [f for f in close if not any(set(g.parameters) < set(f.parameters) for g in close)]
+
+
+def judge(nominal_score: float, limit: float, floor: float | None, fits: list,
+          pairs: list = ()) -> tuple[str, list, str]:
+    """
+    Return (verdict, the contenders, reason) from the scores (module docstring).
+
+    limit: the score within which a model fits; floor: the noise floor (None:
+    the limit stands for it); ``fits``, ``pairs``: sorted by score, best first.
+    The contenders: the winner alone when effect-found, the tied ones when
+    ambiguous, else none.
     """
     if nominal_score <= limit:
-        return 'no-gap', None, (f'the nominal model fits: {nominal_score:.3g} <= {limit:.3g}')
-    best = fits[0] if fits else None
-    if best is None or best.score > limit:
-        score = 'none' if best is None else f'{best.name} {best.score:.3g}'
-        return 'unexplained', None, (f'no candidate comes within {limit:.3g} (the nominal '
-                                     f'model: {nominal_score:.3g}); best: {score}')
-    runner = fits[1] if len(fits) > 1 else None
-    if runner is not None and runner.score <= CLEARLY * best.score:     # a tie at 0 too
-        return 'unexplained', None, (f'{best.name} ({best.score:.3g}) and {runner.name} '
-                                     f'({runner.score:.3g}) fit about equally well')
-    if nominal_score <= CLEARLY * best.score:
-        return 'unexplained', None, f'{best.name} is not clearly better than the nominal model'
+        return 'no-gap', [], f'the nominal model fits: {nominal_score:.3g} <= {limit:.3g}'
+    if not fits:
+        return 'unexplained', [], 'no candidate could be fitted'
+    best, why = fits[0], ''
+    group = fits
+    if best.score > limit:
+        group = [p for p in pairs if p.score <= limit and CLEARLY * p.score < best.score]
+        tried = f'; best pair: {pairs[0].name} {pairs[0].score:.3g}' if pairs else ''
+        if not group:
+            return 'unexplained', [], (f'no candidate comes within {limit:.3g} (the nominal '
+                                       f'model: {nominal_score:.3g}); best: {best.name} '
+                                       f'{best.score:.3g}{tried}')
+        why = (f' (no single candidate fits: best {best.name} {best.score:.3g} > '
+               f'{limit:.3g})')
+    floor = limit if floor is None else floor
+    tied = contenders(group, limit, floor)
+    if nominal_score <= CLEARLY * tied[0].score:
+        return 'unexplained', [], f'{tied[0].name} is not clearly better than the nominal model'
+    if len(tied) > 1:
+        scores = ', '.join(f'{f.name} {f.score:.3g}' for f in tied)
+        return 'ambiguous', tied, (f'the data cannot rank {scores} (within {CLEARLY:g}x of '
+                                   f'the best or of the noise floor {floor:.3g}){why}')
+    winner, = tied
+    runner = next((f for f in group if f is not winner and f.score >= winner.score), None)
     after = f', next {runner.name} {runner.score:.3g}' if runner else ''
-    return 'effect-found', best, (f'{best.name} scores {best.score:.3g} against '
-                                  f'{nominal_score:.3g} for the nominal model{after}')
+    return 'effect-found', tied, (f'{winner.name} scores {winner.score:.3g} against '
+                                  f'{nominal_score:.3g} for the nominal model{after}{why}')
 
 
 def candidate_names(names=None, exclude=()) -> list[str]:
@@ -127,21 +195,65 @@ def candidate_names(names=None, exclude=()) -> list[str]:
     return names
 
 
-def _explain(problem, nominal: ModelSpec, names, sweep, main: str) -> Explanation:
-    """Fit the candidates ``names`` to ``problem``, judge, and return the Explanation."""
-    nominal = replace(nominal, design=nominal.controller_model)   # fits vary the arm alone
-    library = cands.library()
-    tasks = [cands.Task(library[n], nominal, problem) for n in candidate_names(names)]
+def _fit_all(tasks, sweep, progress: str) -> list:
+    """Return the Fits of ``tasks`` (on ``sweep`` if given), best first."""
     if sweep is not None:
-        fits = sweep.run(cands.fit, tasks, progress='fitting candidates')
+        fits = sweep.run(cands.fit, tasks, progress=progress)
     else:
         fits = [cands.fit(task) for task in tasks]
-    fits.sort(key=lambda f: f.score)
+    return sorted(fits, key=lambda f: f.score)
+
+
+def _pairs(fits, nominal, problem, sweep) -> tuple[list, dict]:
+    """
+    Return (the pairs' Fits, best first; {name: Candidate} of the pairs) of forward selection.
+
+    ``fits``: the single Fits, best first; the best one that can make pairs
+    (fitted, not measured) is fitted jointly with every other one that can
+    make a pair with it (no shared parameter, fitted, not measured), each
+    starting from the two single fits.
+    """
+    library = cands.library()
+    usable = [f for f in fits if f.error is None and f.parameters and np.isfinite(f.score)
+              and not library[f.name].measured]
+    if not usable:
+        return [], {}
+    best, *others = usable
+    first = library[best.name]
+    joined = {}
+    for other in others:
+        try:
+            pair = first.joined(library[other.name], nominal, list(best.parameters.values()),
+                                list(other.parameters.values()))
+        except ValueError:
+            continue                        # one sharing a parameter
+        joined[pair.name] = pair
+    tasks = [cands.Task(c, nominal, problem, gap=False) for c in joined.values()]
+    return _fit_all(tasks, sweep, 'fitting pairs'), joined
+
+
+def _explain(problem, nominal: ModelSpec, names, sweep, main: str) -> Explanation:
+    """Fit the candidates ``names`` (and pairs) to ``problem``, judge, return the Explanation."""
+    nominal = replace(nominal, design=nominal.controller_model)   # fits vary the arm alone
+    library = cands.library()
+    names = candidate_names(names)
+    fits = _fit_all([cands.Task(library[n], nominal, problem) for n in names], sweep,
+                    'fitting candidates')
     before = problem.gap(nominal)
-    verdict, winner, reason = judge(before[main], problem.limit, fits)
+    pairs, joined = [], {}
+    if needs_pairs(before[main], problem.limit, fits):
+        pairs, joined = _pairs(fits, nominal, problem, sweep)
+    verdict, chosen, reason = judge(before[main], problem.limit, problem.floor, fits, pairs)
+    kinds = {**library, **joined}
+    models = {f.name: kinds[f.name].apply(nominal, list(f.parameters.values()))
+              for f in [*fits, *pairs] if f.parameters and f.error is None}
+    winner = chosen[0] if verdict == 'effect-found' else None
     augmented = None
     if winner is not None:
-        augmented = library[winner.name].apply(nominal, list(winner.parameters.values()))
+        augmented = models[winner.name]
+        if winner.gap_after is None:                       # a pair: its metrics now
+            winner = replace(winner, gap_after=problem.gap(augmented))
+            pairs = [winner if p.name == winner.name else p for p in pairs]
         if augmented.design == augmented.arm:
             augmented = replace(augmented, design=None)
     return Explanation(
@@ -151,7 +263,8 @@ def _explain(problem, nominal: ModelSpec, names, sweep, main: str) -> Explanatio
         nominal=nominal, augmented=augmented, main=main, limit=problem.limit,
         floor=problem.floor,
         gap_before=before, gap_after=winner.gap_after if winner else before,
-        where=problem.where(nominal), candidates=fits)
+        where=problem.where(nominal), candidates=fits, pairs=pairs,
+        tied=[f.name for f in chosen] if verdict == 'ambiguous' else [], models=models)
 
 
 def explain(runs, nominal: ModelSpec | None = None, names=None, sweep=None) -> Explanation:
@@ -167,7 +280,11 @@ def explain(runs, nominal: ModelSpec | None = None, names=None, sweep=None) -> E
     J = nominal.controller_model.J
     problem = metrics.HorizonProblem(runs, fit_set, test_set, metrics.data_features(runs, J), J,
                                      nominal.effects.encoder_resolution)
-    return _explain(problem, nominal, names, sweep, metrics.MAIN)
+    found = _explain(problem, nominal, names, sweep, metrics.MAIN)
+    if found.verdict != 'ambiguous':
+        return found
+    tied = {name: found.models[name] for name in found.tied}
+    return replace(found, separation=separate(tied, runs[0].settings, problem.floor, sweep))
 
 
 def explain_cycles(rows, nominal: ModelSpec | None = None, names=None,

@@ -10,18 +10,22 @@ the closed-loop simulator and the shooting method. How each one enters:
 
 - ``torque_offset`` [N m]: added to every commanded torque (an amplifier
   offset, or a constant load). The arm sees u + offset.
-- ``gravity`` [N m]: an unbalanced arm, torque -gravity * sin(x1) (x1 = 0
-  hanging down).
-- ``cogging_amplitude`` [N m], ``cogging_period`` [rad]: the motor's cogging,
-  torque cogging_amplitude * sin(2 pi x1 / cogging_period).
+- ``gravity`` [N m], ``gravity_angle`` [rad]: an unbalanced arm, torque
+  -gravity * sin(x1 + gravity_angle) (with angle 0, x1 = 0 hangs down; the
+  heavy side at another angle of the encoder is the angle).
+- ``cogging_amplitude`` [N m], ``cogging_period`` [rad], ``cogging_phase``
+  [rad]: the motor's cogging, torque cogging_amplitude * sin(2 pi x1 /
+  cogging_period + cogging_phase).
 - ``coulomb_negative`` [N m], ``static_negative`` [N m]: asymmetric
   friction; for negative velocity the Coulomb level is Fc + coulomb_negative
   and the static (break-away) level Fs + static_negative, the Stribeck curve
   joining them with its shape.
 - ``friction_ripple`` [-], ``friction_ripple_period`` [rad]: friction that
-  depends on the angle (a bearing or seal that binds over a turn): the
-  Coulomb and static levels are scaled by 1 + friction_ripple *
-  sin(2 pi x1 / friction_ripple_period). The stick band moves with the angle.
+  depends on the angle (a bearing or seal that binds over a turn), with
+  ``friction_ripple_phase`` [rad]: the Coulomb and static levels are scaled
+  by 1 + friction_ripple * sin(2 pi x1 / friction_ripple_period +
+  friction_ripple_phase). The stick band moves with the angle.
+
 - ``stribeck_exponent`` [-]: the shape of the arm's Stribeck curve,
   g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta); the switch model has delta = 2.
 - ``torque_delay`` [samples]: the actuator applies the command of that many
@@ -47,6 +51,11 @@ the closed-loop simulator and the shooting method. How each one enters:
 - ``encoder_resolution`` [rad]: the encoder's quantum; the measured angle is
   rounded to a multiple of it (0: not quantised). Its default is the rig's
   encoder, ENCODER_RESOLUTION = 3.84e-5 rad; another value is the effect.
+
+The three phases (one convention: a phase is added to the sine's argument)
+are 0 by default, which is the effect as it was without one; a phase needs
+its amplitude. A fit reports an amplitude with its sign and its phase in
+[-pi/2, pi/2) (:func:`canonical_phase`: the same torque).
 
 The ones listed before ``torque_delay`` act in the flow (kind ``"flow"``):
 they are part of the exact hybrid integration, in the plant and in the
@@ -81,7 +90,12 @@ OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA, FS_NEG, RIP_AMP, RIP_K = range(
     EFFECTS, EFFECTS + 9)
 # slots of LuGre friction (model.lugre), read by the sampled arm's own stepper only
 SIGMA0, ZETA = RIP_K + 1, RIP_K + 2
-assert ZETA < EFFECTS + EFFECT_SLOTS
+# the phases of the effects that depend on the angle (flow)
+GRAVITY_ANGLE, COG_PHASE, RIP_PHASE = range(ZETA + 1, ZETA + 4)
+assert RIP_PHASE < EFFECTS + EFFECT_SLOTS
+# each phase and the amplitude it needs
+PHASES = {'gravity_angle': 'gravity', 'cogging_phase': 'cogging_amplitude',
+          'friction_ripple_phase': 'friction_ripple'}
 
 
 def _effect(default, kind: str, unit: str, what: str, off: bool = True):
@@ -101,9 +115,12 @@ class Effects:
                                     'standard deviation of the latency from sample to sample')
     torque_saturation: float = _effect(math.inf, 'sample', 'N m',
                                        'largest torque the actuator delivers')
-    gravity: float = _effect(0.0, 'flow', 'N m', 'unbalance torque -gravity sin(x1)')
+    gravity: float = _effect(0.0, 'flow', 'N m',
+                             'unbalance torque -gravity sin(x1 + gravity_angle)')
+    gravity_angle: float = _effect(0.0, 'flow', 'rad', 'angle of the unbalance')
     cogging_amplitude: float = _effect(0.0, 'flow', 'N m', 'cogging torque amplitude')
     cogging_period: float = _effect(0.0, 'flow', 'rad', 'angle of one cogging period')
+    cogging_phase: float = _effect(0.0, 'flow', 'rad', 'phase of the cogging torque')
     coulomb_negative: float = _effect(0.0, 'flow', 'N m',
                                       'extra Coulomb level for negative velocity')
     static_negative: float = _effect(0.0, 'flow', 'N m',
@@ -112,6 +129,8 @@ class Effects:
                                      'relative change of the friction levels over the angle')
     friction_ripple_period: float = _effect(0.0, 'flow', 'rad',
                                             'angle of one period of the friction ripple')
+    friction_ripple_phase: float = _effect(0.0, 'flow', 'rad',
+                                           'phase of the friction ripple')
     stribeck_exponent: float = _effect(2.0, 'flow', '', 'shape exponent of the Stribeck curve')
     bristle_stiffness: float = _effect(0.0, 'sample', 'N m/rad',
                                        'LuGre friction: stiffness sigma0 of the bristles')
@@ -162,6 +181,9 @@ class Effects:
                              f'{self.friction_ripple_period}')
         if self.friction_ripple != 0 and self.friction_ripple_period == 0:
             raise ModelError('friction_ripple needs a positive friction_ripple_period [rad]')
+        for phase, amplitude in PHASES.items():
+            if getattr(self, phase) != 0 and getattr(self, amplitude) == 0:
+                raise ModelError(f'{phase} needs a nonzero {amplitude}')
         if not abs(self.friction_ripple) < 1:
             raise ModelError(f'friction_ripple must lie in (-1, 1) (the levels stay positive), '
                              f'got {self.friction_ripple}')
@@ -222,13 +244,25 @@ class Effects:
         """Return the effect slots of the kernel vector, (EFFECT_SLOTS,), zero where off."""
         out = np.zeros(EFFECT_SLOTS)
         out[np.array([OFFSET, GRAVITY, COG_AMP, COG_K, FC_NEG, DELTA, FS_NEG, RIP_AMP, RIP_K,
-                      SIGMA0, ZETA]) - EFFECTS] = (
+                      SIGMA0, ZETA, GRAVITY_ANGLE, COG_PHASE, RIP_PHASE]) - EFFECTS] = (
             self.torque_offset, self.gravity, self.cogging_amplitude,
             _wavenumber(self.cogging_period), self.coulomb_negative,
             self.stribeck_exponent - 2.0, self.static_negative, self.friction_ripple,
             _wavenumber(self.friction_ripple_period), self.bristle_stiffness,
-            self.bristle_damping_ratio if self.bristle_stiffness > 0 else 0.0)
+            self.bristle_damping_ratio if self.bristle_stiffness > 0 else 0.0,
+            self.gravity_angle, self.cogging_phase, self.friction_ripple_phase)
         return out
+
+
+def canonical_phase(amplitude: float, phase: float) -> tuple[float, float]:
+    """
+    Return (amplitude, phase [rad]) of the same a sin(. + phase), the phase in [-pi/2, pi/2).
+
+    a sin(s + phase) = -a sin(s + phase - pi): the sign of the amplitude
+    carries the half turn.
+    """
+    turns = math.floor((phase + math.pi / 2) / math.pi)
+    return (-amplitude if turns % 2 else amplitude), phase - turns * math.pi
 
 
 def _wavenumber(period: float) -> float:
@@ -252,16 +286,17 @@ def torque(x1, u, p):
     if p[OFFSET] != 0.0:
         w += p[OFFSET]
     if p[GRAVITY] != 0.0:
-        w -= p[GRAVITY] * math.sin(x1)
+        w -= p[GRAVITY] * math.sin(x1 + p[GRAVITY_ANGLE])
     if p[COG_AMP] != 0.0:
-        w += p[COG_AMP] * math.sin(p[COG_K] * x1)
+        w += p[COG_AMP] * math.sin(p[COG_K] * x1 + p[COG_PHASE])
     return w
 
 
 @jitable
 def torque_slope(x1, p):
     """dw/dx1 [N m/rad] of :func:`torque`."""
-    return -p[GRAVITY] * math.cos(x1) + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x1)
+    return (-p[GRAVITY] * math.cos(x1 + p[GRAVITY_ANGLE])
+            + p[COG_AMP] * p[COG_K] * math.cos(p[COG_K] * x1 + p[COG_PHASE]))
 
 
 @jitable
@@ -275,8 +310,8 @@ def ripple(x1, p):
     """(m, dm/dx1 [1/rad]): the factor on the friction levels at angle x1 [rad], 1 without."""
     if p[RIP_AMP] == 0.0:
         return 1.0, 0.0
-    return (1.0 + p[RIP_AMP] * math.sin(p[RIP_K] * x1),
-            p[RIP_AMP] * p[RIP_K] * math.cos(p[RIP_K] * x1))
+    angle = p[RIP_K] * x1 + p[RIP_PHASE]
+    return 1.0 + p[RIP_AMP] * math.sin(angle), p[RIP_AMP] * p[RIP_K] * math.cos(angle)
 
 
 @jitable

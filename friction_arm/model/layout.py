@@ -30,7 +30,7 @@ from .friction import ETA, J
 ARM = 0
 BLOCK = ETA - J + 1                  # entries of one parameter block
 EFFECTS = ARM + BLOCK
-EFFECT_SLOTS = 12                    # room for the effects acting in the flow
+EFFECT_SLOTS = 16                    # room for the effects acting in the flow
 DESIGN = EFFECTS + EFFECT_SLOTS
 COMPENSATE = DESIGN + BLOCK
 U = COMPENSATE + 1
