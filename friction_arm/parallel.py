@@ -14,7 +14,8 @@ cluster started, so no task compiles.
         cycles = sweep.run(find_cycle_at, radii, progress='fold curve')
 
 Results come back in the order of the items; a task that raises ends the
-sweep with that exception (the other tasks are cancelled).
+sweep with that exception (the other tasks are cancelled). :func:`run_on`
+maps on a Sweep when a caller has one, and here, in turn, when it has none.
 """
 
 from __future__ import annotations
@@ -25,6 +26,13 @@ import os
 from .sim.warmup import warm_up
 
 CONNECT_TIMEOUT = 10.0      # s to reach a running scheduler
+
+
+def run_on(sweep, function, items, progress: str | None = None) -> list:
+    """Return ``[function(item) for item in items]``: on ``sweep`` (a Sweep), or here if None."""
+    if sweep is None:
+        return [function(item) for item in items]
+    return sweep.run(function, items, progress=progress)
 
 
 def add_options(parser) -> None:

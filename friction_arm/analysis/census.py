@@ -39,6 +39,7 @@ import numpy as np
 from .shooting import find_cycle, repeat_offset, REST_SWING, ShootingError, STUDY_START
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
+from ..parallel import run_on
 from ..sim.hybrid import DEFAULT_TOL, flow, simulate_chunks, SimulationError
 
 CENSUS_STARTS = (
@@ -280,6 +281,4 @@ def census(specs, starts, tol: float = DEFAULT_TOL, sweep=None) -> list[list[Att
     :class:`friction_arm.parallel.Sweep` to map on (None: here, in turn).
     """
     items = [(spec, tuple(map(tuple, s)), tol) for spec, s in zip(specs, starts)]
-    if sweep is None:
-        return [attractors_task(item) for item in items]
-    return sweep.run(attractors_task, items, progress='attractor census')
+    return run_on(sweep, attractors_task, items, progress='attractor census')

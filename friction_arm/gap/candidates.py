@@ -239,12 +239,12 @@ def _scan(task: Task, lo, hi) -> list[np.ndarray]:
     off = np.array([g[0] for g in c.grids], float)       # a pair's first: its fitted values
     off[amplitude] = off[phase] = 0.0
     try:
-        seen = task.problem.missing_torque(c.apply(task.nominal, off))
+        seen = task.problem.missing_torque(c.apply(task.nominal, off), MAX_SLIPPING)
     except (ModelError, SimulationError, ValueError):
         return []
     if seen is None or seen[0].size < MIN_SLIPPING:
         return []
-    x1, missing, f = (a[::-(-a.size // MAX_SLIPPING)] for a in seen)
+    x1, missing, f = seen
     signal = missing if c.periodic[3] == 'torque' else -missing / f
     k = np.linspace(2 * np.pi / hi[period], 2 * np.pi / lo[period], WAVENUMBERS)
     power = lombscargle(x1, signal, k, floating_mean=True)

@@ -181,7 +181,7 @@ class CycleProblem:
         """Return None: a table of cycles has no encoder samples, so no noise floor."""
         return None
 
-    def missing_torque(self, spec) -> None:
+    def missing_torque(self, spec, at_most: int | None = None) -> None:
         """Return None: a table of cycles has no samples to read a torque off."""
         return None
 

@@ -112,12 +112,20 @@ def window(y) -> int:
     return min(n, y.size - (1 - y.size % 2))
 
 
+def smoothed(y, dt: float, order: int) -> list[np.ndarray]:
+    """
+    Return the Savitzky-Golay fit of samples ``y`` (n,) dt [s] apart and its derivatives.
+
+    [angle, velocity, ...] up to derivative ``order``, each (n,) [rad, rad/s, rad/s^2],
+    over :func:`window` samples.
+    """
+    n = window(y)
+    return [savgol_filter(y, n, POLYORDER, deriv=d, delta=dt) for d in range(order + 1)]
+
+
 def start_states(y, dt: float) -> np.ndarray:
     """Return (n, 2): angle [rad] and velocity [rad/s] at samples ``y`` (n,) dt [s] apart."""
-    n = window(y)
-    x1 = savgol_filter(y, n, POLYORDER)
-    x2 = savgol_filter(y, n, POLYORDER, deriv=1, delta=dt)
-    return np.column_stack([x1, x2])
+    return np.column_stack(smoothed(y, dt, 1))
 
 
 def split(runs, horizon: float = HORIZON) -> tuple[Horizons, Horizons]:

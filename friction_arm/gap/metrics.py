@@ -31,7 +31,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from . import horizons as hz
 from ..analysis.response import limit_cycle, steady_state_error
@@ -105,9 +104,7 @@ def friction_map(y, commands, dt: float, J: float) -> np.ndarray:
     samples whose velocity falls in each bin; NaN where fewer than
     MIN_PER_BIN samples do.
     """
-    n = hz.window(y)
-    v = savgol_filter(y, n, hz.POLYORDER, deriv=1, delta=dt)
-    a = savgol_filter(y, n, hz.POLYORDER, deriv=2, delta=dt)
+    _, v, a = hz.smoothed(y, dt, 2)
     f = commands - J * a
     which = np.digitize(v, VELOCITY_BINS) - 1
     out = np.full(VELOCITY_BINS.size - 1, np.nan)
@@ -118,7 +115,8 @@ def friction_map(y, commands, dt: float, J: float) -> np.ndarray:
     return out
 
 
-def missing_torque(spec, runs, horizons: hz.Horizons) -> tuple[np.ndarray, ...]:
+def missing_torque(spec, runs, horizons: hz.Horizons,
+                   at_most: int | None = None) -> tuple[np.ndarray, ...]:
     """
     Return (x1 [rad], missing [N m], f [N m]) at the slipping samples of ``horizons``, (m,) each.
 
@@ -126,23 +124,24 @@ def missing_torque(spec, runs, horizons: hz.Horizons) -> tuple[np.ndarray, ...]:
     angle x1, velocity v and acceleration a of a Savitzky-Golay fit of the
     samples, w the commanded torque (saturated) with the model's effect
     torques at x1, and f = sign(v) g its friction (effects.curve). Samples
-    slower than SLIP [rad/s] (stick, reversals) are left out.
+    slower than SLIP [rad/s] (stick, reversals) are left out; of more than
+    ``at_most``, every k-th is taken (before the torques are computed).
     """
+    smooth = {r: hz.smoothed(runs[r].y, runs[r].dt, 2) for r in np.unique(horizons.run)}
+    horizon = list(zip(horizons.run, horizons.sample_index()))
+    slipping = [(r, j) for r in smooth for run, index in horizon if run == r
+                for j in index[np.abs(smooth[r][1][index]) > SLIP]]
+    if at_most is not None:
+        slipping = slipping[::-(-len(slipping) // at_most)]
     p = layout.pack(spec)
     limit = spec.effects.torque_saturation
     out = []
-    for r in np.unique(horizons.run):
-        run = runs[r]
-        n = hz.window(run.y)
-        x1, v, a = (savgol_filter(run.y, n, hz.POLYORDER, deriv=d, delta=run.dt) for d in range(3))
-        index = np.concatenate([i for i, mine in zip(horizons.sample_index(), horizons.run == r)
-                                if mine])
-        index = index[np.abs(v[index]) > SLIP]
-        for j in index:
-            s = 1.0 if v[j] > 0 else -1.0
-            f = s * effects.curve(x1[j], abs(v[j]), s, p)[0]
-            w = effects.torque(x1[j], min(max(run.commands[j], -limit), limit), p)
-            out.append((x1[j], spec.arm.J * a[j] + spec.arm.D * v[j] + f - w, f))
+    for r, j in slipping:
+        x1, v, a = (derivative[j] for derivative in smooth[r])
+        s = 1.0 if v > 0 else -1.0
+        f = s * effects.curve(x1, abs(v), s, p)[0]
+        w = effects.torque(x1, min(max(runs[r].commands[j], -limit), limit), p)
+        out.append((x1, spec.arm.J * a + spec.arm.D * v + f - w, f))
     return tuple(np.array(column) for column in zip(*out)) if out else (np.zeros(0),) * 3
 
 
@@ -286,9 +285,9 @@ class HorizonProblem:
     def residuals(self, spec) -> np.ndarray:
         return hz.residuals(spec, self.runs, self.fit)
 
-    def missing_torque(self, spec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def missing_torque(self, spec, at_most: int | None = None) -> tuple[np.ndarray, ...]:
         """Return :func:`missing_torque` of ``spec`` on the fit horizons."""
-        return missing_torque(spec, self.runs, self.fit)
+        return missing_torque(spec, self.runs, self.fit, at_most)
 
     def score(self, spec, parameters: int = 0) -> float:
         """Return the RMS short-horizon error [rad] on the test horizons."""

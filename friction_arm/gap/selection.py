@@ -56,6 +56,7 @@ from . import candidates as cands, cycles, horizons as hz, metrics
 from .runs import latency_ms
 from .separation import separate
 from ..model.spec import ModelSpec
+from ..parallel import run_on
 
 CLEARLY = 1.5         # a winner scores more than this many times better than the runner-up
 VERDICTS = ('effect-found', 'no-gap', 'ambiguous', 'unexplained')
@@ -197,11 +198,7 @@ def candidate_names(names=None, exclude=()) -> list[str]:
 
 def _fit_all(tasks, sweep, progress: str) -> list:
     """Return the Fits of ``tasks`` (on ``sweep`` if given), best first."""
-    if sweep is not None:
-        fits = sweep.run(cands.fit, tasks, progress=progress)
-    else:
-        fits = [cands.fit(task) for task in tasks]
-    return sorted(fits, key=lambda f: f.score)
+    return sorted(run_on(sweep, cands.fit, tasks, progress), key=lambda f: f.score)
 
 
 def _pairs(fits, nominal, problem, sweep) -> tuple[list, dict]:

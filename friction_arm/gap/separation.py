@@ -31,6 +31,7 @@ import numpy as np
 
 from ..model.gains import radius_gains
 from ..model.params import ModelError
+from ..parallel import run_on
 from ..sim.hybrid import SimulationError
 from ..sim.sampled import sampled_loop
 
@@ -135,8 +136,7 @@ def separate(models: dict, settings, floor: float, sweep=None) -> Separation:
     runs = proposals(settings)
     names = list(models)
     tasks = [(models[n], p) for p in runs for n in names]
-    ys = sweep.run(predict, tasks, progress='predicting') if sweep is not None else \
-        [predict(t) for t in tasks]
+    ys = run_on(sweep, predict, tasks, progress='predicting')
     by_run = [dict(zip(names, ys[i * len(names):(i + 1) * len(names)]))
               for i in range(len(runs))]
     floor = max(floor, SMALLEST_FLOOR)
