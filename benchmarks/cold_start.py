@@ -51,12 +51,12 @@ p = spec.kernel_parameters
 # name -> one call that needs the kernel (and nothing compiled after it in this list)
 KERNELS = {
     'friction law (switch_friction)': 'friction.switch_friction(0.1, 0.0, spec.arm.as_array(), 0)',
-    'loop mode (mode_at)': 'loop.mode_at(xi, p)',
+    'loop mode (mode_at)': 'loop.mode_at(0.0, xi, p)',
     'loop simulate (state only)': 'simulate(spec, xi, 1.0)',
     'loop flow with Jacobian': 'flow(spec, xi, 1.0)',
     'loop with effects (Jacobian)': 'flow(heavy, xi, 1.0)',
-    'loop field (shooting)': 'loop.field(0, xi, p, np.empty(4))',
-    'loop command (plots)': 'loop.command(xi, p)',
+    'loop field (shooting)': 'loop.field(0, 0.0, xi, p, np.empty(4))',
+    'loop command (plots)': 'loop.command(0.0, xi, p)',
     'plant stepper': 'PlantStepper(spec, (0.1, 0.0)).step(0.1, 2e-4)',
     'LuGre stepper': 'LugreStepper(lugre_arm, (0.1, 0.0)).step(0.1, 2e-4)',
     'replay (switch law)': 'replay(spec, [0.1] * 4, 2e-4, [0], [[0.1, 0.0]], [3])',

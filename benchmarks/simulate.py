@@ -109,7 +109,7 @@ def baseline(params: ArmParams, gains: Gains, xi0, t_end: float, tol: float) -> 
     model = PythonLoop(params, gains)
     p = ModelSpec(arm=params, gains=gains).kernel_parameters
     t, y = 0.0, np.array(xi0, dtype=float)
-    mode = loop.mode_at(y, p)
+    mode = loop.mode_at(0.0, y, p)
     tp_t, tp_x, tp_max, ev_t, ev_k = [], [], [], [], []
     while t < t_end:
         watched = [(k, int(r)) for k, r in enumerate(loop.REQUIRED_SIGN[mode]) if r != 0]
@@ -127,7 +127,7 @@ def baseline(params: ArmParams, gains: Gains, xi0, t_end: float, tol: float) -> 
                        if sol.t_events[i].size)
             k, req = watched[i]
             t, y = float(sol.t_events[i][0]), sol.y_events[i][0].copy()
-            mode = loop.classify(y, p, k, float(-req), mode, tol)
+            mode = loop.classify(0.0, y, p, k, float(-req), mode, tol)
             ev_t.append(t)
             ev_k.append(k)
         else:

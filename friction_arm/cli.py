@@ -75,12 +75,25 @@ def gains_from_args(args, params: ArmParams, default: Gains | None = None) -> Ga
     return gains
 
 
+def add_setpoint_option(parser: argparse.ArgumentParser) -> None:
+    """Add --setpoint Y: the angle the controller holds the arm at."""
+    parser.add_argument('--setpoint', type=float, metavar='Y',
+                        help="hold the arm at Y [rad] (default: the model file's setpoint:, "
+                             'else 0); peaks and errors are measured about it')
+
+
+def with_setpoint(spec, args):
+    """Return ``spec`` held at --setpoint when it was given (ModelError if it is not finite)."""
+    return spec if args.setpoint is None else spec.replace(setpoint=args.setpoint)
+
+
 def add_model_options(parser: argparse.ArgumentParser) -> None:
-    """Add --model FILE (the arm and its effects) and the gain options."""
+    """Add --model FILE (the arm and its effects), the gain options and --setpoint."""
     parser.add_argument('--model', metavar='FILE',
                         help='model file (YAML with model: and effects:, optionally gains:); '
                              "default: the study's arm without effects")
     add_gain_options(parser)
+    add_setpoint_option(parser)
 
 
 def spec_from_args(args):
@@ -88,13 +101,14 @@ def spec_from_args(args):
     Return the ModelSpec selected by add_model_options.
 
     It is the model file's (or the study's arm) with the gains given, or with the
-    file's own gains when none are given.
+    file's own gains when none are given, held at --setpoint when given.
     """
     from .model.spec import ModelSpec, read_model_file
 
     spec, doc = read_model_file(args.model) if args.model else (ModelSpec(), {})
     default = spec.gains if doc.get('gains') is not None else None
-    return spec.with_gains(gains_from_args(args, spec.controller_model, default))
+    return with_setpoint(spec.with_gains(gains_from_args(args, spec.controller_model, default)),
+                         args)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -45,12 +45,23 @@ def save_figure(fig: Figure, path) -> Path:
     return Path(path)
 
 
-def control_torque(xi: np.ndarray, spec) -> np.ndarray:
-    """Return the command u = ubar + fhat [N m] of ModelSpec ``spec`` at each row of xi (n, 4)."""
-    from .model import loop
+def control_torque(t, xi: np.ndarray, spec, reference=None) -> np.ndarray:
+    """
+    Return the command u = ubar + fhat [N m] of ``spec`` at times t (n,) and states xi (n, 4).
+
+    ``reference``: the Reference the loop followed (default: the spec's set point).
+    """
+    from .model import layout, loop
 
     p = spec.kernel_parameters
-    return np.array([loop.command(row, p) for row in np.asarray(xi, dtype=float)])
+    out = []
+    for time, row in zip(np.asarray(t, dtype=float), np.asarray(xi, dtype=float)):
+        if reference is not None:
+            _, _, start, coefficients = next(reference.pieces(time, time))
+            out.append(loop.command(time, row, layout.with_piece(p, start, coefficients)))
+        else:
+            out.append(loop.command(time, row, p))
+    return np.array(out)
 
 
 def _last_period(traj, cycle) -> np.ndarray:
@@ -109,7 +120,7 @@ def plot_response(traj, path, title: str | None = None, spec=None,
     axes.append(ax)
     if spec is not None:
         ax = fig.add_subplot(grid[2, 0], sharex=axes[0])
-        ax.plot(t, control_torque(xi, spec), color='tab:green', label='u')
+        ax.plot(t, control_torque(t, xi, spec), color='tab:green', label='u')
         ax.set_ylabel('torque u [N m]')
         axes.append(ax)
     for ax in axes:

@@ -24,8 +24,8 @@ def _field(gains, xi, mode=None):
     """Return the mode at xi (or ``mode``) and the loop's compiled vector field there."""
     p = ModelSpec(gains=gains).kernel_parameters
     out = np.empty(4)
-    mode = loop.mode_at(xi, p) if mode is None else mode
-    loop.field(mode, xi, p, out)
+    mode = loop.mode_at(0.0, xi, p) if mode is None else mode
+    loop.field(mode, 0.0, xi, p, out)
     return mode, out
 
 
@@ -162,14 +162,14 @@ def test_the_set_of_a_mismatched_controller_is_where_the_loop_rests(name):
     for seg in eqset.segments:
         for xhat2 in np.linspace(seg.xhat2_lo, seg.xhat2_hi, 9):
             xi = eqset.line.state(xhat2)
-            mode = loop.mode_at(xi, p)
-            loop.rhs(mode, xi, p, out, True)
+            mode = loop.mode_at(0.0, xi, p)
+            loop.rhs(mode, 0.0, xi, p, out, True)
             assert mode // loop.N_BRANCHES == STICK
             assert np.abs(out).max() <= 1e-12 * (1 + abs(xhat2))
         for end, outward in ((seg.xhat2_lo, -1.0), (seg.xhat2_hi, 1.0)):
             xi = eqset.line.state(end + outward * 1e-7 * max(abs(end), P.eta))
-            mode = loop.mode_at(xi, p)
-            loop.rhs(mode, xi, p, out, True)
+            mode = loop.mode_at(0.0, xi, p)
+            loop.rhs(mode, 0.0, xi, p, out, True)
             assert mode // loop.N_BRANCHES in (BREAK_NEG, BREAK_POS) and abs(out[1]) > 0
 
 

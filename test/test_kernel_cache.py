@@ -33,7 +33,7 @@ import json, os, numpy as np, friction_arm
 from friction_arm.model import loop
 from friction_arm.model.spec import ModelSpec
 xi, p, out = np.array([0.1, 0.5, 0.1, 0.5]), ModelSpec().kernel_parameters, np.empty(4)
-loop.field(loop.mode_at(xi, p), xi, p, out)
+loop.field(loop.mode_at(0.0, xi, p), 0.0, xi, p, out)
 print(json.dumps({"dx2": float(out[1]), "cache": os.environ["NUMBA_CACHE_DIR"],
                   "package": friction_arm.__file__}))
 """

@@ -92,7 +92,7 @@ def test_events_lie_on_their_switching_surface(row1):
     for t, k, before in zip(row1.events.t, row1.events.surface, row1.events.before):
         i = np.searchsorted(row1.t, t)
         assert row1.t[i] == t                       # event states are recorded
-        loop.guards(before, row1.xi[i], p, g, True)
+        loop.guards(before, 0.0, row1.xi[i], p, g, True)
         assert abs(g[k]) <= TOL
 
 
@@ -110,7 +110,7 @@ def test_odd_symmetry(row1):
 
 def test_stick_phases_stay_in_the_band(row1):
     p = ModelSpec(gains=ROW1).kernel_parameters
-    modes = _modes_at(row1, loop.mode_at(XI0, p), row1.t)
+    modes = _modes_at(row1, loop.mode_at(0.0, XI0, p), row1.t)
     in_band = np.isin(modes // loop.N_BRANCHES, BAND_MODES)
     entering = np.isin(row1.events.after // loop.N_BRANCHES, BAND_MODES)
     assert entering.sum() > 30 and in_band.sum() > 30      # the cycle of row 1 sticks
@@ -123,11 +123,11 @@ def test_recorded_steps_satisfy_the_ode(row1):
     out = np.empty(4)
 
     def field(t, y, mode):
-        loop.rhs(mode, y, p, out, True)
+        loop.rhs(mode, 0.0, y, p, out, True)
         return out.copy()
 
     ends = set(row1.events.t.tolist())
-    modes = _modes_at(row1, loop.mode_at(XI0, p), row1.t)
+    modes = _modes_at(row1, loop.mode_at(0.0, XI0, p), row1.t)
     checked = 0
     for i in range(0, row1.t.size - 1, 7):
         if row1.t[i + 1] in ends:           # the step ends with a switch: mode changes there

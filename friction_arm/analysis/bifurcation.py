@@ -400,12 +400,15 @@ class _Builder:
                     self.double(change, curve.multiple)
 
     def mirror(self, curve: Branch) -> Branch:
-        image = Branch(self.name, False, [p.mirrored() for p in curve.points],
+        def image_of(point: BranchPoint) -> BranchPoint:
+            return point.mirrored(self._tracer(point.value).spec)
+
+        image = Branch(self.name, False, [image_of(p) for p in curve.points],
                        multiple=curve.multiple,
-                       origin=curve.origin and curve.origin.mirrored())
+                       origin=curve.origin and image_of(curve.origin))
         # a change's points are the curve's own, so that its branches can be told by them
         own = {id(p): q for p, q in zip(curve.points, image.points)}
-        image.changes = [Change(c.kind, c.index, *(own.get(id(p)) or p.mirrored()
+        image.changes = [Change(c.kind, c.index, *(own.get(id(p)) or image_of(p)
                                                    for p in (c.at, c.before, c.after)))
                          for c in curve.changes]
         image.ends = curve.ends

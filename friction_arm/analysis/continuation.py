@@ -4,7 +4,12 @@ Pseudo-arclength continuation of limit cycles in one named parameter, shooting a
 A branch is a curve of solutions z = (xi (4,), T [s], lambda) of
 
     full map:  phi_T(xi; lambda) - xi = 0             (any cycle)
-    half map:  phi_{T/2}(xi; lambda) + xi = 0          (a symmetric cycle, xi(t + T/2) = -xi(t))
+    half map:  phi_{T/2}(xi; lambda) + xi - 2 c = 0    (a symmetric cycle, its own mirror
+                                                       image half a period on)
+
+where c = [y_d, 0, y_d, 0] is the set point the loop is odd-symmetric about
+(:meth:`ModelSpec.mirrored`; the origin by default). Peaks and troughs are
+those of x1 - y_d.
 
 with the phase condition f(xi_prev) . (xi - xi_prev) = 0 (the new point lies on
 the plane through the previous one normal to the flow) and the arclength
@@ -62,7 +67,7 @@ from .shooting import (
 )
 from ..model.loop import N_BRANCHES
 from ..model.params import ModelError
-from ..model.spec import ModelSpec
+from ..model.spec import ModelSpec, SETPOINT
 from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
 
 MAX_CORRECTIONS = 7
@@ -76,6 +81,7 @@ DOUBLING_STEPS = (0.03, 0.01, 0.1)   # scaled steps off a period doubling, tried
 PARENT_AT = 5e-3           # share of the swing: a cycle this close to its image 1/k of a period
 #                            later is one of 1/k the period traversed k times
 UNIT_CIRCLE_TOL = 1e-6     # |mu| within this of 1 counts as on the circle (the trivial one)
+_CENTER_SLOPE = np.array([1.0, 0.0, 1.0, 0.0])   # d center / d setpoint
 
 
 @dataclass(frozen=True)
@@ -84,7 +90,8 @@ class BranchPoint:
     One cycle on a branch.
 
     value: the parameter; state (4,), period [s], peak and trough: max and min
-    of x1 over the cycle [rad]; floquet_multipliers (4,) complex (trivial
+    of x1 - y_d over the cycle [rad] (y_d the set point);
+    floquet_multipliers (4,) complex (trivial
     first); half_multipliers (3,): the half map's nontrivial ones (symmetric
     branches, else None); stable; symmetric; stick_phases per period;
     signature: ((switching surface, arm mode after, compensation mode after),
@@ -131,9 +138,9 @@ class BranchPoint:
         """Return :func:`~.shooting.repeat_offset` (4,) of this cycle, ``spec`` at its value."""
         return repeat_offset(spec, self.state, self.period, self.peak - self.trough, tol, times)
 
-    def mirrored(self) -> 'BranchPoint':
-        """Return the mirror image -xi(t) of this cycle (the loop is odd-symmetric)."""
-        return replace(self, state=-self.state, peak=-self.trough, trough=-self.peak)
+    def mirrored(self, spec: ModelSpec) -> 'BranchPoint':
+        """Return the mirror image of this cycle about the set point of ``spec`` (at its value)."""
+        return replace(self, state=spec.mirrored(self.state), peak=-self.trough, trough=-self.peak)
 
     def as_dict(self) -> dict:
         """JSON-ready; the parameter's value under "r", whatever the parameter."""
@@ -204,12 +211,16 @@ class Tracer:
             dlam = parameter_derivative(spec, self.name, z[:4], span, self.tol, at=self._at)
         except (SimulationError, ModelError) as err:
             raise ShootingError(f'no flow map there: {err}') from None
-        sign = 1.0 if half else -1.0
         jac = np.empty((4, 6))
-        jac[:, :4] = fl.jacobian + sign * np.eye(4)
         jac[:, 4] = loop_field(spec, fl.xi, fl.mode) * (span / z[4])
+        if half:
+            jac[:, :4] = fl.jacobian + np.eye(4)
+            # the mirror image moves with a set point varied
+            jac[:, 5] = dlam - (2.0 * _CENTER_SLOPE if self.name == SETPOINT else 0.0)
+            return fl.xi - spec.mirrored(z[:4]), jac, fl, spec
+        jac[:, :4] = fl.jacobian - np.eye(4)
         jac[:, 5] = dlam
-        return fl.xi + sign * z[:4], jac, fl, spec
+        return fl.xi - z[:4], jac, fl, spec
 
     @staticmethod
     def _scale(peak: float, trough: float, period: float, value: float) -> np.ndarray:
@@ -221,21 +232,20 @@ class Tracer:
         """Build the BranchPoint at a solution z from the converged Jacobian and flow."""
         xi, T = z[:4], z[4]
         f0 = loop_field(spec, xi)
+        x1 = np.concatenate(([xi[0]], fl.extrema_xi[:, 0])) - spec.setpoint
         if half:
             values = floquet_multipliers(-fl.jacobian, f0)
             half_multipliers = values[1:]
             multipliers = values ** 2
-            x1 = np.concatenate(([xi[0]], fl.extrema_xi[:, 0]))
             peak, trough = float(max(x1.max(), -x1.min())), float(min(x1.min(), -x1.max()))
             signature = _signature(fl.events, 2)
             sticks, symmetric = 2 * _stick_phases(fl.events), True
         else:
             multipliers = floquet_multipliers(fl.jacobian, f0)
             half_multipliers = None
-            x1 = np.concatenate(([xi[0]], fl.extrema_xi[:, 0]))
             peak, trough = float(x1.max()), float(x1.min())
             signature = _signature(fl.events, 1)
-            sticks, symmetric = _stick_phases(fl.events), _is_symmetric(fl, T)
+            sticks, symmetric = _stick_phases(fl.events), _is_symmetric(spec, fl, T)
         w = self._scale(peak, trough, T, z[5])
         rows = np.vstack((jac, np.concatenate((f0, [0.0, 0.0]))))
         null = np.linalg.svd(rows * w)[2][-1]

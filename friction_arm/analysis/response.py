@@ -15,7 +15,9 @@ Every measurement accepts either a simulated
   integrator located to its tolerance.
 
 Only the settled tail is measured: the last ``tail`` fraction of the record,
-or the record from a given ``start`` time on.
+or the record from a given ``start`` time on. A cycle's peak and a
+steady-state error are measured about the set point held meanwhile
+(``setpoint`` [rad], 0 by default); the results say which (``setpoint``).
 """
 
 from __future__ import annotations
@@ -261,9 +263,13 @@ def _measured_start(t, tail: float, start: float | None) -> float:
 
 
 def limit_cycle(data, *, tail: float = DEFAULT_TAIL, tol: float = ENCODER_RESOLUTION,
-                rel_tol: float = DEFAULT_REL_TOL, start: float | None = None):
+                rel_tol: float = DEFAULT_REL_TOL, start: float | None = None,
+                setpoint: float = 0.0):
     """
     Return the settled limit cycle (:func:`cycle_from_turning_points`) or None.
+
+    Its ``amplitude`` is the peak about ``setpoint`` [rad], which the result
+    holds too.
 
     ``data`` is a Trajectory or (t, x1[, x2]) arrays; ``tail`` the fraction
     of the record measured, or ``start`` [s] the time the measured part
@@ -274,8 +280,11 @@ def limit_cycle(data, *, tail: float = DEFAULT_TAIL, tol: float = ENCODER_RESOLU
     samples = _samples(data)
     t = samples[0]
     tol = _resolution(data, samples, tol)
-    return cycle_from_turning_points(_turning_points(data, samples, tol),
-                                     _measured_start(t, tail, start), float(t[-1]), tol, rel_tol)
+    cycle = cycle_from_turning_points(_turning_points(data, samples, tol),
+                                      _measured_start(t, tail, start), float(t[-1]), tol, rel_tol)
+    if cycle is not None:
+        cycle.update(amplitude=cycle['amplitude'] - setpoint, setpoint=setpoint)
+    return cycle
 
 
 def is_settled(t, x1, t_start: float, tol: float = ENCODER_RESOLUTION) -> bool:
@@ -285,13 +294,15 @@ def is_settled(t, x1, t_start: float, tol: float = ENCODER_RESOLUTION) -> bool:
 
 
 def steady_state_error(data, *, tail: float = DEFAULT_TAIL,
-                       tol: float = ENCODER_RESOLUTION, start: float | None = None):
+                       tol: float = ENCODER_RESOLUTION, start: float | None = None,
+                       setpoint: float = 0.0):
     """
-    Return |x1| [rad] at the end of the record if x1 has settled over the tail, else None.
+    Return |x1 - setpoint| [rad] at the end of the record if x1 has settled over the tail.
 
-    The tail is the last ``tail`` fraction of the record, or from ``start`` [s] on.
+    None if it has not. The tail is the last ``tail`` fraction of the record,
+    or from ``start`` [s] on.
     """
     t, x1, _ = _samples(data)
     if not is_settled(t, x1, _measured_start(t, tail, start), tol):
         return None
-    return float(abs(x1[-1]))
+    return float(abs(x1[-1] - setpoint))

@@ -17,6 +17,11 @@ which is the trivial 1 (eigenvector f(xi0)). Continuation adds a parameter
 to the unknowns: :func:`parameter_derivative` gives d phi_T / d lambda for a
 named parameter lambda of the spec, and :func:`bordered` builds the larger
 system from the same blocks.
+
+States are the loop's own [x1, x2, xhat1, xhat2]; what is measured of a cycle
+is measured about the set point y_d of ``spec`` (its ``amplitude`` is the peak
+of x1 - y_d, its symmetry xi(t + T/2) - c = -(xi(t) - c) about c = [y_d, 0,
+y_d, 0]), and the starts simulations are run from are given about it too.
 """
 
 from __future__ import annotations
@@ -39,9 +44,9 @@ MIN_PERIOD_FRACTION = 0.05  # a period shrinking below this share of the guess i
 MAX_PERIOD_FACTOR = 5.0     # ... or growing beyond this multiple of it (and slow to integrate)
 SYMMETRY_TOL = 1e-6      # on |phi_{T/2}(xi0) + xi0| / max(1, |xi0|)
 STUDY_START = (3.1, 0.0, 3.0, 0.0)
-# starts tried in turn when no guess is given: the study's, then the arm
-# displaced (or pushed) with the observer at rest, which reaches the cycles that
-# coexist with stable equilibria
+# starts tried in turn when no guess is given (about the set point): the study's,
+# then the arm displaced (or pushed) with the observer at rest, which reaches the
+# cycles that coexist with stable equilibria
 SEARCH_STARTS = (STUDY_START, (0.05, 0.0, 0.0, 0.0), (0.3, 0.0, 0.0, 0.0),
                  (0.0, 0.5, 0.0, 0.0), (0.02, 0.0, 0.0, 0.0))
 GUESS_TOL = 1e-8         # loose enough to be quick, tight against the band eta = 1e-5
@@ -65,7 +70,8 @@ class Cycle:
     A limit cycle of the loop.
 
     state: (4,) a point on it (in a smooth mode, away from switches);
-    period [s]; amplitude: peak of x1 on the cycle [rad];
+    period [s]; amplitude: peak of x1 on the cycle about the set point,
+    max x1 - setpoint [rad]; setpoint: y_d [rad];
     floquet_multipliers: (4,) complex, the trivial one first;
     stable: every non-trivial multiplier inside the unit circle;
     symmetric: xi(t + T/2) = -xi(t); stick_phases: arm stick phases per period;
@@ -82,11 +88,17 @@ class Cycle:
     newton_iterations: int
     residual: float
     events: Events         # the switches along one period from ``state``
+    setpoint: float = 0.0
 
     def as_dict(self) -> dict:
-        """Return a JSON-ready summary (multipliers as [re, im] pairs, the trivial one first)."""
+        """
+        Return a JSON-ready summary (multipliers as [re, im] pairs, the trivial one first).
+
+        ``amplitude`` is the peak about ``setpoint``.
+        """
         return {
             'amplitude': self.amplitude,
+            'setpoint': self.setpoint,
             'period': self.period,
             'floquet_multipliers': [[float(m.real), float(m.imag)]
                                     for m in self.floquet_multipliers],
@@ -104,7 +116,7 @@ def loop_field(spec: ModelSpec, xi, mode: int | None = None) -> np.ndarray:
     p = loop_parameters(spec)
     xi = np.asarray(xi, dtype=float)
     out = np.empty(xi.size)
-    loop.field(loop.mode_at(xi, p) if mode is None else mode, xi, p, out)
+    loop.field(loop.mode_at(0.0, xi, p) if mode is None else mode, 0.0, xi, p, out)
     return out
 
 
@@ -181,14 +193,17 @@ def guess_from_simulation(spec: ModelSpec, xi0=STUDY_START,
     """
     Return (xi0, T) on an oscillation that a simulation settles on, or None if it comes to rest.
 
-    The loop is simulated in stretches of GUESS_CHUNK seconds, only the
-    latest kept, until three successive maxima of x1 agree to SETTLED_SPREAD;
-    the guess only has to be good enough for Newton, which does the rest.
+    The start ``xi0`` is given about the set point (``spec.center`` is added);
+    the guess is a state of the loop. The loop is simulated in stretches of
+    GUESS_CHUNK seconds, only the latest kept, until three successive maxima
+    of x1 agree to SETTLED_SPREAD; the guess only has to be good enough for
+    Newton, which does the rest.
     A response whose last four turning points of x1 lie within
     ``rest_swing`` [rad] (or that turns fewer than four times in a stretch)
     is at rest.
     """
-    for part in simulate_chunks(spec, xi0, t_end, tol, GUESS_CHUNK):
+    for part in simulate_chunks(spec, spec.center + np.asarray(xi0, dtype=float), t_end, tol,
+                                GUESS_CHUNK):
         x1 = part.extrema_xi[:, 0]
         if x1.size < 4 or np.ptp(x1[-4:]) < rest_swing:
             return None                      # at rest, or nearly
@@ -200,7 +215,7 @@ def guess_from_simulation(spec: ModelSpec, xi0=STUDY_START,
 
 
 def search_guess(spec: ModelSpec, starts=SEARCH_STARTS):
-    """Return the first oscillation that a simulation from one of ``starts`` settles on."""
+    """Return the first oscillation simulations from ``starts`` (about the set point) settle on."""
     for xi0 in starts:
         guess = guess_from_simulation(spec, xi0)
         if guess is not None:
@@ -224,7 +239,7 @@ def _newton(spec, xi, T, tol, variational):
     residual = np.inf
     T_guess = T
     for iteration in range(1, MAX_ITERATIONS + 1):
-        mode = loop.mode_at(xi, p)
+        mode = loop.mode_at(0.0, xi, p)
         f0 = loop_field(spec, xi, mode)
         if _scaled(f0, xi) < 1e3 * tol:
             raise ShootingError('Newton converged to a point of rest, not a cycle')
@@ -302,14 +317,15 @@ def floquet_multipliers(monodromy: np.ndarray, direction: np.ndarray) -> np.ndar
     return np.concatenate(([values[k]], rest[np.argsort(-np.abs(rest))]))
 
 
-def _is_symmetric(orbit, T: float) -> bool:
+def _is_symmetric(spec: ModelSpec, orbit, T: float) -> bool:
     """
-    Whether xi(t + T/2) = -xi(t) on the cycle, read off its turning points.
+    Whether the cycle is its own mirror image about the set point, read off its turning points.
 
-    Turning points (x2 = 0) are located to the integration tolerance; on a
-    symmetric cycle each has its negative half a period later.
+    That is xi(t + T/2) = spec.mirrored(xi(t)). Turning points (x2 = 0) are
+    located to the integration tolerance; on a symmetric cycle each has its
+    mirror image half a period later.
     """
-    t, xi = orbit.extrema_t, orbit.extrema_xi
+    t, xi = orbit.extrema_t, orbit.extrema_xi - spec.center
     for a in range(t.size):
         for b in range(a + 1, t.size):
             if (abs(t[b] - t[a] - T / 2) < SYMMETRY_TOL * T
@@ -347,11 +363,12 @@ def find_cycle(spec: ModelSpec, guess=None, tol: float = DEFAULT_TOL,
                             f'trivial multiplier is {abs(multipliers[0]):.6f}, not 1 (give a '
                             f'smaller tolerance)')
     # x1 peaks where x2 crosses zero (inside the band too), or at the start
-    amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf)))
+    amplitude = float(max(xi[0], fl.extrema_xi[:, 0].max(initial=-np.inf))) - spec.setpoint
     return Cycle(
         state=xi, period=float(T), amplitude=amplitude,
         floquet_multipliers=multipliers,
         stable=bool(np.all(np.abs(multipliers[1:]) < 1.0)),
-        symmetric=_is_symmetric(fl, T),
+        symmetric=_is_symmetric(spec, fl, T),
         stick_phases=_stick_phases(fl.events),
-        newton_iterations=iterations, residual=residual, events=fl.events)
+        newton_iterations=iterations, residual=residual, events=fl.events,
+        setpoint=spec.setpoint)

@@ -1,9 +1,9 @@
 """
 The observer-based controller in discrete time: the numerical core of the controller node.
 
-Continuous law (set point at the origin, docs/model.md):
+Continuous law (docs/model.md), regulating to the reference x_d = (y_d, dy_d/dt):
 
-    ubar = N xhat,   u = ubar + fhat(xhat2, ubar)   (fhat = 0 without compensation)
+    ubar = N (xhat - x_d),   u = ubar + fhat(xhat2, ubar)   (fhat = 0 without compensation)
     dxhat/dt = (A - L C) xhat + B (u - fhat) + L y
 
 Between two samples y and u - fhat are held (zero-order hold), so the observer is
@@ -15,7 +15,9 @@ with [[Phi, Gamma], [0, I]] = expm([[A - L C, [B, L]], [0, 0]] dt). Without a
 torque limit u - fhat = ubar; with one, the observer sees the torque actually
 commanded (u clipped, minus the compensation), which keeps it consistent with
 the arm it models. u[k] uses the estimate xhat[k] predicted from the samples
-up to y[k-1]; the measurement y[k] updates the prediction for the next sample.
+up to y[k-1], and the reference at that sample's time (the caller evaluates
+it: :meth:`friction_arm.model.reference.Reference.at`); the measurement y[k]
+updates the prediction for the next sample.
 
 The discretisation is right only for samples that come at ``sample_rate``:
 :class:`RateCheck` judges the spacing of the sample stamps against it (the
@@ -210,10 +212,11 @@ class DiscreteController:
     """
     One controller sample per call of :meth:`update`.
 
-    ``update(y)`` returns (u, xhat1, xhat2): the torque for this sample [N m]
-    and the estimate it was computed from; it then advances the estimate with
-    the measurement y [rad]. Settings may be replaced between samples; the
-    estimate carries over.
+    ``update(y, reference=(y_d, v_d))`` returns (u, xhat1, xhat2): the torque
+    for this sample [N m], regulating to the reference [rad, rad/s] at the
+    sample's time (default: the origin), and the estimate it was computed from;
+    it then advances the estimate with the measurement y [rad]. Settings may be
+    replaced between samples; the estimate carries over.
     """
 
     def __init__(self, settings: ControllerSettings = ControllerSettings(), xhat0=(0.0, 0.0)):
@@ -238,9 +241,9 @@ class DiscreteController:
         self._limit = settings.torque_limit
         self._settings = settings
 
-    def torque(self) -> tuple[float, float]:
-        """(u, fhat) for the current estimate, u clipped to the torque limit."""
-        ubar = self._n1 * self.xhat1 + self._n2 * self.xhat2
+    def torque(self, reference=(0.0, 0.0)) -> tuple[float, float]:
+        """(u, fhat) for the estimate and ``reference`` (y_d, v_d), u clipped to the limit."""
+        ubar = self._n1 * (self.xhat1 - reference[0]) + self._n2 * (self.xhat2 - reference[1])
         fhat = (float(friction.switch_friction(self.xhat2, ubar, self._p, 0))
                 if self._compensate else 0.0)
         u = ubar + fhat
@@ -250,15 +253,17 @@ class DiscreteController:
             u = -self._limit
         return u, fhat
 
-    def update(self, y: float, hold: bool = False) -> tuple[float, float, float]:
+    def update(self, y: float, hold: bool = False,
+               reference=(0.0, 0.0)) -> tuple[float, float, float]:
         """
         (u [N m], xhat1 [rad], xhat2 [rad/s]) of this sample; then the estimate takes y [rad].
 
-        ``hold``: command 0 N m instead of the law's torque; the observer
-        sees that zero torque (minus the compensation), as it sees a clipped one.
+        ``reference``: (y_d [rad], dy_d/dt [rad/s]) at this sample. ``hold``:
+        command 0 N m instead of the law's torque; the observer sees that zero
+        torque (minus the compensation), as it sees a clipped one.
         """
         x1, x2 = self.xhat1, self.xhat2
-        u, fhat = self.torque()
+        u, fhat = self.torque(reference)
         if hold:
             u = 0.0
         w = u - fhat

@@ -93,6 +93,7 @@ SIGMA0, ZETA = RIP_K + 1, RIP_K + 2
 # the phases of the effects that depend on the angle (flow)
 GRAVITY_ANGLE, COG_PHASE, RIP_PHASE = range(ZETA + 1, ZETA + 4)
 assert RIP_PHASE < EFFECTS + EFFECT_SLOTS
+SYMMETRY_TOL = 1e-12    # |sin| of an angle this small: the effect is odd about it
 # each phase and the amplitude it needs
 PHASES = {'gravity_angle': 'gravity', 'cogging_phase': 'cogging_amplitude',
           'friction_ripple_phase': 'friction_ripple'}
@@ -219,6 +220,29 @@ class Effects:
         off = Effects()
         return [f.name for f in fields(self)
                 if f.name != 'seed' and getattr(self, f.name) != getattr(off, f.name)]
+
+    def depends_on_angle(self) -> bool:
+        """Whether an effect torque or friction level depends on the angle x1."""
+        return self.gravity != 0 or self.cogging_amplitude != 0 or self.friction_ripple != 0
+
+    def odd_about(self, angle: float) -> bool:
+        """
+        Whether the effects keep the loop odd-symmetric about ``angle`` [rad].
+
+        They do when none adds a torque or friction that differs by direction
+        (offset, negative-side levels) and the angle-dependent ones are odd
+        (the torques) or even (the ripple's factor) about it: an unbalance
+        hanging straight down or up there, cogging and ripple at a phase that
+        makes them so (to SYMMETRY_TOL). The Stribeck exponent keeps it.
+        """
+        if self.torque_offset or self.coulomb_negative or self.static_negative:
+            return False
+        odd = [math.sin(angle + self.gravity_angle) if self.gravity else 0.0,
+               math.sin(_wavenumber(self.cogging_period) * angle + self.cogging_phase)
+               if self.cogging_amplitude else 0.0,
+               math.cos(_wavenumber(self.friction_ripple_period) * angle
+                        + self.friction_ripple_phase) if self.friction_ripple else 0.0]
+        return all(abs(v) <= SYMMETRY_TOL for v in odd)
 
     def sampled_only(self) -> list[str]:
         """

@@ -1,14 +1,23 @@
 """
 The observer-based closed loop: the one place its vector field lives.
 
-State xi = [x1, x2, xhat1, xhat2] (rad, rad/s, rad, rad/s), shape (4,).
-``p`` is the vector of :mod:`friction_arm.model.layout`: the true arm and its
-effects, the controller's model (DESIGN), whether it compensates, the gains.
+State xi = [x1, x2, xhat1, xhat2] (rad, rad/s, rad, rad/s), shape (4,), at time t
+[s]. ``p`` is the vector of :mod:`friction_arm.model.layout`: the true arm and its
+effects, the controller's model (DESIGN), whether it compensates, the gains and
+the reference x_d(t) = (y_d, dy_d/dt) the loop regulates to.
 
-    ubar = N xhat,  fhat = f_switch(xhat2, ubar) (design model; 0 without compensation)
+    ubar = N (xhat - x_d(t)),  fhat = f_switch(xhat2, ubar) (design model; 0 without
+                                                             compensation)
     u = ubar + fhat,  w = u + effect torques(x1)
     dx1 = x2,  dx2 = acceleration of the arm under w     (model.plant)
     dxhat = (A - L C) xhat + B ubar + L x1           (since u - fhat = ubar)
+
+Time enters only through the reference, and only additively in ubar: the
+Jacobian (``tangent``) and the gradients of the switching functions
+(``guard_grad``) do not depend on it. They are the derivatives at a fixed
+time, which is all the saltation matrix needs while the reference holds (a
+set point: the switching functions do not move in time), the only case in
+which the package integrates the Jacobian.
 
 A and B of the observer are the design model's. A mode is ``N_BRANCHES *
 plant + comp``: the friction branch of the arm and that of the compensation.
@@ -18,7 +27,8 @@ compensation's four (v = xhat2, w = ubar).
 As a system for :func:`friction_arm.sim.integrator.integrate` this module
 provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN (the hot
 ones with ``with_effects``, see :mod:`friction_arm.model.plant`). Python
-callers have the kernels :func:`field`, :func:`mode_at` and :func:`command`.
+callers have the kernels :func:`field`, :func:`mode_at` and :func:`command`
+(at a held set point any t will do: pass 0).
 """
 
 import numpy as np
@@ -27,7 +37,7 @@ from . import effects, friction, plant
 from .friction import D, J
 from .friction import N_GUARDS as _G
 from .jit import allocating, jitable, kernel
-from .layout import COMPENSATE, DESIGN, L1, L2, N1, N2
+from .layout import COMPENSATE, DESIGN, L1, L2, N1, N2, REF_C0, REF_C1, REF_C2, REF_C3, REF_T
 
 N_STATES = 4
 N_BRANCHES = friction.N_MODES
@@ -50,15 +60,28 @@ GUARD_NAMES = ('x2=+eta', 'x2=-eta', 'u=+Fs', 'u=-Fs',
 
 
 @jitable
-def nominal_control(xi, p):
-    """Return the nominal control ubar = N xhat [N m]."""
-    return p[N1] * xi[2] + p[N2] * xi[3]
+def reference(t, p):
+    """
+    Return (y_d [rad], dy_d/dt [rad/s]), the reference at time t [s].
+
+    The cubic piece of ``p`` (layout.REF_T ... REF_C3): a set point is c0 alone.
+    """
+    s = t - p[REF_T]
+    y = p[REF_C0] + s * (p[REF_C1] + s * (p[REF_C2] + s * p[REF_C3]))
+    return y, p[REF_C1] + s * (2.0 * p[REF_C2] + 3.0 * s * p[REF_C3])
 
 
 @jitable
-def torque(comp, xi, p):
+def nominal_control(t, xi, p):
+    """Return the nominal control ubar = N (xhat - x_d(t)) [N m]."""
+    y, v = reference(t, p)
+    return p[N1] * (xi[2] - y) + p[N2] * (xi[3] - v)
+
+
+@jitable
+def torque(comp, t, xi, p):
     """Return the command u = ubar + fhat [N m] with the compensation in branch ``comp``."""
-    ubar = nominal_control(xi, p)
+    ubar = nominal_control(t, xi, p)
     return ubar + p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
 
 
@@ -71,14 +94,16 @@ def torque_slopes(comp, xi, p):
 
 
 @jitable
-def rhs(mode, xi, p, out, with_effects):
+def rhs(mode, t, xi, p, out, with_effects):
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
-    w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
+    ubar = nominal_control(t, xi, p)
+    fhat = p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
+    w = plant.torque_on_arm(xi[0], ubar + fhat, p, with_effects)
     err = xi[0] - xi[2]
     out[0] = xi[1]
     out[1] = plant.acceleration(arm, xi[0], xi[1], w, p, with_effects)
     out[2] = xi[3] + p[L1] * err
-    out[3] = (nominal_control(xi, p) - p[DESIGN + D] * xi[3]) / p[DESIGN + J] + p[L2] * err
+    out[3] = (ubar - p[DESIGN + D] * xi[3]) / p[DESIGN + J] + p[L2] * err
 
 
 @jitable
@@ -113,11 +138,11 @@ def tangent(mode, y, p, out, with_effects):
 
 
 @jitable
-def guards(mode, xi, p, out, with_effects):
+def guards(mode, t, xi, p, out, with_effects):
     comp = mode % N_BRANCHES
-    w = plant.torque_on_arm(xi[0], torque(comp, xi, p), p, with_effects)
+    w = plant.torque_on_arm(xi[0], torque(comp, t, xi, p), p, with_effects)
     plant.arm_guards(xi[0], xi[1], w, p, out, 0, with_effects)
-    friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, out, _G)
+    friction.guard_values(xi[3], nominal_control(t, xi, p), p, DESIGN, out, _G)
 
 
 @jitable
@@ -138,9 +163,9 @@ def guard_grad(mode, xi, p, k, out):
 
 
 @allocating
-def classify(xi, p, k, sign, prev, near):
+def classify(t, xi, p, k, sign, prev, near):
     """
-    Mode at xi after switching function k (none if k < 0) was crossed to ``sign``.
+    Mode at (t, xi) after switching function k (none if k < 0) was crossed to ``sign``.
 
     Functions within ``near`` of zero keep the side mode ``prev`` (none if
     < 0) required; see :func:`friction.sides`. The compensation branch is
@@ -148,28 +173,39 @@ def classify(xi, p, k, sign, prev, near):
     """
     keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     g = np.empty(_G)
-    friction.guard_values(xi[3], nominal_control(xi, p), p, DESIGN, g, 0)
+    friction.guard_values(xi[3], nominal_control(t, xi, p), p, DESIGN, g, 0)
     comp = friction.mode_from_signs(friction.sides(g, k - _G, sign, keep[_G:], near))
-    plant.arm_guards(xi[0], xi[1], plant.torque_on_arm(xi[0], torque(comp, xi, p), p, True), p,
-                     g, 0, True)
+    plant.arm_guards(xi[0], xi[1], plant.torque_on_arm(xi[0], torque(comp, t, xi, p), p, True),
+                     p, g, 0, True)
     arm = friction.mode_from_signs(friction.sides(g, k if k < _G else -1, sign, keep[:_G], near))
     return N_BRANCHES * arm + comp
 
 
 @kernel
-def mode_at(xi, p):
-    """Mode of a state seen afresh (boundaries count as inside the bands)."""
-    return classify(xi, p, -1, 0.0, -1, 0.0)
+def mode_at(t, xi, p):
+    """Mode of a state at time t [s] seen afresh (boundaries count as inside the bands)."""
+    return classify(t, xi, p, -1, 0.0, -1, 0.0)
 
 
 @kernel
-def field(mode, xi, p, out):
-    """Write the vector field at xi (4,) in ``mode`` into out (4,), effects included."""
-    rhs(mode, xi, p, out, True)
+def mode_after(t, xi, p, prev, near):
+    """
+    Mode at (t, xi) where the reference changed its piece, the mode before being ``prev``.
+
+    Switching functions within ``near`` of zero keep the side ``prev`` required
+    (:func:`classify`): a state on a surface stays on the side it came from.
+    """
+    return classify(t, xi, p, -1, 0.0, prev, near)
 
 
 @kernel
-def command(xi, p):
-    """Return the command u [N m] at xi with the compensation in the branch the state selects."""
-    ubar = nominal_control(xi, p)
+def field(mode, t, xi, p, out):
+    """Write the vector field at (t [s], xi (4,)) in ``mode`` into out (4,), effects included."""
+    rhs(mode, t, xi, p, out, True)
+
+
+@kernel
+def command(t, xi, p):
+    """Return the command u [N m] at (t, xi), the compensation in the branch the state selects."""
+    ubar = nominal_control(t, xi, p)
     return ubar + p[COMPENSATE] * friction.switch_friction(xi[3], ubar, p, DESIGN)

@@ -15,7 +15,8 @@ provides rhs, tangent, guards, guard_grad, classify and REQUIRED_SIGN. The
 hot ones (rhs, tangent, guards) take ``with_effects``: False skips the
 effect terms (the slots are all zero then anyway, so the result is the
 same), which keeps the nominal loop as fast as the switch law alone; the
-integrator sets it once per run from ``p``.
+integrator sets it once per run from ``p``. The arm alone is autonomous: its
+functions take the time t [s] as every system's do, and ignore it.
 """
 
 import numpy as np
@@ -76,7 +77,7 @@ def acceleration_slopes(mode, x1, x2, p, with_effects):
 
 
 @jitable
-def rhs(mode, x, p, out, with_effects):
+def rhs(mode, t, x, p, out, with_effects):
     out[0] = x[1]
     out[1] = acceleration(mode, x[0], x[1], torque_on_arm(x[0], p[U], p, with_effects), p,
                           with_effects)
@@ -114,7 +115,7 @@ def stick_guard_slope(k, x1, p):
 
 
 @jitable
-def guards(mode, x, p, out, with_effects):
+def guards(mode, t, x, p, out, with_effects):
     arm_guards(x[0], x[1], torque_on_arm(x[0], p[U], p, with_effects), p, out, 0, with_effects)
 
 
@@ -128,7 +129,7 @@ def guard_grad(mode, x, p, k, out):
 
 
 @allocating
-def classify(x, p, k, sign, prev, near):
+def classify(t, x, p, k, sign, prev, near):
     """
     Mode at x after guard k (none if k < 0) was crossed to ``sign``.
 
@@ -139,9 +140,3 @@ def classify(x, p, k, sign, prev, near):
     arm_guards(x[0], x[1], torque_on_arm(x[0], p[U], p, True), p, g, 0, True)
     keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     return friction.mode_from_signs(friction.sides(g, k, sign, keep, near))
-
-
-@jitable
-def mode_at(x, p):
-    """Mode of a state seen afresh (boundaries count as inside the bands)."""
-    return classify(x, p, -1, 0.0, -1, 0.0)

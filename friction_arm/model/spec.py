@@ -9,7 +9,13 @@ simulator, the shooting method, continuation and the plant node need:
 - ``gains``: controller gain N and observer gain L;
 - ``compensation``: ``"switch"`` (friction compensation on the estimate) or ``"none"``;
 - ``design``: the model the controller was designed with (its compensation and
-  observer), None when it is the arm's own parameters.
+  observer), None when it is the arm's own parameters;
+- ``setpoint``: the angle y_d [rad] the controller holds the arm at (the study's
+  origin by default): ubar = N (xhat - x_d), x_d = (y_d, 0). Where no effect
+  depends on the angle, the loop about y_d is the loop about 0 moved by y_d in
+  x1 and xhat1; where one does, y_d changes what the loop does. A set point that
+  moves (a trajectory) is not part of the model: it is the ``reference`` given to
+  :func:`friction_arm.sim.hybrid.simulate` (:mod:`friction_arm.model.reference`).
 
 Parameters are reached by name (:meth:`ModelSpec.value`) and varied by name
 (:meth:`ModelSpec.replace`):
@@ -22,10 +28,11 @@ Parameters are reached by name (:meth:`ModelSpec.value`) and varied by name
                                (their modulus), alpha = the observer's over r;
                                varying them scales the poles, keeping their angles
     torque_offset, gravity, ...  an effect's parameter (model.effects)
+    setpoint                   the held set point y_d [rad]
 
 The YAML form (``--model FILE``) is a mapping with ``model:`` (arm
 parameters) and ``effects:``, and optionally ``gains: {N, L}``,
-``compensation:`` and ``design:``; :func:`load_model` reads it and
+``compensation:``, ``design:`` and ``setpoint:``; :func:`load_model` reads it and
 :meth:`ModelSpec.to_yaml` writes it. Every invalid value fails with a
 ModelError of one line.
 """
@@ -51,20 +58,22 @@ GAIN_NAMES = ('n1', 'n2', 'l1', 'l2')
 POLE_NAMES = ('r', 'alpha')
 EFFECT_NAMES = tuple(f.name for f in fields(Effects))
 DESIGN_PREFIX = 'design.'
+SETPOINT = 'setpoint'
 PARAMETER_NAMES = (ARM_NAMES + tuple(DESIGN_PREFIX + n for n in ARM_NAMES) + GAIN_NAMES
-                   + POLE_NAMES + EFFECT_NAMES)
-FILE_KEYS = ('model', 'effects', 'gains', 'compensation', 'design')
+                   + POLE_NAMES + EFFECT_NAMES + (SETPOINT,))
+FILE_KEYS = ('model', 'effects', 'gains', 'compensation', 'design', SETPOINT)
 
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """The arm, its effects, the gains and the compensation (see the module docstring)."""
+    """The arm, its effects, the gains, the compensation and the set point (module docstring)."""
 
     arm: ArmParams = field(default_factory=ArmParams)
     effects: Effects = field(default_factory=Effects)
     gains: Gains = ROW1_GAINS
     compensation: str = 'switch'
     design: ArmParams | None = None
+    setpoint: float = 0.0
 
     def __post_init__(self):
         for name, kind in (('arm', ArmParams), ('effects', Effects), ('gains', Gains)):
@@ -78,6 +87,7 @@ class ModelSpec:
                              f'got {self.compensation!r}')
         self.effects.check(self.arm)
         check_stable(self.gains, self.controller_model)
+        object.__setattr__(self, SETPOINT, finite(SETPOINT, self.setpoint))
 
     # ---------------------------------------------------------------- views
     @property
@@ -94,6 +104,25 @@ class ModelSpec:
     def observer_poles(self) -> tuple[float, float]:
         """(re, im) of the observer pole pair."""
         return observer_poles(self.gains.L, self.controller_model)
+
+    @property
+    def center(self) -> np.ndarray:
+        """Return the rest state at the set point, [y_d, 0, y_d, 0] (4,)."""
+        return np.array([self.setpoint, 0.0, self.setpoint, 0.0])
+
+    @property
+    def symmetric(self) -> bool:
+        """Whether the loop is odd-symmetric about its set point (:meth:`Effects.odd_about`)."""
+        return self.effects.odd_about(self.setpoint)
+
+    def mirrored(self, xi) -> np.ndarray:
+        """
+        Return the mirror image of loop state(s) xi (..., 4) about the set point: 2 center - xi.
+
+        A solution's mirror image is a solution where the loop is odd-symmetric
+        about the set point (no effect breaks the symmetry).
+        """
+        return 2.0 * self.center - np.asarray(xi, dtype=float)
 
     @functools.cached_property
     def kernel_parameters(self) -> np.ndarray:
@@ -131,6 +160,8 @@ class ModelSpec:
             return pole_radius(self.gains, self.controller_model)[POLE_NAMES.index(name)]
         if name in EFFECT_NAMES:
             return getattr(self.effects, name)
+        if name == SETPOINT:
+            return self.setpoint
         raise ModelError(_unknown(name))
 
     def replace(self, **changes) -> 'ModelSpec':
@@ -160,7 +191,7 @@ class ModelSpec:
                          effects=dataclasses.replace(self.effects, **effects) if effects
                          else self.effects,
                          gains=Gains.from_array(gains), compensation=self.compensation,
-                         design=new_design)
+                         design=new_design, setpoint=changes.get(SETPOINT, self.setpoint))
         if 'r' in changes or 'alpha' in changes:
             model = spec.controller_model
             r, alpha = pole_radius(spec.gains, model)
@@ -197,6 +228,8 @@ class ModelSpec:
                'compensation': self.compensation}
         if self.design is not None:
             doc['design'] = self.design.as_dict()
+        if self.setpoint != 0.0:
+            doc[SETPOINT] = self.setpoint
         return doc
 
     @classmethod
@@ -220,7 +253,8 @@ class ModelSpec:
                        gains=gains if gains is not None else ROW1_GAINS,
                        compensation=doc.get('compensation', 'switch'),
                        design=None if design is None
-                       else ArmParams.from_mapping(design, block='design'))
+                       else ArmParams.from_mapping(design, block='design'),
+                       setpoint=doc.get(SETPOINT, 0.0))
         except TypeError as err:
             raise ModelError(f'{where}: {err}') from None
         except ModelError as err:

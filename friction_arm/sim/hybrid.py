@@ -2,9 +2,13 @@
 Exact simulation of the closed loop, switch by switch.
 
 Every function takes the loop as a :class:`~friction_arm.model.spec.ModelSpec`:
-the arm with its effects, the gains, the compensation and the controller's
-model. Effects that act only on a sampled loop (a torque delay, encoder
-noise) have no continuous-time form and are refused with a ModelError.
+the arm with its effects, the gains, the compensation, the controller's
+model and the set point. Effects that act only on a sampled loop (a torque
+delay, encoder noise) have no continuous-time form and are refused with a
+ModelError. :func:`simulate` also follows a reference that moves
+(:class:`~friction_arm.model.reference.Reference`): the run is integrated
+piece by piece of it, each piece's polynomial in the kernel's parameters,
+the mode carried across the pieces' starts.
 """
 
 from __future__ import annotations
@@ -16,8 +20,9 @@ import math
 import numpy as np
 
 from . import integrator
-from ..model import loop
+from ..model import layout, loop
 from ..model.params import ModelError
+from ..model.reference import Reference
 from ..model.spec import ModelSpec
 
 DEFAULT_TOL = 1e-9
@@ -167,7 +172,7 @@ def _events(out: integrator.Integration) -> Events:
 
 def simulate(spec: ModelSpec, xi0, t_end: float,
              tol: float = DEFAULT_TOL, *, t0: float = 0.0,
-             mode: int | None = None) -> Trajectory:
+             mode: int | None = None, reference: Reference | None = None) -> Trajectory:
     """
     Simulate the loop from xi0 = [x1, x2, xhat1, xhat2] over [t0, t_end] s.
 
@@ -176,22 +181,42 @@ def simulate(spec: ModelSpec, xi0, t_end: float,
     To continue a run, pass its ``final_state``, its end time as ``t0`` and
     its ``mode`` (xi0 may lie on a switching surface, where classifying it
     anew could pick the wrong side); :func:`concatenate` joins the pieces.
+    ``reference``: the reference x_d(t) the loop follows (default: the spec's
+    set point, held). Where a piece of it starts, the state carries over and
+    the mode is classified anew, switching functions within tol of zero kept
+    on the side they were on.
     """
     xi0 = _check_state(xi0)
-    out = _run(loop_parameters(spec), xi0, t_end, tol, integrator.STATE_ONLY, True, mode, t0)
+    p = loop_parameters(spec)
+    if reference is None:
+        return _trajectory(_run(p, xi0, t_end, tol, integrator.STATE_ONLY, True, mode, t0))
+    if not isinstance(reference, Reference):
+        raise ModelError(f'a reference is a Reference, got {type(reference).__name__}')
+    _check_times(t0, t_end, tol)
+    parts = []
+    for a, b, start, coefficients in reference.pieces(t0, t_end):
+        piece = layout.with_piece(p, start, coefficients)
+        if parts:
+            xi0 = parts[-1].final_state
+            mode = int(loop.mode_after(a, xi0, piece, parts[-1].mode, tol))
+        parts.append(_trajectory(_run(piece, xi0, b, tol, integrator.STATE_ONLY, True, mode, a)))
+    return concatenate(parts) if len(parts) > 1 else parts[0]
+
+
+def _trajectory(out: integrator.Integration) -> Trajectory:
     return Trajectory(out.ts, out.xs, _events(out), out.marker_t, out.marker_x, int(out.mode),
                       int(out.n_steps))
 
 
 def simulate_chunks(spec: ModelSpec, xi0, t_end: float, tol: float = DEFAULT_TOL,
-                    chunk: float = 1.0):
+                    chunk: float = 1.0, reference: Reference | None = None):
     """
     Yield :func:`simulate` over [0, t_end] s in consecutive pieces of ``chunk`` s.
 
     Each piece (the last one may be shorter) continues from the previous
     one's final state, end time and mode; only the caller decides what to
     keep of them. The end time and tolerance are checked before the first
-    piece is simulated.
+    piece is simulated. ``reference``: as for :func:`simulate`.
     """
     _check_times(0.0, t_end, tol)
     if not chunk > np.spacing(t_end):
@@ -200,7 +225,7 @@ def simulate_chunks(spec: ModelSpec, xi0, t_end: float, tol: float = DEFAULT_TOL
     state, mode, t = xi0, None, 0.0
     while t < t_end:
         t_next = min(t + chunk, t_end)
-        part = simulate(spec, state, t_next, tol, t0=t, mode=mode)
+        part = simulate(spec, state, t_next, tol, t0=t, mode=mode, reference=reference)
         yield part
         state, mode, t = part.final_state, part.mode, t_next
 

@@ -25,19 +25,20 @@ functions and M modes, it provides:
 1. ``N_STATES`` (n) and ``REQUIRED_SIGN``, an int8 array (M, G): the sign
    that switching function k must keep in mode m (+1 or -1), 0 where mode m
    does not watch it. Leaving the required sign is an event.
-2. ``rhs(mode, x, p, out, with_effects)``: the vector field of ``mode`` at x,
-   written into out[:n]. It must read x[:n] only and write out[:n] only (the
-   integrator passes longer arrays, without slicing, on its hot path), and it
-   must be smooth in x within the mode and defined a little beyond its region.
+2. ``rhs(mode, t, x, p, out, with_effects)``: the vector field of ``mode`` at
+   time t [s] and state x, written into out[:n]. It must read x[:n] only and
+   write out[:n] only (the integrator passes longer arrays, without slicing,
+   on its hot path), and it must be smooth in x within the mode and defined a
+   little beyond its region.
 3. ``tangent(mode, y, p, out, with_effects)``: the variational equation:
    y = [x, vec(Phi)] with Phi (n, n) row-major; writes vec(Df(x) Phi) into
    out[n:n + n*n] (Df the Jacobian of ``rhs`` in that mode) and leaves
    out[:n] alone.
-4. ``guards(mode, x, p, out, with_effects)``: the G switching functions at x
-   into out[:G]. They may depend on the mode (through the field's branch).
+4. ``guards(mode, t, x, p, out, with_effects)``: the G switching functions at
+   (t, x) into out[:G]. They may depend on the mode (through the field's branch).
 5. ``guard_grad(mode, x, p, k, out)``: the gradient of switching function k
    with respect to x in ``mode``, into out[:n] (for the saltation matrix).
-6. ``classify(x, p, k, sign, prev, near)``: the mode at x just after function
+6. ``classify(t, x, p, k, sign, prev, near)``: the mode at (t, x) just after function
    k (k < 0: none) was crossed to ``sign``; functions within ``near`` of zero
    keep the side mode ``prev`` required (prev < 0: none). It must return a
    mode whose required signs hold at x, or ``prev`` itself when none does
@@ -46,6 +47,12 @@ functions and M modes, it provides:
 ``with_effects`` is False when every effect slot of ``p`` is zero: the
 system may then skip the effect terms (they are zero). The integrator sets
 it once per run.
+
+The field and the switching functions may depend on time; the Jacobian and
+the gradients are taken at a fixed time. The saltation matrix below assumes
+switching functions that do not move in time (dh/dt = 0), which holds for
+the arm alone and for the loop at a held set point, the only runs the
+package integrates the Jacobian for (:mod:`friction_arm.model.loop`).
 
 How systems are compiled
 ------------------------
@@ -95,6 +102,7 @@ STATUS_MESSAGES = (
 MAX_PLANT_EVENTS = 10_000         # switches within one sample of the arm alone
 
 _A = np.ascontiguousarray(RK45.A, dtype=np.float64)
+_C = np.ascontiguousarray(RK45.C, dtype=np.float64)
 _B = np.ascontiguousarray(RK45.B, dtype=np.float64)
 _E = np.ascontiguousarray(RK45.E, dtype=np.float64)
 _P = np.ascontiguousarray(RK45.P, dtype=np.float64)
@@ -143,14 +151,14 @@ def _module(system):
 _RESOLVE = {'prefer_literal': True, 'jit_options': NO_REFCOUNTS}
 
 
-def _rhs(system, mode, x, p, out, with_effects):
+def _rhs(system, mode, t, x, p, out, with_effects):
     """``rhs`` of ``system`` (compiled code only, see :func:`_module`)."""
 
 
 @overload(_rhs, **_RESOLVE)
-def _rhs_of(system, mode, x, p, out, with_effects):
+def _rhs_of(system, mode, t, x, p, out, with_effects):
     rhs = _module(system).rhs
-    return lambda system, mode, x, p, out, with_effects: rhs(mode, x, p, out, with_effects)
+    return lambda system, mode, t, x, p, out, with_effects: rhs(mode, t, x, p, out, with_effects)
 
 
 def _tangent(system, mode, y, p, out, with_effects):
@@ -163,14 +171,15 @@ def _tangent_of(system, mode, y, p, out, with_effects):
     return lambda system, mode, y, p, out, with_effects: tangent(mode, y, p, out, with_effects)
 
 
-def _guards(system, mode, x, p, out, with_effects):
+def _guards(system, mode, t, x, p, out, with_effects):
     """``guards`` of ``system`` (compiled code only, see :func:`_module`)."""
 
 
 @overload(_guards, **_RESOLVE)
-def _guards_of(system, mode, x, p, out, with_effects):
+def _guards_of(system, mode, t, x, p, out, with_effects):
     guards = _module(system).guards
-    return lambda system, mode, x, p, out, with_effects: guards(mode, x, p, out, with_effects)
+    return lambda system, mode, t, x, p, out, with_effects: guards(mode, t, x, p, out,
+                                                                   with_effects)
 
 
 def _guard_grad(system, mode, x, p, k, out):
@@ -183,26 +192,26 @@ def _guard_grad_of(system, mode, x, p, k, out):
     return lambda system, mode, x, p, k, out: guard_grad(mode, x, p, k, out)
 
 
-def _classify(system, x, p, k, sign, prev, near):
+def _classify(system, t, x, p, k, sign, prev, near):
     """``classify`` of ``system`` (compiled code only, see :func:`_module`)."""
 
 
 @overload(_classify, **{**_RESOLVE, 'jit_options': OPTIONS})
-def _classify_of(system, x, p, k, sign, prev, near):
+def _classify_of(system, t, x, p, k, sign, prev, near):
     classify = _module(system).classify
-    return lambda system, x, p, k, sign, prev, near: classify(x, p, k, sign, prev, near)
+    return lambda system, t, x, p, k, sign, prev, near: classify(t, x, p, k, sign, prev, near)
 
 
 @_inlined
-def _field(system, mode, y, p, n, variational, with_effects, out):
+def _field(system, mode, t, y, p, n, variational, with_effects, out):
     """
-    Evaluate the derivative of [x, vec(Phi)] in ``mode``.
+    Evaluate the derivative of [x, vec(Phi)] in ``mode`` at time t.
 
     Only the first n entries are computed if not ``variational``. The model
     functions read and write only their own entries, so no slices (each a
     reference-counted view) are made on this hot path.
     """
-    _rhs(system, mode, y, p, out, with_effects)
+    _rhs(system, mode, t, y, p, out, with_effects)
     if variational:
         _tangent(system, mode, y, p, out, with_effects)
 
@@ -223,9 +232,9 @@ def _combine(y, h, coef, K, count, out):
 
 
 @_per_system
-def _rk_step(system, mode, y, f, h, p, n, variational, with_effects, K, y_new, tmp, stage):
+def _rk_step(system, mode, t, y, f, h, p, n, variational, with_effects, K, y_new, tmp, stage):
     """
-    One Dormand-Prince step of length h from y with f = field(y); K gets the stages.
+    One Dormand-Prince step of length h from (t, y) with f = field(t, y); K gets the stages.
 
     tmp and stage (m,) are scratch space.
     """
@@ -234,11 +243,11 @@ def _rk_step(system, mode, y, f, h, p, n, variational, with_effects, K, y_new, t
         K[0, i] = f[i]
     for s in range(1, _STAGES):
         _combine(y, h, _A[s], K, s, tmp)
-        _field(system, mode, tmp, p, n, variational, with_effects, stage)
+        _field(system, mode, t + _C[s] * h, tmp, p, n, variational, with_effects, stage)
         for i in range(m):
             K[s, i] = stage[i]
     _combine(y, h, _B, K, _STAGES, y_new)
-    _field(system, mode, y_new, p, n, variational, with_effects, stage)
+    _field(system, mode, t + h, y_new, p, n, variational, with_effects, stage)
     for i in range(m):
         K[_STAGES, i] = stage[i]
 
@@ -285,7 +294,7 @@ def _rms_scaled(a, y, n, rtol, atol):
 
 
 @_inlined
-def _initial_step(system, mode, y, f, p, n, variational, with_effects, rtol, atol, span):
+def _initial_step(system, mode, t, y, f, p, n, variational, with_effects, rtol, atol, span):
     """Hairer's starting step, as scipy's select_initial_step."""
     d0 = _rms_scaled(y, y, n, rtol, atol)
     d1 = _rms_scaled(f, y, n, rtol, atol)
@@ -295,7 +304,7 @@ def _initial_step(system, mode, y, f, p, n, variational, with_effects, rtol, ato
     for i in range(y.size):
         y1[i] = y[i] + h0 * f[i]
     f1 = np.empty(y.size)
-    _field(system, mode, y1, p, n, variational, with_effects, f1)
+    _field(system, mode, t + h0, y1, p, n, variational, with_effects, f1)
     for i in range(n):
         f1[i] -= f[i]
     d2 = _rms_scaled(f1, y, n, rtol, atol) / h0
@@ -307,19 +316,23 @@ def _initial_step(system, mode, y, f, p, n, variational, with_effects, rtol, ato
 
 
 @_per_system
-def _guard_at(system, mode, k, y, K, h, theta, p, n, with_effects, g, x):
-    """Return switching function k at fraction theta of the step (g, x (m,): scratch space)."""
+def _guard_at(system, mode, k, t, y, K, h, theta, p, n, with_effects, g, x):
+    """
+    Return switching function k at fraction theta of the step from (t, y).
+
+    g, x (m,): scratch space.
+    """
     _dense(y, K, h, theta, x, n)
-    _guards(system, mode, x, p, g, with_effects)
+    _guards(system, mode, t + theta * h, x, p, g, with_effects)
     return g[k]
 
 
 @_inlined
-def _locate(system, mode, k, req, y, K, h, theta_end, p, n, with_effects, g, x):
+def _locate(system, mode, k, req, t, y, K, h, theta_end, p, n, with_effects, g, x):
     """Fraction theta in (0, theta_end] of the step where guard k leaves sign ``req``."""
     a, b = 0.0, theta_end
-    fa = _guard_at(system, mode, k, y, K, h, a, p, n, with_effects, g, x) * req
-    fb = _guard_at(system, mode, k, y, K, h, b, p, n, with_effects, g, x) * req
+    fa = _guard_at(system, mode, k, t, y, K, h, a, p, n, with_effects, g, x) * req
+    fb = _guard_at(system, mode, k, t, y, K, h, b, p, n, with_effects, g, x) * req
     if fa <= 0.0:
         fa = 1e-300
     side = 0
@@ -329,7 +342,7 @@ def _locate(system, mode, k, req, y, K, h, theta_end, p, n, with_effects, g, x):
         c = (a * fb - b * fa) / (fb - fa)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        fc = _guard_at(system, mode, k, y, K, h, c, p, n, with_effects, g, x) * req
+        fc = _guard_at(system, mode, k, t, y, K, h, c, p, n, with_effects, g, x) * req
         if fc > 0.0:
             a, fa = c, fc
             if side == 1:
@@ -364,9 +377,9 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, wit
     side = 0
     state_only = np.int64(STATE_ONLY)     # no literal: the one _rk_step serves both calls
     for _ in range(60):
-        _rk_step(system, mode, y[:n], f[:n], c * h, p, n, state_only, with_effects, K_x,
+        _rk_step(system, mode, t, y[:n], f[:n], c * h, p, n, state_only, with_effects, K_x,
                  y_out[:n], tmp[:n], stage[:n])
-        _guards(system, mode, y_out, p, g, with_effects)
+        _guards(system, mode, t + c * h, y_out, p, g, with_effects)
         fc = g[k] * req
         if abs(fc) <= 1e-3 * atol or (b - a) * abs(h) <= 1e-15 * max(1.0, abs(t)):
             break
@@ -384,7 +397,8 @@ def _refine(system, mode, k, req, t, y, f, h, theta0, fb, p, n, variational, wit
         if not (a < c < b):
             c = 0.5 * (a + b)
     if variational != STATE_ONLY:
-        _rk_step(system, mode, y, f, c * h, p, n, variational, with_effects, K, y_out, tmp, stage)
+        _rk_step(system, mode, t, y, f, c * h, p, n, variational, with_effects, K, y_out, tmp,
+                 stage)
     return c
 
 
@@ -405,9 +419,9 @@ def _row(table, count):
 
 
 @_inlined
-def _apply_saltation(system, mode_old, mode_new, k, y, p, n, with_effects):
+def _apply_saltation(system, mode_old, mode_new, k, t, y, p, n, with_effects):
     """
-    Phi <- S Phi across guard k, in place on y = [x, vec(Phi)].
+    Phi <- S Phi across guard k at time t, in place on y = [x, vec(Phi)].
 
     S = I + (F+ - F-) n^T / (n^T F-) is a rank-one update, so S Phi is
     Phi + (F+ - F-) (n^T Phi) / (n^T F-), formed without building S.
@@ -416,8 +430,8 @@ def _apply_saltation(system, mode_old, mode_new, k, y, p, n, with_effects):
     f_minus = np.empty(n)
     f_plus = np.empty(n)
     grad = np.empty(n)
-    _rhs(system, mode_old, y, p, f_minus, with_effects)
-    _rhs(system, mode_new, y, p, f_plus, with_effects)
+    _rhs(system, mode_old, t, y, p, f_minus, with_effects)
+    _rhs(system, mode_new, t, y, p, f_plus, with_effects)
     _guard_grad(system, mode_old, y, p, k, grad)
     denom = 0.0
     for i in range(n):
@@ -508,7 +522,7 @@ def step_plant(x, mode, u, dt, p, tol):
     (status, the branch at the end, the switches within the sample).
     """
     p[layout.U] = u
-    start = _classify(PLANT, x, p, np.int64(-1), 0.0, mode, tol if mode >= 0 else 0.0)
+    start = _classify(PLANT, 0.0, x, p, np.int64(-1), 0.0, mode, tol if mode >= 0 else 0.0)
     status, _, y, end, _, events, _, _ = _integrate(
         PLANT, plant.REQUIRED_SIGN, x, start, 0.0, dt, p, tol, tol, STATE_ONLY, False,
         MAX_PLANT_EVENTS, -1)
@@ -533,8 +547,9 @@ def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variationa
     y = np.empty(m)
     for i in range(m):
         y[i] = x0[i] if i < n else (1.0 if (i - n) % (n + 1) == 0 else 0.0)   # [x0, vec(I)]
-    mode = mode0 if mode0 >= 0 else _classify(system, y, p, np.int64(-1), 0.0, np.int64(-1), 0.0)
     t = t0
+    mode = mode0 if mode0 >= 0 else _classify(system, t, y, p, np.int64(-1), 0.0, np.int64(-1),
+                                              0.0)
     K = np.empty((_STAGES + 1, m))
     K_x = np.empty((_STAGES + 1, n))
     f = np.empty(m)
@@ -558,9 +573,9 @@ def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variationa
     status = OK
     n_steps = 0
     same_instant = 0
-    _field(system, mode, y, p, n, variational, with_effects, f)
-    h = (_initial_step(system, mode, y, f, p, n, variational, with_effects, rtol, atol, t_end - t)
-         if t_end > t else 0.0)
+    _field(system, mode, t, y, p, n, variational, with_effects, f)
+    h = (_initial_step(system, mode, t, y, f, p, n, variational, with_effects, rtol, atol,
+                       t_end - t) if t_end > t else 0.0)
     h_next = h
     while t < t_end:
         rejected = False
@@ -573,7 +588,8 @@ def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variationa
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
-            _rk_step(system, mode, y, f, h, p, n, variational, with_effects, K, y_new, tmp, stage)
+            _rk_step(system, mode, t, y, f, h, p, n, variational, with_effects, K, y_new, tmp,
+                     stage)
             err = _error_norm(K, h, y, y_new, rtol, atol, n)
             if not np.isfinite(err):
                 err = 1e10
@@ -590,13 +606,14 @@ def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variationa
         n_steps += 1
         # the earliest switching function that left its required sign (np.int64: no literal
         # -1, for which numba would compile the helpers it is passed to once more)
-        _guards(system, mode, y_new, p, g_end, with_effects)
+        _guards(system, mode, t_new, y_new, p, g_end, with_effects)
         k_hit = np.int64(-1)
         theta_hit = 1.0
         for k in range(g.size):
             req = required[mode, k]
             if req != 0 and g_end[k] * req < 0.0:
-                theta = _locate(system, mode, k, req, y, K, h, theta_hit, p, n, with_effects, g, x)
+                theta = _locate(system, mode, k, req, t, y, K, h, theta_hit, p, n, with_effects,
+                                g, x)
                 if k_hit < 0 or theta < theta_hit:
                     k_hit, theta_hit = k, theta
         # zero crossings of the marker component within the part of the step kept
@@ -637,10 +654,10 @@ def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variationa
                     y_new[i] = y[i]
                 t_new = t
                 same_instant += 1
-            new_mode = _classify(system, y_new, p, k_hit, -float(required[mode, k_hit]), mode,
-                                 atol)
+            new_mode = _classify(system, t_new, y_new, p, k_hit, -float(required[mode, k_hit]),
+                                 mode, atol)
             if variational == WITH_JACOBIAN:
-                _apply_saltation(system, mode, new_mode, k_hit, y_new, p, n, with_effects)
+                _apply_saltation(system, mode, new_mode, k_hit, t_new, y_new, p, n, with_effects)
             events = _row(events, n_ev)
             events[n_ev, 0] = t_new
             events[n_ev, 1] = k_hit
@@ -669,7 +686,7 @@ def _integrate(system, required, x0, mode0, t0, t_end, p, rtol, atol, variationa
             status = TOO_MANY_EVENTS
             break
         if k_hit >= 0:
-            _field(system, mode, y, p, n, variational, with_effects, f)
+            _field(system, mode, t, y, p, n, variational, with_effects, f)
         else:
             for i in range(m):
                 f[i] = K[_STAGES, i]     # first same as last

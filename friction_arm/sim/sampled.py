@@ -25,6 +25,7 @@ from . import integrator
 from .hybrid import DEFAULT_TOL, SimulationError
 from ..model import layout, lugre
 from ..model.params import ModelError
+from ..model.reference import Reference
 from ..model.spec import ModelSpec
 
 
@@ -201,7 +202,8 @@ class SampledRun:
     t [s]; y: the encoder angle [rad]; torque: the command answering the
     sample [N m]; effort: the torque on the arm over the step before [N m];
     estimate (n, 2): the observer's estimate the command was computed from;
-    x (n, 2): the arm's true state at the sample.
+    x (n, 2): the arm's true state at the sample; reference (n, 2): the
+    reference (y_d [rad], dy_d/dt [rad/s]) the command regulated to.
     """
 
     t: np.ndarray
@@ -210,15 +212,18 @@ class SampledRun:
     effort: np.ndarray
     estimate: np.ndarray
     x: np.ndarray
+    reference: np.ndarray
 
 
-def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float) -> SampledRun:
+def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float,
+                 reference: Reference | None = None) -> SampledRun:
     """
     Run arm ``spec`` under the discrete controller ``settings`` for ``duration`` [s].
 
     The arm starts at x0 [rad, rad/s], the observer at xhat0; the controller
-    runs at ``settings.sample_rate``. Sample k is measured, answered and then
-    held for one sample, as in a lockstep experiment (docs/bag-contract.md).
+    runs at ``settings.sample_rate``, regulating to ``reference`` (default: the
+    spec's set point, held). Sample k is measured, answered and then held for
+    one sample, as in a lockstep experiment (docs/bag-contract.md).
     """
     from ..model.controller import DiscreteController
 
@@ -226,12 +231,19 @@ def sampled_loop(spec: ModelSpec, settings, x0, xhat0, duration: float) -> Sampl
     controller = DiscreteController(settings, xhat0)
     dt = 1.0 / settings.sample_rate
     n = int(round(duration * settings.sample_rate)) + 1
+    t = np.arange(n) * dt
     y, torque, effort = np.empty(n), np.empty(n), np.zeros(n)
     estimate, x = np.empty((n, 2)), np.empty((n, 2))
+    desired = np.zeros((n, 2))
+    if reference is None:
+        desired[:, 0] = spec.setpoint
+    else:
+        desired[:, 0], desired[:, 1] = reference.values(t)
+    targets = desired.tolist()           # plain floats: the controller's arithmetic is Python's
     for k in range(n):
         x[k] = arm.x
         y[k] = arm.measure()
-        torque[k], *estimate[k] = controller.update(y[k])
+        torque[k], *estimate[k] = controller.update(y[k], reference=targets[k])
         if k + 1 < n:
             effort[k + 1] = arm.step(torque[k], dt)
-    return SampledRun(np.arange(n) * dt, y, torque, effort, estimate, x)
+    return SampledRun(t, y, torque, effort, estimate, x, desired)

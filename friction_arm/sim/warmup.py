@@ -39,8 +39,8 @@ def warm_up_loop() -> None:
     spec = ModelSpec()
     xi = np.array([0.1, 0.0, 0.0, 0.0])
     flow(spec, xi, 1e-3)
-    loop.field(loop.mode_at(xi, spec.kernel_parameters), xi, spec.kernel_parameters,
-               np.empty(4))
+    loop.field(loop.mode_at(0.0, xi, spec.kernel_parameters), 0.0, xi,
+               spec.kernel_parameters, np.empty(4))
 
 
 @functools.cache
