@@ -16,7 +16,9 @@ hangs at an angle (its rest angle ``heavy``); both friction levels per
 direction; the Stribeck curve's shape exponent; cogging and a friction that
 binds over the angle (each a wave number and an angle where it peaks); an
 amplifier that saturates; and one the package has no model for, a base that
-shakes (a torque sinusoidal in time).
+shakes (a torque sinusoidal in time). The controller regulates to a reference
+of its own making (:func:`steps_and_ramps`: holds, steps and ramps), ubar = N
+(xhat - x_d(t)); integration restarts where the reference jumps or kinks.
 """
 
 from __future__ import annotations
@@ -74,11 +76,37 @@ class Arm:
                 + self.shake[0] * math.sin(2 * math.pi * self.shake[1] * t))
 
 
+def steps_and_ramps(rows):
+    """
+    Return (x_d, knots) of a reference through rows (t [s], y [rad]) joined by straight lines.
+
+    x_d(t) = (y_d, dy_d/dt); before the first row it holds the first y, after
+    the last the last y; a time given twice is a step to the second y.
+    knots: the rows' times, where x_d jumps or kinks.
+    """
+    rows = [(float(t), float(y)) for t, y in rows]
+
+    def x_d(t):
+        if t < rows[0][0]:
+            return rows[0][1], 0.0
+        for (ta, ya), (tb, yb) in zip(rows, rows[1:]):
+            if ta <= t < tb:
+                return ya + (yb - ya) * (t - ta) / (tb - ta), (yb - ya) / (tb - ta)
+        return rows[-1][1], 0.0
+    return x_d, tuple(sorted({t for t, _ in rows}))
+
+
+def _origin(t):
+    return 0.0, 0.0
+
+
 @dataclass
 class Ctrl:
     N: tuple
     L: tuple
     model: Arm = field(default_factory=Arm)     # design model (no effects)
+    reference: object = _origin                 # t -> (y_d [rad], dy_d/dt [rad/s])
+    knots: tuple = ()                           # s: where the reference jumps or kinks
 
 
 # arm modes: 'p' slip+, 'm' slip-, 's' stick, 'B' break+, 'b' break-
@@ -91,26 +119,27 @@ class Loop:
         self.rtol, self.atol, self.max_step = rtol, atol, max_step
 
     # ---- pieces of the law -------------------------------------------------
-    def ubar(self, z):
+    def ubar(self, z, t):
         n1, n2 = self.c.N
-        return n1 * z[2] + n2 * z[3]
+        y_d, v_d = self.c.reference(t)
+        return n1 * (z[2] - y_d) + n2 * (z[3] - v_d)
 
-    def fhat(self, z, cm):
+    def fhat(self, z, cm, t):
         m = self.c.model
         if cm == 'p':
             return m.g_pos(z[3])
         if cm == 'm':
             return -m.g_pos(-z[3])
         if cm == 's':
-            return self.ubar(z)
+            return self.ubar(z, t)
         return m.Fs if cm == 'B' else -m.Fs
 
-    def u(self, z, cm):
-        return self.ubar(z) + self.fhat(z, cm)
+    def u(self, z, cm, t):
+        return self.ubar(z, t) + self.fhat(z, cm, t)
 
     def w(self, z, cm, t):
         a = self.a
-        return min(max(self.u(z, cm), -a.saturation), a.saturation) + a.load(t, z[0])
+        return min(max(self.u(z, cm, t), -a.saturation), a.saturation) + a.load(t, z[0])
 
     def friction(self, z, w, am):
         a = self.a
@@ -129,7 +158,7 @@ class Loop:
         f = self.friction(z, w, am)
         e = z[0] + noise - z[2]
         return [z[1], (w - a.D * z[1] - f) / a.J,
-                z[3] + l1 * e, (self.ubar(z) - m.D * z[3]) / m.J + l2 * e]
+                z[3] + l1 * e, (self.ubar(z, t) - m.D * z[3]) / m.J + l2 * e]
 
     # ---- classification ----------------------------------------------------
     def arm_band_mode(self, w, x1):
@@ -147,7 +176,7 @@ class Loop:
         elif z[3] < -eta_c:
             cm = 'm'
         else:
-            cm = self.comp_band_mode(self.ubar(z))
+            cm = self.comp_band_mode(self.ubar(z, t))
         eta = self.a.eta
         if z[1] > eta:
             am = 'p'
@@ -189,12 +218,12 @@ class Loop:
             ev.append((lambda z: z[3] - m.eta, +1, ('comp', 'p')))
             ev.append((lambda z: z[3] + m.eta, -1, ('comp', 'm')))
             if cm == 's':
-                ev.append((lambda z: self.ubar(z) - m.Fs, +1, ('comp', 'B')))
-                ev.append((lambda z: self.ubar(z) + m.Fs, -1, ('comp', 'b')))
+                ev.append((lambda z, t: self.ubar(z, t) - m.Fs, +1, ('comp', 'B')))
+                ev.append((lambda z, t: self.ubar(z, t) + m.Fs, -1, ('comp', 'b')))
             elif cm == 'B':
-                ev.append((lambda z: self.ubar(z) - m.Fs, -1, ('comp', 's')))
+                ev.append((lambda z, t: self.ubar(z, t) - m.Fs, -1, ('comp', 's')))
             else:
-                ev.append((lambda z: self.ubar(z) + m.Fs, +1, ('comp', 's')))
+                ev.append((lambda z, t: self.ubar(z, t) + m.Fs, +1, ('comp', 's')))
         return ev
 
     def transition(self, t, z, am, cm, target):
@@ -202,7 +231,7 @@ class Loop:
         if who == 'arm':
             am = self.arm_band_mode(self.w(z, cm, t), z[0]) if to == 'band' else to
         else:
-            cm = self.comp_band_mode(self.ubar(z)) if to == 'band' else to
+            cm = self.comp_band_mode(self.ubar(z, t)) if to == 'band' else to
             if to in ('band', 'p', 'm') and am in ('s', 'B', 'b'):
                 # the compensation jumps: the torque on a stuck arm jumps with it
                 am = self.arm_band_mode(self.w(z, cm, t), z[0])
@@ -214,10 +243,22 @@ class Loop:
         Integrate from (t0, z) in modes (am, cm) to t1; return (z, am, cm) there.
 
         ``peaks``: a list that gets [t, x1] of every maximum of x1 on the way
-        (x2 crossing zero downwards).
+        (x2 crossing zero downwards). At a knot of the reference on the way the
+        modes are classified anew.
         """
-        t = t0
         z = np.asarray(z, dtype=float)
+        if t0 in self.c.knots:
+            am, cm = self.classify(z, t0)
+        for knot in [k for k in self.c.knots if t0 < k < t1] + [t1]:
+            z, am, cm = self._advance(t0, knot, z, am, cm, noise, peaks)
+            if knot < t1:
+                am, cm = self.classify(z, knot)
+            t0 = knot
+        return z, am, cm
+
+    def _advance(self, t0, t1, z, am, cm, noise, peaks):
+        """Integrate over [t0, t1], within which the reference is smooth."""
+        t = t0
         guard = 0
         while t < t1:
             evs = self.events(am, cm)
@@ -292,7 +333,7 @@ def run(arm: Arm, ctrl: Ctrl, x0, xhat0, duration, rate=5000.0, noise_std=0.0, q
     W = np.empty(n)
     for k in range(n):
         X[k] = z
-        U[k] = loop.u(z, cm)
+        U[k] = loop.u(z, cm, t[k])
         W[k] = loop.w(z, cm, t[k])
         if k + 1 < n:
             z, am, cm = loop.advance(t[k], t[k] + dt, z, am, cm, noise[k])
