@@ -175,8 +175,11 @@ def test_model_file_reaches_simulate_cycle_and_equilibria(run, tmp_path):
     from friction_arm.analysis.shooting import find_cycle
     assert json.loads((tmp_path / 'c.json').read_text())['amplitude'] == pytest.approx(
         find_cycle(heavy).amplitude, rel=1e-9)
-    code, out, err = run('equilibria', '--model', model)
-    assert code == 2 and 'derived for the loop without effects; gravity on' in err
+    code, out, err = run('equilibria', '--model', model, '--json', tmp_path / 'e.json')
+    assert code == 0, err
+    from friction_arm.analysis.equilibria import equilibrium_set
+    assert json.loads((tmp_path / 'e.json').read_text())['steady_state_bound'] == pytest.approx(
+        equilibrium_set(heavy).bound, rel=1e-12)
 
 
 @pytest.mark.parametrize('text, message', [
