@@ -222,7 +222,7 @@ def test_bifurcation_verb_writes_the_diagram(run, tmp_path):
     assert fold['r'] == pytest.approx(17.735, abs=2e-3) and len(fold['branches']) == 2
     point = doc['branches'][0]['points'][0]
     assert set(point) == {'r', 'peak', 'period', 'stable', 'symmetric', 'stick_phases',
-                          'floquet_multipliers'}
+                          'floquet_multipliers', 'state'}
     assert all(b['ends'] and b['name'] for b in doc['branches']) and doc['equilibria']
     assert fold['study_label'] == 'III' and {b['study_label'] for b in doc['branches']} == {
         'E', 'F'}

@@ -23,9 +23,11 @@ classified, and a census of where simulations settle.
    and is traced on the twice-period map like any other curve, its own
    changes switched in turn, while its period stays within ``max_multiple``
    periods of the cycle the doubling began from; a doubled curve ends where
-   it meets the cycles it doubled from. Each asymmetric curve has a mirror
-   image (-xi), added as a curve of its own. Folds need no switching:
-   arclength continuation passes them onto the other branch.
+   it meets the cycles it doubled from. Where the family is odd-symmetric
+   about its set point (below), each asymmetric curve has a mirror image
+   (2 c - xi about c = [y_d, 0, y_d, 0]), added as a curve of its own.
+   Folds need no switching: arclength continuation passes them onto the
+   other branch.
 4. Census (``census`` > 0). At ``census`` values spread evenly over the range
    and at the middle of every interval between two bifurcations, the loop is
    simulated from CENSUS_STARTS and from near every traced cycle there until
@@ -37,19 +39,34 @@ classified, and a census of where simulations settle.
    those chosen before: the intervals of bifurcations found on the seeded
    curves are not visited).
 5. Branches. Curves are cut into branches wherever the cycle's stability or
-   symmetry changes (the number of stick phases may change along a branch, at
-   a "switching" point). A branch and its mirror image share a number, the
-   image's primed (3 and 3'); numbers go in the order of the parameter where
-   the branches start (symmetric before asymmetric, then by peak). Each
-   branch is named by what it is (:func:`branch_name`), and those that are
-   the study's A ... F carry its letter, decided by those properties
-   (:func:`study_labels`), never by the order of discovery.
+   (in a symmetric family) its symmetry changes (the number of stick phases
+   may change along a branch, at a "switching" point). A branch and its
+   mirror image share a number, the image's primed (3 and 3'); numbers go
+   in the order of the parameter where the branches start (symmetric before
+   asymmetric, then by peak). Each branch is named by what it is
+   (:func:`branch_name`), and those that are the study's A ... F carry its
+   letter, decided by those properties (:func:`study_labels`), never by the
+   order of discovery.
 6. Bifurcations. Each located change becomes a bifurcation naming the
    branches that meet there; the study's I, II and III are named too.
 
+Peaks and troughs are those of x1 - y_d, about the set point y_d (the one
+held, or the parameter's value when it is ``setpoint``). The family is
+odd-symmetric about its set point when :attr:`ModelSpec.symmetric` holds at
+SYMMETRY_CHECKS values spread over the range (:func:`stays_symmetric`): with
+no effect that depends on the angle, or with one that keeps the symmetry at
+the set point held (an unbalance hanging straight down). Varying the set
+point with an angle-dependent effect, or an effect parameter that breaks the
+symmetry (an offset, an unbalance's angle), makes it asymmetric: then every
+curve is traced on the full map, has no mirror image and is cut only where
+its stability changes, no curve stops on meeting a symmetric cycle, and the
+study's letters (which name symmetric branches and mirror pairs) are not
+given. Differences in a parameter that is an angle (ANGLES) are measured in
+radians near zero, not relative to its value.
+
 The equilibrium sets come from :func:`friction_arm.analysis.equilibria.equilibrium_set`
-on a grid of the parameter: the extent in x1 of the stable segment around the
-origin and of the unstable outer ones.
+on a grid of the parameter: the extent in x1 - y_d of the stable segment at
+the set point and of the unstable outer ones.
 """
 
 from __future__ import annotations
@@ -65,18 +82,20 @@ from .continuation import (
 )
 from .equilibria import equilibrium_set
 from .shooting import (
-    find_cycle, guess_from_simulation, REST_SWING, SEARCH_STARTS, ShootingError
+    find_cycle, guess_from_simulation, SEARCH_STARTS, ShootingError
 )
 from ..model.params import ModelError
-from ..model.spec import ModelSpec
+from ..model.spec import ANGLE_NAMES, ANGLE_SIZE, ModelSpec, SETPOINT
 from ..sim.hybrid import DEFAULT_TOL
 
 SEED_COUNT = 6             # parameter values where simulations look for cycles
 SEED_STARTS = SEARCH_STARTS + ((0.1, 0.0, 0.0, 0.0), (0.01, 0.0, 0.0, 0.0),
                                (-0.2, 0.0, 0.0, 0.3))
 SAME_CYCLE = 0.02          # relative: a seed this close to a traced curve lies on it
-# |peak + trough| this share of the swing: an asymmetric cycle meets the symmetric ones
+# |peak + trough| this share of the swing (peak and trough about the set point): an
+# asymmetric cycle meets the symmetric ones (in a symmetric family)
 SYMMETRIC_AT = 1e-2
+SYMMETRY_CHECKS = 25      # values over the range where the family's symmetry is checked
 SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a change
 SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle's swing
 MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
@@ -181,7 +200,14 @@ class CensusEntry:
 
 @dataclass
 class Diagram:
-    """The result of :func:`diagram` (see the module docstring); ``as_dict`` is the JSON."""
+    """
+    The result of :func:`diagram` (see the module docstring); ``as_dict`` is the JSON.
+
+    setpoint [rad]: the set point held, which peaks are measured about (None
+    when it is the parameter: each value is its own); symmetric: whether the
+    family is odd-symmetric about its set point over the range (mirror
+    images drawn).
+    """
 
     parameter: str
     lo: float
@@ -192,22 +218,43 @@ class Diagram:
     curves: list = field(default_factory=list)
     census: list = field(default_factory=list)
     census_starts: int = 0
+    setpoint: float | None = 0.0
+    symmetric: bool = True
 
     def as_dict(self) -> dict:
         return {'parameter': self.parameter, 'range': [self.lo, self.hi],
+                'setpoint': self.setpoint, 'symmetric': self.symmetric,
                 'branches': [b.as_dict() for b in self.branches],
                 'bifurcations': [b.as_dict() for b in self.bifurcations],
                 'equilibria': self.equilibria,
                 'census': [c.as_dict() for c in self.census]}
 
 
-def _attributes(p: BranchPoint) -> tuple:
+def stays_symmetric(spec: ModelSpec, name: str, lo: float, hi: float) -> bool:
     """
-    Return what separates branches: stability and symmetry.
+    Whether the loop stays odd-symmetric about its set point with ``name`` over [lo, hi].
 
-    Stick phases may change along a branch.
+    :attr:`ModelSpec.symmetric` at SYMMETRY_CHECKS values spread evenly over
+    the range, both ends included (values the model refuses are left out).
     """
-    return (p.stable, p.symmetric)
+    specs = []
+    for value in np.linspace(lo, hi, SYMMETRY_CHECKS):
+        try:
+            specs.append(spec.replace(**{name: float(value)}))
+        except ModelError:
+            continue
+    return all(s.symmetric for s in specs)
+
+
+def _attributes(p: BranchPoint, symmetric: bool) -> tuple:
+    """
+    Return what separates branches: stability, and symmetry in a ``symmetric`` family.
+
+    Stick phases may change along a branch; in a family that is not
+    symmetric a cycle that happens to be its own mirror image (the set point
+    where an unbalance hangs straight down) is no branch of its own.
+    """
+    return (p.stable, p.symmetric) if symmetric else (p.stable,)
 
 
 def _on_curve(cycle_point: BranchPoint, curve: Branch) -> bool:
@@ -240,9 +287,27 @@ class _Builder:
         self.curves: list[Branch] = []
         self.originals: dict[int, int] = {}     # curve index of a mirror image: its original's
         self.switched = 0                        # curves before this index are switched
+        self.symmetric = stays_symmetric(spec, name, lo, hi)
+        self.least = ANGLE_SIZE if name in ANGLE_NAMES else 0.0
 
     def _tracer(self, value: float) -> Tracer:
         return Tracer(self.spec.replace(**{self.name: value}), self.name, self.tol)
+
+    def center(self, value: float) -> np.ndarray:
+        """Return the rest state at the set point (4,) with the parameter at ``value``."""
+        return self._tracer(value).spec.center
+
+    def size(self, value: float) -> float:
+        """Return the size differences in the parameter near ``value`` are measured against."""
+        return max(abs(value), self.least)
+
+    def first_point(self, tracer: Tracer, cycle) -> tuple[BranchPoint, bool]:
+        """
+        Return (point, half map?) of a shot cycle at ``tracer``'s value.
+
+        A symmetric cycle is traced on the half map only in a symmetric family.
+        """
+        return tracer.first_point(cycle, half=cycle.symmetric and self.symmetric)
 
     def known(self, point: BranchPoint) -> bool:
         return any(_on_curve(point, curve) for curve in self.curves)
@@ -260,7 +325,7 @@ class _Builder:
                     continue
                 try:
                     cycle = find_cycle(spec, guess, tol=self.tol)
-                    point, half = tracer.first_point(cycle)
+                    point, half = self.first_point(tracer, cycle)
                 except (ShootingError, ModelError):
                     continue
                 if not any(_same(point, other) for _, other, _, _ in found):
@@ -274,29 +339,34 @@ class _Builder:
 
         A cycle of a shorter one traversed two, three or four times is not new
         either. ``origin``: the period-doubling point the curve is born at.
+        An asymmetric curve has a mirror image only in a symmetric family.
         """
         if self.known(point) or any(self._repeat(point, k) < PARENT_AT for k in (2, 3, 4)):
             return []
         curve = self.trace_both_ways(tracer, point, half, multiple)
         curve.origin = origin
-        return [curve] if half or point.symmetric else [curve, self.mirror(curve)]
+        if half or point.symmetric or not self.symmetric:
+            return [curve]
+        return [curve, self.mirror(curve)]
 
     def _stop(self, first: BranchPoint, half: bool):
         """
         Return the ``stop`` test of a curve traced from ``first``.
 
         The curve stops when it meets a symmetric cycle (if it is an asymmetric
-        curve), a traced curve, or itself.
+        curve of a symmetric family: peak and trough about the set point
+        balance), a traced curve, or itself.
         """
         state = {'away': False}
 
         def stop(point: BranchPoint):
             swing = point.peak - point.trough
-            if not half and abs(point.peak + point.trough) <= SYMMETRIC_AT * swing:
+            if (self.symmetric and not half
+                    and abs(point.peak + point.trough) <= SYMMETRIC_AT * swing):
                 return f'meets the symmetric cycles at {self.name} = {point.value:.6g}'
             if any(_on_curve(point, curve) for curve in self.curves):
                 return f'joins a traced branch at {self.name} = {point.value:.6g}'
-            close = _close(point, first)
+            close = _close(point, first, least=self.least)
             if state['away'] and close:
                 return 'closes on itself'
             state['away'] = state['away'] or not close
@@ -349,21 +419,22 @@ class _Builder:
         Find the new curves near a located change.
 
         Cycles are shot from its point displaced along each of ``directions``
-        ((4,) unit vectors), just below and just above it in the parameter, and
-        traced (and mirrored when asymmetric). ``asymmetric_only``: symmetric
-        ones are not new (at a symmetry-breaking point).
+        ((4,) unit vectors), just below and just above it in the parameter (by
+        SWITCH_OFFSETS of its :meth:`size`), and traced (and mirrored when
+        asymmetric). ``asymmetric_only``: symmetric ones are not new (at a
+        symmetry-breaking point).
         """
         at = change.at
         out = []
         for offset in SWITCH_OFFSETS:
             for side in (-1.0, 1.0):
-                tracer = self._tracer(at.value * (1.0 + side * offset))
+                tracer = self._tracer(at.value + side * offset * self.size(at.value))
                 for v in directions:
                     for eps in SWITCH_STEPS:
                         guess = (at.state + eps * (at.peak - at.trough) * v, at.period)
                         try:
                             cycle = find_cycle(tracer.spec, guess, tol=self.tol)
-                            point, half = tracer.first_point(cycle)
+                            point, half = self.first_point(tracer, cycle)
                         except (ShootingError, ModelError):
                             continue
                         if not (asymmetric_only and point.symmetric):
@@ -417,10 +488,15 @@ class _Builder:
         return image
 
 
-def _close(a: BranchPoint, b: BranchPoint, rel: float = 1e-2) -> bool:
-    """Whether two points are near one another: parameter, peak, trough, period within rel."""
+def _close(a: BranchPoint, b: BranchPoint, rel: float = 1e-2, least: float = 0.0) -> bool:
+    """
+    Whether two points are near one another: parameter, peak, trough, period within rel.
+
+    The parameter's difference is measured against max(|a's value|, least).
+    """
     swing = max(a.peak - a.trough, 1e-9)
-    return (abs(a.value - b.value) <= rel * abs(a.value) and abs(a.peak - b.peak) <= rel * swing
+    return (abs(a.value - b.value) <= rel * max(abs(a.value), least)
+            and abs(a.peak - b.peak) <= rel * swing
             and abs(a.trough - b.trough) <= rel * swing
             and abs(a.period - b.period) <= rel * a.period)
 
@@ -437,18 +513,20 @@ def _reindex(change: Change, index: int) -> Change:
     return Change(change.kind, index, change.at, change.before, change.after)
 
 
-def _segments(curves: list[Branch]) -> list[tuple[int, int, int]]:
+def _segments(curves: list[Branch], symmetric: bool) -> list[tuple[int, int, int]]:
     """
     Cut every curve into pieces between the points where the attributes change.
 
     Return (curve index, first, last point index) of each piece; neighbouring
-    pieces share their boundary point.
+    pieces share their boundary point. ``symmetric``: the family is
+    (:func:`_attributes`).
     """
     pieces = []
     for k, curve in enumerate(curves):
         start = 0
         for i in range(1, len(curve.points)):
-            if _attributes(curve.points[i]) != _attributes(curve.points[i - 1]):
+            if (_attributes(curve.points[i], symmetric)
+                    != _attributes(curve.points[i - 1], symmetric)):
                 pieces.append((k, start, i))
                 start = i
         pieces.append((k, start, len(curve.points) - 1))
@@ -494,16 +572,18 @@ def branch_name(points, multiple: int = 1) -> str:
     """
     Name a branch by what it is.
 
-    Stability, symmetry, its period multiple (after period doublings) and
-    its stick phases per period, e.g. "stable asymmetric, period x2, 1 or 2
-    stick phases".
+    Stability, symmetry (symmetric when every cycle of it is its own mirror
+    image), its period multiple (after period doublings) and its stick
+    phases per period, e.g. "stable asymmetric, period x2, 1 or 2 stick
+    phases".
     """
     sticks = sorted({p.stick_phases for p in points})
     stick = ('no stick phase' if sticks == [0] else
              f"{' or '.join(map(str, sticks))} stick phase{'' if sticks == [1] else 's'}")
     period = f', period x{multiple}' if multiple > 1 else ''
     return (f"{'stable' if points[0].stable else 'unstable'} "
-            f"{'symmetric' if points[0].symmetric else 'asymmetric'}{period}, {stick}")
+            f"{'symmetric' if all(p.symmetric for p in points) else 'asymmetric'}{period}, "
+            f'{stick}')
 
 
 def study_labels(branches: list[Segment], bifurcations: list[Bifurcation]) -> tuple[dict, dict]:
@@ -516,7 +596,7 @@ def study_labels(branches: list[Segment], bifurcations: list[Bifurcation]) -> tu
     symmetric one that can be without sticking and meets E at a fold (III,
     the one at the largest parameter); C and D are a stable asymmetric mirror
     pair with one stick phase (and none in places) that meets E (II), C
-    leaning to positive x1; B is an unstable symmetric one that can be
+    leaning to positive x1 - y_d; B is an unstable symmetric one that can be
     without sticking and meets A (I). A branch's stick phases are those of
     its own points (:attr:`Segment.own`). Return ({branch label: letter},
     {bifurcation index: numeral}).
@@ -558,17 +638,26 @@ def study_labels(branches: list[Segment], bifurcations: list[Bifurcation]) -> tu
 
 
 def _equilibria(spec: ModelSpec, name: str, lo: float, hi: float) -> list[dict]:
-    """[{"r", "extent", "stable"}]: each equilibrium segment's x1 extent along the parameter."""
+    """
+    Return each equilibrium segment's extent along the parameter: [{"r", "extent", ...}].
+
+    "extent": [lo, hi] of x1 - y_d [rad] over the segment, y_d the set point
+    at that value; "stable"; "around_origin": the segment at the set point
+    (:attr:`~.equilibria.EquilibriumSet.origin`). Empty when the set cannot
+    be computed at some value.
+    """
     out = []
     for value in np.linspace(lo, hi, EQUILIBRIUM_POINTS):
+        at = spec.replace(**{name: value})
         try:
-            eqset = equilibrium_set(spec.replace(**{name: value}))
+            eqset = equilibrium_set(at)
         except ModelError:
             return []
         for seg in eqset.segments:
-            out.append({'r': float(value), 'extent': [seg.x1_lo, seg.x1_hi],
+            out.append({'r': float(value),
+                        'extent': [seg.x1_lo - at.setpoint, seg.x1_hi - at.setpoint],
                         'stable': seg.stability == 'stable',
-                        'around_origin': seg.around_origin})
+                        'around_origin': seg is eqset.origin})
     return out
 
 
@@ -585,14 +674,20 @@ def census_values(lo: float, hi: float, count: int, bifurcations) -> list[float]
     return sorted({float(v) for v in np.linspace(lo, hi, count)} | set(middles))
 
 
-def _near_cycles(curves, value: float) -> list[np.ndarray]:
-    """Return a start near every traced cycle at ``value``: its state scaled by 1 + NEAR."""
+def _near_cycles(curves, value: float, center_at) -> list[np.ndarray]:
+    """
+    Return a start near every traced cycle at ``value``, (4,) each about the set point.
+
+    It is the nearest point's state scaled by 1 + NEAR about its set point,
+    ``center_at(v)`` (4,) at parameter value v (:attr:`ModelSpec.center`).
+    """
     starts = []
     for curve in curves:
         for a, b in zip(curve.points[:-1], curve.points[1:]):
             if min(a.value, b.value) <= value <= max(a.value, b.value):
                 near = a if abs(a.value - value) <= abs(b.value - value) else b
-                starts.append(near.state * (1.0 + attractor_census.NEAR))
+                starts.append((near.state - center_at(near.value))
+                              * (1.0 + attractor_census.NEAR))
     return starts
 
 
@@ -602,17 +697,17 @@ def _match(attractor, value: float, branches: list[Segment], spec: ModelSpec) ->
 
     A cycle is on a stable branch when its peak and period are within MATCH
     of the branch's at ``value`` (the peak as a share of the branch's swing);
-    rest is in the stable equilibrium set when x1 lies within REST_SWING of
-    the origin's segment (EQUILIBRIA; what counts as rest may still creep by
-    that much), and nothing explains it where the set cannot be computed.
+    rest is in the stable equilibrium set when the segment at the set point
+    holds its x1 (:func:`~.census.segment_of`; EQUILIBRIA; the census tells
+    rests in different segments apart), and nothing explains it where the set
+    cannot be computed.
     """
     if attractor.kind == 'rest':
         try:
             origin = equilibrium_set(spec).origin
         except ModelError:
             return None
-        x1 = attractor.state[0]
-        return EQUILIBRIA if origin.x1_lo - REST_SWING <= x1 <= origin.x1_hi + REST_SWING \
+        return EQUILIBRIA if attractor_census.segment_of((origin,), attractor.state[0]) == 0 \
             else None
     if attractor.kind != 'periodic':
         return None
@@ -643,7 +738,8 @@ def _multiple_of(point: BranchPoint, value: float, branches: list[Segment]) -> i
 def _census(builder: _Builder, values, sweep) -> list[list]:
     """Return the attractors at each of ``values`` (:func:`~.census.census`), unmatched."""
     specs = [builder._tracer(v).spec for v in values]
-    starts = [list(attractor_census.CENSUS_STARTS) + _near_cycles(builder.curves, v)
+    starts = [list(attractor_census.CENSUS_STARTS) + _near_cycles(builder.curves, v,
+                                                                  builder.center)
               for v in values]
     return attractor_census.census(specs, starts, builder.tol, sweep)
 
@@ -662,7 +758,7 @@ def _seed_from_census(builder: _Builder, values, found, branches) -> int:
                 continue
             try:
                 cycle = find_cycle(tracer.spec, (a.state, a.period), tol=builder.tol)
-                point, half = tracer.first_point(cycle)
+                point, half = builder.first_point(tracer, cycle)
             except (ShootingError, ModelError):
                 continue
             multiple = _multiple_of(point, value, branches)
@@ -713,8 +809,10 @@ def diagram(spec: ModelSpec, name: str, lo: float, hi: float, *, tol: float = DE
 def _result(builder: _Builder, spec: ModelSpec) -> Diagram:
     """Return the Diagram of the curves traced so far: branches, bifurcations, names."""
     curves, name = builder.curves, builder.name
-    result = Diagram(name, builder.lo, builder.hi, curves=curves)
-    pieces = _segments(curves)
+    result = Diagram(name, builder.lo, builder.hi, curves=curves,
+                     setpoint=None if name == SETPOINT else spec.setpoint,
+                     symmetric=builder.symmetric)
+    pieces = _segments(curves, builder.symmetric)
     labels = _label(curves, pieces, builder.originals)
     index = {piece: j for j, piece in enumerate(pieces)}
     images = {o: i for i, o in builder.originals.items()}
@@ -726,8 +824,9 @@ def _result(builder: _Builder, spec: ModelSpec) -> Diagram:
                          mirror=None if other is None else labels[index[(other, i0, i1)]])
         result.branches.append(replace(branch, name=branch_name(branch.own, curve.multiple)))
     result.branches.sort(key=lambda b: _label_order(b.label))
-    result.bifurcations = _bifurcations(curves, pieces, labels)
-    letters, numerals = study_labels(result.branches, result.bifurcations)
+    result.bifurcations = _bifurcations(curves, pieces, labels, builder.least)
+    letters, numerals = study_labels(result.branches, result.bifurcations) \
+        if builder.symmetric else ({}, {})
     result.branches = [replace(b, study_label=letters.get(b.label)) for b in result.branches]
     result.bifurcations = [replace(f, study_label=numerals.get(k))
                            for k, f in enumerate(result.bifurcations)]
@@ -735,24 +834,25 @@ def _result(builder: _Builder, spec: ModelSpec) -> Diagram:
     return result
 
 
-def _bifurcations(curves, pieces, labels) -> list[Bifurcation]:
+def _bifurcations(curves, pieces, labels, least: float = 0.0) -> list[Bifurcation]:
     """
     Return the located changes that are bifurcations, with the labels of their branches.
 
     Each comes with the labels of the branches that meet there: the pieces
-    holding its located point, and those that end or begin at it.
+    holding its located point, and those that end or begin at it (``least``:
+    of :func:`_close`).
     """
     found = []
     for curve in curves:
         for change in curve.changes:
             at = change.at
             if change.kind not in BIFURCATION_KINDS or any(
-                    b.kind == change.kind and _close(at, b.point, 1e-3) for b in found):
+                    b.kind == change.kind and _close(at, b.point, 1e-3, least) for b in found):
                 continue
             meet = {labels[j] for j, (k, i0, i1) in enumerate(pieces)
                     if any(p is at for p in curves[k].points[i0:i1 + 1])
-                    or _close(curves[k].points[i0], at, MEETS)
-                    or _close(curves[k].points[i1], at, MEETS)}
+                    or _close(curves[k].points[i0], at, MEETS, least)
+                    or _close(curves[k].points[i1], at, MEETS, least)}
             meet |= {labels[_born_at(curves, pieces, k)] for k, c in enumerate(curves)
                      if c.origin is not None and _close(c.origin, at, 1e-9)}
             found.append(_Found(change.kind, at, tuple(sorted(meet, key=_label_order))))

@@ -6,10 +6,15 @@ that continuation met; the census looks from the other side. The loop is
 simulated from each of several starts (CENSUS_STARTS, spread over the phase
 space: large and small angles either way, pushes, observer errors; the
 caller adds starts near the cycles it knows) and each response is classified
-by :func:`settle`:
+by :func:`settle`. Starts are given about the set point y_d (``spec.center``
+is added to each), and what is measured of x1 (peaks, troughs, the rest
+value) is x1 - y_d; states (``Attractor.state``, the Poincare section) are
+the loop's own:
 
 - ``rest``: the last four turning points of x1 lie within REST_SWING (or x1
-  turns fewer than four times in a stretch of CHUNK s);
+  turns fewer than four times in a stretch of CHUNK s); :func:`attractors_task`
+  tells rests apart by the equilibrium segment that holds them (an arm held
+  off its set point by an unbalance can also come to rest in an outer one);
 - ``periodic``: the states at the turning points of x1 (x2 = 0) repeat, after
   some lag, to REPEAT_TOL of the swing; the cycle is then shot
   (:func:`~friction_arm.analysis.shooting.find_cycle`) for its exact peak and
@@ -36,6 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .equilibria import equilibrium_set
 from .shooting import find_cycle, repeat_offset, REST_SWING, ShootingError, STUDY_START
 from ..model.params import ModelError
 from ..model.spec import ModelSpec
@@ -48,7 +54,8 @@ CENSUS_STARTS = (
     (0.02, 0.0, 0.0, 0.0), (0.01, 0.0, 0.0, 0.0), (0.0, 0.5, 0.0, 0.0), (0.0, -2.0, 0.0, 0.0),
     (-0.2, 0.0, 0.0, 0.3), (0.1, 0.0, 0.15, 0.0), (0.2, 0.0, -0.1, 0.5), (0.0, 1.0, 0.3, -0.5),
 )
-NEAR = 0.02               # starts near a known cycle: its state scaled by 1 + NEAR
+NEAR = 0.02               # starts near a known cycle: its state scaled by 1 + NEAR about
+#                           the set point
 CENSUS_TIME = 2000.0      # s simulated at most per start
 CHUNK = 100.0             # s between looks at the response
 REPEAT_TOL = 1e-5         # share of the swing: turning states repeating this closely, settled
@@ -71,15 +78,19 @@ class Attractor:
     """
     Where the responses from ``starts`` starts settled.
 
-    kind: one of KINDS; peak [rad]: the peak of x1 on the cycle (periodic),
-    the largest |x1| at rest (rest), the largest maximum of x1 (the others);
-    period [s] (periodic, else None); trough [rad]: the least minimum of x1;
-    peak_range [rad]: (least, largest) maximum of x1 over the last stretch;
-    section (k, 2): (x1, xhat1) at the last maxima of x1 (quasi-periodic and
-    chaotic, else None); lyapunov [1/s] (those two, else None); state (4,):
-    a point on it (on the shot cycle, else the end of one response); starts:
-    how many starts reached it; branch: what explains it, set by the caller
-    (None: nothing, or not asked).
+    kind: one of KINDS; peak [rad]: the peak of x1 - y_d on the cycle
+    (periodic), the largest |x1 - y_d| at rest (rest), the largest maximum of
+    x1 - y_d (the others), y_d the set point; period [s] (periodic, else
+    None); trough [rad]: the least minimum of x1 - y_d; peak_range [rad]:
+    (least, largest) maximum of x1 - y_d over the last stretch; section
+    (k, 2): the loop's (x1, xhat1) at the last maxima of x1 (quasi-periodic
+    and chaotic, else None); lyapunov [1/s] (those two, else None); state
+    (4,): a state of the loop on it (on the shot cycle, else the end of one
+    response); starts: how many starts reached it; branch: what explains it,
+    set by the caller (None: nothing, or not asked); segment: of a rest, the
+    index of the equilibrium segment that holds it
+    (:attr:`~.equilibria.EquilibriumSet.segments`, set by
+    :func:`attractors_task`; None: none does, or not asked).
     """
 
     kind: str
@@ -92,13 +103,18 @@ class Attractor:
     state: np.ndarray
     starts: int = 1
     branch: str | None = None
+    segment: int | None = None
 
     def same(self, other: 'Attractor') -> bool:
-        """Whether two attractors are one: same kind, and peak, trough and period within SAME."""
+        """
+        Whether two attractors are one: same kind, and peak, trough and period within SAME.
+
+        Two rests are one when the same equilibrium segment holds them.
+        """
         if self.kind != other.kind:
             return False
         if self.kind == 'rest':
-            return True
+            return self.segment == other.segment
         swing = max(self.peak - self.trough, 1e-9)
         if abs(self.peak - other.peak) > SAME * swing or abs(self.trough - other.trough) \
                 > SAME * swing:
@@ -147,9 +163,10 @@ def _shoot(spec, part, lag, tol):
     first (where ``lag`` leaves at least two turning points, a maximum and a
     minimum, to each), then over all of it; a cycle counts when its period
     and peak match the response's to SAME (the peak as a share of the
-    swing) and it is no shorter cycle traversed two or three times.
+    swing) and it is no shorter cycle traversed two or three times (peaks
+    about the set point).
     """
-    t, x1 = part.extrema_t, part.extrema_xi[-lag - 1:, 0]
+    t, x1 = part.extrema_t, part.extrema_xi[-lag - 1:, 0] - spec.setpoint
     span, peak, swing = float(t[-1] - t[-1 - lag]), float(x1.max()), float(np.ptp(x1))
     start = part.xi[int(np.argmin(np.abs(part.t - 0.5 * (t[-1] + t[-1 - lag]))))]
     for k in (3, 2, 1):
@@ -193,17 +210,23 @@ def lyapunov(spec: ModelSpec, xi, mode: int, duration: float = LYAPUNOV_TIME,
 
 def settle(spec: ModelSpec, xi0, tol: float = DEFAULT_TOL,
            duration: float = CENSUS_TIME) -> Attractor:
-    """Simulate the loop from ``xi0`` until it settles and classify where (module docstring)."""
+    """
+    Simulate the loop from ``xi0`` until it settles and classify where (module docstring).
+
+    ``xi0`` (4,) is given about the set point: the loop starts at ``spec.center + xi0``.
+    """
     part, ranges = None, []
-    for part in simulate_chunks(spec, xi0, duration, tol, CHUNK):
+    for part in simulate_chunks(spec, spec.center + np.asarray(xi0, dtype=float), duration,
+                                tol, CHUNK):
         states = part.extrema_xi
-        x1 = states[:, 0]
+        x1 = states[:, 0] - spec.setpoint
         tops = _maxima(x1)
         ranges.append(float(np.ptp(x1[tops])) if tops.size else 0.0)
         if x1.size < 4 or np.ptp(x1[-4:]) < REST_SWING:
             x = part.final_state
-            return Attractor('rest', float(abs(x[0])), None, float(-abs(x[0])),
-                             (float(x[0]), float(x[0])), None, None, x)
+            error = float(x[0] - spec.setpoint)
+            return Attractor('rest', abs(error), None, -abs(error), (error, error), None, None,
+                             x)
         swing = float(np.ptp(x1))
         lag = _lag(states, swing, REPEAT_TOL)
         if lag is not None:
@@ -228,11 +251,11 @@ def _periodic(spec, part, lag, tol, shot_only: bool) -> Attractor | None:
     """
     Return the periodic attractor the last ``lag`` turning points of ``part`` repeat.
 
-    Its peak, period and state are the cycle's that shooting finds
+    Its peak (about the set point), period and state are the cycle's that shooting finds
     (:func:`_shoot`), or the response's own when it finds none (then None,
     with ``shot_only``).
     """
-    t, x1 = part.extrema_t, part.extrema_xi[-lag - 1:, 0]
+    t, x1 = part.extrema_t, part.extrema_xi[-lag - 1:, 0] - spec.setpoint
     cycle = _shoot(spec, part, lag, tol)
     if cycle is None:
         if shot_only:
@@ -261,23 +284,40 @@ def attractors_task(item) -> list[Attractor]:
     """
     Return the distinct attractors of one model: item = (spec, starts, tol).
 
-    A start whose simulation fails (too many switches, say) is left out.
+    A start whose simulation fails (too many switches, say) is left out; a
+    rest is given the equilibrium segment that holds it (:func:`segment_of`).
     """
     spec, starts, tol = item
+    try:
+        segments = equilibrium_set(spec).segments
+    except ModelError:                  # a set not derived for this model: no segment
+        segments = ()
     found = []
     for xi0 in starts:
         try:
-            found.append(settle(spec, xi0, tol))
+            a = settle(spec, xi0, tol)
         except (SimulationError, ModelError):
             continue
+        found.append(replace(a, segment=segment_of(segments, a.state[0])) if a.kind == 'rest'
+                     else a)
     return merge(found)
+
+
+def segment_of(segments, x1: float) -> int | None:
+    """
+    Return the index of the segment among ``segments`` holding the angle x1 [rad], or None.
+
+    A rest may still creep by REST_SWING, so a segment holds x1 that close to it.
+    """
+    return next((k for k, s in enumerate(segments)
+                 if s.x1_lo - REST_SWING <= x1 <= s.x1_hi + REST_SWING), None)
 
 
 def census(specs, starts, tol: float = DEFAULT_TOL, sweep=None) -> list[list[Attractor]]:
     """
     Return the attractors of each model in ``specs`` (a list per model).
 
-    starts: one sequence of (4,) starts per model; sweep: a
+    starts: one sequence of (4,) starts per model, about its set point; sweep: a
     :class:`friction_arm.parallel.Sweep` to map on (None: here, in turn).
     """
     items = [(spec, tuple(map(tuple, s)), tol) for spec, s in zip(specs, starts)]

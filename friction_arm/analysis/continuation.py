@@ -67,7 +67,7 @@ from .shooting import (
 )
 from ..model.loop import N_BRANCHES
 from ..model.params import ModelError
-from ..model.spec import ModelSpec, SETPOINT
+from ..model.spec import ANGLE_NAMES, ANGLE_SIZE, ModelSpec, SETPOINT
 from ..sim.hybrid import DEFAULT_TOL, flow, SimulationError
 
 MAX_CORRECTIONS = 7
@@ -143,12 +143,17 @@ class BranchPoint:
         return replace(self, state=spec.mirrored(self.state), peak=-self.trough, trough=-self.peak)
 
     def as_dict(self) -> dict:
-        """JSON-ready; the parameter's value under "r", whatever the parameter."""
+        """
+        JSON-ready; the parameter's value under "r", whatever the parameter.
+
+        ``state``: a point of the cycle (a guess to shoot it from, with its period).
+        """
         return {'r': self.value, 'peak': self.peak, 'period': self.period,
                 'stable': self.stable, 'symmetric': self.symmetric,
                 'stick_phases': self.stick_phases,
                 'floquet_multipliers': [[float(m.real), float(m.imag)]
-                                        for m in self.floquet_multipliers]}
+                                        for m in self.floquet_multipliers],
+                'state': [float(v) for v in self.state]}
 
 
 @dataclass(frozen=True)
@@ -191,12 +196,23 @@ class Branch:
     origin: BranchPoint | None = None
 
 
+def least_size(name: str) -> float:
+    """Return the least size steps in parameter ``name`` are scaled by (ANGLE_SIZE: an angle)."""
+    return ANGLE_SIZE if name in ANGLE_NAMES else 1e-9
+
+
 class Tracer:
-    """Continuation of cycles of ``spec`` in the parameter ``name`` at tolerance ``tol``."""
+    """
+    Continuation of cycles of ``spec`` in the parameter ``name`` at tolerance ``tol``.
+
+    ``least``: the least size the parameter's steps are scaled by (ANGLE_SIZE for
+    an angle, which may be 0: a set point of 0 rad is no small set point).
+    """
 
     def __init__(self, spec: ModelSpec, name: str, tol: float = DEFAULT_TOL):
         self.spec, self.name, self.tol = spec, name, tol
         spec.value(name)                       # an unknown name fails here
+        self.least = least_size(name)
 
     # ------------------------------------------------------------------ the equations
     def _at(self, value: float) -> ModelSpec:
@@ -223,9 +239,11 @@ class Tracer:
         return fl.xi - z[:4], jac, fl, spec
 
     @staticmethod
-    def _scale(peak: float, trough: float, period: float, value: float) -> np.ndarray:
+    def _scale(peak: float, trough: float, period: float, value: float,
+               least: float = 1e-9) -> np.ndarray:
+        """Return the scales (6,) of the unknowns: the swing, the period, |value| (>= least)."""
         amplitude = max(peak - trough, 1e-6)
-        return np.concatenate((np.full(4, amplitude), [period, max(abs(value), 1e-9)]))
+        return np.concatenate((np.full(4, amplitude), [period, max(abs(value), least)]))
 
     def _point(self, z, jac, fl, spec, half: bool, previous_tangent=None,
                arclength: float = 0.0) -> BranchPoint:
@@ -246,7 +264,7 @@ class Tracer:
             peak, trough = float(x1.max()), float(x1.min())
             signature = _signature(fl.events, 1)
             sticks, symmetric = _stick_phases(fl.events), _is_symmetric(spec, fl, T)
-        w = self._scale(peak, trough, T, z[5])
+        w = self._scale(peak, trough, T, z[5], self.least)
         rows = np.vstack((jac, np.concatenate((f0, [0.0, 0.0]))))
         null = np.linalg.svd(rows * w)[2][-1]
         if previous_tangent is not None:
@@ -277,7 +295,7 @@ class Tracer:
         (:func:`leave_period_doubling`), so the corrected point need not lie
         within a step of the prediction nor turn little from it.
         """
-        w = self._scale(prev.peak, prev.trough, prev.period, prev.value)
+        w = self._scale(prev.peak, prev.trough, prev.period, prev.value, self.least)
         tau = prev.tangent
         z_pred = prev.z + ds * tau * w
         z = z_pred.copy()

@@ -47,6 +47,11 @@ observer). The recommended gains are then checked by
 
 Every fold boundary is one task of the package's parallel map
 (:class:`friction_arm.parallel.Sweep`), and so is every grid point.
+
+The design is for the set point the spec holds (``spec.setpoint``; every
+model of the chart, sampled or not, keeps it): the fold boundary, the error
+bounds (of |x1 - y_d|) and the verification are at it. Where no effect
+depends on the angle they are those of the set point 0.
 """
 
 from __future__ import annotations
@@ -366,7 +371,8 @@ def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, 
     stands: verify found no cycle for the nominal arm or any sample; with
     no uncertainty, for the nominal arm only), ``cycling_arms``
     (:func:`infeasible`), ``model`` (the model designed for, with the
-    controller's part) and the settings.
+    controller's part), ``setpoint`` (the set point it holds [rad]) and
+    the settings.
 
     ``compensation``: "nominal" (the controller's model as in ``spec``) or
     "lower" (:func:`lower_compensation` by ``uncertainty``); the chart's
@@ -402,6 +408,7 @@ def design(spec: ModelSpec, alpha_lo: float, alpha_hi: float, max_error: float, 
         'robust': recommended is not None,
         'cycling_arms': infeasible(chart_),
         'model': chart_.spec.as_mapping(),
+        'setpoint': chart_.spec.setpoint,
         'settings': {'alpha_range': [alpha_lo, alpha_hi], 'max_steady_state_error': max_error,
                      'margin': margin, 'uncertainty': uncertainty, 'compensation': compensation,
                      'samples': len(chart_.samples), 'uncertain_parameters': list(UNCERTAIN)},

@@ -37,7 +37,7 @@ from ..sim.hybrid import (
     DEFAULT_TOL, Events, Flow, flow, loop_parameters, simulate_chunks, SimulationError
 )
 
-NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0|)
+NEWTON_TOL = 1e-8        # on |phi_T(xi0) - xi0| / max(1, |xi0 - c|), c the set point's rest
 TRIVIAL_TOL = 1e-3       # |mu_trivial| - 1 beyond this: the monodromy matrix is not trusted
 MAX_ITERATIONS = 40
 MIN_PERIOD_FRACTION = 0.05  # a period shrinking below this share of the guess is divergence
@@ -241,11 +241,11 @@ def _newton(spec, xi, T, tol, variational):
     for iteration in range(1, MAX_ITERATIONS + 1):
         mode = loop.mode_at(0.0, xi, p)
         f0 = loop_field(spec, xi, mode)
-        if _scaled(f0, xi) < 1e3 * tol:
+        if _scaled(f0, xi - spec.center) < 1e3 * tol:
             raise ShootingError('Newton converged to a point of rest, not a cycle')
         fl = _jacobian_flow(spec, xi, T, tol, mode, variational)
         r = fl.xi - xi
-        residual = _scaled(r, xi)
+        residual = _scaled(r, xi - spec.center)
         if residual < NEWTON_TOL:
             return xi, T, fl, iteration - 1, residual
         dxi, dT = newton_step(fl.jacobian, loop_field(spec, fl.xi, fl.mode), f0, r)

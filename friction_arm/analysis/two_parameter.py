@@ -39,8 +39,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .continuation import (
-    _signature, BranchPoint, Change, FAST_CONVERGENCE, MAX_CORRECTIONS, MAX_RELATIVE_JUMP,
-    MAX_TURN, STEP_GROWTH, STEP_SHRINK, Tracer
+    _signature, BranchPoint, Change, FAST_CONVERGENCE, least_size, MAX_CORRECTIONS,
+    MAX_RELATIVE_JUMP, MAX_TURN, STEP_GROWTH, STEP_SHRINK, Tracer
 )
 from .defining_systems import (
     bifurcation_matrix, border_vectors, bordered_gradient, bordered_value
@@ -56,7 +56,7 @@ TEST_TOL = 1e-9           # |g| / |K| below this (and the shooting residual): co
 START_DISTANCE = 0.05     # scaled distance the start may move onto the curve
 START_CORRECTIONS = 12    # Newton iterations allowed for that
 DIVERGED = 3.0            # a Newton iterate this many allowed distances away has diverged
-SYMMETRIC_TOL = 1e-6      # |phi_{T/2}(xi) + xi| / max(1, |xi|) below this: a symmetric start
+SYMMETRIC_TOL = 1e-6      # |phi_{T/2}(xi) + xi - 2c| / max(1, |xi|) below this: symmetric
 REACHED = 'reached'                                   # how a curve's reason begins ...
 SEQUENCE_CHANGE = 'the switching sequence changes'    # ... or begins ...
 SHARP_TURN = 'the curve turns too sharply'            # ... or says
@@ -144,6 +144,12 @@ class _Plane:
         """Return the model at the parameter values (first, second)."""
         return self.spec.replace(**{self.first: float(first), self.second: float(second)})
 
+    def scale(self, cycle: BranchPoint, second: float) -> np.ndarray:
+        """Return the scales (7,) of the unknowns at a cycle: a Tracer's, and |second|."""
+        return np.append(Tracer._scale(cycle.peak, cycle.trough, cycle.period, cycle.value,
+                                       least_size(self.first)),
+                         max(abs(second), least_size(self.second)))
+
     # ------------------------------------------------------------------ the equations
     def system(self, z, second_derivative: bool = True):
         """
@@ -190,7 +196,7 @@ class _Plane:
                                             border)))
         null = np.linalg.svd(rows * scale)[2][-1]
         null = null if null @ previous_tangent >= 0 else -null
-        new_scale = _scale(cycle, z[6])
+        new_scale = self.scale(cycle, z[6])
         new_border = border_vectors(
             bifurcation_matrix(self.kind, jac, fl, loop_field(spec, z[:4]), new_scale))
         return CurvePoint(cycle, float(z[6]), null / np.linalg.norm(null), new_scale,
@@ -276,7 +282,7 @@ class _Plane:
         except ShootingError as err:
             raise ShootingError(f'the start is not a cycle: {err}') from None
         cycle = _Slice(self, z0[6])._point(z0[:6], jac[:, :6], fl, spec, self.half)
-        w = _scale(cycle, z0[6])
+        w = self.scale(cycle, z0[6])
         tau = np.zeros(7)
         tau[6] = 1.0
         guess = CurvePoint(cycle, float(z0[6]), tau, w,
@@ -344,12 +350,6 @@ class _SequenceChange(ShootingError):
     """The corrected point's switching sequence differs from the previous point's."""
 
 
-def _scale(cycle: BranchPoint, second: float) -> np.ndarray:
-    """Return the scales (7,) of the unknowns at a cycle: Tracer's, and |second|."""
-    return np.append(Tracer._scale(cycle.peak, cycle.trough, cycle.period, cycle.value),
-                     max(abs(second), 1e-9))
-
-
 def _at_end(value: float, end: float) -> bool:
     """Return whether a value is an end of the range, up to rounding."""
     return abs(value - end) <= 1e-12 * max(1.0, abs(end))
@@ -398,7 +398,8 @@ def _half_map(kind: str, spec: ModelSpec, xi, period: float, half, tol: float) -
 
     Symmetry-breaking is a property of the half map, period-doubling of the
     full one; a fold is the start branch's, or that of the half map if the
-    start is a symmetric cycle.
+    start is a symmetric cycle (its own mirror image about the set point half
+    a period on).
     """
     if kind != 'fold':
         return kind == 'symmetry-breaking'
@@ -408,7 +409,8 @@ def _half_map(kind: str, spec: ModelSpec, xi, period: float, half, tol: float) -
         end = flow(spec, xi, period / 2, tol).xi
     except SimulationError as err:
         raise ShootingError(f'the start is not a cycle: {err}') from None
-    return bool(np.linalg.norm(end + xi) / max(1.0, np.linalg.norm(xi)) < SYMMETRIC_TOL)
+    return bool(np.linalg.norm(end - spec.mirrored(xi)) / max(1.0, np.linalg.norm(xi))
+                < SYMMETRIC_TOL)
 
 
 def check_plane(spec: ModelSpec, kind: str, first: str, second: str, lo: float,

@@ -36,6 +36,11 @@ It is reported (``micro_cycles``), not counted in the verdict.
 lie past every fold found, by that much in the pole radius; negative: a fold
 above r0 ends the cycles found); None when no fold was found, or when a
 cycle found keeps going up to UP r0.
+
+Everything is about the set point y_d of the spec (``spec.setpoint``): the
+starts are given about it (``spec.center`` is added to each), the peaks of
+the cycles and the steady-state error bound are those of x1 - y_d, and the
+continuation in r keeps it; a cycle's ``state`` is the loop's own.
 """
 
 from __future__ import annotations
@@ -65,7 +70,11 @@ SAME = 1e-4                   # relative: two cycles this close in period and pe
 
 @dataclass(frozen=True)
 class FoundCycle:
-    """A limit cycle at the gains and how it was found (``start``: None if by continuation)."""
+    """
+    A limit cycle at the gains and how it was found.
+
+    ``start``: the simulation's start about the set point (None: by continuation).
+    """
 
     cycle: Cycle
     found_by: str
@@ -106,6 +115,7 @@ class Verification:
         gains = self.spec.gains
         return {
             'verdict': self.verdict,
+            'setpoint': self.spec.setpoint,
             'limit_cycles': [c.as_dict() for c in self.limit_cycles],
             'starts_tried': self.starts_tried,
             'steady_state_error_bound': self.steady_state_error_bound,
@@ -124,7 +134,7 @@ class Verification:
 
 
 def starts() -> list[tuple]:
-    """Return the simulation starts [x1, x2, xhat1, xhat2] of :func:`verify` (see above)."""
+    """Return the starts [x1, x2, xhat1, xhat2] of :func:`verify` (about the set point)."""
     out = [STUDY_START]
     for a in AMPLITUDES:
         out += [(a, 0.0, 0.0, 0.0), (a, 0.0, a, 0.0)]

@@ -3,11 +3,15 @@
 
 The loop is the study's r family (controller poles r exp(+-2 pi i/3), observer
 poles alpha times them) unless gains are given; ``--parameter`` names what
-varies (r by default; also alpha, n1 ... l2, J, D, Fc, Fs, vs or any other
-name of :mod:`friction_arm.model.spec`), the others held. The range is
-``--r-min`` .. ``--r-max`` whatever the parameter (the JSON calls its value
-"r" too). See :mod:`friction_arm.analysis.bifurcation` for how branches are
-found, traced, switched, named and labelled.
+varies (r by default; also alpha, n1 ... l2, J, D, Fc, Fs, vs, ``setpoint``
+or any other name of :mod:`friction_arm.model.spec`), the others held, the
+set point at ``--setpoint`` (0). The range is ``--r-min`` .. ``--r-max``
+whatever the parameter (the JSON calls its value "r" too; 2.5 .. 19, and
+-pi .. pi for the set point). Peaks are those of x1 about the set point,
+x1 - y_d. See :mod:`friction_arm.analysis.bifurcation` for how branches are
+found, traced, switched, named and labelled, and when curves have mirror
+images (a family odd-symmetric about its set point; never with the set
+point varied and an effect that depends on the angle).
 
 Period doublings are followed while the period stays within ``--max-period``
 periods of the cycle they began from (4); the attractor census (``--census
@@ -30,8 +34,11 @@ import sys
 
 from .simulate import check_distinct, check_output_path
 from .. import parallel
-from ..cli import add_model_options, CommandError, spec_from_args
+from ..cli import add_model_options, CommandError, spec_from_args, with_setpoint
 from ..files import write_json
+
+RANGES = {'setpoint': (-math.pi, math.pi)}   # a parameter's default range [rad] ...
+DEFAULT_RANGE = (2.5, 19.0)                  # ... and any other's (r [1/s])
 
 
 def register(subparsers) -> None:
@@ -41,14 +48,18 @@ def register(subparsers) -> None:
                     'continuation with shooting, locate and classify folds, symmetry-breaking, '
                     'period-doubling and discontinuous bifurcations, and the equilibrium sets.')
     add_model_options(parser)
-    parser.add_argument('--parameter', default='r', help='the parameter that varies (r)')
+    parser.add_argument('--parameter', default='r',
+                        help='the parameter that varies (r; setpoint: the held angle y_d, '
+                             '--setpoint then not given)')
     parser.add_argument('--alpha', type=float, default=1.2,
                         help='observer poles over controller poles in the r family (1.2)')
     parser.add_argument('--r', type=float, default=None,
                         help="the r family's radius when another parameter varies (default "
                              "6.9; for r itself the range's middle)")
-    parser.add_argument('--r-min', type=float, default=2.5, help='start of the range (2.5)')
-    parser.add_argument('--r-max', type=float, default=19.0, help='end of the range (19)')
+    parser.add_argument('--r-min', type=float, default=None,
+                        help='start of the range (2.5; -pi for setpoint)')
+    parser.add_argument('--r-max', type=float, default=None,
+                        help='end of the range (19; pi for setpoint)')
     parser.add_argument('--continue', dest='second', nargs=3, metavar=('SECOND', 'LO', 'HI'),
                         help='continue the bifurcations found in the plane (parameter, '
                              'SECOND) over SECOND in [LO, HI]')
@@ -74,25 +85,49 @@ def base_model(args):
     Return the loop the parameter varies on.
 
     It is the model file's (or the study's) arm with the given gains, or else the
-    r family at --r and --alpha.
+    r family at --r and --alpha, held at --setpoint when given.
     """
     from ..model.gains import radius_gains
     from ..model.spec import ModelSpec, read_model_file
 
+    if args.setpoint is not None and args.parameter == 'setpoint':
+        raise CommandError('--setpoint holds the set point; with --parameter setpoint give its '
+                           'range by --r-min and --r-max')
     if any(g is not None for g in (args.gains, args.controller_poles, args.observer_poles)):
         return spec_from_args(args)
     if not (math.isfinite(args.alpha) and args.alpha > 0):
         raise CommandError(f'--alpha must be positive, got {args.alpha:g}')
     spec = read_model_file(args.model)[0] if args.model else ModelSpec()
+    lo, hi = parameter_range(args)
     r = args.r if args.r is not None else (
-        math.sqrt(args.r_min * args.r_max) if args.parameter == 'r' else 6.9)
-    return spec.with_gains(radius_gains(r, args.alpha, spec.controller_model))
+        math.sqrt(lo * hi) if args.parameter == 'r' else 6.9)
+    return with_setpoint(spec.with_gains(radius_gains(r, args.alpha, spec.controller_model)),
+                         args)
+
+
+def parameter_range(args) -> tuple[float, float]:
+    """
+    Return (--r-min, --r-max), each defaulting to the parameter's (RANGES, else DEFAULT_RANGE).
+
+    CommandError unless both are finite and --r-min < --r-max.
+    """
+    default = RANGES.get(args.parameter, DEFAULT_RANGE)
+    lo, hi = (default[k] if given is None else given
+              for k, given in enumerate((args.r_min, args.r_max)))
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise CommandError(f'need --r-min < --r-max, both finite, got {lo:g} and {hi:g}')
+    return lo, hi
 
 
 def describe(result) -> str:
     """Describe the branches, the bifurcations and the census as small tables."""
     name = result.parameter
-    lines = [f"{'branch':<7} {'study':<5} {name + ' range':>17} {'peak [rad]':>19}  "
+    held = ('the set point y_d varies' if result.setpoint is None
+            else f'held at the set point y_d = {result.setpoint:.6g} rad')
+    mirrored = ('odd-symmetric about its set point: mirror images primed' if result.symmetric
+                else 'not odd-symmetric about its set point: no mirror images')
+    lines = [f'peaks of x1 - y_d, {held}; the family is {mirrored}',
+             f"{'branch':<7} {'study':<5} {name + ' range':>17} {'peak [rad]':>19}  "
              'what it is; how it ends']
     for b in result.branches:
         peaks = [p.peak for p in b.points]
@@ -206,8 +241,7 @@ def run(args) -> int:
 
     from ..analysis.bifurcation import diagram
 
-    if not (math.isfinite(args.r_min) and math.isfinite(args.r_max) and args.r_min < args.r_max):
-        raise CommandError(f'need --r-min < --r-max, got {args.r_min:g} and {args.r_max:g}')
+    lo, hi = parameter_range(args)
     json_path = check_output_path(args.json)
     plot_path = check_output_path(args.plot, figure=True)
     check_distinct(json_path, plot_path)
@@ -230,7 +264,7 @@ def run(args) -> int:
     try:
         with tqdm(desc='continuation', unit=' points', file=sys.stderr,
                   disable=True if args.no_progress else None) as bar:
-            result = diagram(spec, args.parameter, args.r_min, args.r_max, tol=args.tol,
+            result = diagram(spec, args.parameter, lo, hi, tol=args.tol,
                              progress=lambda point: bar.update(1),
                              max_multiple=args.max_period, census=args.census, sweep=sweep)
     finally:

@@ -8,10 +8,13 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         'cycle', help='find a limit cycle by shooting and judge its stability',
         description='Solve phi_T(xi) = xi by Newton shooting with the saltation-aware monodromy '
-                    'matrix; report period, peak of x1, Floquet multipliers and stability.')
+                    'matrix; report period, peak of x1 about the set point (x1 - y_d), Floquet '
+                    'multipliers and stability.')
     add_model_options(parser)
     parser.add_argument('--guess', nargs=5, type=float, metavar=('X1', 'X2', 'XH1', 'XH2', 'T'),
-                        help='a point near the cycle and its period (default: from simulations)')
+                        help='a state of the loop near the cycle (absolute angles, not about '
+                             'the set point) and its period (default: from simulations started '
+                             'about the set point)')
     parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the cycle as JSON')
     parser.add_argument('--plot', metavar='FILE.png',
@@ -40,7 +43,8 @@ def run(args) -> int:
     if args.json:
         write_json(args.json, result)
     mus = ', '.join(f'{abs(m):.4g}' for m in cycle.floquet_multipliers[1:])
-    print(f'limit cycle: peak x1 {cycle.amplitude:.6g} rad, period {cycle.period:.6g} s, '
+    about = f' about the set point {spec.setpoint:g} rad' if spec.setpoint else ''
+    print(f'limit cycle: peak x1 {cycle.amplitude:.6g} rad{about}, period {cycle.period:.6g} s, '
           f"{'stable' if cycle.stable else 'UNSTABLE'}, "
           f"{'symmetric' if cycle.symmetric else 'asymmetric'}, "
           f'{cycle.stick_phases} stick phase(s) per period')

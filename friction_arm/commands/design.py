@@ -3,7 +3,7 @@
 from .simulate import check_output_path, check_tolerance
 from .verify import margin_text
 from .. import parallel
-from ..cli import CommandError
+from ..cli import add_setpoint_option, CommandError, with_setpoint
 from ..files import write_json
 
 
@@ -34,6 +34,7 @@ def register(subparsers) -> None:
                         help='distance past the fold, in the pole radius [1/s] (1)')
     parser.add_argument('--model', metavar='FILE',
                         help="model file (the arm; default: the study's arm)")
+    add_setpoint_option(parser)
     parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the design as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='draw the design chart')
@@ -51,7 +52,7 @@ def run(args) -> int:
     check_tolerance(args.tol)
     if args.samples < 1:
         raise CommandError(f'--samples must be at least 1, got {args.samples}')
-    spec = read_model_file(args.model)[0] if args.model else ModelSpec()
+    spec = with_setpoint(read_model_file(args.model)[0] if args.model else ModelSpec(), args)
     check_settings(args.alpha_min, args.alpha_max, args.max_steady_state_error, args.margin,
                    args.uncertainty, args.compensation)
     try:
@@ -86,7 +87,8 @@ def run(args) -> int:
         print(f'no recommendation: at every alpha in [{args.alpha_min:g}, {args.alpha_max:g}] '
               f'a sampled arm keeps limit cycles past {CAP:g} x the nominal fold radius')
         return 0
-    print(f"recommended: r = {rec['r']:.6g}, alpha = {rec['alpha']:.4g}: N = "
+    print(f"recommended at the set point {result['setpoint']:.6g} rad: r = {rec['r']:.6g}, "
+          f"alpha = {rec['alpha']:.4g}: N = "
           f"[{rec['N'][0]:.6g}, {rec['N'][1]:.6g}], L = [{rec['L'][0]:.6g}, "
           f"{rec['L'][1]:.6g}]; steady-state error bound {rec['steady_state_error_bound']:.3g} "
           f'rad')

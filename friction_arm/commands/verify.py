@@ -14,7 +14,8 @@ def register(subparsers) -> None:
                     'many starts, shooting from every settled oscillation, and continuation in '
                     'the pole radius from the cycles of nearby gains; report the cycles found '
                     '(cycle-free only when none of the three finds one), the steady-state error '
-                    'bound and the margin past the last fold.')
+                    'bound and the margin past the last fold, all at the set point held '
+                    '(--setpoint; starts, peaks and the bound about it).')
     add_model_options(parser)
     parser.add_argument('--tol', type=float, default=1e-9, help='integration tolerance (1e-9)')
     parser.add_argument('--json', metavar='FILE', help='write the verification as JSON')
@@ -30,16 +31,19 @@ def margin_text(margin: float | None) -> str:
 def report(result: dict) -> str:
     """Return the text summary of a verification's JSON ``result``."""
     lines = [f"{result['verdict']}: {len(result['limit_cycles'])} limit cycle(s) at pole radius "
-             f"r = {result['radius']:.6g} (alpha {result['alpha']:.4g}); "
+             f"r = {result['radius']:.6g} (alpha {result['alpha']:.4g}), set point "
+             f"{result['setpoint']:.6g} rad; "
              f"{result['starts_tried']} simulation starts, continuation in r over "
              f"[{result['continuation']['range'][0]:.4g}, "
              f"{result['continuation']['range'][1]:.4g}]"]
     for c in result['limit_cycles']:
-        start = 'continued' if c['start'] is None else f"from {c['start']}"
-        lines.append(f"  peak {c['peak']:.6g} rad, period {c['period']:.6g} s, "
-                     f"{'stable' if c['stable'] else 'unstable'}, {start} ({c['found_by']})")
+        start = 'continued' if c['start'] is None else f"from {c['start']} about the set point"
+        lines.append(f"  peak {c['peak']:.6g} rad about the set point, period "
+                     f"{c['period']:.6g} s, {'stable' if c['stable'] else 'unstable'}, {start} "
+                     f"({c['found_by']})")
     lines.append(f"margin past the last fold: {margin_text(result['margin'])}")
-    lines.append(f"steady-state error bound: {result['steady_state_error_bound']:.4g} rad")
+    lines.append(f"steady-state error bound: {result['steady_state_error_bound']:.4g} rad "
+                 '(|x1 - y_d| at rest)')
     return '\n'.join(lines)
 
 

@@ -62,6 +62,10 @@ SETPOINT = 'setpoint'
 PARAMETER_NAMES = (ARM_NAMES + tuple(DESIGN_PREFIX + n for n in ARM_NAMES) + GAIN_NAMES
                    + POLE_NAMES + EFFECT_NAMES + (SETPOINT,))
 FILE_KEYS = ('model', 'effects', 'gains', 'compensation', 'design', SETPOINT)
+# the parameters that are angles [rad]: their size is no less than ANGLE_SIZE, however
+# near zero their value (a set point of 0 rad is no small set point)
+ANGLE_NAMES = (SETPOINT, 'gravity_angle', 'cogging_phase', 'friction_ripple_phase')
+ANGLE_SIZE = 1.0
 
 
 @dataclass(frozen=True)
@@ -209,10 +213,12 @@ class ModelSpec:
         """
         Return a typical size of the named parameter (for finite-difference steps).
 
-        This is its magnitude, or, when that is zero, the study's value of an
-        arm parameter, or else 1.
+        This is its magnitude, at least ANGLE_SIZE for an angle, or, when that
+        is zero, the study's value of an arm parameter, or else 1.
         """
         value = abs(self.value(name))
+        if name in ANGLE_NAMES:
+            return max(value, ANGLE_SIZE)
         if value > 0:
             return value
         base = name[len(DESIGN_PREFIX):] if name.startswith(DESIGN_PREFIX) else name
