@@ -1,5 +1,6 @@
 # The observer-based controller: estimates the velocity from the encoder
-# samples and commands the torque on /arm/effort.
+# samples and commands the torque on /arm/joint_command, regulating to the set
+# point or to the trajectories it takes on /arm/joint_trajectory.
 #
 # Every parameter controller declares, at its default. Start the node from this file:
 #   ros2 run friction_arm controller --ros-args --params-file $(ros2 pkg prefix friction_arm)/share/friction_arm/config/controller.yaml
@@ -22,10 +23,14 @@ controller:
     initial_estimate: [3.0, 0.0]
     # observer pole pair [re, im]
     # observer_poles: [-2.52, 1.20]   (unset by default: set instead of L)
+    # [lo, hi] rad that set points and trajectories must keep within (read only)
+    position_limits: [-.inf, .inf]
     # s each reply is held before it is published (realtime only) (read only)
     reply_delay: 0.0
     # sample rate the observer is discretised for [Hz] (read only)
     sample_rate: 5000.0
+    # the angle held [rad]; set at runtime: a step to it at the next sample
+    setpoint: 0.0
     # |u| limit [N m]; inf: none
     torque_limit: .inf
     model:

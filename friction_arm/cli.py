@@ -31,6 +31,8 @@ VERBS = {  # verb: (module in friction_arm.commands, summary)
     'explain-gap': ('explain_gap',
                     'find where model and data disagree and name the missing effect'),
     'param': ('param', "get, set or list a running node's parameters"),
+    'goto': ('goto', 'move the running controller to an angle'),
+    'trajectory': ('trajectory', 'send a trajectory file to the running controller'),
     'demo': ('demo', "the study's main results, printed and plotted"),
 }
 EXIT_USAGE = 2

@@ -263,3 +263,51 @@ def test_acting_torque_is_the_held_command_integrated():
     expected = held.reshape(n, 1000).mean(axis=1)
     np.testing.assert_allclose(acting_torque(t, t, arrival, u, timeout), expected, atol=2e-3)
     np.testing.assert_array_equal(acting_torque(t, t, t, u), u)    # lockstep: the answer itself
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_the_commands_reference_reads_back_cut_by_segment(tmp_path, storage):
+    """Each command's reference [y_d, dy_d/dt] reads back with it, and segments cut it alike."""
+    t, x1, u = _series()
+    reference = np.c_[np.where(t < 0.4, 0.0, 1.0), np.where(t < 0.6, 0.0, -0.25)]
+    data = read_bag(write_experiment(tmp_path / 'bag', t, x1, torque=u, reference=reference,
+                                     storage=storage,
+                                     configs=[(0.0, CONFIG_SMALL), (0.7, CONFIG_LARGE)]))
+    np.testing.assert_array_equal(data.reference, reference)
+    assert data.reference_missing == 0 and data.reference_note is None
+    first, second = data.segments()
+    for segment in (first, second):
+        assert segment.reference.shape == (segment.torque.size, 2)
+        k = np.round(segment.torque_t * 1000).astype(int)
+        np.testing.assert_array_equal(segment.reference, reference[k])
+
+
+def test_commands_of_the_layouts_before_read_the_origin_as_their_reference(tmp_path):
+    """No position and velocity in the commands (or Float64 commands): [0, 0], and said so."""
+    t, x1, u = _series(200)
+    for legacy in (False, True):
+        data = read_bag(write_experiment(tmp_path / f'old-{legacy}', t, x1, torque=u,
+                                         legacy=legacy, configs=[(0.0, CONFIG_SMALL)]))
+        np.testing.assert_array_equal(data.torque, u)
+        assert data.reference.shape == (200, 2) and not np.any(data.reference)
+        assert data.reference_missing == 200
+        assert data.reference_note.startswith('200 of 200 commands carry no reference')
+        seg, = data.segments()
+        assert seg.reference.shape == (200, 2)
+
+
+def test_a_sampled_run_is_written_with_its_reference(tmp_path):
+    """write_sampled_run: the reference of every sample (a step at 0.2 s) is in its command."""
+    from friction_arm.bags import write_sampled_run
+    from friction_arm.model.controller import ControllerSettings
+    from friction_arm.model.reference import Reference
+    from friction_arm.model.spec import ModelSpec
+    from friction_arm.sim.sampled import sampled_loop
+
+    settings = ControllerSettings(sample_rate=1000.0)
+    reference = Reference.from_rows([[0.0, 0.0], [0.2, 0.0], [0.2, 1.0]])
+    run = sampled_loop(ModelSpec(), settings, (0.0, 0.0), (0.0, 0.0), 0.4, reference)
+    data = read_bag(write_sampled_run(tmp_path / 'bag', run, settings))
+    np.testing.assert_array_equal(data.reference, run.reference)
+    assert data.reference[199, 0] == 0.0 and data.reference[200, 0] == 1.0
+    np.testing.assert_array_equal(data.torque, run.torque)

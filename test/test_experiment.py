@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import subprocess
@@ -75,6 +76,57 @@ def test_bad_config_is_one_line(tmp_path, change, message):
     with pytest.raises(CommandError, match=None) as err:
         load_config(write(tmp_path, {**GOOD, **change}))
     assert message in str(err.value) and '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'setpoint': 'high'}, 'setpoint must be a number'),
+    ({'setpoint': 3.0, 'position_limits': [-2, 2]},
+     'setpoint: point 0: position 3 rad is outside the position limits [-2, 2] rad'),
+    ({'position_limits': [2, -2]}, 'position_limits must be [lo, hi] rad with lo <= hi'),
+    ({'position_limits': 2}, 'position_limits must be [lo, hi] rad, got 2'),
+    ({'trajectory': [[0, 0], [1, float('nan')]]}, 'trajectory: trajectory row 1 must be finite'),
+    ({'trajectory': [[0, 0], [1, 3]], 'position_limits': [-2, 2]},
+     'point 1: position 3 rad is outside the position limits'),
+    ({'trajectory': [[0, 0, 0], [1, 1, 0.5], [1, 0, 0]]},
+     'trajectory: trajectory from 0 s: the last point must be at rest'),
+    ({'trajectory': [[0, 0], [1.00001, 0], [1.00001, 1]]},
+     'trajectory from 1.00001 s: 1.00001 s lies between two samples at 5000 Hz'),
+    ({'trajectory': [[0, 0], [2, 0], [2, 1]]}, 'trajectory from 2 s: 2 s is not before the end'),
+    ({'schedule': [{'at': 0.0, 'setpoint': 0.5}]},
+     'schedule[0]: setpoint at 0 s: give it as the top-level setpoint'),
+    ({'schedule': [{'at': 1.0, 'setpoint': 5.0}], 'position_limits': [-2, 2]},
+     'schedule[0]: setpoint: point 0: position 5 rad is outside the position limits'),
+    ({'schedule': [{'at': 1.0, 'setpoint': None}]}, 'schedule[0]: setpoint must be a number'),
+])
+def test_bad_reference_in_a_config_is_one_line(tmp_path, change, message):
+    """Set points, limits and trajectories are checked before anything starts (GOOD: 2 s)."""
+    with pytest.raises(CommandError) as err:
+        load_config(write(tmp_path, {**GOOD, **change}))
+    assert message in str(err.value) and '\n' not in str(err.value)
+
+
+def test_a_config_plans_the_reference_the_controller_will_track(tmp_path):
+    """
+    setpoint, the schedule's set points and the trajectory's parts, in time order.
+
+    Held at 0.5 rad, a ramp to 1 rad at 1 s, a step to 0.25 rad at 1.5 s (the
+    schedule), a step to -0.5 rad at 2 s (the trajectory's second part) held.
+    """
+    from friction_arm.model.reference import Point
+
+    cfg = load_config(write(tmp_path, {
+        **GOOD, 'duration': 3.0, 'setpoint': 0.5,
+        'trajectory': [[1.0, 1.0], [2.0, 1.0], [2.0, -0.5]],
+        'schedule': [{'at': 1.5, 'setpoint': 0.25, 'N': [-1.0, -0.1]}]}))
+    assert cfg.setpoint == 0.5 and cfg.position_limits == (-math.inf, math.inf)
+    assert cfg.trajectory == [(0.0, (Point(1.0, 1.0), Point(2.0, 1.0))),
+                              (2.0, (Point(0.0, -0.5),))]
+    at, changes, settings = cfg.schedule[0]
+    assert changes == {'N': [-1.0, -0.1], 'setpoint': 0.25} and settings.gains.N == (-1.0, -0.1)
+    t = np.array([0.0, 0.5, 1.0, 1.4, 1.5, 1.9, 2.0, 2.9])
+    y, v = cfg.reference.values(t)
+    np.testing.assert_allclose(y, [0.5, 0.75, 1.0, 1.0, 0.25, 0.25, -0.5, -0.5])
+    np.testing.assert_allclose(v, [0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def test_missing_gains(tmp_path):

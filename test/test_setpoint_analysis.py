@@ -19,7 +19,7 @@ import math
 
 from conftest import fixed_point_limit
 from friction_arm import cli
-from friction_arm.analysis.bifurcation import diagram, stays_symmetric, SYMMETRIC_AT
+from friction_arm.analysis.bifurcation import diagram, stays_symmetric
 from friction_arm.analysis.census import attractors_task, CENSUS_STARTS, settle
 from friction_arm.analysis.continuation import LOCATE_TOL
 from friction_arm.analysis.design import design

@@ -28,12 +28,19 @@ def _joint_state(t_ns, names, position=(), velocity=(), effort=(), frame_id='',
 def test_packed_bytes_are_rosbags_bytes(t_ns):
     assert wire.sample(t_ns, 0.25, -0.5) == _joint_state(t_ns, ['arm'], [0.25], effort=[-0.5])
     assert wire.estimate(t_ns, 0.25, 1.5) == _joint_state(t_ns, ['arm'], [0.25], [1.5])
-    assert wire.command(t_ns, -0.75) == _joint_state(t_ns, ['arm'], effort=[-0.75])
+    assert wire.command(t_ns, -0.75, 1.25, -0.5) == _joint_state(t_ns, ['arm'], [1.25], [-0.5],
+                                                                 [-0.75])
+    assert wire.command(t_ns, -0.75) == _joint_state(t_ns, ['arm'], [0.0], [0.0], [-0.75])
 
 
 def test_reading_own_and_foreign_layouts():
     assert wire.read_sample(wire.sample(1_000_000_007, 0.125, 2.0)) == (1_000_000_007, 0.125)
-    assert wire.read_command(wire.command(1_000_000_007, 3.5)) == (1_000_000_007, 3.5)
+    assert wire.read_command(wire.command(1_000_000_007, 3.5, 1.0, 0.5)) == (1_000_000_007, 3.5)
+    # the command's layout before: no reference (position and velocity empty)
+    old = _joint_state(1_000_000_007, ['arm'], effort=[3.5])
+    assert wire.read_command(old) == (1_000_000_007, 3.5)
+    assert contract.decode_joint_state(wire.command(9, 3.5, 1.0, 0.5)) == (
+        9, ('arm',), (1.0,), (0.5,), (3.5,))
     # other publishers: no effort, a frame id, several joints, big-endian: rosbags reads them
     cases = [(_joint_state(5, ['arm'], [0.5]), 0.5),
              (_joint_state(5, ['arm'], [0.5], frame_id='base', effort=[1.0]), 0.5),
@@ -58,3 +65,14 @@ def test_unreadable_messages_raise_value_error():
         wire.read_command(_joint_state(5, ['arm'], [0.5]))
     with pytest.raises(ValueError):
         wire.read_command(b'\x00\x01\x00\x00\x01')
+
+
+def test_own_layouts_are_read_without_rosbags(monkeypatch):
+    """The loop's messages, the command in both its layouts, take the struct path."""
+    def refuse(_data):
+        raise AssertionError('read with rosbags')
+
+    monkeypatch.setattr(wire.contract, 'decode_joint_state', refuse)
+    assert wire.read_sample(wire.sample(7, 0.125, 2.0)) == (7, 0.125)
+    assert wire.read_command(wire.command(7, -2.5, 1.0, 0.5)) == (7, -2.5)
+    assert wire.read_command(_joint_state(7, ['arm'], effort=[-2.5])) == (7, -2.5)

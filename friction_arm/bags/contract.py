@@ -15,13 +15,16 @@ import struct
 import numpy as np
 
 JOINT_STATES = '/arm/joint_states'
-COMMAND = '/arm/joint_command'         # the torque, stamped with the sample it answers
+COMMAND = '/arm/joint_command'         # the torque and reference, stamped with the sample
 TORQUE = '/arm/torque_command'         # the torque as std_msgs/Float64: the layout before
 ESTIMATE = '/arm/state_estimate'
 CONFIG = '/arm/controller/config'
 PARAMETER_EVENTS = '/parameter_events'
 DIAGNOSTICS = '/diagnostics'
 EVENTS = '/arm/events'                 # the analyzer's watch and cure, one JSON document each
+# trajectory_msgs/msg/JointTrajectory to the controller: not recorded (the commands carry the
+# reference the controller made of it)
+TRAJECTORY = '/arm/joint_trajectory'
 CONTRACT_TOPICS = {
     JOINT_STATES: 'sensor_msgs/msg/JointState',
     COMMAND: 'sensor_msgs/msg/JointState',

@@ -67,8 +67,12 @@ class Recording:
     absent); torque_t, torque, arrival: the commands, the time of the sample
     each answers, its torque [N m] and when it arrived (/arm/joint_command: its
     stamp and log time; /arm/torque_command, the layout before: its log time
-    for both); estimate_t, estimate (n, 2): /arm/state_estimate [xhat1, xhat2]
-    (xhat2 NaN where absent).
+    for both); reference (m, 2): the reference [y_d rad, dy_d/dt rad/s] each
+    command regulated to (its position and velocity; a command without them,
+    of the layouts before, reads as the origin [0, 0], which its controller
+    regulated to: :attr:`ExperimentBag.reference_missing` counts them; a
+    missing velocity alone reads as 0); estimate_t, estimate (n, 2):
+    /arm/state_estimate [xhat1, xhat2] (xhat2 NaN where absent).
     """
 
     t: np.ndarray
@@ -79,6 +83,7 @@ class Recording:
     arrival: np.ndarray
     estimate_t: np.ndarray
     estimate: np.ndarray
+    reference: np.ndarray
 
     def between(self, start: float, end: float) -> dict:
         """Return the arrays cut to start <= time < end as keyword arguments of a Recording."""
@@ -87,7 +92,7 @@ class Recording:
         me = (self.estimate_t >= start) & (self.estimate_t < end)
         return {'t': self.t[m], 'x1': self.x1[m], 'effort': self.effort[m],
                 'torque_t': self.torque_t[mu], 'torque': self.torque[mu],
-                'arrival': self.arrival[mu],
+                'arrival': self.arrival[mu], 'reference': self.reference[mu],
                 'estimate_t': self.estimate_t[me], 'estimate': self.estimate[me]}
 
 
@@ -128,8 +133,10 @@ class ExperimentBag(Recording):
     known from when it was logged, see :attr:`timing_note`); reports: the
     realtime plant's timing figures on /diagnostics
     (:class:`~friction_arm.bags.timing.Figures`, in time order); events: the
-    /arm/events messages (:class:`LoopEvent`, in time order). Times are as
-    stamped; :attr:`t0` is the first sample's.
+    /arm/events messages (:class:`LoopEvent`, in time order);
+    reference_missing: how many commands carried no reference (read as the
+    origin, see :attr:`reference_note`). Times are as stamped; :attr:`t0` is
+    the first sample's.
     """
 
     path: Path
@@ -144,6 +151,7 @@ class ExperimentBag(Recording):
     command_topic: str = COMMAND
     reports: list = field(default_factory=list)
     events: list = field(default_factory=list)
+    reference_missing: int = 0
 
     @property
     def clock(self) -> str:
@@ -170,6 +178,15 @@ class ExperimentBag(Recording):
                     f'stamp: each is taken to answer the last sample logged before it, so '
                     f'their timing is approximate')
         return None
+
+    @property
+    def reference_note(self) -> str | None:
+        """Say which commands' reference the bag does not hold (None: every command's)."""
+        if not self.reference_missing:
+            return None
+        return (f'{self.reference_missing} of {self.torque.size} commands carry no reference '
+                f'(the layout before): read as the origin [0, 0], which their controller '
+                f'regulated to')
 
     @property
     def t0(self) -> float:
@@ -306,7 +323,7 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     path = Path(path)
     state: dict = {}
     js_t, js_x, js_e = [], [], []
-    u_t, u_arr, u = [], [], []
+    u_t, u_arr, u, ref = [], [], [], []
     legacy_t, legacy = [], []
     reports = []
     est_t, est = [], []
@@ -328,13 +345,14 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
                 js_x.append(x1)
                 js_e.append(math.nan if effort is None else effort)
             elif topic == COMMAND:
-                stamp, names, _, _, eff = decode_joint_state(data)
+                stamp, names, pos, vel, eff = decode_joint_state(data)
                 torque = arm_value(names, eff)
                 if torque is None:
                     continue
                 u_t.append(stamp)
                 u_arr.append(log_ns)
                 u.append(torque)
+                ref.append((arm_value(names, pos), arm_value(names, vel)))
             elif topic == TORQUE:
                 legacy_t.append(log_ns)
                 legacy.append(decode_float64(data))
@@ -386,6 +404,7 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     command_topic = COMMAND
     if not u and legacy:
         command_topic, u_t, u_arr, u = TORQUE, legacy_t, legacy_t, legacy
+        ref = [(None, None)] * len(legacy)
     elif not u and COMMAND_TOPICS[0] in require:
         raise BagError(f"bag {path} has no commands: no messages on {' or '.join(COMMAND_TOPICS)}")
 
@@ -399,6 +418,9 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
     et = np.array(est_t, dtype=np.int64)
     eorder = np.argsort(et, kind='stable')
     est_arr = np.array(est, dtype=float).reshape(-1, 2)[eorder]
+    no_reference = sum(y_d is None for y_d, _ in ref)
+    ref_arr = np.array([(0.0 if y_d is None else y_d, 0.0 if v_d is None else v_d)
+                        for y_d, v_d in ref], dtype=float).reshape(-1, 2)[uorder]
     configs.sort(key=lambda c: c.t)
     note = None
     if not state.get('complete', True):
@@ -411,8 +433,9 @@ def read_bag(path, require: Iterable[str] = REQUIRED_TOPICS) -> ExperimentBag:
         note=note, t=t[keep] * 1e-9, x1=np.array(js_x, dtype=float)[order][keep],
         effort=np.array(js_e, dtype=float)[order][keep], torque_t=ut[uorder] * 1e-9,
         torque=np.array(u, dtype=float)[uorder],
-        arrival=np.array(u_arr, dtype=np.int64)[uorder] * 1e-9, estimate_t=et[eorder] * 1e-9,
-        estimate=est_arr, configs=configs, counts=counts, parameter_events=n_events,
+        arrival=np.array(u_arr, dtype=np.int64)[uorder] * 1e-9, reference=ref_arr,
+        estimate_t=et[eorder] * 1e-9, estimate=est_arr, configs=configs, counts=counts,
+        parameter_events=n_events,
         duplicates=duplicates, extra=extra, command_topic=command_topic,
         reports=[f for _, f in sorted(reports, key=lambda r: r[0])],
-        events=sorted(events, key=lambda e: e.t))
+        events=sorted(events, key=lambda e: e.t), reference_missing=no_reference)

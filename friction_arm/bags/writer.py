@@ -196,11 +196,18 @@ class BagWriter:
         t_ns = round(t * 1e9)
         self.write_raw(JOINT_STATES, t_ns, encode_joint_state(t_ns, position, effort))
 
-    def command(self, t: float, u: float, arrival: float | None = None) -> None:
-        """Write the command u [N m] answering the sample at t [s], logged at ``arrival`` [s]."""
+    def command(self, t: float, u: float, arrival: float | None = None,
+                reference=None) -> None:
+        """
+        Write the command u [N m] answering the sample at t [s], logged at ``arrival`` [s].
+
+        ``reference``: (y_d [rad], dy_d/dt [rad/s]) it regulated to, as position and
+        velocity; None: the layout before, both empty.
+        """
         t_ns = round(t * 1e9)
+        y_d, v_d = (None, None) if reference is None else reference
         self.write_raw(COMMAND, t_ns if arrival is None else round(arrival * 1e9),
-                       encode_joint_state(t_ns, None, effort=u))
+                       encode_joint_state(t_ns, y_d, effort=u, velocity=v_d))
 
     def legacy_torque(self, t: float, u: float) -> None:
         """Write u [N m] as the layout before did: std_msgs/Float64 on TORQUE, logged at t [s]."""
@@ -224,15 +231,18 @@ class BagWriter:
 
 
 def write_experiment(path, t, x1, torque=None, configs=(), storage: str = 'mcap',
-                     effort=None, estimate=None, arrival=None, legacy: bool = False) -> Path:
+                     effort=None, estimate=None, arrival=None, legacy: bool = False,
+                     reference=None) -> Path:
     """
     Write arrays as an experiment bag: a helper for tests and for tools that simulate.
 
     t, x1: samples [s], [rad]; torque: u per sample [N m] (on /arm/joint_command,
     stamped with its sample; ``legacy``: as std_msgs/Float64 on
     /arm/torque_command, the layout before); arrival: when each command
-    arrived [s] (default: at its sample); configs: (t [s], doc) pairs; effort:
-    torque applied per sample [N m]; estimate: (n, 2) [xhat1 rad, xhat2 rad/s].
+    arrived [s] (default: at its sample); reference: (n, 2) [y_d rad, dy_d/dt
+    rad/s] each command regulated to (None: commands without one, the layout
+    before); configs: (t [s], doc) pairs; effort: torque applied per sample
+    [N m]; estimate: (n, 2) [xhat1 rad, xhat2 rad/s].
     """
     with BagWriter(path, storage) as bag:
         for t_cfg, doc in configs:
@@ -242,7 +252,9 @@ def write_experiment(path, t, x1, torque=None, configs=(), storage: str = 'mcap'
             if torque is not None and legacy:
                 bag.legacy_torque(tk, float(torque[k]))
             elif torque is not None:
-                bag.command(tk, float(torque[k]), None if arrival is None else float(arrival[k]))
+                bag.command(tk, float(torque[k]), None if arrival is None else float(arrival[k]),
+                            None if reference is None else (float(reference[k][0]),
+                                                            float(reference[k][1])))
             if estimate is not None:
                 bag.estimate(tk, float(estimate[k][0]), float(estimate[k][1]))
     return Path(path)
@@ -252,8 +264,9 @@ def write_sampled_run(path, run, settings) -> Path:
     """
     Write a sampled loop's run as the nodes would record it (sim.sampled.SampledRun).
 
-    ``settings``: the ControllerSettings that ran it (the config message).
+    ``settings``: the ControllerSettings that ran it (the config message); the
+    commands carry the reference of each sample (``run.reference``).
     """
     return write_experiment(path, run.t, run.y, torque=run.torque,
                             configs=[(0.0, settings.as_config())], effort=run.effort,
-                            estimate=run.estimate)
+                            estimate=run.estimate, reference=run.reference)

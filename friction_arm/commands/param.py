@@ -96,7 +96,15 @@ def coerce(text: str, type_id: int):
     return value
 
 
-class _Session:
+class Session:
+    """
+    A context and node of this command's own on ``domain_id`` (None: ROS_DOMAIN_ID).
+
+    It waits up to ``timeout`` s for node ``node_name``'s parameter services
+    (CommandError, one line, when they do not come); ``node`` and ``executor``
+    serve any other client too (``friction-arm goto``, ``trajectory``).
+    """
+
     def __init__(self, node_name: str, domain_id, timeout: float):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -190,7 +198,7 @@ def run(args) -> int:
         raise CommandError('param list takes no NAME')
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise CommandError(f'--timeout must be positive, got {args.timeout}')
-    session = _Session(args.node, args.domain_id, args.timeout)
+    session = Session(args.node, args.domain_id, args.timeout)
     try:
         if args.action == 'list':
             for name, value in param_list(session).items():

@@ -21,14 +21,30 @@ Config (YAML; unknown keys are errors):
     storage: mcap                   # or sqlite3
     analyzer: false                 # also start the analyzer node; or its parameters:
                                     # {auto_cure: true, recommend.alpha_min: 1.2, ...}
+    setpoint: 0.0                   # rad: the controller's set point at the start
+    position_limits: [-.inf, .inf]  # rad: the controller's, for set points and trajectories
+    trajectory:                     # rows [t, position(, velocity)], t [s] from the start
+      - [0.0, 0.0]                  # (as a trajectory file: model/reference.py), a time
+      - [2.0, 0.0]                  # given twice a step: here 0 rad held until 2 s,
+      - [2.0, 1.0]                  # then 1 rad (a step), a ramp to 0.5 rad from 4 s
+      - [4.0, 1.0]                  # to 5 s, held
+      - [5.0, 0.5]
     schedule:                       # runtime changes, in time order
       - at: 8.0
         controller_poles: [-9.5, 16.4545]
         observer_poles: [-11.4, 19.7454]
+        setpoint: 0.2               # the set point too (a step), like the gains
 
 Every change is checked before anything starts (it must give a stable loop);
 a bad config is a :class:`~friction_arm.cli.CommandError` of one line (the
-command ends with exit code 2, and no bag).
+command ends with exit code 2, and no bag). The trajectory is sent to the
+controller as JointTrajectory messages, one per part (the first at 0 s, then
+one from each step on, :func:`friction_arm.model.reference.trajectory_parts`);
+each part must end at rest, as the controller takes only such trajectories.
+In lockstep a step, like a schedule's setpoint, must lie on a sample (a
+multiple of 1 / sample_rate), the sample it acts at; a schedule's setpoint
+at 0 s is the top-level ``setpoint``. ``ExperimentConfig.reference`` is the
+reference the controller will track.
 """
 
 from __future__ import annotations
@@ -42,12 +58,15 @@ from ..cli import CommandError
 from ..model.controller import ControllerSettings
 from ..model.effects import Effects
 from ..model.params import ArmParams, ModelError, read_yaml
+from ..model.reference import check_points, Point, position_limits, Reference, trajectory_parts
 
 CONTROLLER_KEYS = ('controller_poles', 'observer_poles', 'N', 'L', 'compensation',
                    'torque_limit')
 TOP_KEYS = {'description', 'duration', 'clock', 'sample_rate',
             'initial_state', 'initial_estimate', 'model', 'plant_model', 'effects', 'storage',
-            'analyzer', 'schedule', *CONTROLLER_KEYS}
+            'analyzer', 'schedule', 'setpoint', 'position_limits', 'trajectory',
+            *CONTROLLER_KEYS}
+ON_SAMPLE = 1e-6      # samples: a time this close to a multiple of 1 / sample_rate is on it
 
 
 @dataclass
@@ -59,8 +78,12 @@ class ExperimentConfig:
     [Hz]; initial_state x(0) of the arm and
     initial_estimate xhat(0) of the observer [rad, rad/s]; settings: the
     controller's at the start; plant_model, effects: the true arm; schedule:
-    (at [s], {parameter: value}, settings after) in time order; source: the
-    config file.
+    (at [s], {parameter: value}, settings after) in time order (``setpoint``
+    among the parameters, which the settings do not hold); setpoint [rad] at
+    the start; position_limits (lo, hi) [rad]; trajectory: the parts to send,
+    (at [s], points) (:func:`~friction_arm.model.reference.trajectory_parts`;
+    empty without ``trajectory:``); reference: the Reference the controller
+    will track (set point, schedule and trajectory); source: the config file.
     """
 
     duration: float
@@ -74,6 +97,10 @@ class ExperimentConfig:
     storage: str = 'mcap'
     analyzer: dict | None = None
     schedule: list = field(default_factory=list)
+    setpoint: float = 0.0
+    position_limits: tuple = (-math.inf, math.inf)
+    trajectory: list = field(default_factory=list)
+    reference: Reference = field(default_factory=Reference.hold)
     description: str = ''
     source: str = ''
 
@@ -198,7 +225,7 @@ def load_config(path) -> ExperimentConfig:
     if not isinstance(schedule, list):
         raise CommandError(f'config {path}: schedule must be a list of changes')
     settings, last = cfg.settings, -math.inf
-    allowed = {'at', 'model', *CONTROLLER_KEYS}
+    allowed = {'at', 'model', 'setpoint', *CONTROLLER_KEYS}
     for i, entry in enumerate(schedule):
         where = f'schedule[{i}]'
         if not isinstance(entry, dict) or 'at' not in entry:
@@ -213,15 +240,69 @@ def load_config(path) -> ExperimentConfig:
             raise CommandError(f'config {path}: {where}: at {at} s is not before the end '
                                f'({cfg.duration} s)')
         changes = _changes({k: v for k, v in entry.items() if k != 'at'}, where)
+        if 'setpoint' in entry:
+            changes['setpoint'] = _number(f'{where}: setpoint', entry['setpoint'], positive=False)
         if not changes:
             raise CommandError(f'config {path}: {where} changes nothing')
         try:
-            settings = settings.updated(changes)
+            settings = settings.updated({k: v for k, v in changes.items() if k != 'setpoint'})
         except ModelError as err:
             raise CommandError(f'config {path}: {where}: {err}') from None
         cfg.schedule.append((at, changes, settings))
         last = at
+    _plan_reference(cfg, doc, path)
     return cfg
+
+
+def _plan_reference(cfg: ExperimentConfig, doc: dict, path: Path) -> None:
+    """
+    Set cfg's setpoint, position_limits, trajectory and reference from ``doc``, all checked.
+
+    The reference starts at the set point, held; the schedule's set points
+    and the trajectory's parts replace it at their times, in time order (a
+    part after a set point of the same time), as the controller will.
+    """
+    cfg.setpoint = _number('setpoint', doc.get('setpoint', 0.0), positive=False)
+    try:
+        cfg.position_limits = position_limits(doc.get('position_limits', (-math.inf, math.inf)))
+    except ModelError as err:
+        raise CommandError(f'config {path}: {err}') from None
+    steps = [(at, f'schedule[{i}]: setpoint', (Point(0.0, changes['setpoint']),))
+             for i, (at, changes, _) in enumerate(cfg.schedule) if 'setpoint' in changes]
+    if steps and steps[0][0] == 0:
+        raise CommandError(f'config {path}: {steps[0][1]} at 0 s: give it as the top-level '
+                           f'setpoint')
+    try:
+        check_points((Point(0.0, cfg.setpoint),), cfg.position_limits)
+    except ModelError as err:
+        raise CommandError(f'config {path}: setpoint: {err}') from None
+    if 'trajectory' in doc:
+        try:
+            cfg.trajectory = trajectory_parts(doc['trajectory'], cfg.position_limits)
+        except ModelError as err:
+            raise CommandError(f'config {path}: trajectory: {err}') from None
+    reference = Reference.hold(cfg.setpoint)
+    parts = [(at, f'trajectory from {at:g} s', points) for at, points in cfg.trajectory]
+    for at, what, points in sorted(steps + parts, key=lambda e: e[0]):
+        if at > 0:
+            _check_time(cfg, at, what, path)
+        try:
+            reference = reference.replaced(points, at, limits=cfg.position_limits)
+        except ModelError as err:
+            raise CommandError(f'config {path}: {what}: {err}') from None
+    cfg.reference = reference
+
+
+def _check_time(cfg: ExperimentConfig, at: float, what: str, path: Path) -> None:
+    """Refuse a step at ``at`` [s] at or after the end, or in lockstep between two samples."""
+    if at >= cfg.duration:
+        raise CommandError(f'config {path}: {what}: {at:g} s is not before the end '
+                           f'({cfg.duration:g} s)')
+    samples = at * cfg.sample_rate
+    if cfg.clock == 'lockstep' and abs(samples - round(samples)) > ON_SAMPLE:
+        raise CommandError(f'config {path}: {what}: {at:g} s lies between two samples at '
+                           f'{cfg.sample_rate:g} Hz; in lockstep a step acts at a sample, so '
+                           f'put it on one')
 
 
 def shipped_config(name) -> Path:

@@ -1,20 +1,27 @@
 """
-One run of the nodes on a config's schedule: :func:`run_experiment`.
+One run of the nodes on a config's schedule and trajectory: :func:`run_experiment`.
 
 The nodes (recorder, controller, plant, optionally the analyzer) run as
 separate processes on a ROS domain of their own (``domain_id``, or one
 picked from the process id) with discovery limited to this machine. In
-lockstep mode the plant pauses at every scheduled time; the run then
-changes the controller's parameters through its parameter service, as a
-user would at runtime, and lets the plant go on, so each change takes effect
-at exactly the sample at its time. When the plant has run ``duration`` it
-exits; the controller and then the recorder are stopped with SIGINT, and
-the recorder closes the bag.
+lockstep mode the plant pauses at every scheduled time and at the start of
+every part of the trajectory after the first; the run then changes the
+controller's parameters through its parameter service, as a user would at
+runtime, and sends the part as a JointTrajectory stamped with its time
+(:class:`friction_arm.experiment.sender.TrajectorySender`), waits for the
+controller to accept it, and lets the plant go on, so each change and each
+step takes effect at exactly the sample at its time (a change and a part at
+the same time: the change first). The part at 0 s goes out before the plant
+starts. In realtime the times are wall-clock seconds from the plant's first
+sample (when it reached the run) and the parts go out stamped 0 ("start
+now"). When the plant has run ``duration`` it exits; the controller and then
+the recorder are stopped with SIGINT, and the recorder closes the bag.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 import shutil
@@ -26,6 +33,8 @@ import yaml
 
 from .config import ExperimentConfig
 from .processes import loop_cores, NodeProcesses, pick_domain_id, ros_environment, START_TIMEOUT
+from .sender import TrajectorySender
+from ..bags.contract import JOINT_STATES
 from ..cli import CommandError
 from ..sim.warmup import warm_up_arm, warm_up_loop
 
@@ -46,14 +55,17 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
              'sample_rate': float(cfg.sample_rate),
              'clock_mode': cfg.clock, 'duration': float(cfg.duration),
              'wait_subscribers': 2, 'use_sim_time': False}
-    if lockstep and cfg.schedule:
-        plant['pause_at'] = [float(at) for at, _, _ in cfg.schedule]
+    pauses = sorted({float(at) for at, _ in _timeline(cfg)})
+    if lockstep and pauses:
+        plant['pause_at'] = pauses
     plant['stats_file'] = str(stats_file)
     controller = {**common, **{f'model.{k}': float(v) for k, v in s.params.as_dict().items()},
                   'sample_rate': float(cfg.sample_rate), 'N': [float(v) for v in s.gains.N],
                   'L': [float(v) for v in s.gains.L], 'compensation': s.compensation,
                   'torque_limit': float(s.torque_limit),
-                  'initial_estimate': [float(v) for v in cfg.initial_estimate]}
+                  'initial_estimate': [float(v) for v in cfg.initial_estimate],
+                  'setpoint': float(cfg.setpoint),
+                  'position_limits': [float(v) for v in cfg.position_limits]}
     recorder = {'bag': str(bag), 'storage': cfg.storage}
     # on the wall clock (it needs no /clock); in lockstep it holds the plant while it decides
     analyzer = {'hold_plant': lockstep, **(cfg.analyzer or {})}
@@ -66,6 +78,24 @@ def _params_files(cfg: ExperimentConfig, bag: Path, folder: Path,
         f.write_text(yaml.safe_dump({name: {'ros__parameters': params}}, sort_keys=False))
         files[name] = f
     return files
+
+
+def _timeline(cfg: ExperimentConfig) -> list:
+    """
+    Return what the run does at its times: (at [s], (kind, what)), in time order.
+
+    kind "change": the schedule's {parameter: value}; "part": a trajectory
+    part's points (those after the first, which goes out before the start).
+    At the same time a change comes before a part.
+    """
+    events = [(at, ('change', changes)) for at, changes, _ in cfg.schedule]
+    events += [(at, ('part', points)) for at, points in cfg.trajectory if at > 0]
+    return sorted(events, key=lambda e: (e[0], e[1][0] == 'part'))
+
+
+def _pause_sample(at: float, rate: float) -> int:
+    """Return the sample the lockstep plant pauses at for a pause at ``at`` [s] (plant.py)."""
+    return math.ceil(at * rate - 0.25)
 
 
 def _plant_stats(stats: Path) -> dict:
@@ -83,7 +113,8 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     Run ``cfg`` and leave one bag at ``bag``; return a summary dict.
 
     The summary: bag, domain_id, duration [s], clock, wall_time [s], messages
-    (per topic), the changes applied ({"at" [s], "changes"}) and the loop's
+    (per topic), the changes applied ({"at" [s], "changes"}), the trajectory
+    parts sent ({"at" [s], "points", "verdict": the controller's}) and the loop's
     samples_per_second (from the plant's stats: samples over the wall time
     of its run, pauses for scheduled changes included; None if it wrote none); in realtime
     also realtime_kept and the plant's verdict on it (:mod:`friction_arm.bags.timing`).
@@ -99,6 +130,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from rclpy.qos import qos_profile_parameter_events
+    from sensor_msgs.msg import JointState
 
     bag = Path(bag)
     if bag.exists():
@@ -143,7 +175,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                              qos_profile_parameter_events)
     t_start = time.monotonic()
     deadline = t_start + timeout
-    applied = []
+    applied, sent = [], []
 
     def spin(seconds):
         end = time.monotonic() + seconds
@@ -174,12 +206,40 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             if time.monotonic() - t_start > START_TIMEOUT:
                 raise CommandError('the controller did not come up')
             spin(0.1)
-        run.start('plant', '--params-file', str(files['plant']))
-        pending = list(cfg.schedule)
+        sender = TrajectorySender(node, executor) if cfg.trajectory else None
+        if sender is not None:
+            sender.connect(START_TIMEOUT)
 
-        def apply_next_change():
-            """Set the next scheduled change through the controller's parameter service."""
-            at, changes, _ = pending.pop(0)
+        def send_part(at, points):
+            """Send a trajectory part and wait for the controller to accept it."""
+            stamp = round(at * cfg.sample_rate) / cfg.sample_rate if cfg.clock == 'lockstep' \
+                else 0.0
+            try:
+                verdict = sender.send(points, stamp, 30.0)
+            except CommandError as err:
+                raise CommandError(f'trajectory from {at:g} s: {err}') from None
+            sent.append({'at': at, 'points': len(points), 'verdict': verdict})
+            say(f'  t = {at:g} s: {verdict}')
+
+        for at, points in cfg.trajectory:
+            if at == 0:
+                send_part(at, points)                   # before the first sample
+        pending = _timeline(cfg)
+        first_sample = []           # realtime: when the plant's first sample came (monotonic)
+        watch = None
+        if pending and cfg.clock == 'realtime':
+            watch = node.create_subscription(
+                JointState, JOINT_STATES,
+                lambda _: first_sample or first_sample.append(time.monotonic()), 10, raw=True)
+        run.start('plant', '--params-file', str(files['plant']))
+
+        def apply_next():
+            """Send the next part, or set the next change through the parameter service."""
+            at, (kind, what) = pending.pop(0)
+            if kind == 'part':
+                send_part(at, what)
+                return
+            changes = what
             result = wait_future(controller.set_parameters_atomically(
                 [Parameter(k, value=v) for k, v in changes.items()]),
                 "the controller's parameter change").result
@@ -189,7 +249,6 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
             applied.append({'at': at, 'changes': changes})
             say(f"  t = {at:g} s: set {', '.join(f'{k}={v}' for k, v in changes.items())}")
 
-        t_wall0 = None
         next_poll = time.monotonic() + 2.0
         while True:
             run.check_alive(allow_exit=('plant',))
@@ -206,14 +265,17 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
                             paused.set()
                 if paused.is_set():
                     paused.clear()
-                    apply_next_change()
+                    first = _pause_sample(pending[0][0], cfg.sample_rate)
+                    while pending and _pause_sample(pending[0][0], cfg.sample_rate) == first:
+                        apply_next()
                     wait_future(plant.set_parameters([Parameter('paused', value=False)]),
                                 "the plant's resume")
-            elif pending:                              # realtime: by wall clock
-                if t_wall0 is None and plant.services_are_ready():
-                    t_wall0 = time.monotonic()
-                if t_wall0 is not None and time.monotonic() - t_wall0 >= pending[0][0]:
-                    apply_next_change()
+            elif pending and first_sample:   # realtime: by wall clock from the first sample
+                if watch is not None:
+                    node.destroy_subscription(watch)
+                    watch = None
+                if time.monotonic() - first_sample[0] >= pending[0][0]:
+                    apply_next()
             spin(0.02)
         code = run.procs['plant'].returncode
         if code != 0:
@@ -244,6 +306,7 @@ def run_experiment(cfg: ExperimentConfig, bag, *, domain_id: int | None = None,
     rate = plant_stats.get('samples_per_second')
     summary = {'bag': str(bag), 'domain_id': domain_id, 'duration': cfg.duration,
                'clock': cfg.clock, 'wall_time': wall, 'messages': counts, 'changes': applied,
+               'trajectory': sent,
                'samples_per_second': rate}
     say(f"wrote {bag}: {', '.join(f'{t} {n}' for t, n in counts.items())} "
         f"in {wall:.1f} s{'' if rate is None else f' (the loop ran at {rate:.0f} samples/s)'}")

@@ -33,7 +33,8 @@ or ``[t, position, velocity]``, t counted from the start of the run) is read
 by :meth:`Reference.from_rows`: its first rows form a trajectory started at
 t = 0 from the held set point, and a time given twice is a step: the rows
 from the second on form a trajectory started at that time, its first point
-reached at once. So ``[[0, 0], [2, 0], [2, 1]]`` holds 0 rad until 2 s and
+reached at once (:func:`trajectory_parts`; each part, a trajectory a
+controller takes, ends at rest). So ``[[0, 0], [2, 0], [2, 1]]`` holds 0 rad until 2 s and
 1 rad from then on (a step), and ``[[2, 0], [4, 1]]`` moves from the set
 point held at 0 s to 0 rad at 2 s, then ramps to 1 rad at 4 s and holds it.
 """
@@ -259,24 +260,14 @@ class Reference:
         Return the reference of trajectory rows [t, position(, velocity)] (the module docstring).
 
         t [s] counts from the run's start, rows in time order; a time given
-        twice is a step. Before the first row's time the reference moves from
-        ``setpoint`` [rad], held at t = 0. ModelError (one line) names a bad row.
+        twice is a step (:func:`trajectory_parts`). Before the first row's time
+        the reference moves from ``setpoint`` [rad], held at t = 0. ModelError
+        (one line) names a bad row or part.
         """
-        rows = _checked_rows(rows)
         reference = cls.hold(setpoint)
-        parts, part = [], []
-        for row in rows:
-            if part and row.time == part[-1].time:
-                parts.append(part)
-                part = []
-            part.append(row)
-        parts.append(part)
-        for i, part in enumerate(parts):
-            at = 0.0 if i == 0 else part[0].time
+        for at, points in trajectory_parts(rows, limits):
             try:
-                reference = reference.replaced(
-                    [Point(r.time - at, r.position, r.velocity) for r in part], start=at,
-                    limits=limits, must_stop=i == len(parts) - 1)
+                reference = reference.replaced(points, start=at, limits=limits)
             except ModelError as err:
                 raise ModelError(f'trajectory from {at:g} s: {err}') from None
         return reference
@@ -305,6 +296,43 @@ class Reference:
 
     def __repr__(self) -> str:
         return f'Reference({len(self._starts)} piece(s) from {self._starts[0]:g} s)'
+
+
+def trajectory_parts(rows, limits=None) -> list[tuple[float, tuple[Point, ...]]]:
+    """
+    Return the trajectories that rows [t, position(, velocity)] hold: (at [s], points).
+
+    t [s] counts from the run's start. The first part starts at 0, and one
+    starts at every time given twice (a step), each point's time counted
+    from its part's ``at``. Each part is a trajectory a controller takes
+    (:func:`check_points`: it ends at rest, within ``limits``); ModelError
+    (one line) names the row or part that is not.
+    """
+    groups = [[]]
+    for row in _checked_rows(rows):
+        if groups[-1] and row.time == groups[-1][-1].time:
+            groups.append([])
+        groups[-1].append(row)
+    parts = []
+    for i, group in enumerate(groups):
+        at = 0.0 if i == 0 else group[0].time
+        try:
+            parts.append((at, check_points([Point(p.time - at, p.position, p.velocity)
+                                            for p in group], limits)))
+        except ModelError as err:
+            raise ModelError(f'trajectory from {at:g} s: {err}') from None
+    return parts
+
+
+def position_limits(value) -> tuple[float, float]:
+    """Return [lo, hi] [rad] as (lo, hi), lo <= hi (infinite: none); ModelError if not."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ModelError(f'position_limits must be [lo, hi] rad, got {value!r}') from None
+    if not lo <= hi:
+        raise ModelError(f'position_limits must be [lo, hi] rad with lo <= hi, got [{lo}, {hi}]')
+    return lo, hi
 
 
 def _checked_rows(rows) -> list[Point]:

@@ -3,10 +3,47 @@
 
 For every ``/arm/joint_states`` sample it publishes the torque
 (``/arm/joint_command``, effort [u], stamped with the sample's time: the
-sample it answers) computed from its estimate, and the estimate itself
-(``/arm/state_estimate``, stamped the same), then advances the
+sample it answers) computed from its estimate, with the reference it
+regulated to (position [y_d rad], velocity [dy_d/dt rad/s]), and the
+estimate itself (``/arm/state_estimate``, stamped the same), then advances the
 observer with the sample (:class:`friction_arm.model.controller.DiscreteController`,
 exact ZOH discretisation for ``sample_rate``).
+
+Where the arm goes: the reference x_d(t) (:class:`friction_arm.model.reference.Reference`),
+evaluated at each sample's stamp (in seconds: the stamp [ns] / 1e9, on the
+samples' clock: simulated time in lockstep, wall-clock seconds in realtime).
+It starts as the parameter ``setpoint`` [rad] (0), held. Setting ``setpoint``
+at runtime holds the new value from the next sample on (a step). A
+``trajectory_msgs/JointTrajectory`` on ``/arm/joint_trajectory`` replaces the
+running reference as ros2_controllers' joint_trajectory_controller takes one:
+``joint_names`` must hold ``arm`` (its column is taken, other joints are
+ignored); ``header.stamp`` 0 means "start now", points then count from the
+next sample the controller computes, another stamp is a time on the samples'
+clock that the points count from; ``time_from_start`` strictly increasing;
+position-only points are joined by straight lines, points with velocities
+by cubic splines; the trajectory starts from the reference in force at the
+next sample (no jump, unless a point lies at that sample itself), points
+already past are dropped, and after the last point its position is held (a
+trajectory with velocities must end at rest). It takes over at the next
+sample; one that arrives before that replaces the one waiting. Refused,
+the reference in force kept, each with a one-line reason on the log (WARN)
+and on ``/diagnostics`` (status "friction_arm: reference", level WARN, the
+reason in its message): no points, times that do not increase, a NaN or an
+infinite value, no joint ``arm``, a position outside the parameter
+``position_limits`` ([lo, hi] rad, read only, default [-inf, inf]: none),
+velocities on some points only, a last velocity other than 0, accelerations
+or efforts (not followed), and a trajectory that ends before it would start;
+a ``setpoint`` that is NaN, infinite or outside the limits is rejected
+likewise (and the parameter keeps its value). An accepted trajectory or set
+point gets the status at level OK, with ``source`` (trajectory or setpoint),
+``start`` (the sample it takes over at [s]), ``end`` (its last point's time
+[s]) and ``points``; ``friction-arm goto`` and ``friction-arm trajectory``
+wait on it. A new run (sample time going back) holds ``setpoint`` again.
+``position_limits`` is read only: it belongs to how the rig is set up, and a
+change under a running trajectory would leave that outside. Per sample the
+reference costs a look at the waiting slot and one
+:meth:`~friction_arm.model.reference.Reference.at` (a bisection over the
+pieces left: those that ended are dropped when a trajectory takes over).
 
 Parameters that may change at runtime: ``controller_poles`` / ``observer_poles``
 ([re, im] of the pole pair) or ``N`` / ``L`` (setting one form sets the other
@@ -61,10 +98,12 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 import yaml
 
 from . import common, wire
@@ -74,11 +113,58 @@ from ..model.controller import (
 )
 from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
 from ..model.params import ModelError
+from ..model.reference import Point, position_limits, Reference
 
 POLE_FORMS = (('controller_poles', 'N', controller_gain, controller_poles),
               ('observer_poles', 'L', observer_gain, observer_poles))
 RATE_STATUS = 'friction_arm: sample rate'     # its name on /diagnostics
 RATE_REPEAT = 1.0         # s (wall) between repeats of the ERROR status while it lasts
+REFERENCE_STATUS = 'friction_arm: reference'  # trajectories and set points, on /diagnostics
+
+
+def trajectory_points(msg: JointTrajectory) -> tuple[Point, ...]:
+    """
+    Return the points of a JointTrajectory for joint "arm": (time_from_start [s], rad, rad/s).
+
+    No points: none (refused as empty when checked). ModelError (one line): no
+    joint "arm" among ``joint_names``, a point without one position (and,
+    if any, one velocity) per joint, accelerations or efforts (not followed).
+    """
+    if not msg.points:
+        return ()
+    names = list(msg.joint_names)
+    if contract.JOINT_NAME not in names:
+        raise ModelError(f'unknown joint(s) {names}: this controller moves the joint '
+                         f"'{contract.JOINT_NAME}'")
+    i = names.index(contract.JOINT_NAME)
+    points = []
+    for k, p in enumerate(msg.points):
+        if len(p.positions) != len(names) or len(p.velocities) not in (0, len(names)):
+            raise ModelError(f'point {k}: {len(p.positions)} position(s) and '
+                             f'{len(p.velocities)} velocities for {len(names)} joint(s)')
+        if len(p.accelerations) or len(p.effort):
+            raise ModelError(f'point {k}: accelerations and efforts are not followed (give '
+                             f'positions, or positions and velocities)')
+        points.append(Point(p.time_from_start.sec + p.time_from_start.nanosec / 1e9,
+                            p.positions[i], p.velocities[i] if len(p.velocities) else None))
+    return tuple(points)
+
+
+def setpoint_error(value, limits: tuple[float, float]) -> str | None:
+    """Return why ``value`` [rad] cannot be the set point (None: it can)."""
+    if not math.isfinite(value):
+        return f'setpoint must be finite, got {value}'
+    if not limits[0] <= value <= limits[1]:
+        return (f'setpoint {value:g} rad is outside the position limits '
+                f'[{limits[0]:g}, {limits[1]:g}] rad')
+    return None
+
+
+def since(reference: Reference, t: float) -> Reference:
+    """Return ``reference`` without the pieces that ended before t [s] (the same from t on)."""
+    starts = reference.starts
+    k = int(np.searchsorted(starts, t, side='right')) - 1
+    return Reference(starts[k:], reference.coefficients[k:]) if k > 0 else reference
 
 
 class ControllerNode(Node):
@@ -106,6 +192,11 @@ class ControllerNode(Node):
                                                          'controller holds zero torque'))
         self.declare_parameter('reply_delay', 0.0, d('s each reply is held before it is '
                                                      'published (realtime only)', True))
+        self.declare_parameter('setpoint', 0.0, d('the angle held [rad]; set at runtime: a step '
+                                                  'to it at the next sample'))
+        self.declare_parameter('position_limits', [-math.inf, math.inf],
+                               d('[lo, hi] rad that set points and trajectories must keep '
+                                 'within', True))
         common.refuse_unknown_parameters(self)
 
         given = {name: common.optional_array(self, name) for name in GAIN_KEYS}
@@ -129,12 +220,23 @@ class ControllerNode(Node):
         self.core.torque()                      # compiles the friction kernel now, not in the loop
         self.set_parameters(self._gain_parameters(self.settings))
         self.half_sample_ns = round(0.5e9 / self.settings.sample_rate)
+        self.period_ns = round(1e9 / self.settings.sample_rate)
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
+        self.limits = position_limits(self.get_parameter('position_limits').value)
+        setpoint = self.get_parameter('setpoint').value
+        refused = setpoint_error(setpoint, self.limits)
+        if refused:
+            raise ModelError(refused)
+        self.reference = Reference.hold(setpoint)
+        self.target = (setpoint, 0.0)   # the reference of the last sample [rad, rad/s]
+        # (source, points, stamp [s] or None, reference, start [ns]): waits for the next sample
+        self.queued = None
 
         self.torque_pub = self.create_publisher(JointState, contract.COMMAND, common.DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, contract.ESTIMATE, common.DATA_QOS)
         self.config_pub = self.create_publisher(String, contract.CONFIG, common.CONFIG_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.create_subscription(JointTrajectory, contract.TRAJECTORY, self._on_trajectory, 10)
         self.rate = RateCheck(self.settings.sample_rate)
         self.hold = False               # the samples' rate disagrees: zero torque
         self.rate_repeat_at = math.inf
@@ -205,6 +307,12 @@ class ControllerNode(Node):
                     common.finite_positive('encoder_timeout', p.value)
                 except ValueError as err:
                     return common.reject(str(err))
+            elif p.name == 'setpoint':
+                refused = setpoint_error(p.value, self.limits)
+                if refused:
+                    self.derived = set()
+                    self.refuse('setpoint', refused)
+                    return common.reject(refused)
         for name in self.derived:          # computed by _pre_set from the other form
             changes.pop(name, None)
         self.derived = set()
@@ -221,6 +329,8 @@ class ControllerNode(Node):
         for p in params:
             if p.name == 'encoder_timeout':
                 self.encoder_timeout = float(p.value)
+            elif p.name == 'setpoint':
+                self.queue('setpoint', (Point(0.0, p.value),), None)
         if self.pending is None:
             return
         self.settings, self.pending = self.pending, None
@@ -244,6 +354,76 @@ class ControllerNode(Node):
             doc['stamp'] = stamp_ns * 1e-9
         self.config_pub.publish(String(data=yaml.safe_dump(doc, sort_keys=False)))
 
+    # ------------------------------------------------------------------ the reference
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        # [s], as the samples' stamps are taken: ns / 1e9 (the same time, the same float)
+        stamp = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e9
+        try:
+            points = trajectory_points(msg)
+        except ModelError as err:
+            self.refuse('trajectory', str(err))
+            return
+        self.queue('trajectory', points, stamp or None)
+
+    def next_ns(self, stamp: float | None) -> int:
+        """Return the stamp [ns] of the next sample (before the first: ``stamp`` [s], or 0)."""
+        if self.last_ns is not None:
+            return self.last_ns + self.period_ns
+        return round((stamp or 0.0) * 1e9)
+
+    def queue(self, source: str, points, stamp: float | None) -> None:
+        """
+        Check ``points`` from ``stamp`` [s] (None: the next sample) and queue them, or refuse.
+
+        Either way the verdict goes out at once (:meth:`report`); the queued
+        trajectory takes over at the next sample (:meth:`take_queued`).
+        """
+        start_ns = self.next_ns(stamp)
+        start = start_ns / 1e9
+        try:
+            reference = self.reference.replaced(points, start, stamp, self.limits)
+        except ModelError as err:
+            self.refuse(source, str(err))
+            return
+        self.queued = (source, points, stamp, reference, start_ns)
+        end = max(start, (start if stamp is None else stamp) + points[-1].time)
+        when = 'the first sample' if self.last_ns is None else f't = {start:.15g} s'
+        if source == 'setpoint':
+            text = f'setpoint {points[0].position:g} rad from {when}'
+        else:
+            text = (f'trajectory of {len(points)} point(s) accepted: from {when} to '
+                    f'{end:.15g} s')
+        self.get_logger().info(text)
+        self.report(DiagnosticStatus.OK, text, {'source': source, 'start': f'{start:.15g}',
+                                                'end': f'{end:.15g}', 'points': len(points)})
+
+    def refuse(self, source: str, reason: str) -> None:
+        """Say on the log (WARN) and on /diagnostics that a reference was refused, and why."""
+        text = f'{source} refused: {reason}; the reference in force stays'
+        self.get_logger().warning(text)
+        self.report(DiagnosticStatus.WARN, text, {'source': source})
+
+    def report(self, level: bytes, message: str, values: dict) -> None:
+        self.diag_pub.publish(common.diagnostic(self, REFERENCE_STATUS, level, message, values))
+
+    def take_queued(self, stamp: int) -> None:
+        """
+        Let the queued trajectory take over at the sample stamped ``stamp`` [ns].
+
+        It was checked from the sample expected then; from another one (the
+        first of a run, say) it is made again from there, and refused if it
+        now ends before it starts.
+        """
+        source, points, origin, reference, start_ns = self.queued
+        self.queued = None
+        if stamp != start_ns:
+            try:
+                reference = self.reference.replaced(points, stamp / 1e9, origin, self.limits)
+            except ModelError as err:
+                self.refuse(source, str(err))
+                return
+        self.reference = since(reference, stamp / 1e9)
+
     # ------------------------------------------------------------------ the loop
     def _on_sample(self, data, _received: float | None = None) -> None:
         try:
@@ -261,22 +441,27 @@ class ControllerNode(Node):
                 return
             self.get_logger().warning(
                 f'sample time went back from {self.last_ns * 1e-9:.6g} s to {stamp * 1e-9:.6g} s:'
-                f' a new run, the observer starts again from initial_estimate')
+                f' a new run, the observer starts again from initial_estimate and the '
+                f'reference holds setpoint')
             self.core.reset(self.initial_estimate)
             self.rate.restart()
+            self.reference = Reference.hold(self.get_parameter('setpoint').value)
         elif self.last_ns is not None and self.rate.spacing(stamp - self.last_ns):
             self.rate_judged()
         if not math.isfinite(x1):
             self.get_logger().warning('sample without a finite position: ignored')
             return
-        u, xhat1, xhat2 = self.core.update(x1, self.hold)
-        reply = wire.command(stamp, u)
+        if self.queued is not None:
+            self.take_queued(stamp)
+        target = self.reference.at(stamp / 1e9)
+        u, xhat1, xhat2 = self.core.update(x1, self.hold, target)
+        reply = wire.command(stamp, u, *target)
         if self.reply_delay > 0 and not self.lockstep:
             self.delayed.append((time.perf_counter() + self.reply_delay, reply))
         else:
             self.torque_pub.publish(reply)
         self.estimate_pub.publish(wire.estimate(stamp, xhat1, xhat2))
-        self.last_ns, self.last_reply = stamp, reply
+        self.last_ns, self.last_reply, self.target = stamp, reply, target
 
     def publish_due(self) -> float:
         """Publish the held replies that are due; return the s until the next one (or a spin)."""
@@ -323,7 +508,7 @@ class ControllerNode(Node):
                     f'no encoder samples for {self.encoder_timeout:g} s: holding zero torque '
                     f'(lockstep: the plant is stopped, nothing to send)')
             else:
-                self.torque_pub.publish(wire.command(self.last_ns, 0.0))
+                self.torque_pub.publish(wire.command(self.last_ns, 0.0, *self.target))
                 self.get_logger().warning(
                     f'no encoder samples for {self.encoder_timeout:g} s: holding zero torque')
 

@@ -9,7 +9,8 @@ held constant.
 Two clock modes (``clock_mode``):
 
 - ``lockstep``: simulated time. The plant publishes sample k (and ``/clock``
-  every ``clock_period`` of simulated time), waits for the torque reply, steps
+  every ``clock_period`` of simulated time, at most every MIN_CLOCK_PERIOD of wall
+  time), waits for the torque reply, steps
   the arm one sample under it, publishes sample k+1, and so on: one sample per
   torque received, so a run is deterministic and goes as fast as the loop
   can. Before the first sample it waits for ``wait_subscribers`` subscribers
@@ -72,7 +73,10 @@ MODES = ('lockstep', 'realtime')
 RESEND_AFTER = 1.0        # lockstep: s without a reply before the sample is sent again
 REPORT_PERIOD = 1.0       # realtime: s (wall) between timing reports on /diagnostics
 # /clock: often enough for rclpy timers under use_sim_time, rarely enough that a polling
-# loop (common.Inbox) keeps up with it with one executor turn per SERVICE_PERIOD
+# loop (common.Inbox) keeps up with it with one executor turn per SERVICE_PERIOD: every
+# CLOCK_PERIOD of simulated time, and at most every MIN_CLOCK_PERIOD of wall time (a lockstep
+# loop at 1 kHz runs 5-8 times faster than real time; /clock faster than the controller's
+# executor turns queued its parameter and trajectory requests behind it)
 CLOCK_PERIOD = 0.01       # s of simulated time
 MIN_CLOCK_PERIOD = 2.5 * common.SERVICE_PERIOD
 
@@ -141,6 +145,7 @@ class PlantNode(Node):
             raise ModelError(f'clock_period must be at least {MIN_CLOCK_PERIOD:g} s, got '
                              f'{clock_period}')
         self.clock_every = max(1, round(clock_period * self.rate))
+        self.clock_wall = -math.inf         # perf_counter time [s] of the last /clock
         self.duration = float(self.get_parameter('duration').value)
         if not (math.isfinite(self.duration) and self.duration >= 0):
             raise ModelError(f'duration must be >= 0 s, got {self.duration}')
@@ -218,8 +223,10 @@ class PlantNode(Node):
         self.sample = wire.sample(t_ns, self.arm.measure(), self.applied)
         self.pub.publish(self.sample)
         self.sent_wall = time.perf_counter()
-        if self.clock_pub is not None and self.k % self.clock_every == 0:
+        if (self.clock_pub is not None and self.k % self.clock_every == 0
+                and self.sent_wall >= self.clock_wall + MIN_CLOCK_PERIOD):
             self.clock_pub.publish(Clock(clock=common.ns_to_stamp(t_ns)))
+            self.clock_wall = self.sent_wall
 
     def _on_set(self, params):
         for p in params:

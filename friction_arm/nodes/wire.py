@@ -14,7 +14,11 @@ rosbags.
 
 - ``/arm/joint_states`` sample: name ["arm"], position [x1], effort [u]
 - ``/arm/state_estimate``: name ["arm"], position [xhat1], velocity [xhat2]
-- ``/arm/joint_command``: stamped with the sample it answers, name ["arm"], effort [u]
+- ``/arm/joint_command``: stamped with the sample it answers, name ["arm"], position
+  [y_d], velocity [dy_d/dt] (the reference the command regulated to), effort [u]
+
+:func:`read_command` also reads the command's layout before (position and
+velocity empty) fast, and any other JointState through rosbags.
 
 The recorder reads the ``header.stamp`` of every stamped message it writes,
 10 000 a second, with :func:`stamp_ns` (0.2 us against 1.8 us with rosbags'
@@ -32,7 +36,8 @@ _CDR_LE = b'\x00\x01\x00\x00'
 _HEAD = '<4siII4sII4s'
 _SAMPLE = struct.Struct(_HEAD + 'Id' + 'I' + 'Id')          # position [p], velocity [], effort [e]
 _ESTIMATE = struct.Struct(_HEAD + 'Id' + 'I4xd' + 'I')      # position [p], velocity [v], effort []
-_COMMAND = struct.Struct(_HEAD + 'I' + 'I' + 'Id')          # position [], velocity [], effort [u]
+_COMMAND = struct.Struct(_HEAD + 'Id' + 'I4xd' + 'I4xd')   # position [y_d], velocity [v_d], [u]
+_OLD_COMMAND = struct.Struct(_HEAD + 'I' + 'I' + 'Id')      # position [], velocity [], effort [u]
 _NAMES = (b'\x00\x00\x00\x00', 1, 4, b'arm\x00')           # frame_id "", name ["arm"]
 # builtin_interfaces/Time (int32 sec, uint32 nanosec) by the CDR byte-order flag (data[1])
 _STAMP = {0: struct.Struct('>iI'), 1: struct.Struct('<iI')}
@@ -53,9 +58,13 @@ def estimate(t_ns: int, xhat1: float, xhat2: float) -> bytes:
     return _ESTIMATE.pack(*_head(t_ns), 1, xhat1, 1, xhat2, 0)
 
 
-def command(t_ns: int, u: float) -> bytes:
-    """Serialize an /arm/joint_command: torque u [N m] answering the sample stamped t_ns [ns]."""
-    return _COMMAND.pack(*_head(t_ns), 0, 0, 1, u)
+def command(t_ns: int, u: float, y_d: float = 0.0, v_d: float = 0.0) -> bytes:
+    """
+    Serialize an /arm/joint_command answering the sample stamped t_ns [ns].
+
+    u: the torque [N m]; y_d [rad], v_d [rad/s]: the reference it regulated to.
+    """
+    return _COMMAND.pack(*_head(t_ns), 1, y_d, 1, v_d, 1, u)
 
 
 def read_sample(data) -> tuple[int, float]:
@@ -85,6 +94,10 @@ def read_command(data) -> tuple[int, float]:
     """
     if len(data) == _COMMAND.size and data[:4] == _CDR_LE:
         fields = _COMMAND.unpack(data)
+        if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:14:2] == (1, 1, 1):
+            return fields[1] * 1_000_000_000 + fields[2], fields[13]
+    elif len(data) == _OLD_COMMAND.size and data[:4] == _CDR_LE:
+        fields = _OLD_COMMAND.unpack(data)
         if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:11] == (0, 0, 1):
             return fields[1] * 1_000_000_000 + fields[2], fields[11]
     stamp, names, _, _, effort = contract.decode_joint_state(data)
