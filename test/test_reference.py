@@ -67,6 +67,9 @@ def test_a_new_trajectory_starts_from_the_reference_in_force():
     assert step.at(2.0) == (-1.0, 0.0)
     late = ramp.replaced([Point(0.5, 5.0), Point(2.0, 3.0)], start=2.0, stamp=1.0)
     assert late.at(2.0) == pytest.approx((1.0, 2.0)) and late.at(3.0) == (3.0, 0.0)
+    recent = late.since(2.5)                     # the pieces before 2.5 s dropped
+    assert recent.starts.tolist() == [2.0, 3.0] and late.since(0.0) is late
+    assert all(recent.at(t) == late.at(t) for t in (2.5, 2.9, 3.0, 7.0))
 
 
 @pytest.mark.parametrize('points, limits, reason', [

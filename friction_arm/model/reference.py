@@ -210,6 +210,11 @@ class Reference:
         """Whether the reference is one set point, held all along."""
         return len(self._starts) == 1 and self._coefficients[0][1:] == (0.0, 0.0, 0.0)
 
+    def since(self, t: float) -> 'Reference':
+        """Return this reference without the pieces that ended before t [s] (the same after t)."""
+        k = self._piece(t)
+        return Reference(self._starts[k:], self._coefficients[k:]) if k > 0 else self
+
     def changes(self) -> np.ndarray:
         """Return the times [s] where a piece starts after the first (k - 1,)."""
         return self.starts[1:]

@@ -98,7 +98,6 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -158,13 +157,6 @@ def setpoint_error(value, limits: tuple[float, float]) -> str | None:
         return (f'setpoint {value:g} rad is outside the position limits '
                 f'[{limits[0]:g}, {limits[1]:g}] rad')
     return None
-
-
-def since(reference: Reference, t: float) -> Reference:
-    """Return ``reference`` without the pieces that ended before t [s] (the same from t on)."""
-    starts = reference.starts
-    k = int(np.searchsorted(starts, t, side='right')) - 1
-    return Reference(starts[k:], reference.coefficients[k:]) if k > 0 else reference
 
 
 class ControllerNode(Node):
@@ -422,7 +414,7 @@ class ControllerNode(Node):
             except ModelError as err:
                 self.refuse(source, str(err))
                 return
-        self.reference = since(reference, stamp / 1e9)
+        self.reference = reference.since(stamp / 1e9)
 
     # ------------------------------------------------------------------ the loop
     def _on_sample(self, data, _received: float | None = None) -> None:
