@@ -3,9 +3,10 @@ The limit-cycle watch and the cure: offline on simulated encoders, and on the ru
 
 Offline, a :class:`~friction_arm.analysis.watch.Watch` is fed an encoder made
 from the exact event-driven simulation (interpolated to 5 kHz, quantised to
-the rig's count) in the analyzer's takes; the cycle's settling is found from
-the simulation's exact turning points and its peak and period by shooting,
-which the watch does not use. On the running loop, the nodes run an
+the rig's count) in the analyzer's takes, with the reference the controller
+followed at each sample; the cycle's settling is found from the simulation's
+exact turning points and its peak and period by shooting, which the watch
+does not use. On the running loop, the nodes run an
 experiment (``config/cure.yaml``) with the analyzer's auto_cure, and the bag
 is read back: its events, its segments and the encoder after the change
 (:func:`check_cure`, on the bag of the demo's section (e), which runs that
@@ -23,6 +24,7 @@ from friction_arm.analysis.watch import predicted, Watch
 from friction_arm.bags.contract import encode_string, EVENTS
 from friction_arm.model.gains import gains_from_poles
 from friction_arm.model.params import ArmParams, ENCODER_RESOLUTION, LARGE_GAINS
+from friction_arm.model.reference import Reference
 from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.hybrid import simulate
 import numpy as np
@@ -40,21 +42,30 @@ RECOMMEND = {'recommend.alpha_min': 1.2, 'recommend.alpha_max': 1.5,
              'recommend.max_steady_state_error': 1e-3, 'recommend.margin': 0.5}
 
 
-def encoder(spec: ModelSpec, xi0, duration: float):
-    """Return (t, x1) of a 5 kHz encoder on the exact simulation: quantised to one count."""
-    traj = simulate(spec, xi0, duration)
+def encoder(spec: ModelSpec, xi0, duration: float, reference: Reference | None = None):
+    """
+    Return (t, x1, traj) of a 5 kHz encoder on the exact simulation: quantised to one count.
+
+    The loop follows ``reference`` (default: the spec's set point).
+    """
+    traj = simulate(spec, xi0, duration, reference=reference)
     t = np.arange(0.0, duration, 1.0 / RATE)
     x1 = np.interp(t, traj.t, traj.xi[:, 0])
     return t, np.floor(x1 / ENCODER_RESOLUTION) * ENCODER_RESOLUTION, traj
 
 
-def watched(t, x1, check_period: float = 1.0):
-    """Feed a Watch the samples in takes of TAKE s; return it and its (t, Oscillation) checks."""
+def watched(t, x1, check_period: float = 1.0, reference=None):
+    """
+    Feed a Watch the samples in takes of TAKE s; return it and its (t, Oscillation) checks.
+
+    ``reference`` (n, 2): y_d, dy_d/dt at each sample, fed with them (None: none, the origin).
+    """
     w, checks, next_check = Watch(), [], -np.inf
     step = int(round(TAKE * RATE))
     for k in range(0, t.size, step):
-        w.add(t[k:k + step], x1[k:k + step])
-        if w.t[-1] >= next_check:
+        w.add(t[k:k + step], x1[k:k + step],
+              None if reference is None else reference[k:k + step])
+        if w.t.size and w.t[-1] >= next_check:
             next_check = w.t[-1] + check_period
             checks.append((float(w.t[-1]), w.check()[0]))
     return w, checks
@@ -132,6 +143,66 @@ def test_model_predicts_its_own_cycle_and_not_another_arms():
     assert told['predicted'] is False
     assert told['model_cycle']['amplitude'] == pytest.approx(0.2082, abs=1e-3)
     assert predicted(arm, w.last)['predicted'] is True
+
+
+def test_a_commanded_step_or_ramp_is_no_limit_cycle():
+    """
+    The large gains following steps of 0.5 rad every s, then ramps of 0.5 rad/s up and down.
+
+    The arm settles at every hold (the large gains from rest) and follows every
+    ramp, so the watch, fed the reference, never reports an oscillation, and
+    watches nothing while a ramp runs. The same samples without the reference
+    do look like one (peak 0.5 rad, period 2 s): the record would fool a watch
+    that ignored the reference.
+    """
+    rows = [row for k in range(8) for row in ([2 * k, 0.0], [2 * k + 1, 0.0],
+                                              [2 * k + 1, 0.5], [2 * k + 2, 0.5])]
+    rows += [[16.0 + k, 0.5 * (k % 2)] for k in range(9)]       # ramps at +-0.5 rad/s
+    reference = Reference.from_rows(rows)
+    t, x1, _ = encoder(ModelSpec(gains=LARGE_GAINS), (0.0, 0.0, 0.0, 0.0), 26.0, reference)
+    followed = np.column_stack(reference.values(t))
+    w, checks = watched(t, x1, reference=followed)
+    # checked once a second while a set point is held (18 s of the 26)
+    assert len(checks) >= 16 and [tc for tc, osc in checks if osc is not None] == []
+    w.add(t[-1] + 1.0 / RATE + np.arange(3) / RATE, np.full(3, 0.2), [[0.1, 0.5]] * 3)
+    assert w.setpoint is None and w.t.size == 0 and w.check() == (None, False)
+    _, blind = watched(t, x1)
+    fooled = [osc for _, osc in blind if osc is not None]
+    assert fooled and fooled[0].peak == pytest.approx(0.5, abs=1e-3)
+    assert fooled[0].period == pytest.approx(2.0, rel=1e-3)
+
+
+def test_a_cycle_is_measured_about_the_set_point_held_and_anew_after_a_step():
+    """
+    Row 1 held at 1 rad from the study's start about it, then a step to -0.5 rad at 12 s.
+
+    Held at y_d the loop is the loop at the origin moved by y_d (docs/model.md),
+    so the watch measures the row-1 cycle about 1 rad: peak and period within
+    2 % of shooting's at that set point (0.2082 rad about it), which predicted()
+    finds and matches. After the step the window starts anew: nothing is
+    reported until the cycle about -0.5 rad has held two periods, and then it is
+    that cycle, from maxima after the step.
+    """
+    spec = ModelSpec()
+    held = find_cycle(spec.replace(setpoint=1.0))
+    assert held.amplitude == pytest.approx(0.2082, abs=1e-4)
+    reference = Reference.from_rows([[12.0, 1.0], [12.0, -0.5]], setpoint=1.0)
+    start = (1.0 + STUDY_START[0], 0.0, 1.0 + STUDY_START[2], 0.0)
+    t, x1, _ = encoder(spec, start, 30.0, reference)
+    _, checks = watched(t, x1, reference=np.column_stack(reference.values(t)))
+    before = [osc for tc, osc in checks if osc is not None and tc < 12.0]
+    after = [(tc, osc) for tc, osc in checks if osc is not None and tc >= 12.0]
+    assert before and after
+    osc = before[-1]
+    assert osc.setpoint == 1.0
+    assert osc.peak == pytest.approx(held.amplitude, rel=0.02)
+    assert osc.period == pytest.approx(held.period, rel=0.02)
+    told = predicted(spec, osc)
+    assert told['predicted'] is True and told['model_cycle']['setpoint'] == 1.0
+    assert told['model_cycle']['amplitude'] == pytest.approx(held.amplitude, rel=1e-3)
+    t_after, first = after[0]
+    assert first.setpoint == -0.5 and first.since > 12.0 and t_after > 12.0 + 2 * held.period
+    assert first.peak == pytest.approx(held.amplitude, rel=0.02)
 
 
 def test_a_new_run_starts_the_window_anew():
@@ -362,6 +433,69 @@ def test_cure_refusals_say_why(nodes, ros):
     ros.spin(0.5)
     reasons = [e['reason'] for e in events if e['event'] == 'cure-refused']
     assert len(reasons) == 5 and reasons[-1].endswith('the drive is locked')
+
+
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+def test_the_analyzer_reads_the_reference_of_each_command():
+    """
+    The analyzer's reader of /arm/joint_command: wire.command's layout, rosbags', the old one.
+
+    A command packed by nodes.wire gives its stamp and reference; one serialized by
+    rosbags' typestore (bags.contract) the same; one of the layout before, with
+    no position or velocity, the origin its controller regulated to.
+    """
+    from friction_arm.bags.contract import encode_joint_state
+    from friction_arm.nodes import wire
+    from friction_arm.nodes.analyzer import read_reference
+
+    stamp = 1_700_000_000_123_456_789
+    assert read_reference(wire.command(stamp, 0.3, 1.25, -0.5)) == (stamp, 1.25, -0.5)
+    assert read_reference(encode_joint_state(stamp, 1.25, effort=0.3, velocity=-0.5)) == (
+        stamp, 1.25, -0.5)
+    assert read_reference(encode_joint_state(stamp, None, effort=0.3)) == (stamp, 0.0, 0.0)
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
+def test_the_analyzer_watches_about_the_set_point_its_commands_carry(nodes, ros):
+    """
+    On DDS: the analyzer takes each command's reference with the samples it answers.
+
+    The test publishes an encoder and the commands answering it: 8 s of steps
+    between 0 and 0.5 rad every second, the encoder on them (a square wave that a
+    watch blind to the reference calls a cycle, peak 0.5 rad, period 2 s:
+    test_a_commanded_step_or_ramp_is_no_limit_cycle), then a hold at 1 rad with a
+    0.2 rad, 2.2 s sine about it. One detection, of the sine about 1 rad.
+    """
+    from friction_arm.nodes import wire
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    events = []
+    ros.node.create_subscription(String, '/arm/events',
+                                 lambda m: events.append(json.loads(m.data)), 100)
+    nodes.start('analyzer', 'timeout:=1.0')
+    cure = ros.node.create_client(Trigger, '/analyzer/cure')
+    ros.until(cure.service_is_ready, 60.0, 'the analyzer')
+    samples = ros.node.create_publisher(JointState, '/arm/joint_states', 5000)
+    commands = ros.node.create_publisher(JointState, '/arm/joint_command', 5000)
+    for k, t in enumerate(np.arange(0.0, 17.0, 1 / 500)):  # paced: 17 s of samples in ~2 s
+        y_d = 0.5 * (np.floor(t) % 2) if t < 8.0 else 1.0
+        x1 = y_d + (0.2 * np.sin(2 * np.pi * (t - 8.0) / 2.2) if t >= 8.0 else 0.0)
+        t_ns = round(t * 1e9)
+        samples.publish(wire.sample(t_ns, np.floor(x1 / ENCODER_RESOLUTION) * ENCODER_RESOLUTION,
+                                    0.0))
+        commands.publish(wire.command(t_ns, 0.0, y_d, 0.0))
+        if k % 100 == 99:
+            ros.spin(0.02)
+    ros.until(lambda: any(e['event'] == 'detected' for e in events), 30.0, 'the detection')
+    ros.spin(1.0)
+    detected = [e for e in events if e['event'] == 'detected']
+    assert len(detected) == 1, events
+    assert detected[0]['setpoint'] == 1.0 and detected[0]['since'] > 8.0
+    assert detected[0]['peak'] == pytest.approx(0.2, rel=1e-3)
+    assert detected[0]['period'] == pytest.approx(2.2, rel=1e-3)
 
 
 def rclpy_node(ros, name: str):

@@ -2,13 +2,16 @@
 ``friction-arm analyze-bag DIR [--json FILE] [--plot FILE.png]``: a recorded experiment.
 
 The analysis (:func:`friction_arm.analysis.bag_analysis.analyze`), per gain
-segment: the limit cycle measured from the encoder samples next to the
-shooting method's prediction for the segment's gains and model, their
-relative differences, and the steady-state error when the arm came to rest;
-printed as a table, ``--json`` writes it. ``--plot`` draws the recorded
-response (angle, estimate, torque) with the segments and predicted peaks
-marked. Times in all three count from the bag's first sample; the JSON's
-``t0`` is its absolute time [s].
+segment and within it per part where the recorded reference keeps one shape:
+at each hold the limit cycle measured from the encoder samples about its set
+point next to the shooting method's prediction for the segment's gains and
+model at that set point, their relative differences, and the steady-state
+error when the arm came to rest; along each ramp the tracking error measured
+while sliding next to the model's steady state; printed as a table,
+``--json`` writes it. ``--plot`` draws the recorded response (angle,
+estimate, reference, torque) with the segments and predicted peaks marked.
+Times in all three count from the bag's first sample; the JSON's ``t0`` is
+its absolute time [s].
 """
 
 from __future__ import annotations
@@ -27,10 +30,13 @@ def _fmt(value, spec='.5g') -> str:
 
 def format_report(report: dict) -> str:
     """
-    Format the report as a table, one row per segment, times from the first sample.
+    Format the report as a table, one row per part of a segment, times from the first sample.
 
     ``report`` is the dict of
-    :meth:`~friction_arm.analysis.bag_analysis.BagAnalysis.as_dict`.
+    :meth:`~friction_arm.analysis.bag_analysis.BagAnalysis.as_dict`. A row is
+    labelled by its segment, and by segment.part where a segment has several;
+    peaks are about the set point held, the lines below the table give the
+    ramps' tracking errors and the cycles' spreads.
     """
     lines = [f"bag {report['bag']} ({report['storage']}"
              f"{'' if report['complete'] else ', unfinished'}): " +
@@ -45,33 +51,79 @@ def format_report(report: dict) -> str:
         lines.append(f"  {'' if realtime['kept'] else 'WARNING: '}{realtime['message']}")
     if report['timing_note']:
         lines.append(f"  timing: {report['timing_note']}")
-    lines.append(f"  t [s] from the first sample, at t0 = {report['t0']:.3f} s")
-    head = (f"{'seg':>3} {'t [s]':>15} {'controller poles':>18} {'observer poles':>18} "
-            f"{'peak':>9} {'(shoot)':>9} {'period':>8} {'(shoot)':>8} {'d peak':>7} "
-            f"{'d per.':>7} {'ss error':>9}")
+    if report.get('reference_note'):
+        lines.append(f"  reference: {report['reference_note']}")
+    lines.append(f"  t [s] from the first sample, at t0 = {report['t0']:.3f} s; peaks about "
+                 'the set point held')
+    head = (f"{'seg':>5} {'t [s]':>15} {'reference':>13} {'controller poles':>18} "
+            f"{'observer poles':>18} {'peak':>9} {'(shoot)':>9} {'period':>8} {'(shoot)':>8} "
+            f"{'d peak':>7} {'d per.':>7} {'ss error':>9}")
     lines += [head, '-' * len(head)]
-    for row in report['segments']:
-        cp, op = row.get('controller_poles'), row.get('observer_poles')
-        m, p = row['measured'] or {}, row.get('predicted') or {}
-        err = row.get('relative_error') or {}
-        pair = (lambda q: f"{q[0]:.4g}{'+-' if q[1] >= 0 else ' r'}{abs(q[1]):.4g}i"
-                if q else '-')
-        lines.append(
-            f"{row['segment']:>3} {row['t_start']:>7.3f}-{row['t_end']:<7.3f} {pair(cp):>18} "
-            f"{pair(op):>18} {_fmt(m.get('amplitude')):>9} "
-            f"{_fmt(p.get('amplitude')) if p.get('cycle') else 'none':>9} "
-            f"{_fmt(m.get('period')):>8} {_fmt(p.get('period')) if p.get('cycle') else '-':>8} "
-            f"{_fmt(err.get('amplitude'), '.2%') if err else '-':>7} "
-            f"{_fmt(err.get('period'), '.2%') if err else '-':>7} "
-            f"{_fmt(row['steady_state_error'], '.3g'):>9}")
-    lines += [f"  seg {row['segment']}: peak spread {m['amplitude_spread']:.3g} rad, period "
+    parts = [(_label(row, part), row, part) for row in report['segments'] for part in row['parts']]
+    lines += [_row(label, row, part) for label, row, part in parts]
+    lines += [_ramp_line(label, part) for label, _, part in parts if part['kind'] == 'ramp']
+    lines += [f"  seg {label}: peak spread {m['amplitude_spread']:.3g} rad, period "
               f"spread {m['period_spread']:.3g} s over {m['periods']} periods"
-              for row in report['segments'] if (m := row['measured'])]
+              for label, _, part in parts if (m := part.get('measured'))]
     for e in report['events']:
         details = {k: v for k, v in e.items() if k not in ('t', 'segment', 'event')}
         lines.append(f"  event at {e['t']:.3f} s (segment {e['segment']}): {e['event']} "
                      f'{_event_details(details)}')
     return '\n'.join(lines)
+
+
+def _label(row: dict, part: dict) -> str:
+    """Return a part's label: its segment, and segment.part when the segment has several."""
+    return str(row['segment']) if len(row['parts']) == 1 else f"{row['segment']}.{part['part']}"
+
+
+def _pair(q) -> str:
+    """Return a pole pair (re, im) [1/s] as re+-imi ('-': none)."""
+    return f"{q[0]:.4g}{'+-' if q[1] >= 0 else ' r'}{abs(q[1]):.4g}i" if q else '-'
+
+
+def _shape(part: dict) -> str:
+    """Return a part's reference in a few characters: its set point, its speed, or moving."""
+    if part['kind'] == 'hold':
+        return f"hold {part['setpoint']:.4g}"
+    if part['kind'] == 'ramp':
+        return f"ramp {part['velocity']:+.3g}/s"
+    return 'moving'
+
+
+def _row(label: str, row: dict, part: dict) -> str:
+    """Return the table row of one part: a hold's cycle and error, '-' for the others."""
+    hold = part['kind'] == 'hold'
+    m, p = part.get('measured') or {}, part.get('predicted') or {}
+    err = part.get('relative_error') if hold else None
+    shot = hold and p.get('cycle')
+    return (f"{label:>5} {part['t_start']:>7.3f}-{part['t_end']:<7.3f} {_shape(part):>13} "
+            f"{_pair(row.get('controller_poles')):>18} {_pair(row.get('observer_poles')):>18} "
+            f"{_fmt(m.get('amplitude')):>9} "
+            f"{_fmt(p.get('amplitude')) if shot else ('none' if hold else '-'):>9} "
+            f"{_fmt(m.get('period')):>8} {_fmt(p.get('period')) if shot else '-':>8} "
+            f"{_fmt(err.get('amplitude'), '.2%') if err else '-':>7} "
+            f"{_fmt(err.get('period'), '.2%') if err else '-':>7} "
+            f"{_fmt(part.get('steady_state_error'), '.3g'):>9}")
+
+
+def _ramp_line(label: str, part: dict) -> str:
+    """Return the line of a ramp: its tracking error measured and the steady sliding's."""
+    m, p = part['tracking'], part.get('predicted')
+    text = f"  seg {label}: ramp at {part['velocity']:+.4g} rad/s: tracking error "
+    if m is None:
+        text += 'not measured (too few samples)'
+    else:
+        text += (f"{m['error']:.5g} rad (spread {m['error_spread']:.2g}, the arm at "
+                 f"{m['velocity']:.4g} rad/s) over its last {part['tail']:.0%}")
+    if p is None:
+        return text
+    if p.get('sliding'):
+        text += f"; sliding predicts {p['error']:.5g} rad"
+        if part.get('relative_error'):
+            text += f" ({part['relative_error']['error']:.2%} off)"
+        return text
+    return text + f"; not predicted: {p['reason']}"
 
 
 def _event_details(details: dict) -> str:
@@ -97,15 +149,17 @@ def plot_bag(data, report: dict, out) -> Path:
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
         'analyze-bag', help='limit cycle per gain segment of a recorded bag vs shooting',
-        description='Per gain segment of an experiment bag: measured peak and period of the '
-                    'limit cycle next to the shooting prediction, the steady-state error, and '
+        description='Per gain segment of an experiment bag, and per hold or ramp of its '
+                    'reference: measured peak (about the set point) and period of the limit '
+                    'cycle next to the shooting prediction at that set point, the steady-state '
+                    'error, the tracking error along a ramp next to the steady sliding, and '
                     'optionally JSON and a plot.')
     parser.add_argument('bag', metavar='DIR', help='bag folder (MCAP or SQLite3)')
     parser.add_argument('--json', metavar='FILE', help='write the analysis as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='plot the recorded response')
     parser.add_argument('--tail', type=float, default=None,
-                        help='fraction of each segment taken as settled (default: half, or '
-                             '2.5 predicted periods if more)')
+                        help='fraction of each hold or ramp taken as settled (default: half, '
+                             'or at a hold 2.5 predicted periods if more)')
     parser.add_argument('--no-shooting', action='store_true',
                         help='measure only, skip the shooting predictions')
     parser.set_defaults(func=run)

@@ -49,6 +49,10 @@ HORIZON = 0.1         # s predicted from each start
 WINDOW = 41           # samples of the Savitzky-Golay start-state fit (rig's encoder; see window)
 POLYORDER = 3
 MAX_PER_SET = 80      # horizons per set (fit or test), spread evenly over the runs
+SLOW_COUNTS = 0.25    # counts a sample: slower, an encoder's staircase leaves most second
+#                       differences 0 (faster, a ramp's staircase reads as white noise)
+SPEED_SPAN = 10       # samples either side of the central difference that gives the speed
+MIN_SLOW = 200        # slow samples the noise is read from; with fewer, all samples
 
 
 @dataclass(frozen=True)
@@ -92,9 +96,30 @@ def encoder(y) -> tuple[float, float]:
 
     The resolution is the smallest step between sample values (0 if none);
     the noise the standard deviation of its white part
-    (:func:`~friction_arm.analysis.response.sample_noise`).
+    (:func:`~friction_arm.analysis.response.sample_noise`) over the slow
+    samples (:func:`slow_samples`).
     """
-    return smallest_step(y), sample_noise(y)
+    q = smallest_step(y)
+    return q, sample_noise(slow_samples(y, q))
+
+
+def slow_samples(y, q: float) -> np.ndarray:
+    """
+    Return the samples of ``y`` (n,) where the angle moves less than SLOW_COUNTS counts a sample.
+
+    The stretches joined, in order (a join is one outlier among the second
+    differences, which the noise's robust spread ignores); ``y`` itself when
+    fewer than MIN_SLOW are slow or the quantum ``q`` [rad] is 0. At the rig's
+    5 kHz a ramp of 0.5 rad/s climbs 2.6 counts a sample, and its staircase,
+    noise-free, read as 2.3e-5 rad of white noise.
+    """
+    y = np.asarray(y, dtype=float)
+    if q <= 0 or y.size <= 2 * SPEED_SPAN:
+        return y
+    speed = np.abs(y[2 * SPEED_SPAN:] - y[:-2 * SPEED_SPAN]) / (2 * SPEED_SPAN)
+    slow = np.zeros(y.size, dtype=bool)
+    slow[SPEED_SPAN:-SPEED_SPAN] = speed < SLOW_COUNTS * q
+    return y[slow] if slow.sum() >= MIN_SLOW else y
 
 
 def window(y) -> int:

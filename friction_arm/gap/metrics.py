@@ -6,16 +6,21 @@ The main metric is ``trajectory_error``: the short-horizon error of
 candidates are scored by. The others compare what the loop does over the
 settled half of each run (the last half of its samples), measured alike on
 the data and on the model's sampled loop run from the same start under the
-same controller (:func:`friction_arm.sim.sampled.sampled_loop`, with the
-model's encoder and the white noise the data show):
+same controller following the same recorded reference
+(:func:`friction_arm.sim.sampled.sampled_loop`, with the model's encoder and
+the white noise the data show). The angles are measured about the
+reference, as the error e = x1 - y_d, so that a run of steps and ramps
+compares like with like (a regulation run's y_d is its set point, 0 for
+the study's):
 
-    peak_positive, peak_negative  |difference| of the largest angle and of the
-                                  largest negative angle [rad]
+    peak_positive, peak_negative  |difference| of the largest error and of the
+                                  largest negative error [rad]
     period                        |difference| of the cycle period [s] (0 for
                                   no cycle)
     stick_duration                |difference| of the mean time at rest [s]
-    steady_state_error            |difference| of |x1| at the end [rad] when
-                                  settled (0 when not)
+                                  (the angle standing still)
+    steady_state_error            |difference| of |e| at the end [rad] when
+                                  e settled (0 when not)
     friction_map                  RMS difference [N m] of the friction-velocity
                                   maps over the whole run: commanded torque
                                   minus J times the acceleration, averaged in
@@ -72,23 +77,28 @@ def _band(y) -> float:
     return max(q, 1e-12) + 6.0 * white
 
 
-def features(t, y, commands, dt: float, J: float) -> dict:
+def features(t, y, commands, dt: float, J: float, y_d) -> dict:
     """
-    Return what the loop did over the settled half of one run (t, y, commands (n,)).
+    Return what the loop did over the settled half of one run (t, y, commands, y_d (n,)).
 
-    The friction map covers the whole run (the settled half may barely move).
+    Peaks, cycle and steady-state error are measured on the error y - y_d
+    about the recorded set point y_d [rad] (a hold, a step, a ramp: the same
+    measure on data and model); the rests on y itself, since the arm is at rest
+    when its angle stands still, whatever the reference does. The friction
+    map covers the whole run (the settled half may barely move).
 
     Keys: peak_positive, peak_negative [rad], period [s] (0: no cycle),
     stick_duration [s], steady_state_error [rad] (0: not settled) and
     friction_map (bins,) [N m] (NaN where a bin has too few samples).
     """
     half = t.size // 2
-    ty, yy = t[half:], y[half:]
+    error = y - y_d
+    ty, ey = t[half:], error[half:]
     q, _ = hz.encoder(y)
-    cycle = limit_cycle((t, y), start=float(ty[0]), tol=max(q, 1e-9))
-    sse = steady_state_error((t, y), start=float(ty[0]), tol=max(q, 1e-9) * 3)
-    rests = _rests(yy, dt, _band(y))
-    return {'peak_positive': float(yy.max()), 'peak_negative': float(-yy.min()),
+    cycle = limit_cycle((t, error), start=float(ty[0]), tol=max(q, 1e-9))
+    sse = steady_state_error((t, error), start=float(ty[0]), tol=max(q, 1e-9) * 3)
+    rests = _rests(y[half:], dt, _band(y))
+    return {'peak_positive': float(ey.max()), 'peak_negative': float(-ey.min()),
             'period': cycle['period'] if cycle else 0.0,
             'stick_duration': float(np.mean([b - a for a, b in rests]) * dt) if rests else 0.0,
             'steady_state_error': float(sse) if sse is not None else 0.0,
@@ -146,19 +156,21 @@ def missing_torque(spec, runs, horizons: hz.Horizons,
 
 
 def data_features(runs, J: float) -> list[dict]:
-    """Return :func:`features` of every run's data."""
-    return [features(r.t, r.y, r.commands, r.dt, J) for r in runs]
+    """Return :func:`features` of every run's data, about its recorded reference."""
+    return [features(r.t, r.y, r.commands, r.dt, J, r.reference[:, 0]) for r in runs]
 
 
 def simulate_run(spec, run):
     """
     Return the SampledRun of model ``spec`` under the run's controller, from its start.
 
-    Its encoder is the model's, with the white noise the data show.
+    Its controller follows the run's recorded reference (Run.followed); its
+    encoder is the model's, with the white noise the data show.
     """
     _, white = hz.encoder(run.y)
     noisy = spec.replace(encoder_noise=white) if white > 0 else spec
-    return sampled_loop(noisy, run.settings, run.x0, run.xhat0, float(run.t[-1]))
+    return sampled_loop(noisy, run.settings, run.x0, run.xhat0, float(run.t[-1]),
+                        reference=run.followed())
 
 
 def model_features(spec, runs, J: float) -> list[dict]:
@@ -166,7 +178,7 @@ def model_features(spec, runs, J: float) -> list[dict]:
     out = []
     for run in runs:
         sim = simulate_run(spec, run)
-        out.append(features(sim.t, sim.y, sim.torque, run.dt, J))
+        out.append(features(sim.t, sim.y, sim.torque, run.dt, J, sim.reference[:, 0]))
     return out
 
 

@@ -2,7 +2,8 @@
 The gap report: Markdown with four figures, written into a folder at once.
 
 The figures overlay the data, the nominal model and the augmented one (when
-one was found) on the first run: the angle over time, the phase plane, the
+one was found) on the first run: the angle over time (with the reference the
+controller followed, when it is not the origin), the phase plane, the
 friction-velocity map, and a bar chart of every metric before and after.
 When the verdict is ambiguous, a fifth shows what each tied model predicts
 for the separating run (:mod:`~friction_arm.gap.separation`).
@@ -43,11 +44,14 @@ def _traces(explanation, run) -> dict:
     return out
 
 
-def _time_series(traces, path: Path) -> None:
+def _time_series(traces, run, path: Path) -> None:
+    """Plot the angle of each trace over time, and the run's reference y_d unless all 0."""
     fig = Figure(figsize=(8, 3.6), layout='constrained')
     ax = fig.add_subplot()
     for label, (t, y, _) in traces.items():
         ax.plot(t, y, label=label, **STYLES[label])
+    if np.any(run.reference[:, 0] != 0.0):
+        ax.plot(run.t, run.reference[:, 0], ':', color='0.4', lw=1.0, label='y_d (reference)')
     ax.set(xlabel='t [s]', ylabel='x1 [rad]', title='angle: data and models, same start')
     ax.legend()
     _save(fig, path)
@@ -204,7 +208,7 @@ def write_report(explanation, runs, folder, sources) -> Path:
             run = runs[0]
             traces = _traces(explanation, run)
             J = explanation.nominal.controller_model.J
-            _time_series(traces, tmp / FIGURES[0])
+            _time_series(traces, run, tmp / FIGURES[0])
             _phase_plane(traces, run.dt, tmp / FIGURES[1])
             _friction_map(traces, run.dt, J, tmp / FIGURES[2])
         _bars(explanation, tmp / FIGURES[3])

@@ -3,6 +3,7 @@ Recorded runs of the loop, as the gap workflow reads them: one per bag segment.
 
 A run is what one controller configuration saw: the encoder samples, the
 torque the controller commanded as it acted over each sample period, the
+reference each command regulated to (set points held, steps, ramps), the
 controller's settings and where the loop started. The commanded torque, not
 the recorded effort, drives the model: what the actuator makes of a command
 (an offset, a delay, a limit) is part of what may be missing.
@@ -21,10 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.bag_analysis import sample_reference
 from ..bags import read_bag
 from ..bags.contract import BagError
 from ..bags.timing import acting_torque
 from ..model.controller import ControllerSettings
+from ..model.reference import Reference
 
 MIN_SAMPLES = 200       # a segment shorter than this says too little to be a run
 SPACING_TOL = 0.01      # relative: samples this close to 1 / sample_rate apart are evenly spaced
@@ -37,7 +40,10 @@ class Run:
 
     t (n,) [s] from the run's first sample; y (n,): encoder angle [rad];
     commands (n,): the mean commanded torque [N m] acting over each sample's
-    period; settings: the controller's (its ``sample_rate`` gives dt); x0,
+    period; reference (n, 2): the reference [y_d rad, dy_d/dt rad/s] the
+    command answering each sample regulated to
+    (:func:`~friction_arm.analysis.bag_analysis.sample_reference`);
+    settings: the controller's (its ``sample_rate`` gives dt); x0,
     xhat0: arm state and estimate at the first sample [rad, rad/s]; source:
     where it came from; latency (m,): each command's arrival after its
     sample [s], of the commands that came within the run (not the
@@ -50,6 +56,7 @@ class Run:
     t: np.ndarray
     y: np.ndarray
     commands: np.ndarray
+    reference: np.ndarray
     settings: ControllerSettings
     x0: tuple
     xhat0: tuple
@@ -63,6 +70,16 @@ class Run:
     @property
     def dt(self) -> float:
         return 1.0 / self.settings.sample_rate
+
+    def followed(self) -> Reference:
+        """
+        Return the recorded reference as a Reference, exact at the samples k dt [s].
+
+        At the sampled loop's own sample times (sim.sampled.sampled_loop), so that
+        a step lands on the sample that recorded it and not one sample off by rounding.
+        """
+        return Reference.from_samples(np.arange(self.y.size) * self.dt, self.reference[:, 0],
+                                      self.reference[:, 1])
 
 
 def _commands(seg, timeout: float, arrival) -> np.ndarray:
@@ -103,7 +120,8 @@ def runs_from_bag(path) -> list[Run]:
                    _commands(seg, timeout, seg.torque_t))
         within = seg.arrival <= seg.t[-1] + dt
         runs.append(Run(t=seg.t - seg.t[0], y=seg.x1.copy(), commands=commands,
-                        settings=seg.settings, x0=(float(seg.x1[0]), v0),
+                        reference=sample_reference(seg), settings=seg.settings,
+                        x0=(float(seg.x1[0]), v0),
                         xhat0=(float(xhat[0]), float(np.nan_to_num(xhat[1]))),
                         source=f'{Path(path).name}#{seg.index}',
                         latency=(seg.arrival - seg.torque_t)[within], answers=answers,

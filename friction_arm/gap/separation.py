@@ -4,17 +4,22 @@ The run that tells tied explanations apart: designed, predicted, written as an e
 When the verdict is ``ambiguous`` the fitted models of the tied candidates
 (:class:`~friction_arm.gap.selection.Explanation`'s ``models``) all explain the
 data. :func:`separate` simulates each of them (the sampled loop, as the plant
-and controller nodes run it) over :func:`proposals`, a small library of runs
-the nodes can do as they are: a start at each of several angles and of
-either sign (the arm swings and sticks at other angles, in the other
-direction) under the data's gains and gains of other radii of the study's
-family. It picks the run whose predicted encoder angles differ most,
-relative to the data's noise floor, between the two closest of the tied
-models (the run must separate every pair), and gives it as an experiment
-config (:meth:`Separation.config`) that ``friction-arm experiment`` runs as
-it is. Its bag, given to ``explain-gap`` with the first ones, settles the tie
-when the contrast is large: the wrong model then misses the new run by
-about that many noise floors.
+and controller nodes run it) over a small library of runs the nodes can do
+as they are, each under the data's gains and gains of other radii of the
+study's family: :func:`proposals`, a start at each of several angles and of
+either sign, regulated to the origin (the arm swings and sticks at other
+angles, in the other direction), and :func:`reference_proposals`, the
+controller following a reference: holds at several angles in turn (steps
+from one to the next: the arm rests where an effect of the angle differs)
+and slow ramps either way (the arm slides at a known speed across a range
+of angles, in one direction). It picks the run whose predicted encoder
+angles differ most, relative to the data's noise floor, between the two
+closest of the tied models (the run must separate every pair), and gives it
+as an experiment config (:meth:`Separation.config`: a reference as the
+config's ``setpoint`` and ``trajectory`` rows) that ``friction-arm
+experiment`` runs as it is. Its bag, given to ``explain-gap`` with the first
+ones, settles the tie when the contrast is large: the wrong model then
+misses the new run by about that many noise floors.
 
 When no run of the library predicts a difference of SEPARATES floors, none
 is proposed: the data the nodes can take do not tell the tied models apart.
@@ -31,6 +36,7 @@ import numpy as np
 
 from ..model.gains import radius_gains
 from ..model.params import ModelError
+from ..model.reference import Reference
 from ..parallel import run_on
 from ..sim.hybrid import SimulationError
 from ..sim.sampled import sampled_loop
@@ -39,17 +45,34 @@ ANGLES = (0.4, 1.5, 3.1)       # rad: start angles, each of both signs
 RADII = (5.0, 20.0)            # pole radii of the study's family, beside the data's gains
 ALPHA = 1.2                    # the family's observer-to-controller ratio
 DURATION = 2.0                 # s of one proposed run
+HOLDS = ((-1.5, 0.0, 1.5, 3.0), (3.0, 1.5, 0.0, -1.5))   # rad: set points held in turn
+HOLD = DURATION / 4            # s each is held
+RAMPS = ((-0.5, 0.5), (0.5, -0.5))   # rad: from, to over the run (0.5 rad/s either way)
 SEPARATES = 10.0               # floors of predicted difference a proposal needs
 SMALLEST_FLOOR = 1e-9          # rad: the floor of data without noise or quantum
 
 
 @dataclass(frozen=True)
 class Proposal:
-    """One run the nodes can do: start x0 [rad, rad/s], controller settings, label."""
+    """
+    One run the nodes can do: start x0 [rad, rad/s], controller settings, label.
+
+    setpoint [rad]: the set point held from the start; rows: trajectory rows
+    [t s, position rad] from the run's start (a time given twice is a step,
+    model.reference.Reference.from_rows), or None to hold the set point.
+    """
 
     x0: tuple
     settings: object
     label: str
+    setpoint: float = 0.0
+    rows: tuple | None = None
+
+    def reference(self) -> Reference:
+        """Return the reference the controller follows over the run."""
+        if self.rows is None:
+            return Reference.hold(self.setpoint)
+        return Reference.from_rows([list(row) for row in self.rows], self.setpoint)
 
 
 @dataclass(frozen=True)
@@ -83,6 +106,10 @@ class Separation:
                'compensation': controller['compensation'], 'model': controller['model']}
         if math.isfinite(controller['torque_limit']):
             doc['torque_limit'] = controller['torque_limit']
+        if self.chosen.setpoint != 0.0:
+            doc['setpoint'] = float(self.chosen.setpoint)
+        if self.chosen.rows is not None:
+            doc['trajectory'] = [[float(v) for v in row] for row in self.chosen.rows]
         return doc
 
     def as_dict(self) -> dict:
@@ -96,14 +123,42 @@ class Separation:
                 'separates': self.chosen is not None, 'experiment': None}
 
 
-def proposals(settings) -> list[Proposal]:
-    """Return the library of runs (module docstring) around the data's controller ``settings``."""
+def _gains(settings) -> list[tuple[str, object]]:
+    """Return (name, settings) of the data's gains and of the family's at RADII."""
     gains = [("the data's gains", settings)]
     for r in RADII:
         gains.append((f'gains of r = {r:g}',
                       replace(settings, gains=radius_gains(r, ALPHA, settings.params))))
+    return gains
+
+
+def proposals(settings) -> list[Proposal]:
+    """Return the runs from a start at rest, regulated to the origin, around ``settings``."""
     return [Proposal((sign * angle, 0.0), s, f'start x1 = {sign * angle:+g} rad, {name}')
-            for angle, sign, (name, s) in itertools.product(ANGLES, (1.0, -1.0), gains)]
+            for angle, sign, (name, s) in itertools.product(ANGLES, (1.0, -1.0),
+                                                            _gains(settings))]
+
+
+def _holds(angles) -> tuple:
+    """Return trajectory rows holding each of ``angles`` [rad] for HOLD s in turn, stepping."""
+    return tuple(row for i, angle in enumerate(angles)
+                 for row in ((i * HOLD, angle), ((i + 1) * HOLD, angle)))
+
+
+def reference_proposals(settings) -> list[Proposal]:
+    """
+    Return the runs following a reference (module docstring) around ``settings``.
+
+    Each starts at rest on its first set point: HOLDS (each angle held HOLD s,
+    a step to the next) and RAMPS (a ramp over the whole run, then held).
+    """
+    shapes = [(angles[0], _holds(angles),
+               f"holds at {', '.join(f'{a:g}' for a in angles)} rad ({HOLD:g} s each)")
+              for angles in HOLDS]
+    shapes += [(a, ((0.0, a), (DURATION, b)),
+                f'ramp {a:g} -> {b:g} rad at {(b - a) / DURATION:+g} rad/s') for a, b in RAMPS]
+    return [Proposal((start, 0.0), s, f'{label}, {name}', start, rows)
+            for (start, rows, label), (name, s) in itertools.product(shapes, _gains(settings))]
 
 
 def predict(task) -> np.ndarray | None:
@@ -114,7 +169,8 @@ def predict(task) -> np.ndarray | None:
     """
     spec, proposal = task
     try:
-        return sampled_loop(spec, proposal.settings, proposal.x0, proposal.x0, DURATION).y
+        return sampled_loop(spec, proposal.settings, proposal.x0, proposal.x0, DURATION,
+                            reference=proposal.reference()).y
     except (ModelError, SimulationError):
         return None
 
@@ -133,7 +189,7 @@ def separate(models: dict, settings, floor: float, sweep=None) -> Separation:
 
     settings: the data's controller; floor: the data's noise floor [rad].
     """
-    runs = proposals(settings)
+    runs = proposals(settings) + reference_proposals(settings)
     names = list(models)
     tasks = [(models[n], p) for p in runs for n in names]
     ys = run_on(sweep, predict, tasks, progress='predicting')

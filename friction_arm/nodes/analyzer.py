@@ -41,15 +41,20 @@ loop and settings.
 The watch (``watch``, true by default): the node also takes the plant's
 encoder samples (``/arm/joint_states``, best effort, taken every TAKE_PERIOD
 s) into a :class:`~friction_arm.analysis.watch.Watch` of ``watch.window`` s
-and checks it every ``watch.check_period`` s of sample time. While a
-sustained oscillation lasts (at least two periods with peak and period
-within ``watch.tolerance``), the status "friction_arm: limit cycle watch" on
-``/diagnostics`` is WARN with the measured peak, period and how long it has
-lasted, and whether the model predicts it
-(:func:`~friction_arm.analysis.watch.predicted` for the controller's loop:
-"predicted by the model", or "not predicted by the model", naming
-``friction-arm explain-gap`` on the recorded bag as the next step); OK
-otherwise.
+and checks it every ``watch.check_period`` s of sample time. It takes the
+controller's commands too (``/arm/joint_command``, best effort), for the
+reference each regulated to (:func:`read_reference`): a sample is watched
+about the set point in force at it (the last command's), the window starts
+anew where the reference changes, and nothing is watched while it moves (a
+commanded ramp or step is no limit cycle). While a sustained oscillation
+lasts (at least two periods with peak and period within
+``watch.tolerance``), the status "friction_arm: limit cycle watch" on
+``/diagnostics`` is WARN with the measured peak (about the set point),
+period and how long it has lasted, and whether the model predicts it
+(:func:`~friction_arm.analysis.watch.predicted` for the controller's loop at
+that set point: "predicted by the model", or "not predicted by the model",
+naming ``friction-arm explain-gap`` on the recorded bag as the next step);
+OK otherwise.
 
 The cure: ``~/cure`` (Trigger), or by itself once per gains when
 ``auto_cure`` is true, takes the gains ``~/recommend`` gives (``design``
@@ -72,6 +77,7 @@ from concurrent.futures import ProcessPoolExecutor
 import json
 import multiprocessing
 import os
+import struct
 import threading
 import time
 
@@ -104,6 +110,28 @@ EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 EVENTS = ('detected', 'predicted', 'not-predicted', 'gains-chosen', 'gains-set', 'cured',
           'reverted', 'cure-refused')
 WATCH_STATUS = 'friction_arm: limit cycle watch'
+# the command as nodes.wire.command packs it (little-endian XCDR1, name ["arm"]): header, then
+# position [y_d], velocity [dy_d/dt], effort [u]; read fast here, anything else by rosbags
+_REFERENCE = struct.Struct('<4siII4sII4s' 'Id' 'I4xd' 'I4xd')
+_ARM = (b'\x00\x01\x00\x00', 1, b'\x00\x00\x00\x00', 1, 4, b'arm\x00')
+
+
+def read_reference(data) -> tuple[int, float, float]:
+    """
+    Return (stamp [ns], y_d [rad], dy_d/dt [rad/s]) of a serialized /arm/joint_command.
+
+    The reference the command regulated to: the layout nodes.wire.command
+    packs is read directly, any other JointState through rosbags (a command
+    of the layout before, without a reference, as the origin: its controller
+    regulated to it). ValueError if it is no JointState.
+    """
+    if len(data) == _REFERENCE.size:
+        f = _REFERENCE.unpack(data)
+        if (f[0], f[3], *f[4:8]) == _ARM and (f[8], f[10], f[12]) == (1, 1, 1):
+            return f[1] * 1_000_000_000 + f[2], f[9], f[11]
+    stamp, names, position, velocity, _ = contract.decode_joint_state(data)
+    y_d, v_d = contract.arm_value(names, position), contract.arm_value(names, velocity)
+    return stamp, 0.0 if y_d is None else y_d, 0.0 if v_d is None else v_d
 
 
 class Refused(RuntimeError):
@@ -210,6 +238,7 @@ class AnalyzerNode(Node):
             Trigger, '~/cure', lambda request, response: self._cure_answer(response),
             callback_group=group))
         self.watch = None
+        self.sample_time = None      # s: the time of the last sample taken (None: none yet)
         self.cure = None             # the cure in progress: {"t_set", "deadline", "previous"}
         self.cured_gains = set()     # gains auto_cure has cured (or tried to) already
         self.prediction = None       # predicted()'s answer for the oscillation watched
@@ -239,6 +268,10 @@ class AnalyzerNode(Node):
         self.tap = common.tap_node(self, 'watch')
         self.samples = self.tap.create_subscription(JointState, contract.JOINT_STATES,
                                                     common.never, WATCH_QOS, raw=True)
+        self.commands = self.tap.create_subscription(JointState, contract.COMMAND,
+                                                     common.never, WATCH_QOS, raw=True)
+        self.reference_t = np.zeros(0)              # s: the stamps of the commands kept
+        self.reference = np.zeros((0, 2))           # their [y_d, dy_d/dt]
         self.create_timer(TAKE_PERIOD, self._take, callback_group=MutuallyExclusiveCallbackGroup())
 
     def _take(self) -> None:
@@ -251,16 +284,47 @@ class AnalyzerNode(Node):
                 continue
             t.append(stamp * 1e-9)
             x1.append(position)
+        self._take_commands()
         if not t:
             return
         order = np.argsort(t, kind='stable')
         t, x1 = np.asarray(t)[order], np.asarray(x1)[order]
-        if self.watch.add(t, x1):
-            self.next_check = -np.inf               # a new run: the watch started anew
-        now = float(self.watch.t[-1])
+        if self.watch.add(t, x1, self._reference_at(t)):
+            self.next_check = -np.inf               # a new run or set point: started anew
+        now = self.sample_time = float(t[-1])
         if now >= self.next_check:
             self.next_check = now + self.check_period
             self._check(now)
+
+    def _take_commands(self) -> None:
+        """Take the commands waiting and keep their references, in stamp order."""
+        got = []
+        while (item := common.take(self.commands)) is not None:
+            try:
+                got.append(read_reference(item[0]))
+            except ValueError:
+                continue
+        if got:
+            stamps, y_d, v_d = np.array(got, dtype=float).T
+            t = np.concatenate((self.reference_t, stamps * 1e-9))
+            order = np.argsort(t, kind='stable')
+            self.reference_t = t[order]
+            self.reference = np.concatenate((self.reference, np.c_[y_d, v_d]))[order]
+
+    def _reference_at(self, t) -> np.ndarray:
+        """
+        Return the reference (n, 2) in force at the samples t (n,) [s]: the last command's.
+
+        The commands before the last one at or before t[-1] are let go; before
+        any command, the origin.
+        """
+        if self.reference_t.size == 0:
+            return np.zeros((t.size, 2))
+        last = np.searchsorted(self.reference_t, t, side='right') - 1
+        out = np.where((last >= 0)[:, None], self.reference[np.clip(last, 0, None)], 0.0)
+        keep = max(0, int(last[-1]))
+        self.reference_t, self.reference = self.reference_t[keep:], self.reference[keep:]
+        return out
 
     def _check(self, now: float) -> None:
         osc, new = self.watch.check()
@@ -283,7 +347,7 @@ class AnalyzerNode(Node):
             answer = {'predicted': False, 'model_cycle': None, 'reason': str(err)}
         self.prediction = answer
         self.publish_event('predicted' if answer['predicted'] else 'not-predicted',
-                           float(self.watch.t[-1]), measured=osc.as_dict(), **answer)
+                           self.sample_time, measured=osc.as_dict(), **answer)
         self.publish_watch(osc)
         try:
             if self.get_parameter('auto_cure').value:
@@ -314,7 +378,7 @@ class AnalyzerNode(Node):
         try:
             live = self.read_controller()
         except RuntimeError as err:
-            self.publish_event('cure-refused', float(self.watch.t[-1]), reason=str(err))
+            self.publish_event('cure-refused', self.sample_time, reason=str(err))
             return
         key = (tuple(live['N']), tuple(live['L']))
         if key in self.cured_gains:
@@ -336,11 +400,14 @@ class AnalyzerNode(Node):
         """Publish the watch's status on /diagnostics (WARN while an oscillation lasts)."""
         if osc is None:
             level, message, values = DiagnosticStatus.OK, 'no sustained oscillation', {}
+            if self.watch.setpoint is None:
+                message = 'the reference moves: not watched'
         else:
             level = DiagnosticStatus.WARN
             p = self.prediction
-            message = (f'limit cycle on the encoder: peak {osc.peak:.4g} rad, period '
-                       f'{osc.period:.4g} s, for {osc.lasted:.3g} s; ')
+            message = (f'limit cycle on the encoder: peak {osc.peak:.4g} rad about the set '
+                       f'point {osc.setpoint:.4g} rad, period {osc.period:.4g} s, for '
+                       f'{osc.lasted:.3g} s; ')
             if p is None:
                 message += 'the model is being asked'
             elif p['predicted']:
@@ -363,8 +430,8 @@ class AnalyzerNode(Node):
         from the samples; without samples, the node's clock.
         """
         msg = common.diagnostic(self, name, level, message, values)
-        if self.watch is not None and self.watch.t.size:
-            msg.header.stamp = common.ns_to_stamp(round(self.watch.t[-1] * 1e9))
+        if self.sample_time is not None:
+            msg.header.stamp = common.ns_to_stamp(round(self.sample_time * 1e9))
         self.diag_pub.publish(msg)
 
     def publish_event(self, event: str, stamp: float, **details) -> dict:
@@ -396,7 +463,7 @@ class AnalyzerNode(Node):
         ``live``: the controller's parameters (:meth:`read_controller`) if read
         already. Raises Refused (after publishing a cure-refused event) with the reason.
         """
-        stamp = float(self.watch.t[-1]) if self.watch is not None and self.watch.t.size else 0.0
+        stamp = 0.0 if self.sample_time is None else self.sample_time
         try:
             with self.lock:
                 if self.cure is not None:
@@ -432,14 +499,14 @@ class AnalyzerNode(Node):
                    else 'no pole ratio in the range keeps every arm cycle-free')
             raise Refused(f'no gains meet the constraints ({why}; recommend.* settings '
                           f"{json.dumps(design['settings'])})")
-        now = float(self.watch.t[-1])
+        now = self.sample_time
         self.publish_event('gains-chosen', now, r=chosen['r'], alpha=chosen['alpha'],
                            **{k: chosen[k] for k in POLES},
                            steady_state_error_bound=chosen['steady_state_error_bound'],
                            verified=design['verified']['verdict'])
         previous = self.poles_of(live)
         self.set_poles({k: chosen[k] for k in POLES}, 'the gains chosen')
-        now = float(self.watch.t[-1])
+        now = self.sample_time
         periods = float(self.get_parameter('cure.periods').value)
         self.cure = {'t_set': now, 'deadline': now + periods * osc.period, 'period': osc.period,
                      'previous': previous}
