@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 import numpy as np
 
 from .analysis import response
-from .analysis.equilibria import stick_condition
+from .analysis.equilibria import stick_band
 from .files import atomic_output
 from .model import friction
 
@@ -64,6 +64,36 @@ def control_torque(t, xi: np.ndarray, spec, reference=None) -> np.ndarray:
     return np.array(out)
 
 
+def _torque_curve(t, xi, spec, reference=None):
+    """
+    Return (t, u) of the command at the samples t (n,), xi (n, 4) [s, N m].
+
+    Where a piece of ``reference`` starts between two samples, the command just
+    before and just after it is added at that time (the state interpolated
+    there), so that a step of the reference shows as one.
+    """
+    if reference is None:
+        return t, control_torque(t, xi, spec)
+    knots = reference.changes()
+    knots = knots[(knots > t[0]) & (knots < t[-1])]
+    at = np.column_stack([np.interp(knots, t, column) for column in xi.T]) \
+        if knots.size else np.zeros((0, 4))
+    times = np.concatenate((t, np.nextafter(knots, -np.inf), knots))
+    states = np.concatenate((xi, at, at))
+    order = np.argsort(times, kind='stable')
+    return times[order], control_torque(times[order], states[order], spec, reference)
+
+
+def _reference_curve(reference, t0: float, t1: float, points: int = 400):
+    """Return (t, y_d) of a Reference over [t0, t1] [s], each piece drawn on its own (steps)."""
+    times, values = [], []
+    for a, b, _, _ in reference.pieces(t0, t1):
+        t = np.linspace(a, b, max(2, int(points * (b - a) / max(t1 - t0, 1e-12))))
+        times.append(t)
+        values.append(reference.values(np.minimum(t, np.nextafter(b, a)) if b < t1 else t)[0])
+    return np.concatenate(times), np.concatenate(values)
+
+
 def _last_period(traj, cycle) -> np.ndarray:
     """Boolean mask of the samples in the last period of a settled cycle (all False if none)."""
     if cycle is None:
@@ -93,12 +123,13 @@ def _cycle_label(cycle) -> str:
 # ---- figures -------------------------------------------------------------
 
 def plot_response(traj, path, title: str | None = None, spec=None,
-                  cycle: dict | None = None) -> Path:
+                  cycle: dict | None = None, reference=None) -> Path:
     """
     Plot the time series of x1, xhat1, x2, xhat2 and the phase plane.
 
-    The torque u of ModelSpec ``spec`` is plotted too when ``spec`` is given.
-    The last period of the settled limit cycle (``cycle``, measured with
+    The torque u of ModelSpec ``spec`` is plotted too when ``spec`` is given,
+    and the reference y_d when ``reference`` (a Reference) is. The last period
+    of the settled limit cycle (``cycle``, measured with
     :func:`friction_arm.analysis.response.limit_cycle` when not given) is
     highlighted.
     """
@@ -111,6 +142,9 @@ def plot_response(traj, path, title: str | None = None, spec=None,
     ax = fig.add_subplot(grid[0, 0])
     ax.plot(t, xi[:, 0], label='x1 (arm)')
     ax.plot(t, xi[:, 2], '--', label='xhat1 (observer)')
+    if reference is not None:
+        ax.plot(*_reference_curve(reference, t[0], t[-1]), ':', color='black',
+                label='y_d (reference)')
     ax.set_ylabel('angle [rad]')
     axes = [ax]
     ax = fig.add_subplot(grid[1, 0], sharex=axes[0])
@@ -120,7 +154,7 @@ def plot_response(traj, path, title: str | None = None, spec=None,
     axes.append(ax)
     if spec is not None:
         ax = fig.add_subplot(grid[2, 0], sharex=axes[0])
-        ax.plot(t, control_torque(t, xi, spec), color='tab:green', label='u')
+        ax.plot(*_torque_curve(t, xi, spec, reference), color='tab:green', label='u')
         ax.set_ylabel('torque u [N m]')
         axes.append(ax)
     for ax in axes:
@@ -152,32 +186,33 @@ def plot_equilibria(eqset, spec, path, title: str | None = None) -> Path:
     """
     Plot the stick condition along the rest line and the segments of the equilibrium set.
 
-    ``spec``: the loop (a ModelSpec) the set ``eqset`` belongs to. Top: u =
-    c(xhat2) (the controller's torque) on the rest line against the arm's +-Fs,
-    segments shaded. Bottom:
-    the segments on the x1 axis (symmetric-log scale, so the tiny origin
-    segment shows next to the outer ones) with the steady-state bound.
+    ``spec``: the loop (a ModelSpec) the set ``eqset`` belongs to. Top: the
+    torque on the arm w (the command c(xhat2) and the effect torques) on the
+    rest line against its stick band -Fs-(x1) <= w <= Fs+(x1), segments
+    shaded. Bottom: the segments on the axis of x1 - y_d, the angle about the
+    set point (symmetric-log scale, so the tiny segment at the set point
+    shows next to the outer ones), with the steady-state bound.
     """
-    params = spec.controller_model
+    eta = spec.controller_model.eta
     fig = Figure(figsize=(10, 6.5), layout='constrained')
     top, bottom = fig.subplots(2, 1, height_ratios=(2, 1))
     limit = eqset.search_limit
-    v = np.concatenate((-np.geomspace(limit, params.eta * 1e-2, 2000),
-                        np.linspace(-params.eta, params.eta, 201),
-                        np.geomspace(params.eta * 1e-2, limit, 2000)))
+    v = np.concatenate((-np.geomspace(limit, eta * 1e-2, 2000), np.linspace(-eta, eta, 201),
+                        np.geomspace(eta * 1e-2, limit, 2000)))
     v.sort()
-    c = np.array([stick_condition(x, eqset.line, params) for x in v])
-    top.plot(v, c, color='k', lw=1, label='u on the rest line')
-    for level in (spec.arm.Fs, -spec.arm.Fs):
-        top.axhline(level, color='tab:gray', ls='--', lw=1)
+    w, fs_pos, fs_neg = stick_band(v, eqset.line, spec)
+    top.plot(v, w, color='k', lw=1, label='w on the rest line')
+    top.plot(v, fs_pos, color='tab:gray', ls='--', lw=1, label='stick band: -Fs- <= w <= Fs+')
+    top.plot(v, -fs_neg, color='tab:gray', ls='--', lw=1)
     colours = {'stable': 'tab:green', 'unstable': 'tab:orange'}
+    y_d = eqset.setpoint
     for seg in eqset.segments:
         top.axvspan(seg.xhat2_lo, seg.xhat2_hi, color=colours[seg.stability], alpha=0.25)
-        bottom.plot([seg.x1_lo, seg.x1_hi], [0, 0], lw=8, solid_capstyle='butt',
+        bottom.plot([seg.x1_lo - y_d, seg.x1_hi - y_d], [0, 0], lw=8, solid_capstyle='butt',
                     color=colours[seg.stability])
-    top.set_xscale('symlog', linthresh=params.eta)
+    top.set_xscale('symlog', linthresh=eta)
     top.set_xlabel('xhat2 [rad/s]')
-    top.set_ylabel('u [N m]  (stick: |u| <= Fs)')
+    top.set_ylabel('torque on the arm w [N m]')
     top.grid(alpha=0.3)
     top.legend(loc='upper left', fontsize='small')
     bound = eqset.bound
@@ -185,9 +220,9 @@ def plot_equilibria(eqset, spec, path, title: str | None = None) -> Path:
         bottom.axvline(x, color='tab:green', ls=':', lw=1)
     bottom.set_xscale('symlog', linthresh=bound)
     bottom.set_yticks([])
-    bottom.set_xlabel('x1 [rad]')
+    bottom.set_xlabel(f'x1 - y_d [rad]  (set point y_d = {y_d:.6g} rad)')
     bottom.set_title(f'equilibrium segments (green stable, orange unstable); '
-                     f'steady-state bound |x1| <= {bound:.3g} rad', fontsize='medium')
+                     f'steady-state bound |x1 - y_d| <= {bound:.3g} rad', fontsize='medium')
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
@@ -288,7 +323,10 @@ def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
 
     ``data`` is a :class:`friction_arm.bags.ExperimentBag`, ``report`` its
     analysis (:func:`friction_arm.analysis.bag_analysis.analyze`, as a dict); segment starts
-    are marked, and the shooting prediction of the peak where there is a cycle.
+    are marked, the reference y_d the commands carried (when it is not the origin
+    all along), and at each hold the shooting prediction of the peak about its
+    set point where there is a cycle (and the trough, minus the peak, where
+    the cycle is symmetric).
     Time runs from the bag's first sample (``data.t0``), as the report's does.
     """
     t0 = data.t0
@@ -298,16 +336,22 @@ def plot_recorded(data, report: dict, path, title: str | None = None) -> Path:
     if data.estimate_t.size:
         ax1.plot(data.estimate_t - t0, data.estimate[:, 0], lw=0.6, alpha=0.7,
                  label='xhat1 (observer)')
+    if np.any(data.reference[:, 0] != 0.0):
+        ax1.plot(data.torque_t - t0, data.reference[:, 0], lw=0.8, ls=':', color='black',
+                 label='y_d (reference)')
     ax2.plot(data.torque_t - t0, data.torque, lw=0.6, color='C2', label='u (torque command)')
+    labelled = False
     for row in report['segments']:
         for ax in (ax1, ax2):
             ax.axvline(row['t_start'], color='0.5', lw=0.8, ls=':')
-        predicted = row.get('predicted') or {}
-        if predicted.get('cycle'):
-            for sign in (1, -1):
-                ax1.hlines(sign * predicted['amplitude'], row['t_start'], row['t_end'],
-                           colors='C3', lw=0.8, ls='--',
-                           label='shooting peak' if sign > 0 and row['segment'] == 0 else None)
+        for part in row['parts']:
+            predicted = part.get('predicted') or {}
+            if part['kind'] == 'hold' and predicted.get('cycle'):
+                for sign in (1, -1)[:2 if predicted['symmetric'] else 1]:
+                    ax1.hlines(part['setpoint'] + sign * predicted['amplitude'],
+                               part['t_start'], part['t_end'], colors='C3', lw=0.8, ls='--',
+                               label=None if labelled else 'shooting peak')
+                    labelled = True
         poles = row.get('controller_poles')
         if poles:
             ax1.annotate(f"seg {row['segment']}: {poles[0]:.3g}+-{abs(poles[1]):.3g}i",
@@ -333,10 +377,10 @@ def plot_watch(data, path, title: str | None = None) -> Path:
 
     ``data`` is a :class:`friction_arm.bags.ExperimentBag` with /arm/events.
     Top: the angle over the run, the detection (and the part of the cycle it
-    measured), the gain change and the cure or its undoing marked; bottom:
-    the angle from the change to the end in encoder counts about its last
-    value (symmetric log scale, linear within one count), where the rest (or
-    the cycle going on) is seen.
+    measured, about the set point then held), the gain change and the cure or
+    its undoing marked; bottom: the angle from the change to the end in
+    encoder counts about its last value (symmetric log scale, linear within
+    one count), where the rest (or the cycle going on) is seen.
     """
     t0 = data.t0
     events = {e.name: e for e in data.events}
@@ -349,8 +393,8 @@ def plot_watch(data, path, title: str | None = None) -> Path:
         ax1.axvspan(doc['since'] - t0, doc['stamp'] - t0, color='C3', alpha=0.1,
                     label=f"cycle measured: peak {doc['peak']:.4g} rad, period "
                           f"{doc['period']:.4g} s")
-        span = 1.6 * doc['peak']
-        ax1.set_ylim(-span, span)
+        centre, span = doc.get('setpoint', 0.0), 1.6 * doc['peak']    # the peak is about it
+        ax1.set_ylim(centre - span, centre + span)
     for name, color in EVENT_STYLE.items():
         if name in events:
             ax1.axvline(events[name].t - t0, color=color, lw=1.2, ls=EVENT_LINE.get(name, '-'),
@@ -384,16 +428,19 @@ BIFURCATION_MARKERS = {'fold': 's', 'symmetry-breaking': 'D', 'period-doubling':
 
 def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Path:
     """
-    Plot the bifurcation diagram (analysis.bifurcation.Diagram): peak of x1 against the parameter.
+    Plot the bifurcation diagram (analysis.bifurcation.Diagram): peak against the parameter.
 
-    Upper panel, a linear peak axis: every branch, stable solid and unstable
-    dashed, one colour and one legend entry per branch and its mirror image
-    (named by what it is, with the study's letter where it has one);
-    bifurcations marked by type, the study's I, II, III written beside them;
-    the census's attractors (a dot on a branch, a cross where none explains
-    it, a bar over the peak range of a quasi-periodic or chaotic one). Lower
-    panel, log axis: the equilibrium sets' extent in x1 (stable: the
-    origin's, unstable: the outer ones). ``curves`` (the JSON of
+    Upper panel, a linear axis of the peak of x1 - y_d (about the set point
+    y_d): every branch, stable solid and unstable dashed, one colour and one
+    legend entry per branch and its mirror image (named by what it is, with
+    the study's letter where it has one); bifurcations marked by type, the
+    study's I, II, III written beside them; the census's attractors (a dot
+    on a branch, a cross where none explains it, a bar over the peak range
+    of a quasi-periodic or chaotic one). Lower panel: the equilibrium sets'
+    extent in x1 - y_d (stable: the set point's, unstable: the outer ones;
+    :func:`_plot_equilibria`). The parameter's axis is the set point y_d
+    [rad] when it varies (``result.setpoint`` None), else the parameter
+    named, the set point held given in the title. ``curves`` (the JSON of
     ``bifurcation --continue``): a third panel with each continued
     bifurcation in the plane of the two parameters.
     """
@@ -440,14 +487,15 @@ def plot_bifurcation(result, path, title: str | None = None, curves=None) -> Pat
         zoom.tick_params(labelsize=7)
         ax.indicate_inset_zoom(zoom, edgecolor='black')
     _plot_census(ax, result.census)
-    _plot_equilibria(low, result.equilibria)
-    ax.set_ylabel('peak of x1 on the cycle [rad]')
+    _plot_equilibria(low, result.equilibria, result.symmetric)
+    ax.set_ylabel('peak of x1 - y_d on the cycle [rad]')
     ax.set_ylim(bottom=min([0.0] + [p.peak for b in result.branches for p in b.points]))
     ax.set_xlim(result.lo, result.hi)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
-    ax.set_title(title or f'limit cycles and equilibria over {result.parameter}')
-    low.set_xlabel(result.parameter)
+    held = '' if result.setpoint is None else f', held at y_d = {result.setpoint:.4g} rad'
+    ax.set_title(title or f'limit cycles and equilibria over {result.parameter}{held}')
+    low.set_xlabel('set point y_d [rad]' if result.setpoint is None else result.parameter)
     return save_figure(fig, path)
 
 
@@ -499,22 +547,31 @@ def _plot_census(ax, census) -> None:
                   else None)
 
 
-def _plot_equilibria(ax, equilibria) -> None:
-    """Draw the equilibrium sets' x1 extent over the parameter (log axis)."""
-    for stable, colour, label in ((True, 'tab:green', 'stable equilibria (x1 extent)'),
-                                  (False, 'tab:grey', 'unstable equilibria (x1 extent)')):
-        # the origin's segment from 0 to its extent, the outer ones (x1 > 0 side) over theirs
-        rows = [e for e in equilibria if e['stable'] == stable and e['extent'][1] > 0]
+def _plot_equilibria(ax, equilibria, symmetric: bool = True) -> None:
+    """
+    Draw the equilibrium sets' extent in x1 - y_d [rad] over the parameter.
+
+    A family odd-symmetric about its set point on a log axis: the set
+    point's segment from 0 to its extent, the outer ones over theirs on the
+    positive side (those on the negative side are their mirror images); any
+    other family on a linear axis, each segment over its whole range.
+    """
+    for stable, colour, label in ((True, 'tab:green', 'stable equilibria (x1 - y_d extent)'),
+                                  (False, 'tab:grey', 'unstable equilibria (x1 - y_d extent)')):
+        rows = [e for e in equilibria if e['stable'] == stable
+                and (e['extent'][1] > 0 or not symmetric)]
         for e in rows:
-            lo = 1e-12 if e['around_origin'] else max(e['extent'][0], 1e-12)
+            lo = (e['extent'][0] if not symmetric else 1e-12 if e['around_origin']
+                  else max(e['extent'][0], 1e-12))
             ax.vlines(e['r'], lo, e['extent'][1], color=colour, alpha=0.5, lw=4)
         if rows:
             ax.plot([], [], 's', color=colour, alpha=0.5, label=label)
-    ax.set_yscale('log')
     origin = [e['extent'][1] for e in equilibria if e['around_origin']]
-    if origin:
-        ax.set_ylim(bottom=0.3 * min(origin))
-    ax.set_ylabel('x1 at rest [rad]')
+    if symmetric:
+        ax.set_yscale('log')
+        if origin:
+            ax.set_ylim(bottom=0.3 * min(origin))
+    ax.set_ylabel(f"{'|x1 - y_d|' if symmetric else 'x1 - y_d'} at rest [rad]")
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
 

@@ -89,31 +89,42 @@ def test_demo_prints_the_tables_and_writes_the_figures(run, tmp_path):
     assert 'steady-state error [rad]' in out and 'bound (origin segment) [rad]' in out
     for name in ('demo.png', 'a-limit-cycle.png', 'b-large-gains.png', 'b-equilibria.png'):
         assert (out_dir / name).read_bytes()[:8] == PNG
-    rows = json.loads((out_dir / 'demo.json').read_text())['sections']
-    (a_peak, a_period), b = rows[0]['rows'], rows[1]['rows']
+    sections = json.loads((out_dir / 'demo.json').read_text())['sections']
+    rows = {s['title'][:3]: s for s in sections}             # by letter: '(a)' ... '(i)'
+    assert list(rows) == [f'({c})' for c in 'abcdefghi']
+    (a_peak, a_period), b = rows['(a)']['rows'], rows['(b)']['rows']
     assert a_peak['value'] == pytest.approx(0.2082, rel=5e-3)
     assert a_period['value'] == pytest.approx(2.2292, rel=5e-3)
     assert {r['quantity']: r['value'] for r in b}['error within bound'] == 'yes'
-    design = {r['quantity']: r['value'] for r in rows[-2]['rows']}
+    design = {r['quantity']: r['value'] for r in rows['(g)']['rows']}
     assert design['verify on the recommendation'] == 'cycle-free'
     assert design["verify on the study's large gains"] == 'limit-cycling'
     assert (out_dir / 'g-design.png').read_bytes()[:8] == PNG
-    gap = {r['quantity']: r['value'] for r in rows[-1]['rows']}
+    gap = {r['quantity']: r['value'] for r in rows['(h)']['rows']}
     assert gap['verdict'] == 'effect-found' and gap['missing effect'] == 'torque_offset'
     assert gap['  its torque_offset'] == pytest.approx(0.03, rel=0.01)
     assert 'torque_offset' in (out_dir / 'h-gap-report' / 'report.md').read_text()
     assert (out_dir / 'h-gap-report' / 'augmented_model.yaml').exists()
-    diagram = {r['quantity']: r['value'] for r in rows[5]['rows']}
+    diagram = {r['quantity']: r['value'] for r in rows['(f)']['rows']}
     iii, = [v for k, v in diagram.items() if k.startswith('III: fold')]
     assert iii == pytest.approx(17.735, abs=2e-3)
     census, = [v for k, v in diagram.items() if k.startswith('census attractors')]
     assert census == diagram['... on a branch or at rest in SE'] + \
         diagram['... quasi-periodic or chaotic']          # every attractor explained or named
-    cure = {r['quantity']: r['value'] for r in rows[4]['rows']}
+    cure = {r['quantity']: r['value'] for r in rows['(e)']['rows']}
     assert cure['predicted by the model'] is True
     assert cure['swing after the cure [counts]'] == 0.0
     assert (out_dir / 'e-cure.png').read_bytes()[:8] == PNG
     check_cure(read_bag(out_dir / 'e-cure-bag'))      # the watch and the cure: test_watch.py
+    held = {r['quantity']: (r['value'], r['reference']) for r in rows['(i)']['rows']}
+    error, bound = held['error about 1 rad after the step'][0], held[
+        'bound (segment at the set point)'][0]
+    assert 0 < error < bound == pytest.approx(2.607e-6, rel=1e-3)
+    lag, predicted = held['tracking error on the ramp (model)']
+    assert lag == pytest.approx(predicted, abs=1e-8) and predicted == pytest.approx(
+        0.071 * 0.5 / -3.016, rel=1e-9)                 # D v / n1 of the large gains
+    assert held['row 1 held at 1 rad: peak about it'][0] == pytest.approx(0.2082, rel=5e-4)
+    assert (out_dir / 'i-setpoint.png').read_bytes()[:8] == PNG
 
 
 @pytest.mark.parametrize('argv, message', [

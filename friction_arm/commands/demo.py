@@ -275,9 +275,61 @@ def gap_section(ctx: Context) -> Section:
     return Section(title, rows, [report, bag])
 
 
+# (i): large gains from rest at 0, a step to 1 rad at 2 s, held to 8 s, a ramp at 0.5 rad/s to
+# 2 rad at 10 s, held to the end
+SETPOINT_ROWS = [[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [8.0, 1.0], [10.0, 2.0]]
+SETPOINT_END = 14.0
+
+
+def setpoint_section(ctx: Context) -> Section:
+    """
+    (i) Set points and trajectories: a step, a hold, a ramp; row 1 held at 1 rad.
+
+    Exact simulations with the reference (the loop at a set point is the
+    loop at the origin moved by it, so the bound and the cycle are the
+    study's); the ramp's tracking error against the model's steady state
+    (analysis.tracking).
+    """
+    from ..analysis.equilibria import equilibrium_set
+    from ..analysis.reference import TABLE3
+    from ..analysis.response import limit_cycle, steady_state_error
+    from ..analysis.tracking import sliding
+    from ..model.reference import Reference
+    from ..plots import plot_response
+    from ..sim.hybrid import simulate
+
+    title = ('(i) set points: large gains stepped 0 -> 1 rad at 2 s, held, ramped at 0.5 '
+             'rad/s to 2 rad; row 1 held at 1 rad')
+    large = ctx.model.with_gains(LARGE_GAINS)
+    reference = Reference.from_rows(SETPOINT_ROWS)
+    traj = simulate(large, (0.0, 0.0, 0.0, 0.0), SETPOINT_END, ctx.tol, reference=reference)
+    hold = traj.t <= 8.0        # at rest within 3 um over its last 3 s (it creeps in its band)
+    error = steady_state_error((traj.t[hold], traj.xi[hold, 0]), start=5.0, tol=1e-6,
+                               setpoint=1.0)
+    bound = equilibrium_set(large.replace(setpoint=1.0)).bound
+    k = int(np.searchsorted(traj.t, 9.99))
+    lag = traj.xi[k, 0] - reference.at(traj.t[k])[0]
+    final = steady_state_error(traj, start=12.0, tol=1e-6, setpoint=2.0)
+    held = ctx.model.with_gains(ROW1_GAINS).replace(setpoint=1.0)
+    cycle = limit_cycle(simulate(held, held.center + XI0, T_END, ctx.tol), setpoint=1.0)
+    figure = plot_response(traj, ctx.out / 'i-setpoint.png', spec=large, reference=reference,
+                           title='(i) large gains: a step to 1 rad, a hold, a ramp to 2 rad')
+    rows = [_row('error about 1 rad after the step', error, None, 'rad'),
+            _row('bound (segment at the set point)', bound, 2.6e-6, 'rad'),
+            _row('error within bound', 'yes' if error is not None and error <= bound else 'no',
+                 'yes'),
+            _row('tracking error on the ramp (model)', lag, sliding(large, 0.5).error, 'rad'),
+            _row('error about 2 rad at the end', final, None, 'rad'),
+            _row('row 1 held at 1 rad: peak about it', cycle and cycle['amplitude'],
+                 TABLE3[0]['amplitude'], 'rad'),
+            _row('row 1 held at 1 rad: period', cycle and cycle['period'],
+                 TABLE3[0]['period'], 's')]
+    return Section(title, rows, [figure])
+
+
 # Sections in print order.
 SECTIONS = [limit_cycle_section, large_gains_section, table3_section, hidden_cycle_section,
-            cure_section, bifurcation_section, design_section, gap_section]
+            cure_section, bifurcation_section, design_section, gap_section, setpoint_section]
 
 
 def register(subparsers) -> None:
