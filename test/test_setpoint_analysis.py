@@ -242,19 +242,25 @@ def test_the_census_tells_rests_apart_by_the_segment_holding_them():
     Held at y_d = 2, 15 census starts rest in the set point's segment, one swings over.
 
     The study's start (x1 = 5.1) comes to rest in the outer segment (x1 near 4.29); the
-    census reports two rests, each with the segment of the equilibrium set that holds it,
-    and the rest stays where it is for 500 s more of simulation (no turning point, x1 still
-    to 1e-12). At -2, its mirror image, the same counts.
+    census reports two rests, each with the segment of the equilibrium set that holds it
+    (the diagram matches them to SE and UE), and the rest stays where it is for 500 s more
+    of simulation (no turning point, x1 still to 1e-12). At -2, its mirror image, the same
+    counts.
     """
+    from friction_arm.analysis.bifurcation import _match, EQUILIBRIA, OUTER_EQUILIBRIA
+
     for y_d, held in ((2.0, (1, 15)), (-2.0, (15, 1))):
         spec = UNBALANCE.replace(setpoint=y_d)
-        segments = equilibrium_set(spec).segments
+        eqset = equilibrium_set(spec)
+        segments = eqset.segments
         rests = attractors_task((spec, CENSUS_STARTS, 1e-9))
         assert [a.kind for a in rests] == ['rest', 'rest']
         assert tuple(a.starts for a in rests) == held and [a.segment for a in rests] == [0, 1]
         for a in rests:
             seg = segments[a.segment]
             assert seg.x1_lo <= a.state[0] <= seg.x1_hi, (y_d, a.state)
+            assert _match(a, y_d, [], spec) == (EQUILIBRIA if seg is eqset.origin
+                                                else OUTER_EQUILIBRIA)
             later = simulate(spec, a.state, 500.0)
             assert later.extrema_t.size == 0 and abs(later.final_state[0] - a.state[0]) < 1e-12
 

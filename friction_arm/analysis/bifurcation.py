@@ -104,6 +104,7 @@ BIFURCATION_KINDS = ('fold', 'symmetry-breaking', 'period-doubling', 'discontinu
 MAX_MULTIPLE = 4          # doubled cycles are traced up to this many periods of their origin
 MATCH = 1e-2              # relative: an attractor this close in peak and period is on a branch
 EQUILIBRIA = 'SE'         # what a census attractor at rest in the stable equilibrium set matches
+OUTER_EQUILIBRIA = 'UE'   # ... at rest in another segment of it (interior points are equilibria)
 CONTINUES = 'continues as another branch'   # how a branch ends where another begins
 
 
@@ -697,18 +698,22 @@ def _match(attractor, value: float, branches: list[Segment], spec: ModelSpec) ->
 
     A cycle is on a stable branch when its peak and period are within MATCH
     of the branch's at ``value`` (the peak as a share of the branch's swing);
-    rest is in the stable equilibrium set when the segment at the set point
-    holds its x1 (:func:`~.census.segment_of`; EQUILIBRIA; the census tells
-    rests in different segments apart), and nothing explains it where the set
-    cannot be computed.
+    rest is in the stable equilibrium set (EQUILIBRIA) when the segment at the
+    set point holds its x1 (:func:`~.census.segment_of`; the census tells rests
+    in different segments apart), in another segment of it (OUTER_EQUILIBRIA:
+    every interior point of a segment is an equilibrium, whatever its ends
+    do) when one holds it, and nothing explains it where the set cannot be
+    computed.
     """
     if attractor.kind == 'rest':
         try:
-            origin = equilibrium_set(spec).origin
+            eqset = equilibrium_set(spec)
         except ModelError:
             return None
-        return EQUILIBRIA if attractor_census.segment_of((origin,), attractor.state[0]) == 0 \
-            else None
+        k = attractor_census.segment_of(eqset.segments, attractor.state[0])
+        if k is None:
+            return None
+        return EQUILIBRIA if eqset.segments[k] is eqset.origin else OUTER_EQUILIBRIA
     if attractor.kind != 'periodic':
         return None
     for b in branches:

@@ -145,19 +145,22 @@ def describe(result) -> str:
 
 def describe_census(result) -> str:
     """Say what the census found, on which values and starts, and what explains it."""
+    from ..analysis.bifurcation import EQUILIBRIA, OUTER_EQUILIBRIA
     from ..analysis.census import CENSUS_TIME, KINDS
 
     attractors = [(c.value, a) for c in result.census for a in c.attractors]
     kinds = {kind: [(v, a) for v, a in attractors if a.kind == kind] for kind in KINDS}
     on_branch = sum(a.branch is not None for _, a in kinds['periodic'])
-    at_rest = sum(a.branch is not None for _, a in kinds['rest'])
+    at_rest = sum(a.branch == EQUILIBRIA for _, a in kinds['rest'])
+    outer = sum(a.branch == OUTER_EQUILIBRIA for _, a in kinds['rest'])
     lines = [f'census: {len(result.census)} values of {result.parameter} over '
              f'[{result.lo:g}, {result.hi:g}] (evenly spread and the middle of every interval '
              f'between two bifurcations), {result.census_starts} starts each plus one near '
              'every traced cycle there, each simulated until it settled',
              f"  {len(attractors)} attractors: {on_branch} of {len(kinds['periodic'])} cycles "
              f"on a stable branch, {at_rest} of {len(kinds['rest'])} rests in the stable "
-             f"equilibrium set, {len(kinds['quasi-periodic'])} quasi-periodic, "
+             f'equilibrium set{f" and {outer} in an outer segment of it" if outer else ""}, '
+             f"{len(kinds['quasi-periodic'])} quasi-periodic, "
              f"{len(kinds['chaotic'])} chaotic, {len(kinds['unsettled'])} not settled after "
              f'{CENSUS_TIME:g} s']
     for value, a in kinds['periodic'] + kinds['rest']:

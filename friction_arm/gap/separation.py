@@ -102,7 +102,7 @@ class Separation:
         x0 = [float(v) for v in self.chosen.x0]
         doc = {'description': description, 'duration': DURATION, 'clock': 'lockstep',
                'sample_rate': controller['sample_rate'], 'initial_state': x0,
-               'initial_estimate': x0, **controller['gains'],
+               'initial_estimate': list(x0), **controller['gains'],   # a copy: no YAML alias
                'compensation': controller['compensation'], 'model': controller['model']}
         if math.isfinite(controller['torque_limit']):
             doc['torque_limit'] = controller['torque_limit']
