@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import ModelError, read_yaml
+from .params import finite, ModelError, read_yaml
 
 ROW_FORMS = ('[t, position]', '[t, position, velocity]')
 
@@ -61,16 +61,6 @@ class Point:
     time: float
     position: float
     velocity: float | None = None
-
-
-def _finite(name: str, value) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ModelError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(value):
-        raise ModelError(f'{name} must be finite, got {value}')
-    return value
 
 
 def check_points(points, limits: tuple[float, float] | None = None,
@@ -88,10 +78,10 @@ def check_points(points, limits: tuple[float, float] | None = None,
         raise ModelError('empty trajectory: no points')
     checked = []
     for i, point in enumerate(points):
-        time = _finite(f'point {i}: time_from_start', point.time)
-        position = _finite(f'point {i}: position', point.position)
+        time = finite(f'point {i}: time_from_start', point.time)
+        position = finite(f'point {i}: position', point.position)
         velocity = (None if point.velocity is None
-                    else _finite(f'point {i}: velocity', point.velocity))
+                    else finite(f'point {i}: velocity', point.velocity))
         if time < 0:
             raise ModelError(f'point {i}: time_from_start must be >= 0 s, got {time:g}')
         if checked and time <= checked[-1].time:
@@ -152,7 +142,7 @@ class Reference:
     @classmethod
     def hold(cls, position: float = 0.0, at: float = 0.0) -> 'Reference':
         """Return the set point ``position`` [rad], held from ``at`` [s] (and before)."""
-        return cls([at], [_hold(_finite('set point', position))])
+        return cls([at], [_hold(finite('set point', position))])
 
     # ------------------------------------------------------------------ reading
     @property
@@ -350,7 +340,7 @@ def _checked_rows(rows) -> list[Point]:
         if not isinstance(row, (list, tuple)) or len(row) not in (2, 3):
             raise ModelError(f'trajectory row {i} must be {ROW_FORMS[0]} or {ROW_FORMS[1]}, '
                              f'got {row!r}')
-        values = [_finite(f'trajectory row {i}', value) for value in row]
+        values = [finite(f'trajectory row {i}', value) for value in row]
         point = Point(*values)
         if out and point.time < out[-1].time:
             raise ModelError(f'trajectory row {i}: t = {point.time:g} s comes before '
