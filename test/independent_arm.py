@@ -17,7 +17,8 @@ direction; the Stribeck curve's shape exponent; cogging and a friction that
 binds over the angle (each a wave number and an angle where it peaks); an
 amplifier that saturates; and one the package has no model for, a base that
 shakes (a torque sinusoidal in time). The controller regulates to a reference
-of its own making (:func:`steps_and_ramps`: holds, steps and ramps), ubar = N
+of its own making (:func:`steps_and_ramps`: holds, steps and ramps;
+:func:`splines`: cubic pieces), ubar = N
 (xhat - x_d(t)); integration restarts where the reference jumps or kinks.
 """
 
@@ -94,6 +95,31 @@ def steps_and_ramps(rows):
                 return ya + (yb - ya) * (t - ta) / (tb - ta), (yb - ya) / (tb - ta)
         return rows[-1][1], 0.0
     return x_d, tuple(sorted({t for t, _ in rows}))
+
+
+def splines(rows):
+    """
+    Return (x_d, knots) of a reference through rows (t [s], y [rad], v [rad/s]): cubic splines.
+
+    Between two rows the Hermite cubic with their positions and velocities, in its
+    basis form; before the first row its y held, after the last its y held.
+    """
+    rows = [tuple(float(c) for c in row) for row in rows]
+
+    def x_d(t):
+        if t < rows[0][0]:
+            return rows[0][1], 0.0
+        for (ta, ya, va), (tb, yb, vb) in zip(rows, rows[1:]):
+            if ta <= t < tb:
+                h = tb - ta
+                u = (t - ta) / h
+                y = ((2 * u ** 3 - 3 * u ** 2 + 1) * ya + (u ** 3 - 2 * u ** 2 + u) * h * va
+                     + (-2 * u ** 3 + 3 * u ** 2) * yb + (u ** 3 - u ** 2) * h * vb)
+                v = ((6 * u ** 2 - 6 * u) * ya / h + (3 * u ** 2 - 4 * u + 1) * va
+                     + (-6 * u ** 2 + 6 * u) * yb / h + (3 * u ** 2 - 2 * u) * vb)
+                return y, v
+        return rows[-1][1], 0.0
+    return x_d, tuple(row[0] for row in rows)
 
 
 def _origin(t):

@@ -19,8 +19,9 @@ from friction_arm.analysis.shooting import find_cycle
 from friction_arm.analysis.tracking import sliding
 from friction_arm.bags import write_experiment, write_sampled_run
 from friction_arm.model.controller import ControllerSettings
-from friction_arm.model.params import ENCODER_RESOLUTION, LARGE_GAINS
+from friction_arm.model.params import ArmParams, ENCODER_RESOLUTION, LARGE_GAINS
 from friction_arm.model.reference import Point, Reference
+from friction_arm.model.spec import ModelSpec
 from friction_arm.sim.sampled import sampled_loop
 import numpy as np
 import pytest
@@ -137,3 +138,33 @@ def test_the_parts_are_where_the_reference_changes_shape():
     assert kinds == ['hold', 'ramp', 'hold', 'moving', 'hold']
     assert [t[a] for a, _ in bounds] == pytest.approx([0.0, 1.0, 2.0, 3.001, 4.0], abs=1e-9)
     assert bounds[-1][1] == t.size
+
+
+def test_a_ramp_with_a_command_lost_stays_one_ramp():
+    """
+    A ramp whose command at one sample was lost is one ramp still.
+
+    Such a sample (a realtime bag loses some) takes the last command's reference moved on
+    by its velocity: a 0.5 rad/s ramp without the command at 1 s is one part.
+    """
+    from types import SimpleNamespace
+
+    from friction_arm.analysis.bag_analysis import sample_reference
+
+    t = np.arange(10000) / 5000.0
+    commanded = np.delete(t, 5000)
+    seg = SimpleNamespace(t=t, torque_t=commanded,
+                          reference=np.column_stack([0.5 * commanded, np.full(9999, 0.5)]))
+    reference = sample_reference(seg)
+    assert reference[:, 0] == pytest.approx(0.5 * t, abs=1e-12)
+    assert reference_parts(t, reference) == [(0, t.size)]
+
+
+def test_no_relative_error_against_a_model_that_predicts_no_lag():
+    """A controller model without viscous friction (D = 0) predicts no lag: None, no division."""
+    from friction_arm.analysis.bag_analysis import MeasuredTracking
+
+    lossless = sliding(ModelSpec(arm=ArmParams(D=0.0), gains=LARGE_GAINS), 0.5)
+    assert lossless.error == 0.0
+    measured = MeasuredTracking(error=1e-4, error_spread=0.0, velocity=0.5, since=0.0)
+    assert measured.relative_error(lossless) == {'error': None}

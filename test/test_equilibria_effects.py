@@ -139,12 +139,16 @@ def test_an_unbalance_above_the_static_friction_holds_the_arm_off_a_level_set_po
 
     The independent arm breaks away at x1 = xhat1 = y_d, xhat2 = 0; the
     segment at the set point is the nearest stable one and bounds the error
-    with more than 0.1 rad. Hanging straight (y_d = 0 or pi) the arm rests at
-    y_d, and its set is mirrored about it (the loop is odd-symmetric there).
+    with more than 0.1 rad (a regression of the values docs/model.md quotes:
+    0.7131 rad for the large gains, 1.4885 for row 1; its ends are checked on
+    the independent loop by the tests above). Hanging straight (y_d = 0 or pi)
+    the arm rests at y_d, and its set is mirrored about it (the loop is
+    odd-symmetric there).
     """
     level = equilibrium_set(_spec(gains, 'unbalance 0.6', math.pi / 2))
     assert not level.rests_at_setpoint
     assert level.origin.stability == 'stable' and level.bound > 0.1
+    assert level.bound == pytest.approx(0.7131 if gains is LARGE else 1.4885, abs=1e-4)
     assert min(abs(level.origin.xhat2_lo), abs(level.origin.xhat2_hi)) <= Arm().eta * (1 + 1e-9)
     other = _independent(gains, 'unbalance 0.6', math.pi / 2)
     z = level.line.state(0.0)

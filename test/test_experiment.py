@@ -81,7 +81,7 @@ def test_bad_config_is_one_line(tmp_path, change, message):
 @pytest.mark.parametrize('change, message', [
     ({'setpoint': 'high'}, 'setpoint must be a number'),
     ({'setpoint': 3.0, 'position_limits': [-2, 2]},
-     'setpoint: point 0: position 3 rad is outside the position limits [-2, 2] rad'),
+     'setpoint 3 rad is outside the position limits [-2, 2] rad'),
     ({'position_limits': [2, -2]}, 'position_limits must be [lo, hi] rad with lo <= hi'),
     ({'position_limits': 2}, 'position_limits must be [lo, hi] rad, got 2'),
     ({'trajectory': [[0, 0], [1, float('nan')]]}, 'trajectory: trajectory row 1 must be finite'),

@@ -17,13 +17,14 @@ import subprocess
 import sys
 
 import friction_arm as fa
+from friction_arm.analysis.equilibria import equilibrium_set
 from friction_arm.analysis.response import limit_cycle
 from friction_arm.analysis.shooting import find_cycle
 from friction_arm.analysis.tracking import sliding
 from friction_arm.model.params import ArmParams, LARGE_GAINS, ModelError, ROW1_GAINS
 from friction_arm.model.reference import load_rows, load_trajectory, Point, Reference
 from friction_arm.sim.hybrid import simulate
-from independent_arm import Arm, Ctrl, flow, steps_and_ramps
+from independent_arm import Arm, Ctrl, flow, splines, steps_and_ramps
 import numpy as np
 import pytest
 
@@ -92,6 +93,28 @@ def test_a_bad_trajectory_is_refused_in_one_line(points, limits, reason):
     assert '\n' not in str(err.value)
 
 
+def test_a_cubic_that_overshoots_the_limits_between_points_is_refused():
+    """
+    Position limits hold along the pieces, not only at the points.
+
+    From rest, (1 s, 1.9 rad, 3 rad/s) then (2 s, 2 rad, at rest) peaks at 2.3719 rad
+    between the points; a ramp at 1.8 rad/s met at 1.8 rad by (0.5 s, 1.9 rad, at rest)
+    swings on to 1.9653 rad first (the cubic from the reference in force keeps its
+    velocity). Each is refused with limits that hold its points but not its peak, and
+    taken with wider ones, reaching that peak (sampled densely here).
+    """
+    ramp = Reference.from_rows([[0.0, 0.0], [10.0, 18.0]])
+    cases = [(Reference.hold(0.0), [Point(1.0, 1.9, 3.0), Point(2.0, 2.0, 0.0)], 0.0, 2.3719,
+              2.0),
+             (ramp, [Point(0.5, 1.9, 0.0)], 1.0, 1.9653, 1.95)]
+    for reference, points, start, peak, limit in cases:
+        with pytest.raises(ModelError, match='outside the position limits .* overshoots'):
+            reference.replaced(points, start=start, limits=(-limit, limit))
+        taken = reference.replaced(points, start=start, limits=(-3.0, 3.0))
+        y, _ = taken.values(np.linspace(start, start + 2.0, 20001))
+        assert y.max() == pytest.approx(peak, abs=1e-4)
+
+
 def test_trajectory_files_yaml_and_csv(tmp_path):
     (tmp_path / 'a.yaml').write_text('trajectory:\n- [0.0, 0.0]\n- [2.0, 0.0]\n- [2.0, 1.0]\n')
     (tmp_path / 'b.csv').write_text('t,position\n0,0\n2,0\n2,1\n')
@@ -126,8 +149,8 @@ def test_a_set_point_is_the_loop_at_the_origin_moved_by_it():
         assert shot.amplitude == pytest.approx(cycle.amplitude, abs=1e-8)
         assert shot.period == pytest.approx(cycle.period, rel=1e-8)
         assert shot.setpoint == y and shot.as_dict()['setpoint'] == y
-        np.testing.assert_allclose(np.abs(shot.floquet_multipliers),
-                                   np.abs(cycle.floquet_multipliers), atol=1e-5)
+        np.testing.assert_allclose(np.abs(shot.floquet_multipliers),   # measured 1.1e-7
+                                   np.abs(cycle.floquet_multipliers), atol=1e-6)
         assert shot.symmetric == cycle.symmetric
     with pytest.raises(ModelError, match='setpoint must be finite'):
         row1.replace(setpoint=math.nan)
@@ -139,7 +162,8 @@ def test_an_unbalance_makes_the_hold_matter():
 
     Row 1 with an unbalance of 0.1 N m, from the study's start about the hold: hanging at
     0 it cycles (as shooting confirms); held at 1 rad the weak position gain leaves it at
-    rest 0.57 rad short of the hold (the unbalance's torque there is 0.1 sin(0.43) N m).
+    rest more than 0.5 rad short of the hold (0.57), at a rest state of the equilibrium
+    set derived there (analysis.equilibria, with the unbalance), within its bound.
     """
     heavy = fa.ModelSpec(gains=ROW1_GAINS).replace(gravity=0.1)
     assert heavy.symmetric and heavy.replace(setpoint=math.pi).symmetric
@@ -150,23 +174,29 @@ def test_an_unbalance_makes_the_hold_matter():
     assert find_cycle(heavy).amplitude == pytest.approx(cycle['amplitude'], rel=1e-6)
     held = heavy.replace(setpoint=1.0)
     rest = simulate(held, held.center + STUDY, 60.0)
-    assert limit_cycle(rest, setpoint=1.0) is None
-    assert rest.xi[-1, 0] - 1.0 == pytest.approx(-0.5705, abs=1e-3)
+    assert limit_cycle(rest, setpoint=1.0) is None and abs(rest.xi[-1, 1]) < 1e-5
+    error = rest.xi[-1, 0] - 1.0
+    assert error < -0.5                               # held off its set point ...
+    eqset = equilibrium_set(held)                     # ... in the set the equilibria derive
+    assert any(s.x1_lo - 1e-6 <= rest.xi[-1, 0] <= s.x1_hi + 1e-6 for s in eqset.segments)
+    assert eqset.bound >= abs(error)
 
 
 @pytest.mark.parametrize('rows, gains, x0', [
     ([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0]], LARGE_GAINS, (0.0, 0.0, 0.0, 0.0)),     # a step
     ([[0.0, 0.0], [1.0, 0.0], [3.0, 1.0]], LARGE_GAINS, (0.0, 0.0, 0.0, 0.0)),     # a ramp
     ([[0.0, 0.3], [1.0, 0.3], [2.5, -0.6], [2.5, 0.2]], ROW1_GAINS, (0.3, 0.0, 0.2, 0.0)),
+    ([[0.0, 0.0, 0.0], [1.0, 0.5, 0.8], [2.5, 1.0, 0.0]], LARGE_GAINS, (0.0, 0.0, 0.0, 0.0)),
 ])
 def test_the_independent_simulator_follows_the_same_reference(rows, gains, x0):
     """
     The package's simulator and test/independent_arm.py agree to 1e-8 given the reference.
 
     Both at tight tolerances (1e-11 here, rtol 1e-11 / atol 1e-13 there) over 4 s with
-    steps and ramps; measured: 6e-13 to 7e-11.
+    steps, ramps and cubic pieces (there in the Hermite basis, written apart); measured:
+    6e-13 to 7e-11.
     """
-    x_d, knots = steps_and_ramps(rows)
+    x_d, knots = (steps_and_ramps if len(rows[0]) == 2 else splines)(rows)
     mine = simulate(fa.ModelSpec(gains=gains), x0, 4.0, tol=1e-11,
                     reference=Reference.from_rows(rows, setpoint=rows[0][1]))
     theirs, _ = flow(Arm(), Ctrl(gains.N, gains.L, reference=x_d, knots=knots), x0, 4.0)
@@ -208,7 +238,14 @@ def test_the_tracking_error_along_a_ramp_is_the_models_steady_state():
 
 
 def test_the_sampled_loop_reads_the_reference_at_its_samples():
-    """The sampled loop's reference is Reference.values at its samples; it steps on a sample."""
+    """
+    The discrete controller regulates each sample to the reference at its time.
+
+    Its torque is n1 (xhat1 - y_d) + n2 (xhat2 - dy_d/dt) plus the compensation at every
+    sample, written out here from the estimate it reports; the step at 0.1 s acts at the
+    sample of 0.1 s (the torque jumps by -n1 rad), the ramp after it moves y_d by 2.5 rad/s.
+    """
+    from friction_arm.model import friction
     from friction_arm.model.controller import ControllerSettings
     from friction_arm.sim.sampled import sampled_loop
 
@@ -216,13 +253,19 @@ def test_the_sampled_loop_reads_the_reference_at_its_samples():
     spec = fa.ModelSpec(gains=LARGE_GAINS)
     run = sampled_loop(spec, ControllerSettings.of(spec, 1000.0), (0.0, 0.0), (0.0, 0.0), 0.4,
                        reference=ref)
-    y, v = ref.values(run.t)
-    np.testing.assert_array_equal(run.reference, np.column_stack([y, v]))
-    k = int(np.argmax(run.reference[:, 0] > 0.5))
+    (n1, n2), p = LARGE_GAINS.N, spec.arm.as_array()
+    y_d = np.where(run.t < 0.1 - 5e-4, 0.0, np.minimum(1.0 + 2.5 * (run.t - 0.1), 1.5))
+    v_d = np.where((run.t > 0.1 - 5e-4) & (run.t < 0.3 - 5e-4), 2.5, 0.0)
+    ubar = n1 * (run.estimate[:, 0] - y_d) + n2 * (run.estimate[:, 1] - v_d)
+    fhat = [friction.switch_friction(e, u, p, 0) for e, u in zip(run.estimate[:, 1], ubar)]
+    np.testing.assert_allclose(run.torque, ubar + fhat, rtol=0, atol=1e-12)
+    k = int(np.argmax(run.t > 0.1 - 5e-4))
     assert run.t[k] == pytest.approx(0.1) and run.torque[k] - run.torque[k - 1] > 2.0
     held = sampled_loop(spec.replace(setpoint=0.7), ControllerSettings.of(spec, 1000.0),
                         (0.0, 0.0), (0.0, 0.0), 0.1)
-    assert np.all(held.reference == [0.7, 0.0])
+    ubar = n1 * (held.estimate[:, 0] - 0.7) + n2 * held.estimate[:, 1]
+    fhat = [friction.switch_friction(e, u, p, 0) for e, u in zip(held.estimate[:, 1], ubar)]
+    np.testing.assert_allclose(held.torque, ubar + fhat, rtol=0, atol=1e-12)
 
 
 def test_simulate_follows_a_trajectory_file_and_measures_about_the_hold(tmp_path):

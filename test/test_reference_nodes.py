@@ -70,7 +70,7 @@ def test_a_step_at_2_s_settles_inside_the_equilibrium_bound(tmp_path):
     cfg, summary, data = experiment(tmp_path, {
         'duration': 6.0, **LARGE, 'initial_state': [0.0, 0.0], 'initial_estimate': [0.0, 0.0],
         'effects': {'encoder_resolution': 0.0}, 'trajectory': rows})
-    assert cfg.reference == Reference.from_rows(rows)
+    assert cfg.reference.at(1.9995) == (0.0, 0.0) and cfg.reference.at(2.0) == (1.0, 0.0)
     assert [(s['at'], s['points']) for s in summary['trajectory']] == [(0.0, 2), (2.0, 1)]
     assert 'from t = 2 s' in summary['trajectory'][1]['verdict']
     assert data.reference_missing == 0 and data.t.size == 6001
@@ -169,7 +169,9 @@ BAD = [  # (what, trajectory(*args, stamp), the reason the controller gives)
     ('inf', (['arm'], (1.0, [0.6], [INF]), (2.0, [0.7], [0.0])), 0.0,
      'point 0: velocity must be finite, got inf'),
     ('unknown joint', (['elbow'], (1.0, [0.6])), 0.0,
-     "unknown joint(s) ['elbow']: this controller moves the joint 'arm'"),
+     "unknown joint(s) ['elbow']: this controller moves the joint 'arm' alone"),
+    ('another joint beside', (['other', 'arm'], (1.0, [9.0, 0.6])), 0.0,
+     "unknown joint(s) ['other']: this controller moves the joint 'arm' alone"),
     ('outside the limits', (['arm'], (1.0, [0.6]), (2.0, [2.5])), 0.0,
      'point 1: position 2.5 rad is outside the position limits [-2, 2] rad'),
     ('ends before it starts', (['arm'], (0.0, [0.6])), 0.25,
@@ -178,8 +180,8 @@ BAD = [  # (what, trajectory(*args, stamp), the reason the controller gives)
      'the last point must be at rest (velocity 0)'),
     ('accelerations', (['arm'], (1.0, [0.6], [0.0], [0.0])), 0.0,
      'point 0: accelerations and efforts are not followed'),
-    ('a position short', (['other', 'arm'], (1.0, [0.6])), 0.0,
-     'point 0: 1 position(s) and 0 velocities for 2 joint(s)'),
+    ('two positions', (['arm'], (1.0, [0.6, 0.7])), 0.0,
+     'point 0: 2 position(s) and 0 velocities for the one joint'),
 ]
 HALF = 0.5 / RATE          # s: half a sample, between a change's sample and the one before
 
@@ -189,9 +191,8 @@ def test_bad_trajectories_and_set_points_are_refused_the_reference_kept(loop, no
     Each bad trajectory or set point: WARN with its reason (log and /diagnostics), nothing changed.
 
     The commands regulate to the set point held (0.5 rad) and the arm rests
-    there until the first accepted trajectory, ['other', 'arm'] taking the arm's
-    column: a step to 0.6 rad at the sample its status names; then a set
-    point of 0.25 rad, set at runtime: a step at its sample.
+    there until the first accepted trajectory: a step to 0.6 rad at the sample its
+    status names; then a set point of 0.25 rad, set at runtime: a step at its sample.
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from friction_arm.experiment.sender import TrajectorySender
@@ -203,7 +204,7 @@ def test_bad_trajectories_and_set_points_are_refused_the_reference_kept(loop, no
         and {kv.key: kv.value for kv in s.values}.get('source') == 'setpoint'), 10)
     sender = TrajectorySender(ros.node, ros.executor)
     sender.connect(60.0)
-    assert len(BAD) == 10
+    assert len(BAD) == 11
     for what, args, stamp, reason in BAD:
         status = sender.publish(trajectory(*args, stamp=stamp), 30.0)
         assert status.level == DiagnosticStatus.WARN, what
@@ -219,7 +220,7 @@ def test_bad_trajectories_and_set_points_are_refused_the_reference_kept(loop, no
 
     def start_of(status):
         return float({kv.key: kv.value for kv in status.values}['start'])
-    step = sender.publish(trajectory(['other', 'arm'], (0.0, [9.0, 0.6])), 30.0)
+    step = sender.publish(trajectory(['arm'], (0.0, [0.6])), 30.0)
     assert step.level == DiagnosticStatus.OK, step.message
     assert ros.wait(client.set_parameters([Parameter('setpoint', value=0.25)])).results[0] \
         .successful

@@ -205,9 +205,19 @@ def test_a_diagram_in_r_at_a_set_point_is_the_translation_and_mirrored_about_it(
     (UNBALANCE.replace(setpoint=math.pi / 2), 'r', 3.0, 6.0, False),
     (UNBALANCE, 'gravity_angle', 0.0, 1.0, False),
     (ModelSpec(), 'torque_offset', 0.0, 0.05, False),
+    # symmetric at every one of 25 evenly spread values, but not between them
+    (UNBALANCE, 'setpoint', -12 * math.pi, 12 * math.pi, False),
+    (ModelSpec().replace(cogging_amplitude=0.05, cogging_period=0.1), 'setpoint', 0.0, 1.2,
+     False),
 ])
 def test_which_families_stay_symmetric_about_their_set_point(spec, name, lo, hi, symmetric):
-    """The unbalance keeps the symmetry hanging down or up at the set point, else breaks it."""
+    """
+    The unbalance keeps the symmetry hanging down or up at the set point, else breaks it.
+
+    A set point varied with an angle-dependent effect on is never symmetric, whatever
+    values a sample of the range happens to hit (pi apart for the unbalance, a cogging
+    period of 0.1 rad).
+    """
     assert stays_symmetric(spec, name, lo, hi) is symmetric
 
 

@@ -298,7 +298,10 @@ def check_cure(bag) -> None:
 def test_a_cure_that_cannot_work_is_reverted(tmp_path, ros_domain):
     """On an arm with less friction than the model: not predicted; its cure cycles, undone."""
     own = find_cycle(ModelSpec(arm=LESS_FRICTION, design=ArmParams())).state   # on its cycle
-    bag = cure_run(tmp_path, 11.0, plant_model=LESS_FRICTION, initial_state=own[:2],
+    # detected at 6.2-6.3 s (its period 1.98 s), undone at the first watch check (every 1 s
+    # of sample time) after 2 periods, 10.2-10.3 s: 12.5 s leaves a check after that whatever
+    # its phase (with 11 s, the run ended before it in 3 runs of 7)
+    bag = cure_run(tmp_path, 12.5, plant_model=LESS_FRICTION, initial_state=own[:2],
                    initial_estimate=own[2:], **{'cure.periods': 2.0})
     names = events_of(bag)
     # the new gains' own cycle may be detected (and not predicted) before the cure is undone
@@ -438,7 +441,7 @@ def test_cure_refusals_say_why(nodes, ros):
 @pytest.mark.skipif(not rclpy_available(), reason='rclpy (ros-jazzy wheels) missing')
 def test_the_analyzer_reads_the_reference_of_each_command():
     """
-    The analyzer's reader of /arm/joint_command: wire.command's layout, rosbags', the old one.
+    The reader of /arm/joint_command's reference: wire.command's layout, rosbags', the old one.
 
     A command packed by nodes.wire gives its stamp and reference; one serialized by
     rosbags' typestore (bags.contract) the same; one of the layout before, with
@@ -446,7 +449,7 @@ def test_the_analyzer_reads_the_reference_of_each_command():
     """
     from friction_arm.bags.contract import encode_joint_state
     from friction_arm.nodes import wire
-    from friction_arm.nodes.analyzer import read_reference
+    from friction_arm.nodes.wire import read_reference
 
     stamp = 1_700_000_000_123_456_789
     assert read_reference(wire.command(stamp, 0.3, 1.25, -0.5)) == (stamp, 1.25, -0.5)

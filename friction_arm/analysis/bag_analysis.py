@@ -37,7 +37,9 @@ from typing import Literal, TYPE_CHECKING
 
 import numpy as np
 
-from .response import ENCODER_RESOLUTION, limit_cycle, smallest_step, steady_state_error
+from .response import (
+    ENCODER_RESOLUTION, limit_cycle, robust_spread, smallest_step, steady_state_error
+)
 from ..bags import ExperimentBag, read_bag
 from ..bags.timing import Figures
 from ..model.params import ModelError
@@ -98,8 +100,13 @@ class MeasuredTracking:
     since: float
 
     def relative_error(self, sliding: Sliding) -> dict:
-        """|measured - predicted| / |predicted| of the tracking error."""
-        return {'error': abs(self.error - sliding.error) / abs(sliding.error)}
+        """
+        |measured - predicted| / |predicted| of the tracking error (None: predicted 0).
+
+        A controller model without viscous friction (D = 0) predicts no lag.
+        """
+        miss = abs(self.error - sliding.error)
+        return {'error': miss / abs(sliding.error) if sliding.error else None}
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -356,14 +363,17 @@ def sample_reference(seg: Segment) -> np.ndarray:
     Return the reference (n, 2) [rad, rad/s] the command answering each sample regulated to.
 
     The command stamped with the sample's time, else the last one stamped
-    before it (the first one for samples before any; the origin without
-    commands). A bag whose commands carry no reference reads as the origin
-    (bags.reader), which its controller regulated to.
+    before it, moved on by its velocity (a sample whose command was lost
+    keeps a ramp a ramp; the first command for samples before any; the
+    origin without commands). A bag whose commands carry no reference reads
+    as the origin (bags.reader), which its controller regulated to.
     """
     if seg.reference.size == 0:
         return np.zeros((seg.t.size, 2))
-    answering = np.searchsorted(seg.torque_t, seg.t, side='right') - 1
-    return seg.reference[np.clip(answering, 0, None)].copy()
+    answering = np.clip(np.searchsorted(seg.torque_t, seg.t, side='right') - 1, 0, None)
+    reference = seg.reference[answering].copy()
+    reference[:, 0] += reference[:, 1] * np.maximum(seg.t - seg.torque_t[answering], 0.0)
+    return reference
 
 
 def reference_parts(t, reference) -> list[tuple[int, int]]:
@@ -499,7 +509,7 @@ def _ramp(head: dict, t, x1, reference, span, settings, tail: float | None,
     if mine.sum() >= 3:
         error = x1[mine] - reference[mine, 0]
         tracking = MeasuredTracking(
-            error=float(error.mean()), error_spread=float(error.std()),
+            error=float(error.mean()), error_spread=robust_spread(error),
             velocity=float(np.polyfit(t[mine] - t[mine][0], x1[mine], 1)[0]),
             since=_since(since, t0))
     prediction = _sliding(settings, v) if settings is not None else None

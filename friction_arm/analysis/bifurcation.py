@@ -52,12 +52,12 @@ classified, and a census of where simulations settle.
 
 Peaks and troughs are those of x1 - y_d, about the set point y_d (the one
 held, or the parameter's value when it is ``setpoint``). The family is
-odd-symmetric about its set point when :attr:`ModelSpec.symmetric` holds at
-SYMMETRY_CHECKS values spread over the range (:func:`stays_symmetric`): with
-no effect that depends on the angle, or with one that keeps the symmetry at
-the set point held (an unbalance hanging straight down). Varying the set
-point with an angle-dependent effect, or an effect parameter that breaks the
-symmetry (an offset, an unbalance's angle), makes it asymmetric: then every
+odd-symmetric about its set point (:func:`stays_symmetric`) with no effect
+that depends on the angle, or with one that keeps the symmetry at the set
+point held (an unbalance hanging straight down). Varying the set point, a
+phase or a period of an angle-dependent effect that is on moves the angle the
+symmetry needs, and an effect parameter that breaks the symmetry (an offset)
+does so at all but some values: the family is then asymmetric: every
 curve is traced on the full map, has no mirror image and is cut only where
 its stability changes, no curve stops on meeting a symmetric cycle, and the
 study's letters (which name symmetric branches and mirror pairs) are not
@@ -77,15 +77,15 @@ import numpy as np
 
 from . import census as attractor_census
 from .continuation import (
-    Branch, BranchPoint, Change, critical_vector, leave_period_doubling, LOCATE_TOL,
-    monodromy_directions, PARENT_AT, Tracer
+    Branch, BranchPoint, Change, critical_vector, least_size, leave_period_doubling,
+    LOCATE_TOL, monodromy_directions, PARENT_AT, Tracer
 )
 from .equilibria import equilibrium_set
 from .shooting import (
     find_cycle, guess_from_simulation, SEARCH_STARTS, ShootingError
 )
 from ..model.params import ModelError
-from ..model.spec import ANGLE_NAMES, ANGLE_SIZE, ModelSpec, SETPOINT
+from ..model.spec import ModelSpec, SETPOINT
 from ..sim.hybrid import DEFAULT_TOL
 
 SEED_COUNT = 6             # parameter values where simulations look for cycles
@@ -96,6 +96,12 @@ SAME_CYCLE = 0.02          # relative: a seed this close to a traced curve lies 
 # asymmetric cycle meets the symmetric ones (in a symmetric family)
 SYMMETRIC_AT = 1e-2
 SYMMETRY_CHECKS = 25      # values over the range where the family's symmetry is checked
+# the parameters that move the angle an effect is symmetric about, and the effect's amplitude
+MOVES_SYMMETRY = {SETPOINT: ('gravity', 'cogging_amplitude', 'friction_ripple'),
+                  'gravity_angle': ('gravity',), 'cogging_phase': ('cogging_amplitude',),
+                  'cogging_period': ('cogging_amplitude',),
+                  'friction_ripple_phase': ('friction_ripple',),
+                  'friction_ripple_period': ('friction_ripple',)}
 SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a change
 SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle's swing
 MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
@@ -235,9 +241,15 @@ def stays_symmetric(spec: ModelSpec, name: str, lo: float, hi: float) -> bool:
     """
     Whether the loop stays odd-symmetric about its set point with ``name`` over [lo, hi].
 
-    :attr:`ModelSpec.symmetric` at SYMMETRY_CHECKS values spread evenly over
-    the range, both ends included (values the model refuses are left out).
+    Not where ``name`` moves the angle of an effect that is on (MOVES_SYMMETRY:
+    symmetric at isolated values at most); else :attr:`ModelSpec.symmetric` at
+    SYMMETRY_CHECKS values spread evenly over the range, both ends included
+    (values the model refuses are left out), which is exact for a parameter
+    that only scales an effect or the loop (symmetric everywhere or nowhere
+    but where it turns the effect off).
     """
+    if any(spec.value(effect) != 0 for effect in MOVES_SYMMETRY.get(name, ())):
+        return False
     specs = []
     for value in np.linspace(lo, hi, SYMMETRY_CHECKS):
         try:
@@ -289,7 +301,7 @@ class _Builder:
         self.originals: dict[int, int] = {}     # curve index of a mirror image: its original's
         self.switched = 0                        # curves before this index are switched
         self.symmetric = stays_symmetric(spec, name, lo, hi)
-        self.least = ANGLE_SIZE if name in ANGLE_NAMES else 0.0
+        self.least = least_size(name)
 
     def _tracer(self, value: float) -> Tracer:
         return Tracer(self.spec.replace(**{self.name: value}), self.name, self.tol)

@@ -122,7 +122,7 @@ def sample_noise(x1) -> float:
     samples without noise (their second differences are mostly 0).
     """
     x1 = np.asarray(x1, dtype=float)
-    return _robust_spread(x1[2:] - 2.0 * x1[1:-1] + x1[:-2]) / np.sqrt(6.0)
+    return robust_spread(x1[2:] - 2.0 * x1[1:-1] + x1[:-2]) / np.sqrt(6.0)
 
 
 def _turning_points(data, samples, tol: float) -> TurningPoints:
@@ -200,7 +200,7 @@ def at_peak(maxima, band: float) -> np.ndarray | None:
     return near if near.sum() >= 2 else None
 
 
-def _robust_spread(values) -> float:
+def robust_spread(values) -> float:
     """Return 1.4826 times the median absolute deviation of ``values``: a robust std."""
     v = np.asarray(values, dtype=float)
     return 1.4826 * float(np.median(np.abs(v - np.median(v))))
@@ -248,8 +248,8 @@ def cycle_from_turning_points(tp: TurningPoints, t_start: float, t_end: float,
     if times[0] - t_start > reach or t_end - times[-1] > reach:
         return None
     return {'amplitude': float(maxima[near].max()), 'period': float(np.median(spacing)),
-            'amplitude_spread': _robust_spread(maxima[near]),
-            'period_spread': _robust_spread(spacing), 'periods': int(spacing.size),
+            'amplitude_spread': robust_spread(maxima[near]),
+            'period_spread': robust_spread(spacing), 'periods': int(spacing.size),
             'since': float(times[0])}
 
 

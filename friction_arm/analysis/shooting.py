@@ -42,7 +42,7 @@ TRIVIAL_TOL = 1e-3       # |mu_trivial| - 1 beyond this: the monodromy matrix is
 MAX_ITERATIONS = 40
 MIN_PERIOD_FRACTION = 0.05  # a period shrinking below this share of the guess is divergence
 MAX_PERIOD_FACTOR = 5.0     # ... or growing beyond this multiple of it (and slow to integrate)
-SYMMETRY_TOL = 1e-6      # on |phi_{T/2}(xi0) + xi0| / max(1, |xi0|)
+SYMMETRY_TOL = 1e-6      # on |phi_{T/2}(xi0) + xi0 - 2c| / max(1, |xi0 - c|), c the set point's
 STUDY_START = (3.1, 0.0, 3.0, 0.0)
 # starts tried in turn when no guess is given (about the set point): the study's,
 # then the arm displaced (or pushed) with the observer at rest, which reaches the

@@ -25,6 +25,7 @@ EVENTS = '/arm/events'                 # the analyzer's watch and cure, one JSON
 # trajectory_msgs/msg/JointTrajectory to the controller: not recorded (the commands carry the
 # reference the controller made of it)
 TRAJECTORY = '/arm/joint_trajectory'
+REFERENCE_STATUS = 'friction_arm: reference'   # the controller's verdicts on /diagnostics
 CONTRACT_TOPICS = {
     JOINT_STATES: 'sensor_msgs/msg/JointState',
     COMMAND: 'sensor_msgs/msg/JointState',

@@ -120,7 +120,7 @@ def _ramp_line(label: str, part: dict) -> str:
         return text
     if p.get('sliding'):
         text += f"; sliding predicts {p['error']:.5g} rad"
-        if part.get('relative_error'):
+        if part.get('relative_error') and part['relative_error']['error'] is not None:
             text += f" ({part['relative_error']['error']:.2%} off)"
         return text
     return text + f"; not predicted: {p['reason']}"

@@ -58,7 +58,7 @@ from ..cli import CommandError
 from ..model.controller import ControllerSettings
 from ..model.effects import Effects
 from ..model.params import ArmParams, ModelError, read_yaml
-from ..model.reference import check_points, Point, position_limits, Reference, trajectory_parts
+from ..model.reference import check_setpoint, Point, position_limits, Reference, trajectory_parts
 
 CONTROLLER_KEYS = ('controller_poles', 'observer_poles', 'N', 'L', 'compensation',
                    'torque_limit')
@@ -273,9 +273,9 @@ def _plan_reference(cfg: ExperimentConfig, doc: dict, path: Path) -> None:
         raise CommandError(f'config {path}: {steps[0][1]} at 0 s: give it as the top-level '
                            f'setpoint')
     try:
-        check_points((Point(0.0, cfg.setpoint),), cfg.position_limits)
+        check_setpoint(cfg.setpoint, cfg.position_limits)
     except ModelError as err:
-        raise CommandError(f'config {path}: setpoint: {err}') from None
+        raise CommandError(f'config {path}: {err}') from None
     if 'trajectory' in doc:
         try:
             cfg.trajectory = trajectory_parts(doc['trajectory'], cfg.position_limits)

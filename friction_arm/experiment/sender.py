@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 
-from ..bags.contract import DIAGNOSTICS, JOINT_NAME, TRAJECTORY
+from ..bags.contract import DIAGNOSTICS, JOINT_NAME, REFERENCE_STATUS, TRAJECTORY
 from ..cli import CommandError
 
 SETTLE = 0.5          # s given to the controller's side to match us, once we see it matched
@@ -56,8 +56,6 @@ class TrajectorySender:
     def __init__(self, node, executor, controller: str = 'controller'):
         from diagnostic_msgs.msg import DiagnosticArray
         from trajectory_msgs.msg import JointTrajectory
-
-        from ..nodes.controller import REFERENCE_STATUS
 
         self.node, self.executor = node, executor
         self.controller = controller.strip('/')

@@ -79,9 +79,8 @@ def nominal_control(t, xi, p):
 
 
 @jitable
-def torque(comp, t, xi, p):
-    """Return the command u = ubar + fhat [N m] with the compensation in branch ``comp``."""
-    ubar = nominal_control(t, xi, p)
+def torque(comp, ubar, xi, p):
+    """Return the command u = ubar + fhat [N m] of ``ubar``, the compensation in ``comp``."""
     return ubar + p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
 
 
@@ -97,8 +96,7 @@ def torque_slopes(comp, xi, p):
 def rhs(mode, t, xi, p, out, with_effects):
     arm, comp = mode // N_BRANCHES, mode % N_BRANCHES
     ubar = nominal_control(t, xi, p)
-    fhat = p[COMPENSATE] * friction.branch(comp, xi[3], ubar, p, DESIGN)
-    w = plant.torque_on_arm(xi[0], ubar + fhat, p, with_effects)
+    w = plant.torque_on_arm(xi[0], torque(comp, ubar, xi, p), p, with_effects)
     err = xi[0] - xi[2]
     out[0] = xi[1]
     out[1] = plant.acceleration(arm, xi[0], xi[1], w, p, with_effects)
@@ -140,9 +138,10 @@ def tangent(mode, y, p, out, with_effects):
 @jitable
 def guards(mode, t, xi, p, out, with_effects):
     comp = mode % N_BRANCHES
-    w = plant.torque_on_arm(xi[0], torque(comp, t, xi, p), p, with_effects)
+    ubar = nominal_control(t, xi, p)
+    w = plant.torque_on_arm(xi[0], torque(comp, ubar, xi, p), p, with_effects)
     plant.arm_guards(xi[0], xi[1], w, p, out, 0, with_effects)
-    friction.guard_values(xi[3], nominal_control(t, xi, p), p, DESIGN, out, _G)
+    friction.guard_values(xi[3], ubar, p, DESIGN, out, _G)
 
 
 @jitable
@@ -173,9 +172,10 @@ def classify(t, xi, p, k, sign, prev, near):
     """
     keep = REQUIRED_SIGN[prev] if prev >= 0 else NO_SIDES
     g = np.empty(_G)
-    friction.guard_values(xi[3], nominal_control(t, xi, p), p, DESIGN, g, 0)
+    ubar = nominal_control(t, xi, p)
+    friction.guard_values(xi[3], ubar, p, DESIGN, g, 0)
     comp = friction.mode_from_signs(friction.sides(g, k - _G, sign, keep[_G:], near))
-    plant.arm_guards(xi[0], xi[1], plant.torque_on_arm(xi[0], torque(comp, t, xi, p), p, True),
+    plant.arm_guards(xi[0], xi[1], plant.torque_on_arm(xi[0], torque(comp, ubar, xi, p), p, True),
                      p, g, 0, True)
     arm = friction.mode_from_signs(friction.sides(g, k if k < _G else -1, sign, keep[:_G], near))
     return N_BRANCHES * arm + comp

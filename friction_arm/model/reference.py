@@ -22,8 +22,10 @@ after the last point the reference holds its position (a trajectory with
 velocities must end at rest). :meth:`Reference.replaced` starts one at a
 time from the reference in force then, without a jump: the first point is
 reached from there, unless it lies at the start itself (a time_from_start of
-0: a step). Points already past at the start are dropped (the first one
-ahead is reached from the reference in force). Empty trajectories, times
+0: a step). Points already past at the start (a stamp in the past) are
+dropped and the first one ahead is reached from the reference in force,
+which keeps the reference from jumping; joint_trajectory_controller instead
+jumps onto the segment between the points on either side of now. Empty trajectories, times
 that do not increase, NaN or infinite values and (with ``limits``) positions
 outside them are refused with a one-line :class:`ModelError`, as is one that
 ends before it starts.
@@ -63,14 +65,13 @@ class Point:
     velocity: float | None = None
 
 
-def check_points(points, limits: tuple[float, float] | None = None,
-                 must_stop: bool = True) -> tuple[Point, ...]:
+def check_points(points, limits: tuple[float, float] | None = None) -> tuple[Point, ...]:
     """
     Return ``points`` (a sequence of :class:`Point`) checked, or raise a one-line ModelError.
 
     Refused: no points; a time_from_start below 0 or not above the one before;
     a position or velocity that is NaN or infinite; velocities on some points
-    and not on others; with ``must_stop``, a last velocity other than 0; with
+    and not on others; a last velocity other than 0; with
     ``limits`` (lo, hi) [rad], a position outside them.
     """
     points = tuple(points)
@@ -95,7 +96,7 @@ def check_points(points, limits: tuple[float, float] | None = None,
     if any(with_velocity) and not all(with_velocity):
         raise ModelError('points must all give a velocity or none: point '
                          f'{with_velocity.index(not with_velocity[0])} differs from point 0')
-    if must_stop and checked[-1].velocity not in (None, 0.0):
+    if checked[-1].velocity not in (None, 0.0):
         raise ModelError(f'the last point must be at rest (velocity 0), got '
                          f'{checked[-1].velocity:g} rad/s: the reference would end moving')
     return tuple(checked)
@@ -114,6 +115,24 @@ def _hermite(y_a: float, v_a: float, y_b: float, v_b: float, h: float):
 
 def _hold(y: float) -> tuple[float, float, float, float]:
     return (y, 0.0, 0.0, 0.0)
+
+
+def _within(piece, h: float, limits: tuple[float, float], i: int) -> None:
+    """
+    Raise a ModelError (one line) if the piece reaching point ``i`` leaves ``limits`` [rad].
+
+    ``piece``: c0 ... c3 over [0, h] [s]. Its extremes lie at its ends or where
+    its velocity c1 + 2 c2 s + 3 c3 s^2 vanishes inside.
+    """
+    c0, c1, c2, c3 = piece
+    stationary = [s.real for s in np.roots([3.0 * c3, 2.0 * c2, c1]) if abs(s.imag) < 1e-12
+                  and 0.0 < s.real < h] if (c2 or c3) else []
+    for s in stationary:
+        y = c0 + s * (c1 + s * (c2 + s * c3))
+        if not limits[0] <= y <= limits[1]:
+            raise ModelError(f'the piece to point {i} reaches {y:.6g} rad, outside the position '
+                             f'limits [{limits[0]:g}, {limits[1]:g}] rad (a cubic overshoots '
+                             f'between points)')
 
 
 class Reference:
@@ -195,11 +214,6 @@ class Reference:
                 k = self._piece(a)
                 yield a, b, self._starts[k], np.array(self._coefficients[k])
 
-    @property
-    def held(self) -> bool:
-        """Whether the reference is one set point, held all along."""
-        return len(self._starts) == 1 and self._coefficients[0][1:] == (0.0, 0.0, 0.0)
-
     def since(self, t: float) -> 'Reference':
         """Return this reference without the pieces that ended before t [s] (the same after t)."""
         k = self._piece(t)
@@ -211,8 +225,7 @@ class Reference:
 
     # ------------------------------------------------------------------ building
     def replaced(self, points, start: float, stamp: float | None = None,
-                 limits: tuple[float, float] | None = None,
-                 must_stop: bool = True) -> 'Reference':
+                 limits: tuple[float, float] | None = None) -> 'Reference':
         """
         Return this reference up to ``start`` [s], then the trajectory ``points``.
 
@@ -221,9 +234,11 @@ class Reference:
         one exactly at it, which the reference jumps to (a step). The first point
         ahead is reached from this reference's value at ``start``: by a straight
         line (positions only) or a cubic with that velocity. ModelError (one line)
-        if the points are refused (:func:`check_points`) or all lie before ``start``.
+        if the points are refused (:func:`check_points`), all lie before ``start``,
+        or a piece leaves ``limits`` between its ends (a cubic's overshoot: the
+        positions at the points are within them).
         """
-        points = check_points(points, limits, must_stop)
+        points = check_points(points, limits)
         origin = start if stamp is None else float(stamp)
         times = [origin + p.time for p in points]
         ahead = [i for i, t in enumerate(times) if t >= start]
@@ -241,12 +256,15 @@ class Reference:
         for i in range(first, len(points)):
             h = times[i] - t_a
             p = points[i]
+            piece = (_line(y, p.position, h) if p.velocity is None
+                     else _hermite(y, v, p.position, p.velocity, h))
+            if limits is not None:
+                _within(piece, h, limits, i)
             starts.append(t_a)
-            coefficients.append(_line(y, p.position, h) if p.velocity is None
-                                else _hermite(y, v, p.position, p.velocity, h))
+            coefficients.append(piece)
             t_a, y, v = times[i], p.position, p.velocity or 0.0
         starts.append(t_a)
-        coefficients.append(_hold(y) if v == 0.0 else (y, v, 0.0, 0.0))
+        coefficients.append(_hold(y))
         return Reference(starts, coefficients)
 
     @classmethod
@@ -317,6 +335,15 @@ def trajectory_parts(rows, limits=None) -> list[tuple[float, tuple[Point, ...]]]
         except ModelError as err:
             raise ModelError(f'trajectory from {at:g} s: {err}') from None
     return parts
+
+
+def check_setpoint(value, limits=None) -> float:
+    """Return the set point ``value`` [rad], finite and within ``limits``; ModelError if not."""
+    value = finite('setpoint', value)
+    if limits is not None and not limits[0] <= value <= limits[1]:
+        raise ModelError(f'setpoint {value:g} rad is outside the position limits '
+                         f'[{limits[0]:g}, {limits[1]:g}] rad')
+    return value
 
 
 def position_limits(value) -> tuple[float, float]:

@@ -43,8 +43,8 @@ encoder samples (``/arm/joint_states``, best effort, taken every TAKE_PERIOD
 s) into a :class:`~friction_arm.analysis.watch.Watch` of ``watch.window`` s
 and checks it every ``watch.check_period`` s of sample time. It takes the
 controller's commands too (``/arm/joint_command``, best effort), for the
-reference each regulated to (:func:`read_reference`): a sample is watched
-about the set point in force at it (the last command's), the window starts
+reference each regulated to (:func:`friction_arm.nodes.wire.read_reference`): a
+sample is watched about the set point in force at it (the last command's), the window starts
 anew where the reference changes, and nothing is watched while it moves (a
 commanded ramp or step is no limit cycle). While a sustained oscillation
 lasts (at least two periods with peak and period within
@@ -77,7 +77,6 @@ from concurrent.futures import ProcessPoolExecutor
 import json
 import multiprocessing
 import os
-import struct
 import threading
 import time
 
@@ -110,28 +109,6 @@ EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 EVENTS = ('detected', 'predicted', 'not-predicted', 'gains-chosen', 'gains-set', 'cured',
           'reverted', 'cure-refused')
 WATCH_STATUS = 'friction_arm: limit cycle watch'
-# the command as nodes.wire.command packs it (little-endian XCDR1, name ["arm"]): header, then
-# position [y_d], velocity [dy_d/dt], effort [u]; read fast here, anything else by rosbags
-_REFERENCE = struct.Struct('<4siII4sII4s' 'Id' 'I4xd' 'I4xd')
-_ARM = (b'\x00\x01\x00\x00', 1, b'\x00\x00\x00\x00', 1, 4, b'arm\x00')
-
-
-def read_reference(data) -> tuple[int, float, float]:
-    """
-    Return (stamp [ns], y_d [rad], dy_d/dt [rad/s]) of a serialized /arm/joint_command.
-
-    The reference the command regulated to: the layout nodes.wire.command
-    packs is read directly, any other JointState through rosbags (a command
-    of the layout before, without a reference, as the origin: its controller
-    regulated to it). ValueError if it is no JointState.
-    """
-    if len(data) == _REFERENCE.size:
-        f = _REFERENCE.unpack(data)
-        if (f[0], f[3], *f[4:8]) == _ARM and (f[8], f[10], f[12]) == (1, 1, 1):
-            return f[1] * 1_000_000_000 + f[2], f[9], f[11]
-    stamp, names, position, velocity, _ = contract.decode_joint_state(data)
-    y_d, v_d = contract.arm_value(names, position), contract.arm_value(names, velocity)
-    return stamp, 0.0 if y_d is None else y_d, 0.0 if v_d is None else v_d
 
 
 class Refused(RuntimeError):
@@ -301,7 +278,7 @@ class AnalyzerNode(Node):
         got = []
         while (item := common.take(self.commands)) is not None:
             try:
-                got.append(read_reference(item[0]))
+                got.append(wire.read_reference(item[0]))
             except ValueError:
                 continue
         if got:

@@ -16,21 +16,24 @@ It starts as the parameter ``setpoint`` [rad] (0), held. Setting ``setpoint``
 at runtime holds the new value from the next sample on (a step). A
 ``trajectory_msgs/JointTrajectory`` on ``/arm/joint_trajectory`` replaces the
 running reference as ros2_controllers' joint_trajectory_controller takes one:
-``joint_names`` must hold ``arm`` (its column is taken, other joints are
-ignored); ``header.stamp`` 0 means "start now", points then count from the
-next sample the controller computes, another stamp is a time on the samples'
-clock that the points count from; ``time_from_start`` strictly increasing;
-position-only points are joined by straight lines, points with velocities
-by cubic splines; the trajectory starts from the reference in force at the
-next sample (no jump, unless a point lies at that sample itself), points
-already past are dropped, and after the last point its position is held (a
+``joint_names`` must be ``["arm"]`` (a joint it does not move is refused, as
+joint_trajectory_controller refuses one); ``header.stamp`` 0 means "start
+now", points then count from the next sample the controller computes,
+another stamp is a time on the samples' clock that the points count from;
+``time_from_start`` strictly increasing; position-only points are joined by
+straight lines, points with velocities by cubic splines; the trajectory
+starts from the reference in force at the next sample (no jump, unless a
+point lies at that sample itself), points already past are dropped
+(joint_trajectory_controller would jump onto the segment in progress
+instead), and after the last point its position is held (a
 trajectory with velocities must end at rest). It takes over at the next
 sample; one that arrives before that replaces the one waiting. Refused,
 the reference in force kept, each with a one-line reason on the log (WARN)
 and on ``/diagnostics`` (status "friction_arm: reference", level WARN, the
 reason in its message): no points, times that do not increase, a NaN or an
-infinite value, no joint ``arm``, a position outside the parameter
-``position_limits`` ([lo, hi] rad, read only, default [-inf, inf]: none),
+infinite value, a joint other than ``arm``, a position outside the parameter
+``position_limits`` ([lo, hi] rad, read only, default [-inf, inf]: none) at a
+point or between points (a cubic's overshoot),
 velocities on some points only, a last velocity other than 0, accelerations
 or efforts (not followed), and a trajectory that ends before it would start;
 a ``setpoint`` that is NaN, infinite or outside the limits is rejected
@@ -112,51 +115,42 @@ from ..model.controller import (
 )
 from ..model.gains import controller_gain, controller_poles, observer_gain, observer_poles
 from ..model.params import ModelError
-from ..model.reference import Point, position_limits, Reference
+from ..model.reference import check_setpoint, Point, position_limits, Reference
 
 POLE_FORMS = (('controller_poles', 'N', controller_gain, controller_poles),
               ('observer_poles', 'L', observer_gain, observer_poles))
 RATE_STATUS = 'friction_arm: sample rate'     # its name on /diagnostics
 RATE_REPEAT = 1.0         # s (wall) between repeats of the ERROR status while it lasts
-REFERENCE_STATUS = 'friction_arm: reference'  # trajectories and set points, on /diagnostics
 
 
 def trajectory_points(msg: JointTrajectory) -> tuple[Point, ...]:
     """
     Return the points of a JointTrajectory for joint "arm": (time_from_start [s], rad, rad/s).
 
-    No points: none (refused as empty when checked). ModelError (one line): no
-    joint "arm" among ``joint_names``, a point without one position (and,
-    if any, one velocity) per joint, accelerations or efforts (not followed).
+    No points: none (refused as empty when checked). ModelError (one line):
+    ``joint_names`` other than ["arm"] (a joint this controller does not move,
+    refused as joint_trajectory_controller refuses one), a point without one
+    position (and, if any, one velocity), accelerations or efforts (not
+    followed).
     """
     if not msg.points:
         return ()
     names = list(msg.joint_names)
-    if contract.JOINT_NAME not in names:
-        raise ModelError(f'unknown joint(s) {names}: this controller moves the joint '
-                         f"'{contract.JOINT_NAME}'")
-    i = names.index(contract.JOINT_NAME)
+    unknown = [name for name in names if name != contract.JOINT_NAME]
+    if unknown or not names:
+        raise ModelError(f'unknown joint(s) {unknown or names}: this controller moves the joint '
+                         f"'{contract.JOINT_NAME}' alone")
     points = []
     for k, p in enumerate(msg.points):
-        if len(p.positions) != len(names) or len(p.velocities) not in (0, len(names)):
+        if len(p.positions) != 1 or len(p.velocities) not in (0, 1):
             raise ModelError(f'point {k}: {len(p.positions)} position(s) and '
-                             f'{len(p.velocities)} velocities for {len(names)} joint(s)')
+                             f'{len(p.velocities)} velocities for the one joint')
         if len(p.accelerations) or len(p.effort):
             raise ModelError(f'point {k}: accelerations and efforts are not followed (give '
                              f'positions, or positions and velocities)')
         points.append(Point(p.time_from_start.sec + p.time_from_start.nanosec / 1e9,
-                            p.positions[i], p.velocities[i] if len(p.velocities) else None))
+                            p.positions[0], p.velocities[0] if len(p.velocities) else None))
     return tuple(points)
-
-
-def setpoint_error(value, limits: tuple[float, float]) -> str | None:
-    """Return why ``value`` [rad] cannot be the set point (None: it can)."""
-    if not math.isfinite(value):
-        return f'setpoint must be finite, got {value}'
-    if not limits[0] <= value <= limits[1]:
-        return (f'setpoint {value:g} rad is outside the position limits '
-                f'[{limits[0]:g}, {limits[1]:g}] rad')
-    return None
 
 
 class ControllerNode(Node):
@@ -215,10 +209,7 @@ class ControllerNode(Node):
         self.period_ns = round(1e9 / self.settings.sample_rate)
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
         self.limits = position_limits(self.get_parameter('position_limits').value)
-        setpoint = self.get_parameter('setpoint').value
-        refused = setpoint_error(setpoint, self.limits)
-        if refused:
-            raise ModelError(refused)
+        setpoint = check_setpoint(self.get_parameter('setpoint').value, self.limits)
         self.reference = Reference.hold(setpoint)
         self.target = (setpoint, 0.0)   # the reference of the last sample [rad, rad/s]
         # (source, points, stamp [s] or None, reference, start [ns]): waits for the next sample
@@ -300,11 +291,12 @@ class ControllerNode(Node):
                 except ValueError as err:
                     return common.reject(str(err))
             elif p.name == 'setpoint':
-                refused = setpoint_error(p.value, self.limits)
-                if refused:
+                try:
+                    check_setpoint(p.value, self.limits)
+                except ModelError as err:
                     self.derived = set()
-                    self.refuse('setpoint', refused)
-                    return common.reject(refused)
+                    self.refuse('setpoint', str(err))
+                    return common.reject(str(err))
         for name in self.derived:          # computed by _pre_set from the other form
             changes.pop(name, None)
         self.derived = set()
@@ -396,7 +388,8 @@ class ControllerNode(Node):
         self.report(DiagnosticStatus.WARN, text, {'source': source})
 
     def report(self, level: bytes, message: str, values: dict) -> None:
-        self.diag_pub.publish(common.diagnostic(self, REFERENCE_STATUS, level, message, values))
+        self.diag_pub.publish(common.diagnostic(self, contract.REFERENCE_STATUS, level, message,
+                                                values))
 
     def take_queued(self, stamp: int) -> None:
         """

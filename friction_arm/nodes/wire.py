@@ -107,6 +107,23 @@ def read_command(data) -> tuple[int, float]:
     return stamp, u
 
 
+def read_reference(data) -> tuple[int, float, float]:
+    """
+    Return (stamp [ns], y_d [rad], dy_d/dt [rad/s]) of a serialized /arm/joint_command.
+
+    The reference the command regulated to. A command of the layout before,
+    without one, reads as the origin (its controller regulated to it).
+    ValueError if it is no JointState.
+    """
+    if len(data) == _COMMAND.size and data[:4] == _CDR_LE:
+        fields = _COMMAND.unpack(data)
+        if fields[3] == 1 and fields[4:8] == _NAMES and fields[8:14:2] == (1, 1, 1):
+            return fields[1] * 1_000_000_000 + fields[2], fields[9], fields[11]
+    stamp, names, position, velocity, _ = contract.decode_joint_state(data)
+    y_d, v_d = contract.arm_value(names, position), contract.arm_value(names, velocity)
+    return stamp, 0.0 if y_d is None else y_d, 0.0 if v_d is None else v_d
+
+
 def stamp_ns(data) -> int:
     """
     Return header.stamp [ns] of a serialized message whose first field is a std_msgs/Header.
