@@ -63,7 +63,6 @@ def test_a_step_at_2_s_settles_inside_the_equilibrium_bound(tmp_path):
     """
     from friction_arm.analysis.equilibria import steady_state_bound
     from friction_arm.model.params import LARGE_GAINS
-    from friction_arm.model.reference import Reference
     from friction_arm.model.spec import ModelSpec
 
     rows = [[0.0, 0.0], [2.0, 0.0], [2.0, 1.0]]
