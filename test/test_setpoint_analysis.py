@@ -400,3 +400,22 @@ def test_a_bad_set_point_or_range_is_one_line(capsys, tmp_path, argv, message):
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / 'out.json').exists()
+
+
+def test_no_symmetry_breaking_is_continued_in_a_parameter_that_moves_the_symmetry():
+    """
+    A symmetry-breaking is not continued where a parameter moves the symmetry.
+
+    Its two-parameter continuation is on the half map, which needs a loop odd-symmetric
+    over both parameters: the set point with the unbalance on is refused in one line,
+    before the start is looked at.
+    """
+    from friction_arm.analysis.two_parameter import continue_bifurcation
+    from friction_arm.model.params import ModelError
+
+    start = (np.zeros(4), 1.0, 3.8)
+    with pytest.raises(ModelError, match='moves the angle of an effect the symmetry needs'):
+        continue_bifurcation(UNBALANCE, 'symmetry-breaking', 'r', 'setpoint', start, -0.1, 0.1)
+    assert UNBALANCE.keeps_symmetry('r') and not UNBALANCE.keeps_symmetry('setpoint')
+    assert ModelSpec().keeps_symmetry('setpoint')
+    assert not UNBALANCE.keeps_symmetry('gravity_angle') and UNBALANCE.keeps_symmetry('gravity')

@@ -96,12 +96,6 @@ SAME_CYCLE = 0.02          # relative: a seed this close to a traced curve lies 
 # asymmetric cycle meets the symmetric ones (in a symmetric family)
 SYMMETRIC_AT = 1e-2
 SYMMETRY_CHECKS = 25      # values over the range where the family's symmetry is checked
-# the parameters that move the angle an effect is symmetric about, and the effect's amplitude
-MOVES_SYMMETRY = {SETPOINT: ('gravity', 'cogging_amplitude', 'friction_ripple'),
-                  'gravity_angle': ('gravity',), 'cogging_phase': ('cogging_amplitude',),
-                  'cogging_period': ('cogging_amplitude',),
-                  'friction_ripple_phase': ('friction_ripple',),
-                  'friction_ripple_period': ('friction_ripple',)}
 SWITCH_OFFSETS = (3e-3, 1e-2)   # relative parameter offsets tried beside a change
 SWITCH_STEPS = (1e-2, -1e-2, 3e-2, -3e-2)   # displacements, share of the cycle's swing
 MEETS = 2e-2              # a branch ending this close (relative) to a bifurcation meets there
@@ -241,14 +235,15 @@ def stays_symmetric(spec: ModelSpec, name: str, lo: float, hi: float) -> bool:
     """
     Whether the loop stays odd-symmetric about its set point with ``name`` over [lo, hi].
 
-    Not where ``name`` moves the angle of an effect that is on (MOVES_SYMMETRY:
-    symmetric at isolated values at most); else :attr:`ModelSpec.symmetric` at
-    SYMMETRY_CHECKS values spread evenly over the range, both ends included
+    Not where ``name`` moves the angle of an effect that is on
+    (:meth:`ModelSpec.keeps_symmetry`: symmetric at isolated values at most);
+    else :attr:`ModelSpec.symmetric` at SYMMETRY_CHECKS values spread evenly
+    over the range, both ends included
     (values the model refuses are left out), which is exact for a parameter
     that only scales an effect or the loop (symmetric everywhere or nowhere
     but where it turns the effect off).
     """
-    if any(spec.value(effect) != 0 for effect in MOVES_SYMMETRY.get(name, ())):
+    if not spec.keeps_symmetry(name):
         return False
     specs = []
     for value in np.linspace(lo, hi, SYMMETRY_CHECKS):

@@ -472,8 +472,12 @@ def _continue(spec: ModelSpec, kind: str, first: str, second: str, start, lo: fl
     """
     check_plane(spec, kind, first, second, lo, hi)
     xi, period, value, start_half = _start_values(start)
-    half = _half_map(kind, spec.replace(**{first: value}), xi, period,
-                     start_half if half is None else half, tol)
+    symmetric = spec.keeps_symmetry(first) and spec.keeps_symmetry(second)
+    if kind == 'symmetry-breaking' and not symmetric:
+        raise ModelError(f'a symmetry-breaking is continued on the half map, but varying {first} '
+                         f'or {second} moves the angle of an effect the symmetry needs')
+    half = symmetric and _half_map(kind, spec.replace(**{first: value}), xi, period,
+                                   start_half if half is None else half, tol)
     plane = _Plane(spec, kind, first, second, half, tol)
     origin = plane.start(xi, period, value)
     traced = {}

@@ -66,6 +66,12 @@ FILE_KEYS = ('model', 'effects', 'gains', 'compensation', 'design', SETPOINT)
 # near zero their value (a set point of 0 rad is no small set point)
 ANGLE_NAMES = (SETPOINT, 'gravity_angle', 'cogging_phase', 'friction_ripple_phase')
 ANGLE_SIZE = 1.0
+# the parameters that move the angle an effect is odd (or even) about, and that effect's amplitude
+MOVES_SYMMETRY = {SETPOINT: ('gravity', 'cogging_amplitude', 'friction_ripple'),
+                  'gravity_angle': ('gravity',), 'cogging_phase': ('cogging_amplitude',),
+                  'cogging_period': ('cogging_amplitude',),
+                  'friction_ripple_phase': ('friction_ripple',),
+                  'friction_ripple_period': ('friction_ripple',)}
 
 
 @dataclass(frozen=True)
@@ -118,6 +124,16 @@ class ModelSpec:
     def symmetric(self) -> bool:
         """Whether the loop is odd-symmetric about its set point (:meth:`Effects.odd_about`)."""
         return self.effects.odd_about(self.setpoint)
+
+    def keeps_symmetry(self, name: str) -> bool:
+        """
+        Whether the named parameter, varied, leaves the symmetry about the set point as it is.
+
+        Not where it moves the angle of an effect that is on (MOVES_SYMMETRY): the
+        loop is then odd-symmetric at isolated values of it at most. A parameter
+        that scales an effect keeps it where it is (sampled by the callers).
+        """
+        return not any(self.value(effect) != 0 for effect in MOVES_SYMMETRY.get(name, ()))
 
     def mirrored(self, xi) -> np.ndarray:
         """
