@@ -147,15 +147,15 @@ def test_a_ramp_with_a_command_lost_stays_one_ramp():
     Such a sample (a realtime bag loses some) takes the last command's reference moved on
     by its velocity: a 0.5 rad/s ramp without the command at 1 s is one part.
     """
-    from types import SimpleNamespace
-
-    from friction_arm.analysis.bag_analysis import sample_reference
+    from friction_arm.bags.reader import Recording
 
     t = np.arange(10000) / 5000.0
     commanded = np.delete(t, 5000)
-    seg = SimpleNamespace(t=t, torque_t=commanded,
-                          reference=np.column_stack([0.5 * commanded, np.full(9999, 0.5)]))
-    reference = sample_reference(seg)
+    seg = Recording(t=t, x1=np.zeros(t.size), effort=np.zeros(t.size), torque_t=commanded,
+                    torque=np.zeros(commanded.size), arrival=commanded,
+                    estimate_t=np.zeros(0), estimate=np.zeros((0, 2)),
+                    reference=np.column_stack([0.5 * commanded, np.full(9999, 0.5)]))
+    reference = seg.sample_reference()
     assert reference[:, 0] == pytest.approx(0.5 * t, abs=1e-12)
     assert reference_parts(t, reference) == [(0, t.size)]
 

@@ -4,7 +4,7 @@ A recorded experiment, gain segment by gain segment, next to the shooting method
 Per segment of a bag (one per ``/arm/controller/config`` message, see
 :mod:`friction_arm.bags`), and within it per *part* where the recorded
 reference keeps one shape (:func:`reference_parts`; the reference each
-command regulated to, :func:`sample_reference`):
+command regulated to, :meth:`~friction_arm.bags.reader.Recording.sample_reference`):
 
 - a **hold** (y_d constant, dy_d/dt 0): the limit cycle measured from the
   encoder samples (peak of x1 about the set point y_d and period,
@@ -358,24 +358,6 @@ def _since(t: float, t0: float) -> float:
     return round(t - t0, 6)
 
 
-def sample_reference(seg: Segment) -> np.ndarray:
-    """
-    Return the reference (n, 2) [rad, rad/s] the command answering each sample regulated to.
-
-    The command stamped with the sample's time, else the last one stamped
-    before it, moved on by its velocity (a sample whose command was lost
-    keeps a ramp a ramp; the first command for samples before any; the
-    origin without commands). A bag whose commands carry no reference reads
-    as the origin (bags.reader), which its controller regulated to.
-    """
-    if seg.reference.size == 0:
-        return np.zeros((seg.t.size, 2))
-    answering = np.clip(np.searchsorted(seg.torque_t, seg.t, side='right') - 1, 0, None)
-    reference = seg.reference[answering].copy()
-    reference[:, 0] += reference[:, 1] * np.maximum(seg.t - seg.torque_t[answering], 0.0)
-    return reference
-
-
 def reference_parts(t, reference) -> list[tuple[int, int]]:
     """
     Return the [start, end) sample ranges of t (n,) [s] where ``reference`` (n, 2) keeps one shape.
@@ -422,7 +404,7 @@ def _segment(seg: Segment, resolution: float, tail: float | None, predict: bool,
     except ModelError as err:
         settings, poles, config_error = None, (None, None), str(err)
     model = settings if predict else None
-    reference = sample_reference(seg)
+    reference = seg.sample_reference()
     bounds = reference_parts(seg.t, reference)
     times = [seg.t_start, *(seg.t[a] for a, _ in bounds[1:]), seg.t_end]
     parts = tuple(_part(i, seg, a, b, (times[i], times[i + 1]), reference[a:b], model,

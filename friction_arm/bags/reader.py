@@ -85,6 +85,23 @@ class Recording:
     estimate: np.ndarray
     reference: np.ndarray
 
+    def sample_reference(self) -> np.ndarray:
+        """
+        Return the reference (n, 2) [rad, rad/s] the command answering each sample regulated to.
+
+        The command stamped with the sample's time, else the last one stamped
+        before it, moved on by its velocity (a sample whose command was lost
+        keeps a ramp a ramp; the first command for samples before any; the
+        origin without commands). A bag whose commands carry no reference reads
+        as the origin, which its controller regulated to.
+        """
+        if self.reference.size == 0:
+            return np.zeros((self.t.size, 2))
+        answering = np.clip(np.searchsorted(self.torque_t, self.t, side='right') - 1, 0, None)
+        reference = self.reference[answering].copy()
+        reference[:, 0] += reference[:, 1] * np.maximum(self.t - self.torque_t[answering], 0.0)
+        return reference
+
     def between(self, start: float, end: float) -> dict:
         """Return the arrays cut to start <= time < end as keyword arguments of a Recording."""
         m = (self.t >= start) & (self.t < end)

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.bag_analysis import sample_reference
 from ..bags import read_bag
 from ..bags.contract import BagError
 from ..bags.timing import acting_torque
@@ -42,7 +41,7 @@ class Run:
     commands (n,): the mean commanded torque [N m] acting over each sample's
     period; reference (n, 2): the reference [y_d rad, dy_d/dt rad/s] the
     command answering each sample regulated to
-    (:func:`~friction_arm.analysis.bag_analysis.sample_reference`);
+    (:meth:`~friction_arm.bags.reader.Recording.sample_reference`);
     settings: the controller's (its ``sample_rate`` gives dt); x0,
     xhat0: arm state and estimate at the first sample [rad, rad/s]; source:
     where it came from; latency (m,): each command's arrival after its
@@ -120,7 +119,7 @@ def runs_from_bag(path) -> list[Run]:
                    _commands(seg, timeout, seg.torque_t))
         within = seg.arrival <= seg.t[-1] + dt
         runs.append(Run(t=seg.t - seg.t[0], y=seg.x1.copy(), commands=commands,
-                        reference=sample_reference(seg), settings=seg.settings,
+                        reference=seg.sample_reference(), settings=seg.settings,
                         x0=(float(seg.x1[0]), v0),
                         xhat0=(float(xhat[0]), float(np.nan_to_num(xhat[1]))),
                         source=f'{Path(path).name}#{seg.index}',
